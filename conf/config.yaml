@@ -1,0 +1,32 @@
+# gpsexp: one experiment = one task x one algorithm x one prior, several seeds.
+# Override anything on the command line: gpsexp task=peg2d algo=lqr prior=gmm samples=5 seeds=3
+defaults:
+  - task: peg2d
+  - algo: lqr
+  - prior: gmm
+  - _self_
+
+samples: 5          # real rollouts per iteration and condition
+seeds: 3            # independent runs, launched in parallel (joblib processes)
+seed: 0             # first seed; seeds are seed, seed+1, ...
+iterations: 20      # algorithm iterations per seed
+experiment: gpsexp  # MLflow experiment name
+tracking_uri: null  # null: $MLFLOW_TRACKING_URI, else sqlite:///<output_root>/mlflow.db
+output_root: outputs
+n_jobs: null        # parallel seed workers; null: min(seeds, CPU count)
+resume: false       # true: continue the latest unfinished run of this config; or a parent run id
+render_every: 5     # PNG of the last time step every k iterations (and at the last); 0: never
+checkpoint_every: 1 # controller checkpoint artifact every k iterations (resume state: every iteration)
+tags: {}            # extra MLflow tags
+
+hydra:
+  run:
+    dir: ${output_root}/hydra/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: ${output_root}/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}
+  callbacks:
+    mlflow_store:
+      _target_: gpsexp.tracking.StoreInitCallback
+  job:
+    chdir: false

@@ -1,0 +1,2 @@
+# No prior: plain per-time-step linear regression.
+name: none

@@ -1,0 +1,16 @@
+# A small planar 2-link arm reaching a point (not a paper task): fast, for tests and tutorials.
+name: reach2d
+model: reach2d.xml
+T: 50
+dt: 0.02
+cost:
+  - {type: action, wu: 1.0e-3}
+  - {type: point_l12, wp: 1.0, alpha: 1.0e-5}
+metric: {type: min_distance, name: target_distance}
+point: {sites: [tip]}
+target_site: target
+conditions:
+  - {qpos: [0.3, 0.4]}
+test_conditions: []
+init: {kp: 2.0, kd: 0.5, var: 0.5}
+render: {camera: side, width: 320, height: 240}

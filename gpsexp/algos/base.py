@@ -1,0 +1,54 @@
+"""The algorithm interface (design.md section 5) and shared pieces.
+
+An algorithm is built from ``(task, cfg, prior_cfg, samples, rng)`` and exposes
+``iterate() -> IterationLog`` and ``state_dict() / load_state_dict()`` for checkpoints. The runner
+owns the loop, the sample budget, checkpoints and logging; an algorithm never touches MLflow.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from gpsexp.sampling import SampleBatch
+
+__all__ = ["IterationLog", "Algorithm", "rng_state", "set_rng_state", "batch_summary"]
+
+
+@dataclass
+class IterationLog:
+    """What one iteration produced.
+
+    iteration: 0-based index; samples: real rollouts used this iteration (all conditions);
+    metrics: scalar curves for MLflow (e.g. target_distance, cost, kl, eta, epsilon, time_*_s);
+    eval: noise-free evaluation rollouts per condition label (not counted as samples), used by the
+    runner for renders.
+    """
+
+    iteration: int
+    samples: int
+    metrics: dict
+    eval: dict = field(default_factory=dict)
+
+
+class Algorithm(Protocol):
+    def iterate(self) -> IterationLog: ...
+    def state_dict(self) -> dict: ...
+    def load_state_dict(self, state: dict) -> None: ...
+
+
+def rng_state(rng: np.random.Generator) -> dict:
+    return rng.bit_generator.state
+
+
+def set_rng_state(rng: np.random.Generator, state: dict) -> None:
+    rng.bit_generator.state = state
+
+
+def batch_summary(prefix: str, batches: dict[str, SampleBatch]) -> dict:
+    """{prefix+metric: mean metric, prefix+cost: mean total cost} over all conditions."""
+    return {
+        f"{prefix}metric": float(np.mean(np.concatenate([b.metric for b in batches.values()]))),
+        f"{prefix}cost": float(np.mean(np.concatenate([b.cost.sum(axis=1) for b in batches.values()]))),
+    }

@@ -1,0 +1,64 @@
+"""The ``gpsexp`` command: a Hydra app over ``conf/`` (design.md section 6).
+
+    gpsexp task=peg2d algo=lqr prior=gmm samples=5 seeds=3 iterations=20
+    gpsexp -m task=peg2d,peg3d algo=lqr prior=gmm,none        # a Hydra multirun sweep
+
+Before Hydra starts, every combination of the overrides is composed and validated, so a bad
+value (unknown task, non-positive sample count, misspelled key, unreachable tracking URI) stops
+before any work with one line: ``gpsexp: error: <what is wrong and what is allowed>``.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import hydra  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+
+from gpsexp.config import ConfigError, check_overrides, compose  # noqa: E402
+from gpsexp.paths import conf_dir  # noqa: E402
+from gpsexp.tracking import TrackingError, check_reachable, resolve_uri  # noqa: E402
+
+_CONF = str(conf_dir())
+
+
+@hydra.main(config_path=_CONF, config_name="config", version_base="1.3")
+def _hydra_main(cfg: DictConfig) -> None:
+    from gpsexp.runner import run
+
+    try:
+        results = run(cfg)
+    except (ConfigError, TrackingError) as exc:
+        print(f"gpsexp: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    if any(r.status != "FINISHED" for r in results):
+        sys.exit(1)
+
+
+def _split(argv: list[str]) -> tuple[list[str], bool]:
+    multirun = any(a in ("-m", "--multirun") for a in argv)
+    overrides = [a for a in argv if not a.startswith("-") and "=" in a or a.startswith("~")]
+    return overrides, multirun
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    informational = any(a in ("-h", "--help", "--hydra-help", "-c", "--cfg", "-i", "--info", "--version",
+                              "--shell-completion", "-sc") for a in argv)
+    if not informational:
+        overrides, multirun = _split(argv)
+        try:
+            check_overrides(overrides, multirun)
+            cfg = compose([o for o in overrides if "," not in o or not multirun])
+            check_reachable(resolve_uri(cfg.get("tracking_uri"), cfg.get("output_root", "outputs")))
+        except (ConfigError, TrackingError) as exc:
+            print(f"gpsexp: error: {exc}", file=sys.stderr)
+            sys.exit(2)
+    sys.argv = [sys.argv[0]] + argv
+    _hydra_main()
+
+
+if __name__ == "__main__":
+    main()
