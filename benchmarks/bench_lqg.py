@@ -1,0 +1,147 @@
+"""Speed of the LQG core: backward, forward, KL and a whole KL-constrained step (kl_step).
+
+Problems mimic the reference's harness (gps_reference.md section 8): the previous controller
+is the reference's init_lqr (guessed double-integrator dynamics with unit gains, a cost holding
+x0, init_var 1), the dynamics a stable, noisy, slightly time-varying discretized mechanical
+system, the cost a quadratic target-reaching cost; epsilon = 0.2 T, eta0 = 1.
+
+    python benchmarks/bench_lqg.py            # table of medians (ms) after warm-up
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from gpsexp import lqg, trajopt  # noqa: E402
+from gpsexp.lingauss import LinearGaussianDynamics, QuadraticCost  # noqa: E402
+
+SHAPES = [(100, 26, 7), (500, 18, 6), (800, 12, 6), (400, 10, 2)]
+REFERENCE_MS = {(100, 26, 7): 179, (500, 18, 6): 601, (800, 12, 6): 1596, (400, 10, 2): 443}
+
+
+def init_lqr(T: int, dX: int, dU: int, x0: np.ndarray, dt: float = 0.05, init_var: float = 1.0,
+             stiffness: float = 1.0, stiffness_vel: float = 0.5):
+    """The reference's init_lqr: LQR on guessed dynamics x = [q(dU), qd(dU), rest], holding x0."""
+    n = dX + dU
+    A = np.eye(dX)
+    A[:dU, dU:2 * dU] = dt * np.eye(dU)
+    A[2 * dU:, 2 * dU:] = 0.0
+    B = np.zeros((dX, dU))
+    B[:dU] = dt ** 2 * np.eye(dU)
+    B[dU:2 * dU] = dt * np.eye(dU)
+    Fm = np.broadcast_to(np.hstack([A, B]), (T - 1, dX, n)).copy()
+    diag = np.concatenate([stiffness * np.ones(dU), stiffness * stiffness_vel * np.ones(dU),
+                           np.zeros(dX - 2 * dU), np.ones(dU)]) / init_var
+    Ltt = np.diag(diag)
+    z0 = np.concatenate([x0, np.zeros(dU)])
+    guess = LinearGaussianDynamics(Fm, np.zeros((T - 1, dX)), np.zeros((T - 1, dX, dX)),
+                                   x0, np.zeros((dX, dX)))
+    hold = QuadraticCost(np.broadcast_to(Ltt, (T, n, n)).copy(),
+                         np.broadcast_to(-Ltt @ z0, (T, n)).copy(), np.zeros(T))
+    return lqg.backward(guess, hold)
+
+
+def make_problem(T: int, dX: int, dU: int, seed: int = 0, dt: float = 0.05):
+    """(prev, dyn, cost): noisy damped mass-spring system with dU joints, 'rest' = sensor features."""
+    rng = np.random.default_rng(seed)
+    nq = dU
+    nr = dX - 2 * nq
+    n = dX + dU
+    Fm = np.zeros((T - 1, dX, n))
+    for t in range(T - 1):
+        stiff = np.diag(rng.uniform(0.5, 2.0, nq))
+        damp = np.diag(rng.uniform(0.5, 1.5, nq))
+        Bq = np.diag(rng.uniform(0.5, 2.0, nq)) + 0.1 * rng.standard_normal((nq, nq))
+        A = np.eye(2 * nq)
+        A[:nq, nq:] = dt * np.eye(nq)
+        A[nq:, :nq] = -dt * stiff
+        A[nq:, nq:] -= dt * damp
+        Fm[t, :2 * nq, :2 * nq] = A
+        Fm[t, :nq, dX:] = dt ** 2 * Bq
+        Fm[t, nq:2 * nq, dX:] = dt * Bq
+        if nr:
+            J = rng.standard_normal((nr, nq)) / np.sqrt(nq)  # features of the next position
+            Fm[t, 2 * nq:, :2 * nq] = J @ A[:nq]
+            Fm[t, 2 * nq:, dX:] = J @ Fm[t, :nq, dX:]
+    fv = 0.01 * rng.standard_normal((T - 1, dX))
+    dyn_cov = np.broadcast_to(1e-4 * np.eye(dX), (T - 1, dX, dX)).copy()
+    x0 = np.concatenate([rng.uniform(-0.5, 0.5, nq), np.zeros(dX - nq)])
+    dyn = LinearGaussianDynamics(Fm, fv, dyn_cov, x0, 1e-6 * np.eye(dX))
+    target = np.zeros(dX)
+    target[:nq] = rng.uniform(-1, 1, nq)
+    w = np.zeros(n)
+    w[:nq] = 1.0
+    w[nq:2 * nq] = 0.01
+    w[dX:] = 1e-3
+    Cm = np.broadcast_to(np.diag(w), (T, n, n)).copy()
+    Cm[-1, :dX, :dX] *= 10.0
+    zt = np.concatenate([target, np.zeros(dU)])
+    cv = -np.einsum("tij,j->ti", Cm, zt)
+    cc = 0.5 * np.einsum("i,tij,j->t", zt, Cm, zt)
+    cost = QuadraticCost(Cm, cv, cc)
+    return init_lqr(T, dX, dU, x0, dt), dyn, cost
+
+
+def _median_ms(fn, reps: int) -> float:
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def first_call_s() -> float:
+    """Seconds for the first backward+forward of this process (numba cache load or compile)."""
+    prev, dyn, cost = make_problem(5, 4, 2)
+    t0 = time.perf_counter()
+    lqg.forward(dyn, lqg.backward(dyn, cost))
+    return time.perf_counter() - t0
+
+
+def rows(reps: int = 21) -> list[dict]:
+    out = []
+    for T, dX, dU in SHAPES:
+        prev, dyn, cost = make_problem(T, dX, dU)
+        eps = 0.2 * T
+        aug = trajopt.augmented_cost(cost, prev, 1.0)
+        ctrl = lqg.backward(dyn, aug)
+        mu, sigma = lqg.forward(dyn, ctrl)
+        res = trajopt.kl_step(prev, dyn, cost, eps, eta=1.0)
+        row = {
+            "T": T, "dX": dX, "dU": dU,
+            "n_bwd": res.iterations, "eta": res.eta, "kl/eps": res.kl / eps,
+            "converged": res.converged,
+            "bwd_ms": _median_ms(lambda: lqg.backward(dyn, aug), reps),
+            "fwd_ms": _median_ms(lambda: lqg.forward(dyn, ctrl), reps),
+            "kl_ms": _median_ms(lambda: lqg.kl_divergence(ctrl, prev, mu, sigma), reps),
+            "aug_ms": _median_ms(lambda: trajopt.augmented_cost(cost, prev, 1.0), reps),
+            "kl_step_ms": _median_ms(lambda: trajopt.kl_step(prev, dyn, cost, eps, eta=1.0), reps),
+            "ref_kl_step_ms": REFERENCE_MS[(T, dX, dU)],
+        }
+        row["speedup"] = row["ref_kl_step_ms"] / row["kl_step_ms"]
+        out.append(row)
+    return out
+
+
+def main() -> None:
+    print(f"first backward+forward call (numba cache load / compile): {first_call_s():.2f} s")
+    table = rows()
+    cols = ["T", "dX", "dU", "n_bwd", "eta", "kl/eps", "converged", "bwd_ms", "fwd_ms", "kl_ms",
+            "aug_ms", "kl_step_ms", "ref_kl_step_ms", "speedup"]
+    print(" | ".join(cols))
+    for r in table:
+        cells = []
+        for c in cols:
+            v = r[c]
+            cells.append(f"{v:.3g}" if isinstance(v, float) else str(v))
+        print(" | ".join(cells))
+
+
+if __name__ == "__main__":
+    main()

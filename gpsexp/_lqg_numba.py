@@ -1,0 +1,228 @@
+"""Numba kernels for the LQG backward and forward recursions (used by :mod:`gpsexp.lqg`).
+
+The recursions are sequential in t, so a numpy per-step loop pays microseconds of call
+overhead per small matrix product; these kernels run the whole loop in compiled code.
+Large products use ``np.dot`` (BLAS); the small dU x dU Cholesky factorizations and
+triangular solves are written out, so a non-PD Quu is reported as a time step, not an
+exception. ``cache=True`` keeps the compiled code between processes; fastmath is off.
+
+Shapes: T steps, dX state, dU action, n = dX + dU. All arrays float64, C-contiguous.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["backward_kernel", "forward_kernel"]
+
+
+@njit(cache=True)
+def _chol_lower(A, L):
+    """Lower Cholesky factor of the symmetric (m, m) A into L. False if A is not PD (or NaN)."""
+    m = A.shape[0]
+    for j in range(m):
+        s = A[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        if not s > 0.0:  # also catches NaN
+            return False
+        d = np.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            s = A[i, j]
+            for p in range(j):
+                s -= L[i, p] * L[j, p]
+            L[i, j] = s / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _solve_lower(L, B):
+    """B <- L^-1 B in place; L (m, m) lower triangular, B (m, r). Row updates (contiguous)."""
+    m, r = B.shape
+    for i in range(m):
+        for p in range(i):
+            a = L[i, p]
+            for c in range(r):
+                B[i, c] -= a * B[p, c]
+        d = 1.0 / L[i, i]
+        for c in range(r):
+            B[i, c] *= d
+
+
+@njit(cache=True)
+def _solve_lower_t(L, B):
+    """B <- L^-T B in place; L (m, m) lower triangular, B (m, r). Row updates (contiguous)."""
+    m, r = B.shape
+    for i in range(m - 1, -1, -1):
+        for p in range(i + 1, m):
+            a = L[p, i]
+            for c in range(r):
+                B[i, c] -= a * B[p, c]
+        d = 1.0 / L[i, i]
+        for c in range(r):
+            B[i, c] *= d
+
+
+@njit(cache=True)
+def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, K, k, cov, chol, Vxx, Vx):
+    """Max-entropy LQG backward pass, eq. (1). Returns -1, or the first (largest) t with Quu_t not PD.
+
+    Cost at step t: scale * (Cm_t, cv_t) + (Mp_t, vp_t); pass Mp, vp with a leading dimension
+    of 0 for no additive term (trajopt passes prev's -log p(u|x) terms and scale = 1/eta).
+    Inputs Fm (T-1, dX, n), fv (T-1, dX), Cm (T, n, n), cv (T, n), Mp (T|0, n, n), vp (T|0, n).
+    Outputs (filled for t >= the returned step only): K (T, dU, dX), k (T, dU),
+    cov = Quu^-1 (T, dU, dU), chol = its lower factor, Vxx (T, dX, dX), Vx (T, dX).
+    With Y = L^-1 Qux and y = L^-1 qu (Quu = L L^T): K = -L^-T Y, k = -L^-T y,
+    V = Qxx + Qxu K = Qxx - Y^T Y, v = qx + Qxu k = qx - Y^T y.
+    """
+    T, n = cv.shape
+    dX = Vxx.shape[1]
+    dU = n - dX
+    add = Mp.shape[0] > 0
+    V = np.zeros((dX, dX))
+    v = np.zeros(dX)
+    W = np.empty((dX, n))
+    YtY = np.empty((dX, dX))
+    yv = np.empty(dX)
+    Q = np.empty((n, n))
+    q = np.empty(n)
+    Quu = np.empty((dU, dU))
+    L = np.zeros((dU, dU))
+    Linv = np.empty((dU, dU))
+    Y = np.empty((dU, dX))
+    y = np.empty((dU, 1))
+    Kt = np.empty((dU, dX))
+    kt = np.empty((dU, 1))
+    for t in range(T - 1, -1, -1):
+        # Q_t = l_t + Fm^T V_{t+1} Fm,  q_t = l_t + Fm^T (V_{t+1} fv + v_{t+1})
+        if t < T - 1:
+            F = Fm[t]
+            np.dot(V, F, W)
+            np.dot(F.T, W, Q)
+            for i in range(dX):
+                s = v[i]
+                for j in range(dX):
+                    s += V[i, j] * fv[t, j]
+                yv[i] = s
+            q[:] = 0.0
+            for p in range(dX):
+                a = yv[p]
+                for i in range(n):
+                    q[i] += F[p, i] * a
+        else:
+            Q[:, :] = 0.0
+            q[:] = 0.0
+        if add:
+            for i in range(n):
+                q[i] += scale * cv[t, i] + vp[t, i]
+                for j in range(n):
+                    Q[i, j] += scale * Cm[t, i, j] + Mp[t, i, j]
+        else:
+            for i in range(n):
+                q[i] += scale * cv[t, i]
+                for j in range(n):
+                    Q[i, j] += scale * Cm[t, i, j]
+        for i in range(n):  # symmetrize
+            for j in range(i + 1, n):
+                s = 0.5 * (Q[i, j] + Q[j, i])
+                Q[i, j] = s
+                Q[j, i] = s
+        for i in range(dU):
+            for j in range(dU):
+                Quu[i, j] = Q[dX + i, dX + j]
+        if not _chol_lower(Quu, L):
+            return t
+        for i in range(dU):
+            y[i, 0] = q[dX + i]
+            for j in range(dX):
+                Y[i, j] = Q[dX + i, j]
+        _solve_lower(L, Y)
+        _solve_lower(L, y)
+        Kt[:, :] = Y
+        kt[:, :] = y
+        _solve_lower_t(L, Kt)
+        _solve_lower_t(L, kt)
+        for i in range(dU):
+            k[t, i] = -kt[i, 0]
+            for j in range(dX):
+                K[t, i, j] = -Kt[i, j]
+        # cov = Quu^-1 = L^-T L^-1, formed from the factor; then its own lower factor
+        Linv[:, :] = 0.0
+        for i in range(dU):
+            Linv[i, i] = 1.0
+        _solve_lower(L, Linv)
+        for i in range(dU):
+            for j in range(i, dU):
+                s = 0.0
+                for p in range(j, dU):
+                    s += Linv[p, i] * Linv[p, j]
+                cov[t, i, j] = s
+                cov[t, j, i] = s
+        if not _chol_lower(cov[t], chol[t]):
+            return t
+        # V_t = Qxx - Y^T Y (symmetrized), v_t = qx - Y^T y
+        np.dot(Y.T, Y, YtY)
+        for i in range(dX):
+            s = q[i]
+            for p in range(dU):
+                s -= Y[p, i] * y[p, 0]
+            v[i] = s
+            for j in range(i, dX):
+                s = 0.5 * (Q[i, j] + Q[j, i]) - 0.5 * (YtY[i, j] + YtY[j, i])
+                V[i, j] = s
+                V[j, i] = s
+        Vxx[t] = V
+        Vx[t] = v
+    return -1
+
+
+@njit(cache=True)
+def forward_kernel(Fm, fv, dyn_cov, x0mu, x0cov, K, k, cov, mu, sigma):
+    """State-action marginals of x ~ dynamics, u ~ N(Kx + k, cov) (Section 2).
+
+    Fm (T-1, dX, n), fv (T-1, dX), dyn_cov (T-1, dX, dX), x0mu (dX,), x0cov (dX, dX),
+    K (T, dU, dX), k (T, dU), cov (T, dU, dU); fills mu (T, n) and sigma (T, n, n):
+    sigma_t = [[S, S K^T], [K S, K S K^T + cov]], S_{t+1} = Fm sigma_t Fm^T + dyn_cov.
+    """
+    T, dU, dX = K.shape
+    n = dX + dU
+    S = np.empty((dX, dX))
+    S[:, :] = x0cov
+    m = x0mu.copy()
+    KS = np.empty((dU, dX))
+    KSK = np.empty((dU, dU))
+    G = np.empty((dX, n))
+    for t in range(T):
+        Kt = K[t]
+        St = sigma[t]
+        np.dot(Kt, S, KS)
+        np.dot(KS, Kt.T, KSK)
+        for i in range(dX):
+            mu[t, i] = m[i]
+            for j in range(dX):
+                St[i, j] = S[i, j]
+        for i in range(dU):
+            s = k[t, i]
+            for j in range(dX):
+                s += Kt[i, j] * m[j]
+                St[dX + i, j] = KS[i, j]
+                St[j, dX + i] = KS[i, j]
+            mu[t, dX + i] = s
+            for j in range(dU):
+                St[dX + i, dX + j] = 0.5 * (KSK[i, j] + KSK[j, i]) + cov[t, i, j]
+        if t < T - 1:
+            F = Fm[t]
+            np.dot(F, St, G)
+            np.dot(G, F.T, S)
+            for i in range(dX):
+                s = fv[t, i]
+                for j in range(n):
+                    s += F[i, j] * mu[t, j]
+                m[i] = s
+                for j in range(i, dX):
+                    s = 0.5 * (S[i, j] + S[j, i])
+                    S[i, j] = s + dyn_cov[t, i, j]
+                    S[j, i] = s + dyn_cov[t, j, i]

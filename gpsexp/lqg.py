@@ -1,0 +1,171 @@
+"""Linear-quadratic-Gaussian core: backward pass (eq. 1), forward marginals, expected cost, KL.
+
+Conventions (design.md section 2): z = [x; u] (n = dX + dU), dynamics
+x_{t+1} ~ N(Fm_t z_t + fv_t, cov_t) for t = 0..T-2 (no dynamics after the last step, so
+V_T = 0), cost l_t(z) = 1/2 z^T Cm_t z + z^T cv_t + cc_t in absolute coordinates.
+
+The recursions run in numba kernels (:mod:`gpsexp._lqg_numba`); the KL and the expected
+cost are vectorized over t in numpy. Only numpy, scipy and numba are imported.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from gpsexp._lqg_numba import backward_kernel, forward_kernel
+from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
+
+__all__ = [
+    "NotPositiveDefinite",
+    "Value",
+    "backward",
+    "backward_with_value",
+    "forward",
+    "expected_cost",
+    "kl_divergence",
+]
+
+_EMPTY3 = np.zeros((0, 0, 0))
+_EMPTY2 = np.zeros((0, 0))
+
+
+class NotPositiveDefinite(ValueError):
+    """Quu_t of the backward pass is not positive definite; ``.t`` is the (first failing) time step.
+
+    The backward pass runs from t = T-1 down, so ``.t`` is the largest failing step.
+    """
+
+    def __init__(self, t: int, detail: str = ""):
+        self.t = int(t)
+        msg = f"Quu not positive definite at time step {self.t}"
+        super().__init__(msg + (f" ({detail})" if detail else ""))
+
+
+class Value(NamedTuple):
+    """Quadratic value function V_t(x) = 1/2 x^T Vxx_t x + x^T Vx_t + const: Vxx (T, dX, dX), Vx (T, dX)."""
+
+    Vxx: np.ndarray
+    Vx: np.ndarray
+
+
+def _check_compatible(dyn: LinearGaussianDynamics, cost: QuadraticCost | None = None,
+                      ctrl: LinearGaussianController | None = None) -> None:
+    n = dyn.dX + dyn.dU
+    if cost is not None:
+        if cost.T != dyn.T or cost.Cm.shape[1] != n:
+            raise ValueError(
+                f"cost: expected T={dyn.T}, dX+dU={n} to match the dynamics, "
+                f"got T={cost.T}, dX+dU={cost.Cm.shape[1]}"
+            )
+    if ctrl is not None:
+        if (ctrl.T, ctrl.dX, ctrl.dU) != (dyn.T, dyn.dX, dyn.dU):
+            raise ValueError(
+                f"controller: expected (T, dX, dU) = {(dyn.T, dyn.dX, dyn.dU)} to match the "
+                f"dynamics, got {(ctrl.T, ctrl.dX, ctrl.dU)}"
+            )
+
+
+def _backward_arrays(dyn: LinearGaussianDynamics, Cm: np.ndarray, cv: np.ndarray,
+                     scale: float = 1.0, Mp: np.ndarray = _EMPTY3, vp: np.ndarray = _EMPTY2):
+    """Run the kernel on the cost scale*(Cm, cv) + (Mp, vp). Returns (fail_t, K, k, cov, chol, Vxx, Vx)."""
+    T, dX, dU = dyn.T, dyn.dX, dyn.dU
+    K = np.zeros((T, dU, dX))
+    k = np.zeros((T, dU))
+    cov = np.zeros((T, dU, dU))
+    chol = np.zeros((T, dU, dU))
+    Vxx = np.zeros((T, dX, dX))
+    Vx = np.zeros((T, dX))
+    fail = backward_kernel(dyn.Fm, dyn.fv, Cm, cv, float(scale), Mp, vp, K, k, cov, chol, Vxx, Vx)
+    return int(fail), K, k, cov, chol, Vxx, Vx
+
+
+def backward_with_value(dyn: LinearGaussianDynamics, cost: QuadraticCost
+                        ) -> tuple[LinearGaussianController, Value]:
+    """Backward pass (eq. 1) returning the controller and the value function (Vxx, Vx).
+
+    Q_t = l_t + Fm_t^T V_{t+1} Fm_t (symmetrized), K_t = -Quu^-1 Qux, k_t = -Quu^-1 qu,
+    controller covariance Quu^-1 (Section 2), V_t = Qxx + Qxu K_t, v_t = qx + Qxu k_t.
+    Raises NotPositiveDefinite (with ``.t``) if some Quu_t is not PD.
+    """
+    _check_compatible(dyn, cost)
+    fail, K, k, cov, chol, Vxx, Vx = _backward_arrays(dyn, cost.Cm, cost.cv)
+    if fail >= 0:
+        raise NotPositiveDefinite(fail)
+    return LinearGaussianController(K, k, cov, _chol=chol), Value(Vxx, Vx)
+
+
+def backward(dyn: LinearGaussianDynamics, cost: QuadraticCost) -> LinearGaussianController:
+    """Maximum-entropy LQG controller p(u|x) = N(Kx + k, Quu^-1) (eq. 1 and Section 2)."""
+    return backward_with_value(dyn, cost)[0]
+
+
+def forward(dyn: LinearGaussianDynamics, ctrl: LinearGaussianController
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """State-action marginals p(z_t) = N(mu_t, sigma_t): mu (T, n), sigma (T, n, n).
+
+    z_0: x ~ N(x0mu, x0cov); u|x ~ N(Kx + k, cov); x_{t+1} = Fm_t z_t + fv_t + noise.
+    """
+    _check_compatible(dyn, ctrl=ctrl)
+    T, n = dyn.T, dyn.dX + dyn.dU
+    mu = np.empty((T, n))
+    sigma = np.empty((T, n, n))
+    forward_kernel(dyn.Fm, dyn.fv, dyn.cov, dyn.x0mu, dyn.x0cov, ctrl.K, ctrl.k, ctrl.cov,
+                   mu, sigma)
+    return mu, sigma
+
+
+def _check_marginals(T: int, n: int, mu: np.ndarray, sigma: np.ndarray) -> None:
+    if mu.shape != (T, n):
+        raise ValueError(f"mu: expected shape {(T, n)}, got {mu.shape}")
+    if sigma.shape != (T, n, n):
+        raise ValueError(f"sigma: expected shape {(T, n, n)}, got {sigma.shape}")
+
+
+def expected_cost(cost: QuadraticCost, mu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """E[l_t] under N(mu_t, sigma_t), (T,): 1/2 mu^T Cm mu + mu^T cv + cc + 1/2 tr(Cm sigma)."""
+    mu = np.asarray(mu, dtype=np.float64)
+    sigma = np.asarray(sigma, dtype=np.float64)
+    _check_marginals(cost.T, cost.Cm.shape[1], mu, sigma)
+    Cmu = np.matmul(cost.Cm, mu[:, :, None])[:, :, 0]
+    return (0.5 * np.sum(mu * Cmu, axis=1) + np.sum(mu * cost.cv, axis=1) + cost.cc
+            + 0.5 * np.sum(cost.Cm * sigma, axis=(1, 2)))
+
+
+def _kl_steps(Kn, kn, covn, logdet_n, Ko, ko, prec_o, logdet_o, mu, sigma) -> np.ndarray:
+    """Per-step E_{x~N(mu_x, S)}[KL(N(Kn x + kn, covn) || N(Ko x + ko, covo))], (T,), clipped at 0.
+
+    1/2 [tr(Po Cn) - dU + log|Co| - log|Cn| + d^T Po d + tr(dK^T Po dK S)], d = dK mu_x + dk.
+    """
+    dU, dX = Kn.shape[1], Kn.shape[2]
+    dK = Kn - Ko
+    mx = mu[:, :dX]
+    S = sigma[:, :dX, :dX]
+    d = np.einsum("tij,tj->ti", dK, mx) + (kn - ko)
+    Pd = np.einsum("tij,tj->ti", prec_o, d)
+    PdK = np.matmul(prec_o, dK)
+    kl = 0.5 * (np.einsum("tij,tij->t", prec_o, covn) - dU + logdet_o - logdet_n
+                + np.einsum("ti,ti->t", d, Pd)
+                + np.einsum("tij,tij->t", np.matmul(PdK, S), dK))
+    return np.maximum(kl, 0.0)
+
+
+def kl_divergence(new: LinearGaussianController, old: LinearGaussianController,
+                  mu: np.ndarray, sigma: np.ndarray, per_step: bool = False):
+    """sum_t E_{x_t ~ p_new}[KL(new(u|x_t) || old(u|x_t))] = KL(p_new(tau) || p_old(tau)).
+
+    The equality holds under shared dynamics (Section 3.1). (mu, sigma): the NEW controller's
+    marginals from :func:`forward`. Returns a float, or the (T,) per-step terms if per_step
+    (each clipped at 0 against round-off).
+    """
+    if (new.T, new.dX, new.dU) != (old.T, old.dX, old.dU):
+        raise ValueError(
+            f"old: expected (T, dX, dU) = {(new.T, new.dX, new.dU)} like new, "
+            f"got {(old.T, old.dX, old.dU)}"
+        )
+    mu = np.asarray(mu, dtype=np.float64)
+    sigma = np.asarray(sigma, dtype=np.float64)
+    _check_marginals(new.T, new.dX + new.dU, mu, sigma)
+    kl = _kl_steps(new.K, new.k, new.cov, new.logdet, old.K, old.k, old.prec, old.logdet,
+                   mu, sigma)
+    return kl if per_step else float(kl.sum())

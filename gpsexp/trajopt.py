@@ -1,0 +1,287 @@
+"""KL-constrained trajectory update (paper Section 3.1): augmented cost, dual search on eta, step size.
+
+    min_p E_p[l(tau)]  s.t.  KL(p(tau) || p_prev(tau)) <= epsilon        (epsilon: total over T)
+
+For a fixed dual variable eta the Lagrangian is minimized by the max-entropy LQG backward pass
+(:func:`gpsexp.lqg.backward`) on the augmented cost l/eta - log p_prev(u|x). KL(eta) decreases
+monotonically in eta, so :func:`kl_step` finds eta by a safeguarded root search on
+nu = log(eta): a bracket [nu_lo, nu_hi] with KL(nu_lo) > epsilon (or Quu not PD at nu_lo) and
+KL(nu_hi) < epsilon, and interpolation of y = log KL as a function of nu (nearly linear:
+KL ~ 1/eta^2 for large eta) -- inverse quadratic through three points, secant through two,
+an assumed slope of -1 from one -- with bisection whenever the interpolant leaves the bracket.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gpsexp import lqg
+from gpsexp._lqg_numba import forward_kernel
+from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
+
+__all__ = ["StepResult", "augmented_cost", "kl_step", "adapt_step", "laplace_cost"]
+
+_LOG_2PI = np.log(2.0 * np.pi)
+
+
+def _neg_log_policy(prev: LinearGaussianController):
+    """-log prev(u|x) = 1/2 z^T M z + z^T v + c exactly, z = [x; u].
+
+    With P = cov^-1: M = [[K^T P K, -K^T P], [-P K, P]], v = [K^T P k; -P k],
+    c = 1/2 k^T P k + 1/2 log|cov| + dU/2 log(2 pi). Shapes (T, n, n), (T, n), (T,).
+    """
+    K, k, P = prev.K, prev.k, prev.prec
+    T, dU, dX = K.shape
+    PK = np.matmul(P, K)                         # (T, dU, dX)
+    Pk = np.matmul(P, k[:, :, None])[:, :, 0]    # (T, dU)
+    M = np.empty((T, dX + dU, dX + dU))
+    M[:, :dX, :dX] = np.matmul(np.swapaxes(K, 1, 2), PK)
+    M[:, dX:, :dX] = -PK
+    M[:, :dX, dX:] = -np.swapaxes(PK, 1, 2)
+    M[:, dX:, dX:] = P  # symmetric up to round-off; consumers symmetrize
+    v = np.empty((T, dX + dU))
+    v[:, :dX] = np.matmul(k[:, None, :], PK)[:, 0, :]
+    v[:, dX:] = -Pk
+    c = 0.5 * np.sum(k * Pk, axis=1) + 0.5 * prev.logdet + 0.5 * prev.dU * _LOG_2PI
+    return M, v, c
+
+
+def _check_eta(name: str, eta) -> float:
+    eta = float(eta)
+    if not (np.isfinite(eta) and eta > 0):
+        raise ValueError(f"{name}: must be a finite positive number, got {eta!r}")
+    return eta
+
+
+def augmented_cost(cost: QuadraticCost, prev: LinearGaussianController, eta: float) -> QuadraticCost:
+    """l~(x, u) = l(x, u)/eta - log prev(u|x) (Section 3.1), including the constant.
+
+    The constant (1/2 k^T P k + 1/2 log|cov| + dU/2 log 2 pi) is kept, so the returned
+    quadratic equals the augmented cost exactly, not just up to a constant.
+    """
+    eta = _check_eta("eta", eta)
+    if (prev.T, prev.dX + prev.dU) != (cost.T, cost.Cm.shape[1]):
+        raise ValueError(
+            f"prev: expected T={cost.T} and dX+dU={cost.Cm.shape[1]} like the cost, "
+            f"got T={prev.T}, dX+dU={prev.dX + prev.dU}"
+        )
+    M, v, c = _neg_log_policy(prev)
+    return QuadraticCost(cost.Cm / eta + M, cost.cv / eta + v, cost.cc / eta + c)
+
+
+@dataclass(frozen=True, eq=False)
+class StepResult:
+    """Result of :func:`kl_step`.
+
+    ctrl: the new controller; eta: its dual variable (carry it to the next call);
+    kl: KL(p_new || prev) (total over T); iterations: backward passes used (incl. non-PD ones);
+    converged: True if |kl - epsilon| <= rtol*epsilon, or kl < epsilon at eta_min, or kl < epsilon
+    at (within nu_tol above) the smallest eta with every Quu_t PD; epsilon: the constraint;
+    mu, sigma: ctrl's state-action marginals under dyn (T, n), (T, n, n);
+    trace: ((eta, kl), ...) per backward pass, kl = inf where Quu was not PD.
+    """
+
+    ctrl: LinearGaussianController
+    eta: float
+    kl: float
+    iterations: int
+    converged: bool
+    epsilon: float
+    mu: np.ndarray
+    sigma: np.ndarray
+    trace: tuple
+
+
+class _Problem:
+    """The LQG problem at one eta: backward on the augmented cost, forward, KL (raw arrays)."""
+
+    def __init__(self, prev, dyn, cost):
+        self.prev, self.dyn, self.cost = prev, dyn, cost
+        self.M, self.v, _ = _neg_log_policy(prev)
+        self.prec, self.logdet = prev.prec, prev.logdet
+
+    def solve(self, nu: float):
+        """(K, k, cov, chol, mu, sigma, kl) at eta = exp(nu), or None if some Quu_t is not PD."""
+        fail, K, k, cov, chol, _, _ = lqg._backward_arrays(
+            self.dyn, self.cost.Cm, self.cost.cv, np.exp(-nu), self.M, self.v)
+        if fail >= 0:
+            return fail
+        d = self.dyn
+        T, n = d.T, d.dX + d.dU
+        mu = np.empty((T, n))
+        sigma = np.empty((T, n, n))
+        forward_kernel(d.Fm, d.fv, d.cov, d.x0mu, d.x0cov, K, k, cov, mu, sigma)
+        logdet = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+        kl = lqg._kl_steps(K, k, cov, logdet, self.prev.K, self.prev.k, self.prec, self.logdet,
+                           mu, sigma).sum()
+        return (K, k, cov, chol, mu, sigma, float(kl))
+
+
+def _interpolate(points, target: float):
+    """nu where y = log KL reaches target, from the (nu, y) points nearest to it; None if unusable.
+
+    Three points: inverse quadratic interpolation nu(y); two: secant; one: slope -1.
+    """
+    pts = sorted(points, key=lambda p: abs(p[1] - target))[:3]
+    if len(pts) == 3:
+        (x0, y0), (x1, y1), (x2, y2) = pts
+        if abs(y0 - y1) > 1e-12 and abs(y0 - y2) > 1e-12 and abs(y1 - y2) > 1e-12:
+            nu = (x0 * (target - y1) * (target - y2) / ((y0 - y1) * (y0 - y2))
+                  + x1 * (target - y0) * (target - y2) / ((y1 - y0) * (y1 - y2))
+                  + x2 * (target - y0) * (target - y1) / ((y2 - y0) * (y2 - y1)))
+            if np.isfinite(nu):
+                return nu
+        pts = pts[:2]
+    if len(pts) == 2:
+        (x0, y0), (x1, y1) = pts
+        if x0 != x1:
+            slope = (y1 - y0) / (x1 - x0)
+            if slope < -1e-3:  # KL must decrease in eta; a flat or wrong slope is unusable
+                return x0 + (target - y0) / slope
+        pts = pts[:1]
+    x0, y0 = pts[0]
+    return x0 + (y0 - target)  # assumed d log KL / d log eta = -1
+
+
+def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: QuadraticCost,
+            epsilon: float, eta: float | None = None, *, eta_min: float = 1e-8,
+            eta_max: float = 1e16, rtol: float = 0.1, max_iterations: int = 50,
+            max_log_step: float = 5.0, nu_tol: float = 0.1) -> StepResult:
+    """Solve min E[l] s.t. KL(p || prev) <= epsilon (Section 3.1) by a dual search on nu = log eta.
+
+    prev: the previous controller p_prev(u|x); dyn, cost: the shared linear-Gaussian dynamics and
+    quadratic cost; epsilon: the KL bound, total over all T steps; eta: starting dual variable
+    (carried over between iterations), default 1. Accepts |KL - epsilon| <= rtol*epsilon; or
+    KL < epsilon at eta_min (the constraint is inactive); or KL < epsilon within nu_tol (in log eta)
+    of an eta where some Quu_t is not PD (eta raised just enough to make every Quu_t PD).
+    Steps in nu are capped at max_log_step while the root is not yet bracketed. If the search does
+    not converge within max_iterations backward passes, returns the best controller found
+    (largest KL <= epsilon, else the smallest KL) with converged=False.
+    Raises lqg.NotPositiveDefinite if Quu is not PD even at eta_max.
+    """
+    epsilon = _check_eta("epsilon", epsilon)
+    eta_min = _check_eta("eta_min", eta_min)
+    eta_max = _check_eta("eta_max", eta_max)
+    if eta_min >= eta_max:
+        raise ValueError(f"eta_min: must be < eta_max = {eta_max:g}, got {eta_min:g}")
+    if not 0 < rtol < 1:
+        raise ValueError(f"rtol: must be in (0, 1), got {rtol!r}")
+    if int(max_iterations) < 1:
+        raise ValueError(f"max_iterations: must be >= 1, got {max_iterations!r}")
+    lqg._check_compatible(dyn, cost, prev)
+
+    problem = _Problem(prev, dyn, cost)
+    nu_min, nu_max = np.log(eta_min), np.log(eta_max)
+    nu = float(np.clip(np.log(_check_eta("eta", 1.0 if eta is None else eta)), nu_min, nu_max))
+    target = np.log(epsilon)
+    lo = hi = None           # bracket: KL(lo) > eps or not PD at lo; KL(hi) < eps
+    lo_not_pd = False
+    fail_step = np.log(10.0)
+    points, trace = [], []
+    best = None              # (nu, solution)
+    accepted = None
+    for _ in range(int(max_iterations)):
+        sol = problem.solve(nu)
+        if isinstance(sol, int):  # Quu_t not PD: eta too small
+            trace.append((float(np.exp(nu)), float("inf")))
+            if nu >= nu_max:
+                raise lqg.NotPositiveDefinite(sol, f"even at eta_max = {eta_max:g}")
+            if lo is None or nu > lo:
+                lo, lo_not_pd = nu, True
+            if hi is None:
+                nu = min(nu + fail_step, nu_max)
+                fail_step *= 2.0
+            else:
+                nu = 0.5 * (lo + hi)
+            continue
+        kl = sol[-1]
+        trace.append((float(np.exp(nu)), kl))
+        if best is None or _better(kl, best[1][-1], epsilon):
+            best = (nu, sol)
+        if abs(kl - epsilon) <= rtol * epsilon:
+            accepted = (nu, sol)
+            break
+        if kl < epsilon:
+            if nu <= nu_min or (lo_not_pd and nu - lo <= nu_tol):
+                accepted = (nu, sol)
+                break
+            hi = nu if hi is None else min(hi, nu)
+        else:
+            if nu >= nu_max:
+                break  # cannot get any closer to prev
+            if lo is None or nu > lo:
+                lo, lo_not_pd = nu, False
+        points.append((nu, np.log(max(kl, 1e-300))))
+        if lo is not None and hi is not None and hi - lo < 1e-9:
+            break  # bracket collapsed (KL jumps across epsilon)
+        nu = _next_nu(points, target, lo, hi, nu, nu_min, nu_max, max_log_step)
+    converged = accepted is not None
+    nu, (K, k, cov, chol, mu, sigma, kl) = accepted if converged else best
+    ctrl = LinearGaussianController(K, k, cov, _chol=chol)
+    return StepResult(ctrl=ctrl, eta=float(np.exp(nu)), kl=kl, iterations=len(trace),
+                      converged=converged, epsilon=epsilon, mu=mu, sigma=sigma,
+                      trace=tuple(trace))
+
+
+def _better(kl: float, kl_best: float, epsilon: float) -> bool:
+    """Feasible (KL <= eps) beats infeasible; among feasible larger KL wins, else smaller."""
+    if kl <= epsilon:
+        return kl_best > epsilon or kl > kl_best
+    return kl_best > epsilon and kl < kl_best
+
+
+def _next_nu(points, target, lo, hi, nu, nu_min, nu_max, max_log_step) -> float:
+    """Interpolated next nu, safeguarded by the bracket (bisection if it falls outside)."""
+    cand = _interpolate(points, target)
+    if lo is not None and hi is not None:
+        gap = hi - lo
+        if not (lo + 0.01 * gap < cand < hi - 0.01 * gap):
+            cand = 0.5 * (lo + hi)
+        return cand
+    if hi is None:  # need larger eta than lo
+        cand = min(max(cand, lo + 0.1), lo + max_log_step)
+        return min(cand, nu_max)
+    # need smaller eta than hi; if KL has flattened out (constraint nearly inactive), try eta_min
+    if len(points) >= 2 and abs(points[-1][1] - points[-2][1]) < 0.05:
+        return nu_min
+    cand = max(min(cand, hi - 0.1), hi - max_log_step)
+    return max(cand, nu_min)
+
+
+def laplace_cost(ctrl: LinearGaussianController, dyn: LinearGaussianDynamics,
+                 cost: QuadraticCost) -> float:
+    """Laplace estimate of the total expected cost: sum_t E[l_t] over ctrl's forward marginals."""
+    mu, sigma = lqg.forward(dyn, ctrl)
+    return float(lqg.expected_cost(cost, mu, sigma).sum())
+
+
+def adapt_step(J_prev: float, J_pred: float, J_act: float, step_mult: float, *,
+               min_mult: float = 0.01, max_mult: float = 10.0,
+               min_change: float = 0.1, max_change: float = 5.0) -> float:
+    """New step multiplier from predicted vs actual improvement (Section 3.1, last paragraph).
+
+    J_prev: Laplace cost of the previous controller under the previous dynamics and cost;
+    J_pred: the new controller under the same (previous) model it was optimized with;
+    J_act: the new controller under the newly fitted dynamics and cost.
+    predicted = J_prev - J_pred, actual = J_prev - J_act; modelling the improvement as
+    pred*kl - penalty*kl^2 and maximizing gives the change predicted / (2 max(1e-4, predicted
+    - actual)), clipped to [min_change, max_change]; the result step_mult * change is clipped to
+    [min_mult, max_mult]. epsilon for the next step is base_epsilon * returned multiplier.
+    """
+    vals = {"J_prev": J_prev, "J_pred": J_pred, "J_act": J_act, "step_mult": step_mult}
+    for name, val in vals.items():
+        if not np.isfinite(val):
+            raise ValueError(f"{name}: must be finite, got {val!r}")
+    if not 0 < min_mult <= max_mult:
+        raise ValueError(f"min_mult, max_mult: need 0 < min_mult <= max_mult, got {min_mult}, {max_mult}")
+    if not 0 < min_change <= max_change:
+        raise ValueError(
+            f"min_change, max_change: need 0 < min_change <= max_change, got {min_change}, {max_change}")
+    if step_mult <= 0:
+        raise ValueError(f"step_mult: must be positive, got {step_mult!r}")
+    predicted = J_prev - J_pred
+    actual = J_prev - J_act
+    change = predicted / (2.0 * max(1e-4, predicted - actual))
+    change = float(np.clip(change, min_change, max_change))
+    return float(np.clip(step_mult * change, min_mult, max_mult))
