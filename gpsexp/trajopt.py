@@ -191,7 +191,7 @@ def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: Q
                 lo, lo_not_pd = nu, True
             if hi is None:
                 nu = min(nu + fail_step, nu_max)
-                fail_step *= 2.0
+                fail_step *= 1.5
             else:
                 nu = 0.5 * (lo + hi)
             continue
