@@ -1,0 +1,504 @@
+"""Full-covariance Gaussian mixture fitted by EM (the background distribution of Sec. 3.2).
+
+Model: p(y) = sum_k pi_k N(y; mu_k, Sigma_k), y (D,).  EM maximizes the weighted, regularized
+objective (a MAP fit with an improper inverse-Wishart prior on each Sigma_k)
+
+    F = sum_n w_n log p(y_n) - c/2 sum_k tr(Sigma_k^-1),   c = regularization * W / K,
+
+with W = sum_n w_n.  Its M-step is Sigma_k = S_k + (c / W_k) I (W_k the cluster's weight), i.e.
+``regularization`` on the diagonal of a cluster of average size; unlike "S_k + reg I" this is a
+fixed objective, so EM increases F monotonically and reported log-likelihoods are meaningful.
+``ll_history`` holds the mean per-weight log-likelihood sum_n w_n log p(y_n) / W after each
+M-step (index 0: the initialization), ``objective_history`` F / W.
+
+Stopping: |F_i - F_{i-1}| <= tol * max(1, |F_i|) on the per-weight objective (works for either
+sign), or ``max_iterations`` M-steps.  Clusters whose weight falls below
+``min_mass_fraction * W / K`` (or whose parameters become non-finite) are re-seeded at the
+worst-explained points (lowest log p(y)), with the mixture's average covariance; those
+iterations are listed in ``reseed_iterations`` (F may drop there).
+
+Initialization (cold): k-means++ seeding on per-dimension standardized data, a few Lloyd steps,
+then one M-step from the hard assignment.  Warm start: the previous parameters if K and D are
+unchanged; if K grows, the old clusters are kept and the new ones seeded k-means++-style away
+from the old means; if K shrinks, the heaviest clusters are kept.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg.lapack import dpotrf as _potrf
+from scipy.linalg.lapack import dpotri as _potri
+
+from gpsexp.dynamics.regression import NIW
+
+__all__ = ["GMM"]
+
+_LOG2PI = np.log(2.0 * np.pi)
+_FLUSH_LOG = -300.0  # responsibilities below exp(-300) are set to 0 (avoids subnormals)
+
+
+def _outer_upper(Y: np.ndarray) -> np.ndarray:
+    """Upper-triangle outer products y_i y_j (i <= j) of rows of Y (P, D): (P, D(D+1)/2)."""
+    D = Y.shape[1]
+    out = np.empty((Y.shape[0], D * (D + 1) // 2))
+    pos = 0
+    for i in range(D):
+        n = D - i
+        np.multiply(Y[:, i : i + 1], Y[:, i:], out=out[:, pos : pos + n])
+        pos += n
+    return out
+
+
+def _unpack_upper(V: np.ndarray, D: int) -> np.ndarray:
+    """Symmetric (K, D, D) matrices from their upper triangles V (K, D(D+1)/2)."""
+    iu0, iu1 = np.triu_indices(D)
+    M = np.empty((V.shape[0], D, D))
+    M[:, iu0, iu1] = V
+    M[:, iu1, iu0] = V
+    return M
+
+
+def _as_rng(rng) -> np.random.Generator:
+    if isinstance(rng, np.random.Generator):
+        return rng
+    return np.random.default_rng(rng)
+
+
+class GMM:
+    """EM Gaussian mixture with data weights, reseeding and warm starts.
+
+    Parameters after ``fit``: ``mu`` (K, D), ``sigma`` (K, D, D), ``pi`` (K,).
+    ``rng``: an np.random.Generator (or a seed) used by the initialization only.
+    """
+
+    def __init__(
+        self,
+        rng=None,
+        regularization: float = 1e-6,
+        max_iterations: int = 100,
+        tol: float = 1e-5,
+        min_mass_fraction: float = 1e-4,
+        kmeans_iterations: int = 3,
+        shrinkage: float = 0.0,
+        init: str = "kmeans++",
+    ):
+        if not (np.isfinite(regularization) and regularization > 0):
+            raise ValueError(f"regularization: must be finite and > 0, got {regularization}")
+        if int(max_iterations) < 0:
+            raise ValueError(f"max_iterations: must be >= 0, got {max_iterations}")
+        if not (np.isfinite(tol) and tol >= 0):
+            raise ValueError(f"tol: must be finite and >= 0, got {tol}")
+        self.rng = _as_rng(rng)
+        self.regularization = float(regularization)
+        self.max_iterations = int(max_iterations)
+        self.tol = float(tol)
+        self.min_mass_fraction = float(min_mass_fraction)
+        self.kmeans_iterations = int(kmeans_iterations)
+        if not (np.isfinite(shrinkage) and shrinkage >= 0):
+            raise ValueError(f"shrinkage: must be finite and >= 0, got {shrinkage}")
+        if init not in ("kmeans++", "random"):
+            raise ValueError(f"init: expected 'kmeans++' or 'random', got {init!r}")
+        self.shrinkage = float(shrinkage)
+        self.init = init
+        self.mu: np.ndarray | None = None
+        self.sigma: np.ndarray | None = None
+        self.pi: np.ndarray | None = None
+        self.n_data = 0  # points in the last fit
+        self.ll_history: list[float] = []
+        self.objective_history: list[float] = []
+        self.reseed_iterations: list[int] = []
+        self.n_iterations = 0
+        self.converged = False
+        self.warm_started = False
+        self.max_reseeds_per_cluster = 1
+        self._prec = None  # (K, D, D) Sigma_k^-1
+        self._logdet = None
+        self._shift = None
+
+    # ------------------------------------------------------------------ parameters
+    @property
+    def K(self) -> int:
+        return 0 if self.mu is None else self.mu.shape[0]
+
+    @property
+    def D(self) -> int:
+        return 0 if self.mu is None else self.mu.shape[1]
+
+    def set_params(self, mu, sigma, pi) -> "GMM":
+        """Set mu (K, D), sigma (K, D, D) SPD, pi (K,) (normalized here)."""
+        mu = np.array(mu, dtype=np.float64)
+        sigma = np.array(sigma, dtype=np.float64)
+        pi = np.array(pi, dtype=np.float64)
+        if mu.ndim != 2:
+            raise ValueError(f"mu: expected shape (K, D), got {mu.shape}")
+        K, D = mu.shape
+        if sigma.shape != (K, D, D):
+            raise ValueError(f"sigma: expected shape {(K, D, D)}, got {sigma.shape}")
+        if pi.shape != (K,) or np.any(pi < 0) or not np.isfinite(pi).all() or pi.sum() <= 0:
+            raise ValueError(f"pi: expected {K} finite non-negative weights, got {pi}")
+        if not (np.isfinite(mu).all() and np.isfinite(sigma).all()):
+            raise ValueError("mu/sigma: non-finite values")
+        self.mu, self.sigma, self.pi = mu, 0.5 * (sigma + np.swapaxes(sigma, 1, 2)), pi / pi.sum()
+        self._factor()
+        return self
+
+    def _factor(self) -> None:
+        """Cholesky, precision and log-determinant of every cluster (LAPACK per cluster)."""
+        K, D = self.mu.shape
+        prec = np.empty((K, D, D))
+        logdet = np.empty(K)
+        for k in range(K):
+            c, info = _potrf(self.sigma[k], lower=0, clean=1)
+            if info != 0:
+                raise ValueError(f"sigma: covariance of cluster {k} is not positive definite")
+            logdet[k] = 2.0 * np.log(np.diagonal(c)).sum()
+            inv, info = _potri(c, lower=0)
+            if info != 0:  # pragma: no cover
+                raise ValueError(f"sigma: covariance of cluster {k} is singular")
+            inv = np.triu(inv)
+            prec[k] = inv + np.triu(inv, 1).T
+        self._prec = prec
+        self._logdet = logdet
+
+    def _require_fitted(self) -> None:
+        if self.mu is None:
+            raise ValueError("GMM: not fitted yet (call fit first)")
+
+    # ------------------------------------------------------------------ densities
+    def _log_joint(self, Y: np.ndarray, YY: np.ndarray | None = None, shift=None) -> np.ndarray:
+        """log pi_k + log N(y_n; mu_k, Sigma_k), (P, K).
+
+        Mahalanobis terms for all clusters by one GEMM on the upper-triangle outer products
+        YY (P, D(D+1)/2) of the shifted points: y^T L y - 2 y^T L mu + mu^T L mu.
+        """
+        K, D = self.mu.shape
+        if shift is None:
+            shift = self.pi @ self.mu
+            Y = Y - shift
+        if YY is None:
+            YY = _outer_upper(Y)
+        iu0, iu1 = np.triu_indices(D)
+        prec = self._prec
+        lam = prec[:, iu0, iu1] * np.where(iu0 == iu1, 1.0, 2.0)  # (K, Du)
+        muc = self.mu - shift
+        lmu = np.einsum("kij,kj->ki", prec, muc)  # (K, D)
+        maha = YY @ lam.T
+        maha -= 2.0 * (Y @ lmu.T)
+        maha += np.einsum("ki,ki->k", muc, lmu)
+        np.maximum(maha, 0.0, out=maha)
+        with np.errstate(divide="ignore"):
+            logpi = np.log(self.pi)
+        return (logpi - 0.5 * (D * _LOG2PI + self._logdet)) - 0.5 * maha
+
+    @staticmethod
+    def _normalize(logj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(log p(y_n) (P,), responsibilities (P, K)) from log joints (P, K)."""
+        mx = logj.max(axis=1, keepdims=True)
+        mx = np.where(np.isfinite(mx), mx, 0.0)
+        logr = logj - mx
+        r = np.exp(logr)
+        s = r.sum(axis=1, keepdims=True)
+        lse = (np.log(s) + mx)[:, 0]
+        r /= s
+        r[logr - np.log(s) < _FLUSH_LOG] = 0.0
+        return lse, r
+
+    def _check_query(self, points) -> np.ndarray:
+        self._require_fitted()
+        Y = np.asarray(points, dtype=np.float64)
+        if Y.ndim != 2 or Y.shape[1] != self.D:
+            raise ValueError(f"points: expected shape (P, {self.D}), got {Y.shape}")
+        if not np.isfinite(Y).all():
+            raise ValueError("points: non-finite value")
+        return Y
+
+    def logpdf(self, points) -> np.ndarray:
+        """log p(y) of the mixture at points (P, D): (P,)."""
+        return self._normalize(self._log_joint(self._check_query(points)))[0]
+
+    def responsibilities(self, points) -> np.ndarray:
+        """Posterior cluster probabilities p(k | y) at points (P, D): (P, K), rows sum to 1."""
+        return self._normalize(self._log_joint(self._check_query(points)))[1]
+
+    def moment_match(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Single Gaussian matching the mixture reweighted by w (B, K) (rows sum to 1).
+
+        mu0 = sum_k w_k mu_k, Sigma = sum_k w_k (Sigma_k + (mu_k - mu0)(mu_k - mu0)^T);
+        returns mu0 (B, D), Sigma (B, D, D).  Computed about the clusters' mean to avoid
+        cancellation.
+        """
+        K, D = self.mu.shape
+        c = self.pi @ self.mu
+        muc = self.mu - c
+        second = (self.sigma + muc[:, :, None] * muc[:, None, :]).reshape(K, D * D)
+        m0c = w @ muc
+        S = (w @ second).reshape(-1, D, D) - m0c[:, :, None] * m0c[:, None, :]
+        return m0c + c, 0.5 * (S + np.swapaxes(S, 1, 2))
+
+    def inference(self, points, strength: float = 1.0) -> NIW:
+        """NIW prior for query points (N, D) (gps_reference 4.2).
+
+        The clusters are weighted by the *average* responsibility of the points; the prior is
+        the moment-matched Gaussian (mu0, Sigma_mix) with pseudo-counts m = n0 = strength and
+        Phi = strength * Sigma_mix (worth ``strength`` samples).
+        """
+        r = self.responsibilities(points)
+        mu0, S = self.moment_match(r.mean(axis=0)[None])
+        return NIW(mu0[0], strength * S[0], strength, strength)
+
+    def inference_batch(self, points, strength: float = 1.0) -> NIW:
+        """``inference`` for B point sets at once: points (B, N, D) -> NIW batched (B,)."""
+        Y = np.asarray(points, dtype=np.float64)
+        if Y.ndim != 3:
+            raise ValueError(f"points: expected shape (B, N, D), got {Y.shape}")
+        B, N, D = Y.shape
+        r = self.responsibilities(Y.reshape(B * N, D)).reshape(B, N, -1)
+        mu0, S = self.moment_match(r.mean(axis=1))
+        s = np.full(B, float(strength))
+        return NIW(mu0, strength * S, s, s)
+
+    # ------------------------------------------------------------------ EM
+    def _m_step(self, Y: np.ndarray, YY: np.ndarray, rw: np.ndarray, Psi: np.ndarray) -> None:
+        """Parameters from weighted responsibilities rw (P, K) = w_n r_nk (shifted data Y).
+
+        Sigma_k = (scatter_k + Psi) / (W_k + nu), Psi = nu Sigma_data + c I; the scatter of all
+        clusters comes from one GEMM rw^T YY.  A cluster with no weight (and nu = 0) keeps its
+        previous parameters with pi_k = 0.
+        """
+        K = rw.shape[1]
+        D = Y.shape[1]
+        Wk = rw.sum(axis=0)
+        live = Wk > 0
+        Wk_safe = np.where(live, Wk, 1.0)
+        mu = (rw.T @ Y) / Wk_safe[:, None]
+        S2 = _unpack_upper(rw.T @ YY, D)  # (K, D, D): sum_n rw_nk y_n y_n^T
+        scatter = S2 - Wk[:, None, None] * (mu[:, :, None] * mu[:, None, :])
+        denom = Wk + self.shrinkage
+        ok = denom > 0
+        sigma = self.sigma.copy() if self.sigma is not None and self.sigma.shape == (K, D, D) else None
+        new_sigma = (scatter + Psi) / np.where(ok, denom, 1.0)[:, None, None]
+        if sigma is None:
+            sigma = new_sigma
+        else:
+            sigma[ok] = new_sigma[ok]
+        mu = mu + self._shift
+        if self.mu is not None and self.mu.shape == mu.shape:
+            mu[~live] = self.mu[~live]
+        self.mu = mu
+        self.sigma = 0.5 * (sigma + np.swapaxes(sigma, 1, 2))
+        self.pi = Wk / Wk.sum()
+
+    def _reseed(self, Y, w, logp, Psi, bad: np.ndarray) -> None:
+        """Move clusters ``bad`` to the worst-explained points (lowest log p(y), weight > 0)."""
+        K = self.K
+        good = np.setdiff1d(np.arange(K), bad)
+        if good.size:
+            pg = self.pi[good] / self.pi[good].sum()
+            avg_cov = np.einsum("k,kij->ij", pg, self.sigma[good])
+        else:
+            avg_cov = Psi * (K / w.sum())
+        order = np.argsort(np.where(w > 0, logp, np.inf))
+        for j, k in enumerate(bad):
+            self.mu[k] = Y[order[j % len(order)]]
+            self.sigma[k] = avg_cov
+            self.pi[k] = 1.0 / K
+        self.pi = self.pi / self.pi.sum()
+
+    def _kmeanspp(self, Z: np.ndarray, w: np.ndarray, K: int, centers=None) -> np.ndarray:
+        """k-means++ centers (K, D) in standardized coordinates Z, extending ``centers``."""
+        P = Z.shape[0]
+        chosen = [] if centers is None else list(centers)
+        if chosen:
+            d2 = np.min(((Z[:, None, :] - np.asarray(chosen)[None]) ** 2).sum(-1), axis=1)
+        else:
+            i = self.rng.choice(P, p=w / w.sum())
+            chosen.append(Z[i])
+            d2 = ((Z - Z[i]) ** 2).sum(axis=1)
+        while len(chosen) < K:
+            p = w * d2
+            tot = p.sum()
+            i = self.rng.choice(P, p=p / tot) if tot > 0 else self.rng.choice(P, p=w / w.sum())
+            chosen.append(Z[i])
+            d2 = np.minimum(d2, ((Z - Z[i]) ** 2).sum(axis=1))
+        return np.asarray(chosen)
+
+    def _cold_init(self, Y, Yc, YY, w, K, Psi) -> None:
+        P, D = Y.shape
+        mean = (w @ Y) / w.sum()
+        scale = np.sqrt((w @ (Y - mean) ** 2) / w.sum())
+        scale = np.where(scale > 0, scale, 1.0)
+        Z = (Y - mean) / scale
+        C = self._kmeanspp(Z, w, K)
+        for _ in range(self.kmeans_iterations + 1):
+            d2 = (Z * Z).sum(1)[:, None] - 2.0 * Z @ C.T + (C * C).sum(1)[None]
+            idx = np.argmin(d2, axis=1)
+            R = np.zeros((P, K))
+            R[np.arange(P), idx] = 1.0
+            rw = R * w[:, None]
+            Wk = rw.sum(axis=0)
+            nonempty = Wk > 0
+            C[nonempty] = (rw.T @ Z)[nonempty] / Wk[nonempty, None]
+        self.mu = self.sigma = None
+        self._m_step(Yc, YY, rw, Psi)
+        empty = np.flatnonzero(~nonempty)
+        if empty.size:  # duplicate centers: reseed at the k-means++ center itself
+            self.mu[empty] = C[empty] * scale + mean
+            good = np.flatnonzero(nonempty)
+            self.sigma[empty] = np.einsum(
+                "k,kij->ij", self.pi[good] / self.pi[good].sum(), self.sigma[good]
+            )
+            self.pi[empty] = 1.0 / K
+            self.pi /= self.pi.sum()
+
+    def _random_init(self, Y, Yc, YY, w, K, Psi) -> None:
+        """Random hard assignment (the reference's scheme), then an M-step; empty clusters
+        are re-seeded."""
+        P = Y.shape[0]
+        idx = self.rng.integers(0, K, P)
+        R = np.zeros((P, K))
+        R[np.arange(P), idx] = 1.0
+        rw = R * w[:, None]
+        self.mu = self.sigma = None
+        self._m_step(Yc, YY, rw, Psi)
+        empty = np.flatnonzero(rw.sum(axis=0) <= 0)
+        if empty.size:
+            self._reseed(Y, w, np.zeros(P), Psi, empty)
+
+    def _resize(self, Y, w, K) -> None:
+        """Warm start with a different K: keep old clusters, add or drop some."""
+        Kold = self.K
+        if K < Kold:
+            keep = np.sort(np.argsort(self.pi)[::-1][:K])
+            self.mu, self.sigma, self.pi = self.mu[keep], self.sigma[keep], self.pi[keep]
+            self.pi = self.pi / self.pi.sum()
+            return
+        mean = (w @ Y) / w.sum()
+        scale = np.sqrt((w @ (Y - mean) ** 2) / w.sum())
+        scale = np.where(scale > 0, scale, 1.0)
+        Z = (Y - mean) / scale
+        C = self._kmeanspp(Z, w, K, centers=(self.mu - mean) / scale)
+        avg_cov = np.einsum("k,kij->ij", self.pi, self.sigma)
+        new_mu = C[Kold:] * scale + mean
+        self.mu = np.concatenate([self.mu, new_mu])
+        self.sigma = np.concatenate([self.sigma, np.broadcast_to(avg_cov, (K - Kold,) + avg_cov.shape)])
+        self.pi = np.concatenate([self.pi * Kold / K, np.full(K - Kold, 1.0 / K)])
+
+    def fit(
+        self,
+        data,
+        K: int,
+        weights=None,
+        max_iterations: int | None = None,
+        tol: float | None = None,
+        warm_start: bool = True,
+    ) -> "GMM":
+        """EM on data (P, D) with K clusters and optional data weights (P,) >= 0."""
+        Y = np.asarray(data, dtype=np.float64)
+        if Y.ndim != 2 or Y.shape[0] < 1 or Y.shape[1] < 1:
+            raise ValueError(f"data: expected shape (P, D) with P, D >= 1, got {Y.shape}")
+        if not np.isfinite(Y).all():
+            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(Y))[0])
+            raise ValueError(f"data: non-finite value at index {bad}")
+        P, D = Y.shape
+        if int(K) != K or K < 1:
+            raise ValueError(f"K: must be a positive integer, got {K}")
+        K = int(K)
+        if weights is None:
+            w = np.ones(P)
+        else:
+            w = np.asarray(weights, dtype=np.float64)
+            if w.shape != (P,) or not np.isfinite(w).all() or np.any(w < 0) or w.sum() <= 0:
+                raise ValueError(
+                    f"weights: expected {P} finite non-negative values with a positive sum"
+                )
+        if K > np.count_nonzero(w):
+            raise ValueError(f"K: {K} clusters need at least {K} points of positive weight")
+        max_it = self.max_iterations if max_iterations is None else int(max_iterations)
+        tol = self.tol if tol is None else float(tol)
+        Y = np.ascontiguousarray(Y)
+        Wtot = float(w.sum())
+        c = self.regularization * Wtot / K
+        self._shift = (w @ Y) / Wtot
+        Yc = Y - self._shift
+        YY = _outer_upper(Yc)
+        S_data = (Yc.T * w) @ Yc / Wtot
+        nu = self.shrinkage
+        Psi = nu * S_data + c * np.eye(D)
+
+        self.warm_started = bool(warm_start and self.mu is not None and self.D == D)
+        if self.warm_started:
+            if self.K != K:
+                self._resize(Y, w, K)
+        else:
+            if self.init == "random":
+                self._random_init(Y, Yc, YY, w, K, Psi)
+            else:
+                self._cold_init(Y, Yc, YY, w, K, Psi)
+        self.n_data = P
+        self.ll_history, self.objective_history, self.reseed_iterations = [], [], []
+        self.converged = False
+        it = 0
+        n_reseeded = 0
+        while True:
+            self._factor()
+            logp, r = self._normalize(self._log_joint(Yc, YY, self._shift))
+            ll = float(w @ logp) / Wtot
+            trace = float(np.einsum("ij,kij->", Psi, self._prec))
+            pen = 0.5 * (trace + nu * float(self._logdet.sum())) / Wtot
+            F = ll - pen
+            self.ll_history.append(ll)
+            self.objective_history.append(F)
+            if it > 0 and abs(F - self.objective_history[-2]) <= tol * max(1.0, abs(F)):
+                self.converged = True
+                break
+            if it >= max_it:
+                break
+            rw = r * w[:, None]
+            self._m_step(Yc, YY, rw, Psi)
+            Wk = rw.sum(axis=0)
+            bad = np.flatnonzero(
+                (Wk < self.min_mass_fraction * Wtot / K)
+                | ~np.isfinite(self.mu).all(axis=1)
+                | ~np.isfinite(self.sigma).all(axis=(1, 2))
+            )
+            if bad.size and n_reseeded + bad.size <= self.max_reseeds_per_cluster * K:
+                self._reseed(Y, w, logp, Psi, bad)
+                self.reseed_iterations.append(it + 1)
+                n_reseeded += bad.size
+            it += 1
+        self.n_iterations = it
+        return self
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        d = {
+            "regularization": self.regularization,
+            "max_iterations": self.max_iterations,
+            "tol": self.tol,
+            "min_mass_fraction": self.min_mass_fraction,
+            "kmeans_iterations": self.kmeans_iterations,
+            "shrinkage": self.shrinkage,
+            "init": self.init,
+            "n_data": self.n_data,
+            "rng_state": self.rng.bit_generator.state,
+            "ll_history": np.asarray(self.ll_history),
+        }
+        if self.mu is not None:
+            d.update(mu=self.mu.copy(), sigma=self.sigma.copy(), pi=self.pi.copy())
+        return d
+
+    def load_state_dict(self, d: dict) -> "GMM":
+        self.regularization = float(d["regularization"])
+        self.max_iterations = int(d["max_iterations"])
+        self.tol = float(d["tol"])
+        self.min_mass_fraction = float(d["min_mass_fraction"])
+        self.kmeans_iterations = int(d["kmeans_iterations"])
+        self.shrinkage = float(d["shrinkage"])
+        self.init = str(d["init"])
+        self.n_data = int(d["n_data"])
+        self.rng.bit_generator.state = d["rng_state"]
+        self.ll_history = [float(v) for v in np.asarray(d["ll_history"])]
+        if "mu" in d:
+            self.set_params(d["mu"], d["sigma"], d["pi"])
+        else:
+            self.mu = self.sigma = self.pi = None
+        return self

@@ -1,0 +1,204 @@
+"""GMM priors (paper Sec. 3.2 for the dynamics, Appendix A for the policy linearization).
+
+``GMMPrior`` keeps a bounded buffer of trajectories, each a set of points (Tp, D) split into
+an input block and an output block (dynamics: [x_t, u_t | x_{t+1}], Tp = T-1; policy:
+[x_t | pi(x_t)], Tp = T), refits a GMM over all buffered points, and turns the GMM into a
+normal-inverse-Wishart prior for the per-step fit (``regression.conditional_gaussian_fit``).
+
+Strength convention: ``eval`` returns mu0, Phi = strength * Sigma_mix, m = n0 = strength,
+so the prior counts as ``strength`` extra samples at every step (the reference uses
+m = strength, n0 = strength (N_gmm - 2 - D) / N_gmm, Phi = strength * Sigma_mix; with
+strength 1 both make the prior worth about one sample).
+
+Initial state (``initial_state``, from the buffered x_0 of ``update(X, U)``): mu0 = mean,
+Phi0 = n0 diag(max(var, var_floor)), m0 = n0 = dX * strength (as the reference).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from gpsexp.dynamics.gmm import GMM
+from gpsexp.dynamics.regression import NIW
+
+__all__ = ["GMMPrior", "dynamics_points"]
+
+
+def dynamics_points(X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """[x_t, u_t, x_{t+1}] for t = 0..T-2: X (N, T, dX), U (N, T, dU) -> (N, T-1, 2dX+dU)."""
+    return np.concatenate([X[:, :-1], U[:, :-1], X[:, 1:]], axis=2)
+
+
+class GMMPrior:
+    """Background distribution over trajectory point sets, used as an NIW prior.
+
+    max_clusters, min_samples_per_cluster: K = clip(floor(P / min_samples_per_cluster), 2,
+    max_clusters) for P buffered points.  max_samples: trajectories kept (the newest).
+    strength: pseudo-count of the prior.  rng: np.random.Generator or seed for the GMM.
+    Remaining keyword arguments configure the GMM (regularization, max_iterations, tol).
+    """
+
+    def __init__(
+        self,
+        max_clusters: int = 20,
+        min_samples_per_cluster: int = 40,
+        max_samples: int = 20,
+        strength: float = 1.0,
+        rng=None,
+        warm_start: bool = True,
+        initial_state_var: float = 1e-6,
+        regularization: float = 1e-6,
+        max_iterations: int = 100,
+        tol: float = 1e-5,
+        shrinkage: float | None = None,
+        init: str = "kmeans++",
+    ):
+        for name, v, lo in (
+            ("max_clusters", max_clusters, 2),
+            ("min_samples_per_cluster", min_samples_per_cluster, 1),
+            ("max_samples", max_samples, 1),
+        ):
+            if int(v) != v or v < lo:
+                raise ValueError(f"{name}: must be an integer >= {lo}, got {v}")
+        if not (np.isfinite(strength) and strength > 0):
+            raise ValueError(f"strength: must be finite and > 0, got {strength}")
+        self.max_clusters = int(max_clusters)
+        self.min_samples_per_cluster = int(min_samples_per_cluster)
+        self.max_samples = int(max_samples)
+        self.strength = float(strength)
+        self.warm_start = bool(warm_start)
+        self.initial_state_var = float(initial_state_var)
+        self.shrinkage = None if shrinkage is None else float(shrinkage)
+        self.gmm = GMM(
+            rng,
+            regularization=regularization,
+            max_iterations=max_iterations,
+            tol=tol,
+            shrinkage=0.0 if shrinkage is None else shrinkage,
+            init=init,
+        )
+        self.points: np.ndarray | None = None  # (n_traj, Tp, D)
+        self.x0: np.ndarray | None = None  # (n_x0, dX)
+
+    # ------------------------------------------------------------------ buffer
+    @property
+    def n_trajectories(self) -> int:
+        return 0 if self.points is None else self.points.shape[0]
+
+    @property
+    def K(self) -> int:
+        return self.gmm.K
+
+    def choose_K(self, n_points: int) -> int:
+        return int(np.clip(n_points // self.min_samples_per_cluster, 2, self.max_clusters))
+
+    def _check_traj_points(self, points) -> np.ndarray:
+        P = np.asarray(points, dtype=np.float64)
+        if P.ndim != 3 or min(P.shape) < 1:
+            raise ValueError(f"points: expected shape (n_traj, Tp, D) with all >= 1, got {P.shape}")
+        if not np.isfinite(P).all():
+            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(P))[0])
+            raise ValueError(f"points: non-finite value at index {bad}")
+        if self.points is not None and P.shape[1:] != self.points.shape[1:]:
+            raise ValueError(
+                f"points: per-trajectory shape {P.shape[1:]} differs from the buffer's "
+                f"{self.points.shape[1:]}"
+            )
+        return P
+
+    def update_points(self, points) -> "GMMPrior":
+        """Append trajectories' point sets (n, Tp, D), keep the newest max_samples, refit."""
+        P = self._check_traj_points(points)
+        buf = P if self.points is None else np.concatenate([self.points, P])
+        self.points = buf[-self.max_samples:]
+        return self.refit()
+
+    def set_points(self, points) -> "GMMPrior":
+        """Replace the buffer by points (n, Tp, D) (newest max_samples kept) and refit."""
+        self.points = None
+        return self.update_points(points)
+
+    def refit(self) -> "GMMPrior":
+        """Refit the GMM (warm-started if enabled) on all buffered points."""
+        if self.points is None:
+            raise ValueError("GMMPrior.refit: the buffer is empty")
+        data = self.points.reshape(-1, self.points.shape[2])
+        K = self.choose_K(data.shape[0])
+        if self.shrinkage is None:  # default: D pseudo-points towards the data covariance
+            self.gmm.shrinkage = float(data.shape[1])
+        self.gmm.fit(data, K, warm_start=self.warm_start)
+        return self
+
+    def update(self, X, U) -> "GMMPrior":
+        """Dynamics prior: add rollouts X (N, T, dX), U (N, T, dU) and refit (Sec. 3.2)."""
+        X = np.asarray(X, dtype=np.float64)
+        U = np.asarray(U, dtype=np.float64)
+        if X.ndim != 3 or U.ndim != 3 or X.shape[:2] != U.shape[:2] or X.shape[1] < 2:
+            raise ValueError(
+                f"X, U: expected shapes (N, T, dX), (N, T, dU) with T >= 2, got {X.shape}, {U.shape}"
+            )
+        for name, a in (("X", X), ("U", U)):
+            if not np.isfinite(a).all():
+                bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+                raise ValueError(f"{name}: non-finite value at index {bad}")
+        if self.x0 is not None and self.x0.shape[1] != X.shape[2]:
+            raise ValueError(f"X: state dimension {X.shape[2]} differs from the buffer's {self.x0.shape[1]}")
+        self.update_points(dynamics_points(X, U))
+        x0 = X[:, 0] if self.x0 is None else np.concatenate([self.x0, X[:, 0]])
+        self.x0 = x0[-self.max_samples:]
+        return self
+
+    # ------------------------------------------------------------------ priors
+    def _require(self) -> None:
+        if self.gmm.mu is None:
+            raise ValueError("GMMPrior: no data yet (call update / update_points first)")
+
+    def eval(self, points) -> NIW:
+        """NIW prior for the points (N, D) of one time step."""
+        self._require()
+        return self.gmm.inference(points, self.strength)
+
+    def eval_batch(self, points) -> NIW:
+        """NIW priors for points (B, N, D) of B time steps at once (batched NIW)."""
+        self._require()
+        return self.gmm.inference_batch(points, self.strength)
+
+    def initial_state(self) -> NIW | None:
+        """NIW over x_0 from the buffered initial states, or None without any."""
+        if self.x0 is None:
+            return None
+        dX = self.x0.shape[1]
+        n0 = dX * self.strength
+        var = np.maximum(self.x0.var(axis=0), self.initial_state_var)
+        return NIW(self.x0.mean(axis=0), n0 * np.diag(var), n0, n0)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        d = {
+            "max_clusters": self.max_clusters,
+            "min_samples_per_cluster": self.min_samples_per_cluster,
+            "max_samples": self.max_samples,
+            "strength": self.strength,
+            "warm_start": self.warm_start,
+            "initial_state_var": self.initial_state_var,
+            "shrinkage": np.nan if self.shrinkage is None else self.shrinkage,
+            "gmm": self.gmm.state_dict(),
+        }
+        if self.points is not None:
+            d["points"] = self.points.copy()
+        if self.x0 is not None:
+            d["x0"] = self.x0.copy()
+        return d
+
+    def load_state_dict(self, d: dict) -> "GMMPrior":
+        self.max_clusters = int(d["max_clusters"])
+        self.min_samples_per_cluster = int(d["min_samples_per_cluster"])
+        self.max_samples = int(d["max_samples"])
+        self.strength = float(d["strength"])
+        self.warm_start = bool(d["warm_start"])
+        self.initial_state_var = float(d["initial_state_var"])
+        sh = float(d["shrinkage"])
+        self.shrinkage = None if np.isnan(sh) else sh
+        self.gmm.load_state_dict(d["gmm"])
+        self.points = np.array(d["points"], dtype=np.float64) if "points" in d else None
+        self.x0 = np.array(d["x0"], dtype=np.float64) if "x0" in d else None
+        return self

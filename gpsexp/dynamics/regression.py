@@ -1,0 +1,315 @@
+"""Per-time-step conditional Gaussian fits with an optional normal-inverse-Wishart prior.
+
+Paper Section 3.2: at each time step t a Gaussian is fitted to the points
+y = [x_t, u_t, x_{t+1}] and conditioned on (x_t, u_t), giving linear-Gaussian dynamics
+x_{t+1} ~ N(Fm_t [x_t; u_t] + fv_t, cov_t).  The same machinery (an "input" block and an
+"output" block) serves the policy linearization of Appendix A (points [x_t, pi(x_t)]).
+
+Prior convention (``NIW``): mean mu0, scale matrix Phi, mean pseudo-count m, covariance
+pseudo-count n0.  With N points of empirical mean mu_bar and biased covariance S_emp, the
+covariance used is (gps_reference.md 4.1)
+
+    Sigma = (N S_emp + Phi + N m / (N + m) (mu_bar - mu0)(mu_bar - mu0)^T) / (N + n0),
+
+so with Phi = n0 Sigma_prior the prior counts as n0 extra samples.
+
+Mean: by default the *empirical* mean mu_bar is used (as the reference does), not the NIW
+posterior mean (N mu_bar + m mu0)/(N + m).  Reason: the fitted model is a local
+linearization used at the current samples; pulling its centre towards the mixture mean of the
+prior (a point that may lie in another linear regime) biases fv there, while the prior's
+information about the *slopes* already enters through Sigma.  ``posterior_mean=True`` selects
+the NIW posterior mean instead.
+
+Only numpy; everything is batched over time steps.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gpsexp.lingauss import LinearGaussianDynamics, symmetrize
+
+__all__ = [
+    "NIW",
+    "empirical_moments",
+    "niw_covariance",
+    "condition_gaussian",
+    "conditional_gaussian_fit",
+    "initial_state_fit",
+    "fit",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class NIW:
+    """Normal-inverse-Wishart parameters over points y (D,), optionally batched.
+
+    mu0 (..., D), Phi (..., D, D) symmetric PSD, m and n0 >= 0: floats or arrays of the batch
+    shape ``mu0.shape[:-1]``.
+    """
+
+    mu0: np.ndarray
+    Phi: np.ndarray
+    m: float | np.ndarray
+    n0: float | np.ndarray
+
+    def __post_init__(self):
+        mu0 = np.asarray(self.mu0, dtype=np.float64)
+        Phi = np.asarray(self.Phi, dtype=np.float64)
+        if mu0.ndim < 1:
+            raise ValueError(f"NIW.mu0: expected shape (..., D), got {mu0.shape}")
+        if Phi.shape != mu0.shape + mu0.shape[-1:]:
+            raise ValueError(
+                f"NIW.Phi: expected shape {mu0.shape + mu0.shape[-1:]} to match mu0, got {Phi.shape}"
+            )
+        batch = mu0.shape[:-1]
+        vals = {}
+        for name in ("m", "n0"):
+            v = np.asarray(getattr(self, name), dtype=np.float64)
+            try:
+                np.broadcast_to(v, batch)
+            except ValueError:
+                raise ValueError(
+                    f"NIW.{name}: shape {v.shape} does not broadcast to batch shape {batch}"
+                ) from None
+            if not np.all(np.isfinite(v)) or np.any(v < 0):
+                raise ValueError(f"NIW.{name}: must be finite and >= 0, got {v}")
+            vals[name] = float(v) if v.ndim == 0 else v
+        for name, a in (("mu0", mu0), ("Phi", Phi)):
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"NIW.{name}: non-finite value")
+        object.__setattr__(self, "mu0", mu0)
+        object.__setattr__(self, "Phi", Phi)
+        object.__setattr__(self, "m", vals["m"])
+        object.__setattr__(self, "n0", vals["n0"])
+
+    @property
+    def D(self) -> int:
+        return self.mu0.shape[-1]
+
+    @property
+    def batch_shape(self) -> tuple:
+        return self.mu0.shape[:-1]
+
+    def broadcast(self, B: int) -> "NIW":
+        """This (unbatched or (B,)-batched) prior as a (B,)-batched one."""
+        D = self.D
+        if self.batch_shape not in ((), (B,)):
+            raise ValueError(f"NIW: batch shape {self.batch_shape} incompatible with {B} time steps")
+        return NIW(
+            np.broadcast_to(self.mu0, (B, D)),
+            np.broadcast_to(self.Phi, (B, D, D)),
+            np.broadcast_to(self.m, (B,)),
+            np.broadcast_to(self.n0, (B,)),
+        )
+
+
+def empirical_moments(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (T, D) and biased (1/N) covariance (T, D, D) of points Y (T, N, D)."""
+    N = Y.shape[1]
+    mu = Y.mean(axis=1)
+    Yc = Y - mu[:, None, :]
+    S = np.matmul(np.swapaxes(Yc, 1, 2), Yc) / N
+    return mu, symmetrize(S)
+
+
+def niw_covariance(mu_bar: np.ndarray, S_emp: np.ndarray, N: int, prior: NIW) -> np.ndarray:
+    """NIW covariance (gps_reference 4.1), batched over T.
+
+    mu_bar (T, D), S_emp (T, D, D), prior batched (T,):
+    Sigma = (N S_emp + Phi + N m/(N+m) d d^T) / (N + n0), d = mu_bar - mu0.
+    """
+    m = np.asarray(prior.m, dtype=np.float64).reshape(-1)
+    n0 = np.asarray(prior.n0, dtype=np.float64).reshape(-1)
+    d = mu_bar - prior.mu0
+    coef = N * m / (N + m)  # (T,)
+    Sigma = N * S_emp + prior.Phi + coef[:, None, None] * (d[:, :, None] * d[:, None, :])
+    return symmetrize(Sigma / (N + n0)[:, None, None])
+
+
+def condition_gaussian(
+    mu: np.ndarray, Sigma: np.ndarray, a: int, regularization=0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Condition N(mu, Sigma) over y = [p (a), q (b)] on p, batched over T.
+
+    mu (T, D), Sigma (T, D, D); ``regularization`` (scalar or (T,)) is added to the diagonal of
+    the p-block only.  Returns Fm (T, b, a), fv (T, b), cov (T, b, b) with
+    q | p ~ N(Fm p + fv, cov):  Fm = Sigma_qp Sigma_pp^-1 (via a Cholesky factor L of Sigma_pp),
+    cov = Sigma_qq - W^T W with W = L^-1 Sigma_pq.
+    """
+    T, D = mu.shape
+    reg = np.broadcast_to(np.asarray(regularization, dtype=np.float64), (T,))
+    Spp = Sigma[:, :a, :a] + reg[:, None, None] * np.eye(a)
+    Spq = Sigma[:, :a, a:]
+    Sqq = Sigma[:, a:, a:]
+    try:
+        L = np.linalg.cholesky(Spp)
+    except np.linalg.LinAlgError:
+        for t in range(T):
+            try:
+                np.linalg.cholesky(Spp[t])
+            except np.linalg.LinAlgError:
+                eig = np.linalg.eigvalsh(Spp[t]).min()
+                raise ValueError(
+                    f"input-block covariance not positive definite at time step {t} "
+                    f"(smallest eigenvalue {eig:.3g}); increase regularization"
+                ) from None
+        raise  # pragma: no cover
+    W = np.linalg.solve(L, Spq)  # L^-1 Sigma_pq, (T, a, b)
+    FmT = np.linalg.solve(np.swapaxes(L, 1, 2), W)  # Sigma_pp^-1 Sigma_pq
+    Fm = np.swapaxes(FmT, 1, 2)
+    fv = mu[:, a:] - np.einsum("tba,ta->tb", Fm, mu[:, :a])
+    cov = symmetrize(Sqq - np.matmul(np.swapaxes(W, 1, 2), W))
+    return Fm, fv, cov
+
+
+def _check_points(name: str, a, ndim: int) -> np.ndarray:
+    try:
+        arr = np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: cannot be converted to a float array ({exc})") from None
+    if arr.ndim != ndim:
+        raise ValueError(f"{name}: expected a {ndim}-d array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
+        raise ValueError(f"{name}: non-finite value at index {bad}")
+    return arr
+
+
+def _resolve_prior(prior, Y: np.ndarray) -> NIW | None:
+    """The prior for each of the T point sets Y (T, N, D), batched (T,), or None."""
+    if prior is None:
+        return None
+    T, _, D = Y.shape
+    if isinstance(prior, NIW):
+        niw = prior
+    elif hasattr(prior, "eval_batch"):
+        niw = prior.eval_batch(Y)
+    elif hasattr(prior, "eval"):
+        parts = [prior.eval(Y[t]) for t in range(T)]
+        niw = NIW(
+            np.stack([p.mu0 for p in parts]),
+            np.stack([p.Phi for p in parts]),
+            np.array([p.m for p in parts], dtype=np.float64),
+            np.array([p.n0 for p in parts], dtype=np.float64),
+        )
+    else:
+        raise ValueError(
+            f"prior: expected None, an NIW or an object with eval(points)/eval_batch(points), "
+            f"got {type(prior).__name__}"
+        )
+    if niw.D != D:
+        raise ValueError(f"prior: dimension {niw.D} does not match the points' dimension {D}")
+    return niw.broadcast(T)
+
+
+def conditional_gaussian_fit(
+    inp: np.ndarray,
+    out: np.ndarray,
+    prior=None,
+    regularization=1e-6,
+    posterior_mean: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fit out | inp ~ N(Fm inp + fv, cov) per step from inp (T, N, a), out (T, N, b).
+
+    ``prior``: None (maximum likelihood), an NIW (unbatched or batched (T,)), or an object with
+    ``eval(points (N, a+b)) -> NIW`` and optionally ``eval_batch(points (T, N, a+b)) -> NIW``.
+    ``regularization`` (scalar or (T,)) is added to the input block's diagonal only.
+    N = 1 needs a prior.  Returns Fm (T, b, a), fv (T, b), cov (T, b, b).
+    """
+    inp = _check_points("inp", inp, 3)
+    out = _check_points("out", out, 3)
+    T, N, a = inp.shape
+    if out.shape[:2] != (T, N):
+        raise ValueError(
+            f"out: expected leading shape (T, N) = {(T, N)} to match inp, got {out.shape}"
+        )
+    if N < 1 or T < 1 or a < 1 or out.shape[2] < 1:
+        raise ValueError(f"inp/out: need T, N, a, b >= 1, got inp {inp.shape}, out {out.shape}")
+    reg = np.asarray(regularization, dtype=np.float64)
+    if reg.ndim > 1 or (reg.ndim == 1 and reg.shape != (T,)):
+        raise ValueError(f"regularization: expected a scalar or shape ({T},), got {reg.shape}")
+    if not np.all(np.isfinite(reg)) or np.any(reg < 0):
+        raise ValueError(f"regularization: must be finite and >= 0, got {regularization}")
+    Y = np.concatenate([inp, out], axis=2)
+    niw = _resolve_prior(prior, Y)
+    if niw is None and N < 2:
+        raise ValueError("N = 1 sample cannot be fitted without a prior; pass a prior or N >= 2")
+    mu, S = empirical_moments(Y)
+    if niw is None:
+        Sigma = S
+    else:
+        Sigma = niw_covariance(mu, S, N, niw)
+        if posterior_mean:
+            m = np.asarray(niw.m, dtype=np.float64).reshape(-1)
+            mu = (N * mu + m[:, None] * niw.mu0) / (N + m)[:, None]
+    return condition_gaussian(mu, Sigma, a, reg)
+
+
+def initial_state_fit(
+    x0: np.ndarray, prior: NIW | None = None, var_floor: float = 1e-6
+) -> tuple[np.ndarray, np.ndarray]:
+    """Initial-state Gaussian (gps_reference 3.2) from x0 (N, dX).
+
+    Without a prior: x0mu = mean, x0cov = diag(max(var, var_floor)).  With an NIW prior over x0
+    (mu0 (dX,), Phi0, m0, n0) the NIW covariance is used with that floored diagonal as S_emp:
+    x0cov = (N S0 + Phi0 + N m0/(N+m0) d d^T)/(N + n0).  (The reference adds Phi0 undivided by
+    (N + n0) on top of diag(var); we divide, as the NIW update requires.)  x0mu stays the
+    empirical mean.
+    """
+    x0 = _check_points("x0", x0, 2)
+    N, dX = x0.shape
+    if N < 1:
+        raise ValueError("x0: need at least one sample")
+    mu = x0.mean(axis=0)
+    S0 = np.diag(np.maximum(x0.var(axis=0), var_floor))
+    if prior is None:
+        return mu, S0
+    if prior.batch_shape != () or prior.D != dX:
+        raise ValueError(
+            f"initial-state prior: expected an unbatched NIW over {dX} dims, "
+            f"got batch {prior.batch_shape}, D = {prior.D}"
+        )
+    cov = niw_covariance(mu[None], S0[None], N, prior.broadcast(1))[0]
+    return mu, cov
+
+
+def fit(
+    X: np.ndarray,
+    U: np.ndarray,
+    prior=None,
+    regularization: float = 1e-6,
+    initial_state_var: float = 1e-6,
+    posterior_mean: bool = False,
+) -> LinearGaussianDynamics:
+    """Time-varying linear-Gaussian dynamics from X (N, T, dX), U (N, T, dU) (paper Sec. 3.2).
+
+    For t = 0..T-2 a Gaussian over [x_t, u_t, x_{t+1}] (NIW posterior if ``prior`` is given,
+    see ``conditional_gaussian_fit``) is conditioned on (x_t, u_t).  ``regularization`` goes
+    on the [x, u] block.  If the prior has ``initial_state() -> NIW | None`` it also informs
+    x0cov (``initial_state_fit``).  N = 1 requires a prior.
+    """
+    X = _check_points("X", X, 3)
+    U = _check_points("U", U, 3)
+    N, T, dX = X.shape
+    if U.shape[:2] != (N, T):
+        raise ValueError(f"U: expected leading shape (N, T) = {(N, T)} to match X, got {U.shape}")
+    if N < 1:
+        raise ValueError(f"X: need N >= 1 samples, got shape {X.shape}")
+    if T < 2:
+        raise ValueError(f"X: need T >= 2 time steps, got shape {X.shape}")
+    if dX < 1 or U.shape[2] < 1:
+        raise ValueError(f"X/U: need dX, dU >= 1, got X {X.shape}, U {U.shape}")
+    if prior is None and N < 2:
+        raise ValueError("N = 1 sample cannot be fitted without a prior; pass a prior or N >= 2")
+    inp = np.concatenate([X[:, :-1], U[:, :-1]], axis=2).transpose(1, 0, 2)  # (T-1, N, dX+dU)
+    out = X[:, 1:].transpose(1, 0, 2)  # (T-1, N, dX)
+    Fm, fv, cov = conditional_gaussian_fit(
+        inp, out, prior, regularization=regularization, posterior_mean=posterior_mean
+    )
+    x0_prior = None
+    if prior is not None and hasattr(prior, "initial_state"):
+        x0_prior = prior.initial_state()
+    x0mu, x0cov = initial_state_fit(X[:, 0], x0_prior, var_floor=initial_state_var)
+    return LinearGaussianDynamics(Fm, fv, cov, x0mu, x0cov)

@@ -1,0 +1,233 @@
+"""EM Gaussian mixture and the GMM prior buffer (gpsexp.dynamics.gmm / prior)."""
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+from gpsexp.dynamics import GMM, GMMPrior, dynamics_points
+
+
+def _clusters(rng, n=(300, 180, 120), D=3, sep=12.0):
+    means = np.array([np.full(D, sep * i) * (-1) ** i for i in range(len(n))])
+    A = [rng.normal(size=(D, D)) * 0.7 + np.eye(D) for _ in n]
+    pts = np.concatenate([rng.normal(size=(m, D)) @ A[i].T + means[i] for i, m in enumerate(n)])
+    return pts, means, np.array(n) / sum(n)
+
+
+def _assert_monotone(hist, rtol=1e-10):
+    h = np.asarray(hist)
+    assert len(h) >= 2
+    assert np.all(np.diff(h) >= -rtol * np.maximum(1.0, np.abs(h[1:])))
+
+
+@pytest.mark.parametrize("init", ["kmeans++", "random"])
+def test_loglik_never_decreases(init):
+    rng = np.random.default_rng(0)
+    Y, _, _ = _clusters(rng, n=(200, 150, 100, 80), D=4, sep=2.0)  # overlapping: many EM steps
+    g = GMM(np.random.default_rng(1), tol=0.0, max_iterations=60, init=init).fit(Y, 4)
+    assert not g.reseed_iterations
+    assert g.n_iterations >= 5
+    _assert_monotone(g.objective_history)
+    _assert_monotone(g.ll_history)
+
+
+def test_monotone_with_shrinkage_objective():
+    rng = np.random.default_rng(2)
+    Y, _, _ = _clusters(rng, n=(100, 100, 60), D=6, sep=1.5)
+    g = GMM(np.random.default_rng(0), tol=0.0, max_iterations=40, shrinkage=6.0).fit(Y, 5)
+    _assert_monotone(g.objective_history)
+
+
+def test_recovers_separated_clusters():
+    rng = np.random.default_rng(3)
+    Y, means, weights = _clusters(rng)
+    g = GMM(np.random.default_rng(4)).fit(Y, 3)
+    order = np.argsort(g.mu[:, 0])
+    true_order = np.argsort(means[:, 0])
+    np.testing.assert_allclose(g.mu[order], means[true_order], atol=0.3)
+    np.testing.assert_allclose(g.pi[order], weights[true_order], atol=1e-9)
+    assert g.converged
+
+
+def test_logpdf_and_responsibilities_match_direct():
+    rng = np.random.default_rng(5)
+    Y, _, _ = _clusters(rng, D=3, sep=3.0)
+    g = GMM(np.random.default_rng(0)).fit(Y, 3)
+    Q = Y[::37]
+    comp = np.stack(
+        [g.pi[k] * multivariate_normal(g.mu[k], g.sigma[k]).pdf(Q) for k in range(3)], axis=1
+    )
+    np.testing.assert_allclose(g.logpdf(Q), np.log(comp.sum(1)), rtol=1e-10)
+    np.testing.assert_allclose(g.responsibilities(Q), comp / comp.sum(1, keepdims=True), atol=1e-10)
+
+
+def test_inference_moment_matching():
+    rng = np.random.default_rng(6)
+    Y, _, _ = _clusters(rng, D=3, sep=2.0)
+    g = GMM(np.random.default_rng(0)).fit(Y, 3)
+    Q = Y[:7]
+    w = g.responsibilities(Q).mean(axis=0)
+    mu0 = w @ g.mu
+    S = sum(w[k] * (g.sigma[k] + np.outer(g.mu[k] - mu0, g.mu[k] - mu0)) for k in range(3))
+    niw = g.inference(Q, strength=2.5)
+    np.testing.assert_allclose(niw.mu0, mu0, atol=1e-10)
+    np.testing.assert_allclose(niw.Phi, 2.5 * S, rtol=1e-9, atol=1e-9)
+    assert niw.m == 2.5 and niw.n0 == 2.5
+    nb = g.inference_batch(np.stack([Q, Y[10:17]]), strength=2.5)
+    np.testing.assert_allclose(nb.Phi[0], niw.Phi, rtol=1e-10, atol=1e-10)
+
+
+def test_weight_two_equals_duplicate():
+    rng = np.random.default_rng(7)
+    Y, _, _ = _clusters(rng, D=3, sep=2.0)
+    dup = rng.random(len(Y)) < 0.3
+    init = GMM(np.random.default_rng(0)).fit(Y, 3, max_iterations=1)
+    p0 = (init.mu.copy(), init.sigma.copy(), init.pi.copy())
+    a = GMM(tol=0.0, max_iterations=15).set_params(*p0)
+    a.fit(Y, 3, weights=np.where(dup, 2.0, 1.0))
+    b = GMM(tol=0.0, max_iterations=15).set_params(*p0)
+    b.fit(np.concatenate([Y, Y[dup]]), 3)
+    np.testing.assert_allclose(a.mu, b.mu, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(a.sigma, b.sigma, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(a.pi, b.pi, rtol=1e-9)
+    np.testing.assert_allclose(a.ll_history, b.ll_history, rtol=1e-10)
+
+
+def test_warm_start_needs_fewer_iterations():
+    rng = np.random.default_rng(8)
+    Y, _, _ = _clusters(rng, n=(200, 150, 100, 80), D=4, sep=2.0)
+    g = GMM(np.random.default_rng(0), tol=1e-7, init="random").fit(Y, 4)
+    Y2 = Y + rng.normal(scale=1e-2, size=Y.shape)
+    cold = GMM(np.random.default_rng(0), tol=1e-7, init="random").fit(Y2, 4)
+    g.fit(Y2, 4, warm_start=True)
+    assert g.warm_started and not cold.warm_started
+    assert g.n_iterations < cold.n_iterations / 2
+
+
+def test_warm_start_with_changed_K():
+    rng = np.random.default_rng(9)
+    Y, _, _ = _clusters(rng, D=3)
+    g = GMM(np.random.default_rng(0)).fit(Y, 2)
+    g.fit(Y, 4)
+    assert g.K == 4 and g.warm_started and np.isfinite(g.mu).all()
+    g.fit(Y, 3)
+    assert g.K == 3 and np.isfinite(g.sigma).all() and np.isclose(g.pi.sum(), 1.0)
+
+
+def test_empty_cluster_reseeding_no_nan():
+    rng = np.random.default_rng(10)
+    Y, _, _ = _clusters(rng, D=3)
+    g = GMM(np.random.default_rng(0))
+    mu = np.array([Y[0], Y[400], Y[-1], np.full(3, 1e6)])  # the last cluster explains nothing
+    g.set_params(mu, np.broadcast_to(np.eye(3), (4, 3, 3)), np.full(4, 0.25))
+    g.fit(Y, 4, warm_start=True)
+    assert g.reseed_iterations and g.reseed_iterations[0] == 1
+    assert np.isfinite(g.mu).all() and np.isfinite(g.sigma).all() and np.all(g.pi > 0)
+    assert np.abs(g.mu).max() < 100
+    # cold initialization with duplicated points never produces NaN means
+    Yd = np.repeat(Y[:3], 50, axis=0)
+    g2 = GMM(np.random.default_rng(1)).fit(Yd, 5)
+    assert np.isfinite(g2.mu).all() and np.isfinite(g2.ll_history).all()
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e3])
+def test_convergence_for_positive_and_negative_loglik(scale):
+    rng = np.random.default_rng(11)
+    Y, _, _ = _clusters(rng, D=5, sep=6.0)
+    g = GMM(np.random.default_rng(0), tol=1e-6, max_iterations=500).fit(Y * scale, 3)
+    F = np.asarray(g.objective_history)
+    assert (F[-1] > 0) == (scale < 1)
+    assert g.converged and g.n_iterations < 500
+    assert abs(F[-1] - F[-2]) <= 1e-6 * max(1.0, abs(F[-1]))
+
+
+def test_gmm_validation_errors():
+    g = GMM(np.random.default_rng(0))
+    with pytest.raises(ValueError, match="data: non-finite value at index \\(1, 0\\)"):
+        g.fit(np.array([[0.0, 1.0], [np.nan, 2.0], [3.0, 4.0]]), 2)
+    with pytest.raises(ValueError, match="K: 5 clusters"):
+        g.fit(np.zeros((3, 2)), 5)
+    with pytest.raises(ValueError, match="weights"):
+        g.fit(np.random.default_rng(0).normal(size=(10, 2)), 2, weights=-np.ones(10))
+    with pytest.raises(ValueError, match="not fitted"):
+        g.logpdf(np.zeros((2, 2)))
+
+
+def test_gmm_deterministic_and_state_dict():
+    Y, _, _ = _clusters(np.random.default_rng(12), D=3, sep=2.0)
+    a = GMM(np.random.default_rng(3)).fit(Y, 3)
+    b = GMM(np.random.default_rng(3)).fit(Y, 3)
+    np.testing.assert_array_equal(a.mu, b.mu)
+    c = GMM().load_state_dict(a.state_dict())
+    np.testing.assert_allclose(c.logpdf(Y[:20]), a.logpdf(Y[:20]), rtol=1e-12)
+
+
+# ---------------------------------------------------------------- GMMPrior
+
+
+def _rollouts(rng, N, T=12, dX=3, dU=2):
+    X = np.cumsum(rng.normal(size=(N, T, dX)), axis=1)
+    U = rng.normal(size=(N, T, dU))
+    return X, U
+
+
+def test_prior_buffer_keeps_exactly_max_samples():
+    rng = np.random.default_rng(13)
+    prior = GMMPrior(max_samples=7, min_samples_per_cluster=10, rng=np.random.default_rng(0))
+    batches = [_rollouts(rng, 3) for _ in range(4)]
+    for i, (X, U) in enumerate(batches):
+        prior.update(X, U)
+        assert prior.n_trajectories == min(7, 3 * (i + 1))
+    allX = np.concatenate([b[0] for b in batches])
+    allU = np.concatenate([b[1] for b in batches])
+    np.testing.assert_array_equal(prior.points, dynamics_points(allX, allU)[-7:])
+    np.testing.assert_array_equal(prior.x0, allX[-7:, 0])
+
+
+@pytest.mark.parametrize("N, expected", [(1, 2), (8, 8), (30, 20)])
+def test_prior_K_from_data_size(N, expected):
+    # P = N * (T-1) = 11 N points, K = clip(floor(P / 10), 2, 20)
+    rng = np.random.default_rng(14)
+    prior = GMMPrior(max_clusters=20, min_samples_per_cluster=10, max_samples=50,
+                     rng=np.random.default_rng(0))
+    X, U = _rollouts(rng, N)
+    prior.update(X, U)
+    assert prior.K == expected == int(np.clip((11 * N) // 10, 2, 20))
+
+
+def test_prior_eval_initial_state_and_state_dict():
+    rng = np.random.default_rng(15)
+    prior = GMMPrior(min_samples_per_cluster=10, rng=np.random.default_rng(0), strength=2.0)
+    X, U = _rollouts(rng, 6)
+    prior.update(X, U)
+    pts = dynamics_points(X, U).transpose(1, 0, 2)  # (T-1, N, D)
+    nb = prior.eval_batch(pts)
+    for t in (0, 5):
+        n1 = prior.eval(pts[t])
+        np.testing.assert_allclose(nb.mu0[t], n1.mu0, atol=1e-10)
+        np.testing.assert_allclose(nb.Phi[t], n1.Phi, rtol=1e-9, atol=1e-10)
+        assert n1.m == n1.n0 == 2.0
+    x0 = prior.initial_state()
+    dX = X.shape[2]
+    np.testing.assert_allclose(x0.mu0, X[:, 0].mean(0))
+    np.testing.assert_allclose(x0.Phi, 2.0 * dX * np.diag(np.maximum(X[:, 0].var(0), 1e-6)))
+    assert x0.m == x0.n0 == 2.0 * dX
+    clone = GMMPrior().load_state_dict(prior.state_dict())
+    np.testing.assert_allclose(clone.eval(pts[3]).Phi, prior.eval(pts[3]).Phi, rtol=1e-12)
+    X2, U2 = _rollouts(rng, 2)
+    prior.update(X2, U2)
+    clone.update(X2, U2)
+    np.testing.assert_allclose(clone.gmm.mu, prior.gmm.mu, rtol=1e-12)
+
+
+def test_prior_generic_points_and_errors():
+    rng = np.random.default_rng(16)
+    prior = GMMPrior(min_samples_per_cluster=5, rng=np.random.default_rng(0))
+    with pytest.raises(ValueError, match="no data yet"):
+        prior.eval(np.zeros((3, 4)))
+    pts = rng.normal(size=(4, 10, 4))  # e.g. policy points [x_t, pi(x_t)]
+    prior.update_points(pts)
+    assert prior.initial_state() is None and prior.K == 8
+    with pytest.raises(ValueError, match="per-trajectory shape"):
+        prior.update_points(rng.normal(size=(2, 10, 5)))
+    prior.set_points(pts[:1])
+    assert prior.n_trajectories == 1 and prior.K == 2
