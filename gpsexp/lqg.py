@@ -76,7 +76,9 @@ def _backward_arrays(dyn: LinearGaussianDynamics, Cm: np.ndarray, cv: np.ndarray
     chol = np.zeros((T, dU, dU))
     Vxx = np.zeros((T, dX, dX))
     Vx = np.zeros((T, dX))
-    fail = backward_kernel(dyn.Fm, dyn.fv, Cm, cv, float(scale), Mp, vp, K, k, cov, chol, Vxx, Vx)
+    c = np.ascontiguousarray  # the kernels are compiled for C-contiguous arrays (no-op if so)
+    fail = backward_kernel(c(dyn.Fm), c(dyn.fv), c(Cm), c(cv), float(scale), c(Mp), c(vp),
+                           K, k, cov, chol, Vxx, Vx)
     return int(fail), K, k, cov, chol, Vxx, Vx
 
 
@@ -110,9 +112,15 @@ def forward(dyn: LinearGaussianDynamics, ctrl: LinearGaussianController
     T, n = dyn.T, dyn.dX + dyn.dU
     mu = np.empty((T, n))
     sigma = np.empty((T, n, n))
-    forward_kernel(dyn.Fm, dyn.fv, dyn.cov, dyn.x0mu, dyn.x0cov, ctrl.K, ctrl.k, ctrl.cov,
-                   mu, sigma)
+    _forward_arrays(dyn, ctrl.K, ctrl.k, ctrl.cov, mu, sigma)
     return mu, sigma
+
+
+def _forward_arrays(dyn, K, k, cov, mu, sigma) -> None:
+    """Fill mu (T, n), sigma (T, n, n) with the marginals under dyn and N(Kx + k, cov)."""
+    c = np.ascontiguousarray
+    forward_kernel(c(dyn.Fm), c(dyn.fv), c(dyn.cov), c(dyn.x0mu), c(dyn.x0cov), c(K), c(k),
+                   c(cov), mu, sigma)
 
 
 def _check_marginals(T: int, n: int, mu: np.ndarray, sigma: np.ndarray) -> None:

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from gpsexp import lqg
-from gpsexp._lqg_numba import forward_kernel
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
 
 __all__ = ["StepResult", "augmented_cost", "kl_step", "adapt_step", "laplace_cost"]
@@ -111,7 +110,7 @@ class _Problem:
         T, n = d.T, d.dX + d.dU
         mu = np.empty((T, n))
         sigma = np.empty((T, n, n))
-        forward_kernel(d.Fm, d.fv, d.cov, d.x0mu, d.x0cov, K, k, cov, mu, sigma)
+        lqg._forward_arrays(d, K, k, cov, mu, sigma)
         logdet = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
         kl = lqg._kl_steps(K, k, cov, logdet, self.prev.K, self.prev.k, self.prec, self.logdet,
                            mu, sigma).sum()

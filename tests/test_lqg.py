@@ -296,3 +296,17 @@ def test_kl_rejects_mismatched_inputs():
     dyn = random_dynamics(rng, 5, 4, 2)
     with pytest.raises(ValueError, match=r"controller: expected \(T, dX, dU\) = \(5, 4, 2\)"):
         lqg.forward(dyn, a)
+
+
+def test_non_contiguous_inputs_give_same_results():
+    rng = np.random.default_rng(15)
+    T, dX, dU = 6, 3, 2
+    dyn = random_dynamics(rng, T, dX, dU)
+    cost = random_cost(rng, T, dX + dU)
+    f = np.asfortranarray
+    dyn_f = LinearGaussianDynamics(f(dyn.Fm), f(dyn.fv), f(dyn.cov), dyn.x0mu, f(dyn.x0cov))
+    cost_f = QuadraticCost(f(cost.Cm), f(cost.cv), cost.cc)
+    assert not dyn_f.Fm.flags.c_contiguous and not cost_f.cv.flags.c_contiguous
+    a, b = lqg.backward(dyn, cost), lqg.backward(dyn_f, cost_f)
+    np.testing.assert_array_equal(a.K, b.K)
+    np.testing.assert_array_equal(lqg.forward(dyn, a)[1], lqg.forward(dyn_f, b)[1])
