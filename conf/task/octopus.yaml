@@ -1,0 +1,34 @@
+# Octopus arm (paper Appendix B, Section 5.1): six four-sided chambers in the plane, the midpoint
+# of the first edge fixed; 25 DoF (12 free vertices x 2 slides + the base-edge hinge), dX = 50.
+# Model: gpsexp/tasks/octopus.py (tendon network; every vertex body is a child of the world, so
+# the tip is linear in qpos and the Gauss-Newton Hessian of the point cost is exact).
+# dU = 19: 12 longitudinal + 6 transverse edge muscles (activation in [0, 1], contraction only,
+# no activation state) + 1 base-rotation motor in [-1, 1] (the first edge is rigid).
+# Physics timestep 0.005 s (implicitfast; stiffer tendon limits than at 0.01 s), control period
+# dt = 0.05 s (frame_skip 10, 20 Hz), T = 100 steps = 5 s; the arm settles within ~1 s.
+# Target (1.5, 1.5): 2.12 from the fixed point, while the straight arm is 3 long, so the arm must
+# curl (the base motor alone only swings the tip along the radius-3 circle); straight-arm tip
+# (3, 0) is 2.12 from it. Cost: 1/2 wu |u|^2 + wp l12(tip - target), wu = 1e-3, wp = 1.
+name: octopus
+model:
+  _target_: gpsexp.tasks.octopus.build_mjcf
+  target: [1.5, 1.5]
+T: 100
+dt: 0.05
+cost:
+  - {type: action, wu: 1.0e-3}
+  - {type: point_l12, wp: 1.0, alpha: 1.0e-5}
+metric: {type: final_distance, name: target_distance}
+point: {sites: [p6a, p6b]}
+target_site: target
+conditions:
+  - {site_pos: {target: [1.5, 1.5, 0.0]}}
+test_conditions: []
+# Muscle tonus 0.3 (base motor 0); std sqrt(var) = 0.14, so the clamp at activation 0 (MuJoCo
+# ctrlrange) binds for ~2% of the samples; the tip then wanders by ~0.05 (std) around its mean.
+init:
+  kp: 0.0
+  kd: 0.0
+  var: 0.02
+  u0: [0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.0]
+render: {width: 480, height: 360, camera: top}
