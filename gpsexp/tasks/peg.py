@@ -23,7 +23,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-__all__ = ["peg_points", "solve_ik", "insertion_plan", "scripted_insertion", "min_jerk"]
+__all__ = ["solve_ik", "insertion_plan", "scripted_insertion", "min_jerk"]
 
 
 def _site(model, name: str) -> int:
@@ -31,12 +31,6 @@ def _site(model, name: str) -> int:
     if i < 0:
         raise ValueError(f"no site named {name!r} in the model")
     return i
-
-
-def peg_points(model, data, tip_site: str = "tip"):
-    """World positions (3,), (3,) of the peg tip site and of the peg top (origin of its body)."""
-    s = _site(model, tip_site)
-    return data.site_xpos[s].copy(), data.xpos[model.site_bodyid[s]].copy()
 
 
 def solve_ik(model, q_init: np.ndarray, tip_target: np.ndarray, top_target: np.ndarray,
