@@ -87,13 +87,18 @@ def make_problem(T: int, dX: int, dU: int, seed: int = 0, dt: float = 0.05):
     return init_lqr(T, dX, dU, x0, dt), dyn, cost
 
 
-def _median_ms(fn, reps: int) -> float:
+def _times_ms(fn, reps: int) -> np.ndarray:
+    fn()  # warm-up
     times = []
     for _ in range(reps):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
+    return 1e3 * np.array(times)
+
+
+def _median_ms(fn, reps: int) -> float:
+    return float(np.median(_times_ms(fn, reps)))
 
 
 def first_call_s() -> float:
@@ -121,19 +126,23 @@ def rows(reps: int = 21) -> list[dict]:
             "fwd_ms": _median_ms(lambda: lqg.forward(dyn, ctrl), reps),
             "kl_ms": _median_ms(lambda: lqg.kl_divergence(ctrl, prev, mu, sigma), reps),
             "aug_ms": _median_ms(lambda: trajopt.augmented_cost(cost, prev, 1.0), reps),
-            "kl_step_ms": _median_ms(lambda: trajopt.kl_step(prev, dyn, cost, eps, eta=1.0), reps),
-            "ref_kl_step_ms": REFERENCE_MS[(T, dX, dU)],
         }
+        step = _times_ms(lambda: trajopt.kl_step(prev, dyn, cost, eps, eta=1.0), reps)
+        row.update({
+            "kl_step_ms": float(np.median(step)), "kl_step_min_ms": float(step.min()),
+            "ref_kl_step_ms": REFERENCE_MS[(T, dX, dU)],
+        })
         row["speedup"] = row["ref_kl_step_ms"] / row["kl_step_ms"]
         out.append(row)
     return out
 
 
 def main() -> None:
-    print(f"first backward+forward call (numba cache load / compile): {first_call_s():.2f} s")
+    print(f"first backward+forward call (numba cache load / compile): {first_call_s():.2f} s; "
+          f"load average {os.getloadavg()[0]:.2f}")
     table = rows()
     cols = ["T", "dX", "dU", "n_bwd", "eta", "kl/eps", "converged", "bwd_ms", "fwd_ms", "kl_ms",
-            "aug_ms", "kl_step_ms", "ref_kl_step_ms", "speedup"]
+            "aug_ms", "kl_step_ms", "kl_step_min_ms", "ref_kl_step_ms", "speedup"]
     print(" | ".join(cols))
     for r in table:
         cells = []

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["backward_kernel", "forward_kernel"]
+__all__ = ["backward_kernel", "forward_kernel", "kl_kernel", "neg_log_policy_kernel"]
 
 
 @njit(cache=True)
@@ -226,3 +226,75 @@ def forward_kernel(Fm, fv, dyn_cov, x0mu, x0cov, K, k, cov, mu, sigma):
                     s = 0.5 * (S[i, j] + S[j, i])
                     S[i, j] = s + dyn_cov[t, i, j]
                     S[j, i] = s + dyn_cov[t, j, i]
+
+
+@njit(cache=True)
+def neg_log_policy_kernel(K, k, chol, M, v, c):
+    """-log N(u; Kx + k, L L^T) = 1/2 z^T M z + z^T v + c, z = [x; u], without forming L^-1.
+
+    With A = L^-1 [-K, I] (dU, n) and b = L^-1 k: the residual is L^-1 (u - Kx - k) = A z - b,
+    so M = A^T A, v = -A^T b, c = 1/2 b^T b + sum log diag L (+ dU/2 log 2 pi, added by caller).
+    K (T, dU, dX), k (T, dU), chol (T, dU, dU) lower; fills M (T, n, n), v (T, n), c (T,).
+    """
+    T, dU, dX = K.shape
+    n = dX + dU
+    A = np.empty((dU, n))
+    b = np.empty((dU, 1))
+    for t in range(T):
+        L = chol[t]
+        for i in range(dU):
+            b[i, 0] = k[t, i]
+            for j in range(dX):
+                A[i, j] = -K[t, i, j]
+            for j in range(dU):
+                A[i, dX + j] = 1.0 if i == j else 0.0
+        _solve_lower(L, A)
+        _solve_lower(L, b)
+        np.dot(A.T, A, M[t])
+        s = 0.0
+        for i in range(dU):
+            s += 0.5 * b[i, 0] * b[i, 0] + np.log(L[i, i])
+        c[t] = s
+        for j in range(n):
+            s = 0.0
+            for i in range(dU):
+                s -= A[i, j] * b[i, 0]
+            v[t, j] = s
+
+
+@njit(cache=True)
+def kl_kernel(Kn, kn, Ln, Ko, ko, Lo, mu, sigma, out):
+    """Per-step E_{x~N(mu_x, S)}[KL(N(Kn x + kn, Ln Ln^T) || N(Ko x + ko, Lo Lo^T))] into out (T,).
+
+    With B = Lo^-1 (Kn - Ko), d = (Kn - Ko) mu_x + kn - ko, D = Lo^-1 Ln:
+    KL_t = 1/2 [|D|_F^2 - dU + 2 sum log(diag Lo / diag Ln) + |Lo^-1 d|^2 + tr(B S B^T)].
+    """
+    T, dU, dX = Kn.shape
+    B = np.empty((dU, dX))
+    BS = np.empty((dU, dX))
+    D = np.empty((dU, dU))
+    d = np.empty((dU, 1))
+    for t in range(T):
+        for i in range(dU):
+            s = kn[t, i] - ko[t, i]
+            for j in range(dX):
+                a = Kn[t, i, j] - Ko[t, i, j]
+                B[i, j] = a
+                s += a * mu[t, j]
+            d[i, 0] = s
+            for j in range(dU):
+                D[i, j] = Ln[t, i, j]
+        L = Lo[t]
+        _solve_lower(L, B)
+        _solve_lower(L, d)
+        _solve_lower(L, D)
+        S = np.ascontiguousarray(sigma[t, :dX, :dX])
+        np.dot(B, S, BS)
+        acc = -dU
+        for i in range(dU):
+            acc += 2.0 * (np.log(L[i, i]) - np.log(Ln[t, i, i])) + d[i, 0] * d[i, 0]
+            for j in range(dU):
+                acc += D[i, j] * D[i, j]
+            for j in range(dX):
+                acc += BS[i, j] * B[i, j]
+        out[t] = max(0.5 * acc, 0.0)

@@ -4,8 +4,8 @@ Conventions (design.md section 2): z = [x; u] (n = dX + dU), dynamics
 x_{t+1} ~ N(Fm_t z_t + fv_t, cov_t) for t = 0..T-2 (no dynamics after the last step, so
 V_T = 0), cost l_t(z) = 1/2 z^T Cm_t z + z^T cv_t + cc_t in absolute coordinates.
 
-The recursions run in numba kernels (:mod:`gpsexp._lqg_numba`); the KL and the expected
-cost are vectorized over t in numpy. Only numpy, scipy and numba are imported.
+The recursions and the per-step KL run in numba kernels (:mod:`gpsexp._lqg_numba`, loops
+over t in compiled code); the expected cost is vectorized over t in numpy. Only numpy, scipy and numba are imported.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from gpsexp._lqg_numba import backward_kernel, forward_kernel
+from gpsexp._lqg_numba import backward_kernel, forward_kernel, kl_kernel
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
 
 __all__ = [
@@ -70,12 +70,12 @@ def _backward_arrays(dyn: LinearGaussianDynamics, Cm: np.ndarray, cv: np.ndarray
                      scale: float = 1.0, Mp: np.ndarray = _EMPTY3, vp: np.ndarray = _EMPTY2):
     """Run the kernel on the cost scale*(Cm, cv) + (Mp, vp). Returns (fail_t, K, k, cov, chol, Vxx, Vx)."""
     T, dX, dU = dyn.T, dyn.dX, dyn.dU
-    K = np.zeros((T, dU, dX))
-    k = np.zeros((T, dU))
-    cov = np.zeros((T, dU, dU))
-    chol = np.zeros((T, dU, dU))
-    Vxx = np.zeros((T, dX, dX))
-    Vx = np.zeros((T, dX))
+    K = np.empty((T, dU, dX))  # the kernel fills every entry for t >= the failing step
+    k = np.empty((T, dU))
+    cov = np.empty((T, dU, dU))
+    chol = np.empty((T, dU, dU))
+    Vxx = np.empty((T, dX, dX))
+    Vx = np.empty((T, dX))
     c = np.ascontiguousarray  # the kernels are compiled for C-contiguous arrays (no-op if so)
     fail = backward_kernel(c(dyn.Fm), c(dyn.fv), c(Cm), c(cv), float(scale), c(Mp), c(vp),
                            K, k, cov, chol, Vxx, Vx)
@@ -140,22 +140,16 @@ def expected_cost(cost: QuadraticCost, mu: np.ndarray, sigma: np.ndarray) -> np.
             + 0.5 * np.sum(cost.Cm * sigma, axis=(1, 2)))
 
 
-def _kl_steps(Kn, kn, covn, logdet_n, Ko, ko, prec_o, logdet_o, mu, sigma) -> np.ndarray:
-    """Per-step E_{x~N(mu_x, S)}[KL(N(Kn x + kn, covn) || N(Ko x + ko, covo))], (T,), clipped at 0.
+def _kl_steps(Kn, kn, Ln, Ko, ko, Lo, mu, sigma) -> np.ndarray:
+    """Per-step E_{x~N(mu_x, S)}[KL(N(Kn x + kn, Ln Ln^T) || N(Ko x + ko, Lo Lo^T))], (T,).
 
-    1/2 [tr(Po Cn) - dU + log|Co| - log|Cn| + d^T Po d + tr(dK^T Po dK S)], d = dK mu_x + dk.
+    1/2 [tr(Po Cn) - dU + log|Co| - log|Cn| + d^T Po d + tr(dK^T Po dK S)], d = dK mu_x + dk,
+    evaluated with triangular solves against the lower factors (kernel), clipped at 0.
     """
-    dU, dX = Kn.shape[1], Kn.shape[2]
-    dK = Kn - Ko
-    mx = mu[:, :dX]
-    S = sigma[:, :dX, :dX]
-    d = np.einsum("tij,tj->ti", dK, mx) + (kn - ko)
-    Pd = np.einsum("tij,tj->ti", prec_o, d)
-    PdK = np.matmul(prec_o, dK)
-    kl = 0.5 * (np.einsum("tij,tij->t", prec_o, covn) - dU + logdet_o - logdet_n
-                + np.einsum("ti,ti->t", d, Pd)
-                + np.einsum("tij,tij->t", np.matmul(PdK, S), dK))
-    return np.maximum(kl, 0.0)
+    c = np.ascontiguousarray
+    out = np.empty(Kn.shape[0])
+    kl_kernel(c(Kn), c(kn), c(Ln), c(Ko), c(ko), c(Lo), c(mu), c(sigma), out)
+    return out
 
 
 def kl_divergence(new: LinearGaussianController, old: LinearGaussianController,
@@ -174,6 +168,5 @@ def kl_divergence(new: LinearGaussianController, old: LinearGaussianController,
     mu = np.asarray(mu, dtype=np.float64)
     sigma = np.asarray(sigma, dtype=np.float64)
     _check_marginals(new.T, new.dX + new.dU, mu, sigma)
-    kl = _kl_steps(new.K, new.k, new.cov, new.logdet, old.K, old.k, old.prec, old.logdet,
-                   mu, sigma)
+    kl = _kl_steps(new.K, new.k, new.chol, old.K, old.k, old.chol, mu, sigma)
     return kl if per_step else float(kl.sum())

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gpsexp import lqg
+from gpsexp._lqg_numba import neg_log_policy_kernel
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
 
 __all__ = ["StepResult", "augmented_cost", "kl_step", "adapt_step", "laplace_cost"]
@@ -25,25 +26,17 @@ _LOG_2PI = np.log(2.0 * np.pi)
 
 
 def _neg_log_policy(prev: LinearGaussianController):
-    """-log prev(u|x) = 1/2 z^T M z + z^T v + c exactly, z = [x; u].
+    """-log prev(u|x) = 1/2 z^T M z + z^T v + c exactly, z = [x; u]; (T, n, n), (T, n), (T,).
 
     With P = cov^-1: M = [[K^T P K, -K^T P], [-P K, P]], v = [K^T P k; -P k],
-    c = 1/2 k^T P k + 1/2 log|cov| + dU/2 log(2 pi). Shapes (T, n, n), (T, n), (T,).
+    c = 1/2 k^T P k + 1/2 log|cov| + dU/2 log(2 pi); computed from the Cholesky factor.
     """
-    K, k, P = prev.K, prev.k, prev.prec
-    T, dU, dX = K.shape
-    PK = np.matmul(P, K)                         # (T, dU, dX)
-    Pk = np.matmul(P, k[:, :, None])[:, :, 0]    # (T, dU)
+    T, dU, dX = prev.K.shape
     M = np.empty((T, dX + dU, dX + dU))
-    M[:, :dX, :dX] = np.matmul(np.swapaxes(K, 1, 2), PK)
-    M[:, dX:, :dX] = -PK
-    M[:, :dX, dX:] = -np.swapaxes(PK, 1, 2)
-    M[:, dX:, dX:] = P  # symmetric up to round-off; consumers symmetrize
     v = np.empty((T, dX + dU))
-    v[:, :dX] = np.matmul(k[:, None, :], PK)[:, 0, :]
-    v[:, dX:] = -Pk
-    c = 0.5 * np.sum(k * Pk, axis=1) + 0.5 * prev.logdet + 0.5 * prev.dU * _LOG_2PI
-    return M, v, c
+    c = np.empty(T)
+    neg_log_policy_kernel(prev.K, prev.k, np.ascontiguousarray(prev.chol), M, v, c)
+    return M, v, c + 0.5 * dU * _LOG_2PI
 
 
 def _check_eta(name: str, eta) -> float:
@@ -98,7 +91,6 @@ class _Problem:
     def __init__(self, prev, dyn, cost):
         self.prev, self.dyn, self.cost = prev, dyn, cost
         self.M, self.v, _ = _neg_log_policy(prev)
-        self.prec, self.logdet = prev.prec, prev.logdet
 
     def solve(self, nu: float):
         """(K, k, cov, chol, mu, sigma, kl) at eta = exp(nu), or None if some Quu_t is not PD."""
@@ -111,9 +103,7 @@ class _Problem:
         mu = np.empty((T, n))
         sigma = np.empty((T, n, n))
         lqg._forward_arrays(d, K, k, cov, mu, sigma)
-        logdet = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
-        kl = lqg._kl_steps(K, k, cov, logdet, self.prev.K, self.prev.k, self.prec, self.logdet,
-                           mu, sigma).sum()
+        kl = lqg._kl_steps(K, k, chol, self.prev.K, self.prev.k, self.prev.chol, mu, sigma).sum()
         return (K, k, cov, chol, mu, sigma, float(kl))
 
 
