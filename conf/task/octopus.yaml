@@ -6,13 +6,14 @@
 # no activation state) + 1 base-rotation motor in [-1, 1] (the first edge is rigid).
 # Physics timestep 0.005 s (implicitfast; stiffer tendon limits than at 0.01 s), control period
 # dt = 0.05 s (frame_skip 10, 20 Hz), T = 100 steps = 5 s; the arm settles within ~1 s.
-# Target (1.5, 1.5): 2.12 from the fixed point, while the straight arm is 3 long, so the arm must
-# curl (the base motor alone only swings the tip along the radius-3 circle); straight-arm tip
-# (3, 0) is 2.12 from it. Cost: 1/2 wu |u|^2 + wp l12(tip - target), wu = 1e-3, wp = 1.
+# Target (1.2, 1.2): 1.70 from the fixed point, less than the length of the fully contracted
+# straight arm (1.8), so the arm must curl (~100 degrees; base rotation and contraction alone do
+# not reach it); the rest tip (3, 0) is 2.16 away. Constant activations found by random search
+# reach it within 0.004. Cost: 1/2 wu |u|^2 + wp l12(tip - target), wu = 1e-3, wp = 1.
 name: octopus
 model:
   _target_: gpsexp.tasks.octopus.build_mjcf
-  target: [1.5, 1.5]
+  target: [1.2, 1.2]
 T: 100
 dt: 0.05
 cost:
@@ -22,7 +23,7 @@ metric: {type: final_distance, name: target_distance}
 point: {sites: [p6a, p6b]}
 target_site: target
 conditions:
-  - {site_pos: {target: [1.5, 1.5, 0.0]}}
+  - {site_pos: {target: [1.2, 1.2, 0.0]}}
 test_conditions: []
 # Muscle tonus 0.3 (base motor 0); std sqrt(var) = 0.14, so the clamp at activation 0 (MuJoCo
 # ctrlrange) binds for ~2% of the samples; the tip then wanders by ~0.05 (std) around its mean.

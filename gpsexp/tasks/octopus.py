@@ -19,7 +19,7 @@ Tendons (spatial, site to site; qpos order of the state: [base hinge, p1a x, p1a
   each a passive spring (stiffness E/L0) with damping, plus a muscle;
 * 12 passive diagonals (two per chamber) that resist shear;
 * every tendon is length limited to [lo, hi] * L0 (soft MuJoCo limits), which stops the
-  collapse of edges and, with the diagonals, keeps every chamber from inverting.
+  collapse of edges and, with the diagonals, keeps the chambers from shearing flat and inverting.
 
 Actions (dU = 19): 18 edge muscles (``general`` actuators on the edges, ctrl = activation in
 [0, 1], force = -Fmax * activation, i.e. contraction only; dyntype none, so no activation state)
@@ -29,8 +29,23 @@ base. Fmax is ``fmax_long`` on longitudinal edges and ``fmax_trans * w_k / width
 transverse ones (equal forces on short edges collapsed them in the prototype).
 
 Water: viscous drag as slide-joint damping on every vertex (``drag``), integrated implicitly by
-``implicitfast``. Timestep 0.01 s (stable; 0.05 s physics steps blow up); the task YAML uses
-frame_skip 5, i.e. a 20 Hz control rate dt = 0.05 s, and T = 100 (5 s).
+``implicitfast``. Physics timestep 0.005 s: the tendon limits are soft constraints whose time
+constant must be >= 2 timesteps, and at 0.01 s they overshoot twice as far (up to 0.15 L0 in
+impacts) as at 0.005 s (<= 0.075 L0). The task YAML uses frame_skip 10, i.e. a 20 Hz control
+rate dt = 0.05 s, and T = 100 (5 s); the arm settles within about 1 s.
+
+Limits (multiples of L0): longitudinal [0.6, 1.4], transverse [0.85, 1.3], diagonals [0.8, 1.1].
+With the looser [0.5, 1.6] everywhere, bang-bang activations sheared chambers flat and
+flipped them into their mirror image (an equilibrium of distance-only springs). The limits are
+not a proof of non-inversion (box bounds on the six lengths of a chamber guarantee it only if
+every chamber triangle stays strictly non-degenerate, which would need, e.g., longitudinal
+>= 0.76 L0 and diagonals <= 1.02 L0 and leaves the arm too stiff to curl); non-inversion and
+non-folding are checked empirically by the stress test (measured: chamber areas 0.49-1.22 of rest
+over 60 sequences of 20 s of random and bang-bang activations).
+
+Target (default (1.2, 1.2), the world site ``target``, editable per condition): 1.70 from the
+fixed point, while the arm fully contracted but straight is 1.8 long, so reaching it needs the
+arm to curl (about 100 degrees); the straight arm's tip (3, 0) is 2.16 away.
 
 Chamber areas are not conserved (no pressure model): a documented approximation of the original
 arm, whose chambers keep a constant area. ``chamber_areas``, ``edge_lengths`` and
@@ -104,7 +119,7 @@ def build_mjcf(n_chambers: int = N_CHAMBERS, segment_length: float = 0.5, width_
                diag_range=DIAG_RANGE, limit_solref=(0.01, 1.0), limit_solimp=(0.95, 0.99, 0.001),
                fmax_long: float = 15.0, fmax_trans: float = 15.0, base_gear: float = 5.0,
                base_stiffness: float = 1.0, base_damping: float = 0.5, base_inertia: float = 0.01,
-               timestep: float = 0.005, target=(1.5, 1.5)) -> str:
+               timestep: float = 0.005, target=(1.2, 1.2)) -> str:
     """MJCF string of the octopus arm (see the module docstring for the construction).
 
     Edge stiffness is modulus / L0; ``length_range``/``diag_range`` are (lo, hi) multiples of the
@@ -181,7 +196,7 @@ def build_mjcf(n_chambers: int = N_CHAMBERS, segment_length: float = 0.5, width_
   <worldbody>
     <light pos="{span / 2} 0 {3 * span}" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" pos="{span / 2} 0 -0.1" size="{2 * span} {2 * span} 0.1" rgba="0.2 0.3 0.4 1"/>
-    <camera name="top" pos="{0.45 * span:.6g} {0.05 * span:.6g} {1.6 * span:.6g}" xyaxes="1 0 0 0 1 0" fovy="45"/>
+    <camera name="top" pos="{0.45 * span:.6g} 0 {1.4 * span:.6g}" xyaxes="1 0 0 0 1 0" fovy="45"/>
     <site name="target" pos="{tx} {ty} 0" size="{3 * r:.6g}" rgba="0.1 0.9 0.1 1"/>
     <body name="base" pos="0 0 0">
       <joint name="base" type="hinge" axis="0 0 1" stiffness="{base_stiffness}" damping="{base_damping}"/>
