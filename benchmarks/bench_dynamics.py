@@ -69,23 +69,25 @@ def prediction_mse(dyn, X, U) -> float:
 
 
 def _run(N, T, dX, dU, n_iter, seed=0, **prior_kw):
-    """n_iter iterations of update+fit; returns per-iteration (update ms, fit ms, K, EM its, mse)."""
-    sys = make_system(dX, dU, seed)
+    """n_iter iterations of update+fit; per iteration: wall and CPU ms, K, EM its, MSE."""
+    sys_ = make_system(dX, dU, seed)
     rng = np.random.default_rng(seed + 1)
     prior = dynamics.GMMPrior(rng=np.random.default_rng(seed + 2), **prior_kw)
     out = []
     for it in range(n_iter):
-        X, U = rollouts(sys, N, T, 0.15 * it, rng)
-        Xh, Uh = rollouts(sys, 200, T, 0.15 * it, np.random.default_rng(seed + 100 + it))
-        t0 = time.perf_counter()
+        X, U = rollouts(sys_, N, T, 0.15 * it, rng)
+        Xh, Uh = rollouts(sys_, 200, T, 0.15 * it, np.random.default_rng(seed + 100 + it))
+        t0, c0 = time.perf_counter(), time.process_time()
         prior.update(X, U)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         dyn = dynamics.fit(X, U, prior)
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.process_time()
         out.append(
             dict(
                 update_ms=1e3 * (t1 - t0),
                 fit_ms=1e3 * (t2 - t1),
+                update_cpu_ms=1e3 * (c1 - c0),
+                fit_cpu_ms=1e3 * (c2 - c1),
                 K=prior.K,
                 em_iterations=prior.gmm.n_iterations,
                 mse=prediction_mse(dyn, Xh, Uh),
@@ -94,30 +96,36 @@ def _run(N, T, dX, dU, n_iter, seed=0, **prior_kw):
     return out
 
 
+REFERENCE_STYLE = dict(init="random", shrinkage=0.0, tol=1e-5, max_iterations=100)
+
+
 def rows(repeats: int = 3) -> list[dict]:
-    """Benchmark rows: (N, cold/warm) with median timings over ``repeats`` runs."""
+    """Rows (N, cold/warm): median timings over ``repeats`` runs of the default prior, and the
+    fit accuracy of (a) the same prior run to 100 EM iterations (tol 0) and (b) a
+    reference-style GMM (random hard-assignment init, no covariance shrinkage, tol 1e-5)."""
     T, dX, dU = 100, 26, 7
+    _run(1, 5, 3, 1, 1)  # warm-up: numba's one-time load of the cached kernel (~0.3-0.5 s)
     result = []
     for N in (5, 20):
         runs = [_run(N, T, dX, dU, 2) for _ in range(repeats)]
-        ref = _run(N, T, dX, dU, 2, tol=0.0, max_iterations=100)  # reference-style: 100 EM its
+        full = _run(N, T, dX, dU, 2, tol=0.0, max_iterations=100)
+        ref = _run(N, T, dX, dU, 2, **REFERENCE_STYLE)
         for i, phase in enumerate(("cold", "warm")):
             med = lambda key: float(np.median([r[i][key] for r in runs]))  # noqa: E731
             result.append(
                 dict(
-                    N=N,
-                    T=T,
-                    dX=dX,
-                    dU=dU,
-                    phase=phase,
+                    N=N, T=T, dX=dX, dU=dU, phase=phase,
                     K=runs[0][i]["K"],
                     em_iterations=runs[0][i]["em_iterations"],
                     update_ms=med("update_ms"),
                     fit_ms=med("fit_ms"),
                     total_ms=med("update_ms") + med("fit_ms"),
+                    total_cpu_ms=med("update_cpu_ms") + med("fit_cpu_ms"),
                     mse=runs[0][i]["mse"],
-                    mse_100_em=ref[i]["mse"],
-                    em_iterations_ref=ref[i]["em_iterations"],
+                    mse_100_em=full[i]["mse"],
+                    mse_reference_style=ref[i]["mse"],
+                    em_iterations_reference_style=ref[i]["em_iterations"],
+                    total_ms_reference_style=ref[i]["update_ms"] + ref[i]["fit_ms"],
                 )
             )
     return result
@@ -128,15 +136,21 @@ def main() -> None:
         f"threads: OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')} "
         f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}"
     )
-    hdr = "| N | T, dX, dU | phase | K | EM its | update ms | fit ms | total ms | MSE | MSE (100 EM its) |"
+    hdr = (
+        "| N | phase | K | EM its | update ms | fit ms | total ms | total CPU ms | MSE | "
+        "MSE 100 EM its | MSE ref-style (EM its, total ms) |"
+    )
     print(hdr)
     print("|" + "---|" * (hdr.count("|") - 1))
     for r in rows():
         print(
-            f"| {r['N']} | {r['T']}, {r['dX']}, {r['dU']} | {r['phase']} | {r['K']} | "
-            f"{r['em_iterations']} | {r['update_ms']:.0f} | {r['fit_ms']:.0f} | "
-            f"{r['total_ms']:.0f} | {r['mse']:.3e} | {r['mse_100_em']:.3e} |"
+            f"| {r['N']} | {r['phase']} | {r['K']} | {r['em_iterations']} | "
+            f"{r['update_ms']:.0f} | {r['fit_ms']:.0f} | {r['total_ms']:.0f} | "
+            f"{r['total_cpu_ms']:.0f} | {r['mse']:.3e} | {r['mse_100_em']:.3e} | "
+            f"{r['mse_reference_style']:.3e} ({r['em_iterations_reference_style']}, "
+            f"{r['total_ms_reference_style']:.0f}) |"
         )
+    print("T = 100, dX = 26, dU = 7; MSE: one-step prediction on 200 held-out rollouts")
 
 
 if __name__ == "__main__":

@@ -1,15 +1,23 @@
 """Full-covariance Gaussian mixture fitted by EM (the background distribution of Sec. 3.2).
 
 Model: p(y) = sum_k pi_k N(y; mu_k, Sigma_k), y (D,).  EM maximizes the weighted, regularized
-objective (a MAP fit with an improper inverse-Wishart prior on each Sigma_k)
+objective (a MAP fit with an inverse-Wishart-type prior on each Sigma_k)
 
-    F = sum_n w_n log p(y_n) - c/2 sum_k tr(Sigma_k^-1),   c = regularization * W / K,
+    F = sum_n w_n log p(y_n) - sum_k [ tr(Psi Sigma_k^-1) + nu log|Sigma_k| ] / 2,
+    Psi = nu S_data + c I,   c = regularization * W / K,
 
-with W = sum_n w_n.  Its M-step is Sigma_k = S_k + (c / W_k) I (W_k the cluster's weight), i.e.
-``regularization`` on the diagonal of a cluster of average size; unlike "S_k + reg I" this is a
-fixed objective, so EM increases F monotonically and reported log-likelihoods are meaningful.
-``ll_history`` holds the mean per-weight log-likelihood sum_n w_n log p(y_n) / W after each
-M-step (index 0: the initialization), ``objective_history`` F / W.
+with W = sum_n w_n, S_data the weighted data covariance and nu = ``shrinkage`` (pseudo-points,
+default 0).  Its M-step is Sigma_k = (W_k S_k + Psi) / (W_k + nu) (W_k the cluster's weight):
+with nu = 0, ``regularization`` on the diagonal of a cluster of average size; nu > 0 also
+shrinks small clusters towards the data covariance.  Unlike "S_k + reg I" this is a fixed
+objective, so EM increases F monotonically.  ``ll_history`` holds the mean per-weight
+log-likelihood sum_n w_n log p(y_n) / W after each M-step (index 0: the initialization),
+``objective_history`` F / W.
+
+Speed: each EM iteration is one sweep over blocks of 128 points that computes the E-step for
+the current parameters and the M-step statistics together; all clusters' Mahalanobis terms
+and all clusters' second moments are single GEMMs against the block's upper-triangle outer
+products (shifted by the data mean), which never leave the cache.
 
 Stopping: |F_i - F_{i-1}| <= tol * max(1, |F_i|) on the per-weight objective (works for either
 sign), or ``max_iterations`` M-steps.  Clusters whose weight falls below
@@ -36,16 +44,41 @@ _LOG2PI = np.log(2.0 * np.pi)
 _FLUSH_LOG = -300.0  # responsibilities below exp(-300) are set to 0 (avoids subnormals)
 
 
-def _outer_upper(Y: np.ndarray) -> np.ndarray:
-    """Upper-triangle outer products y_i y_j (i <= j) of rows of Y (P, D): (P, D(D+1)/2)."""
+_BLOCK = 128  # points per block: the block's outer products (128 x D(D+1)/2) stay in cache
+
+
+def _outer_upper_numpy(Y: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Upper-triangle outer products y_i y_j (i <= j) of the rows of Y (b, D) into out (b, Du)."""
     D = Y.shape[1]
-    out = np.empty((Y.shape[0], D * (D + 1) // 2))
     pos = 0
     for i in range(D):
         n = D - i
         np.multiply(Y[:, i : i + 1], Y[:, i:], out=out[:, pos : pos + n])
         pos += n
     return out
+
+
+try:  # the same loop compiled: ~8x faster than D numpy calls per block
+    import numba
+
+    @numba.njit(cache=True)
+    def _outer_upper_nb(Y, out):  # pragma: no cover - compiled
+        b, D = Y.shape
+        for n in range(b):
+            pos = 0
+            for i in range(D):
+                yi = Y[n, i]
+                for j in range(i, D):
+                    out[n, pos] = yi * Y[n, j]
+                    pos += 1
+        return out
+
+    def _outer_upper_into(Y: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Upper-triangle outer products of the rows of Y (b, D) into out (b, D(D+1)/2)."""
+        return _outer_upper_nb(np.ascontiguousarray(Y), out)
+
+except ImportError:  # pragma: no cover
+    _outer_upper_into = _outer_upper_numpy
 
 
 def _unpack_upper(V: np.ndarray, D: int) -> np.ndarray:
@@ -164,30 +197,65 @@ class GMM:
             raise ValueError("GMM: not fitted yet (call fit first)")
 
     # ------------------------------------------------------------------ densities
-    def _log_joint(self, Y: np.ndarray, YY: np.ndarray | None = None, shift=None) -> np.ndarray:
-        """log pi_k + log N(y_n; mu_k, Sigma_k), (P, K).
+    def _pass(self, Yc: np.ndarray, w=None, rw=None, stats=True, resp=False):
+        """One blocked sweep over shifted points Yc (P, D) (coordinates minus self._shift).
 
-        Mahalanobis terms for all clusters by one GEMM on the upper-triangle outer products
-        YY (P, D(D+1)/2) of the shifted points: y^T L y - 2 y^T L mu + mu^T L mu.
+        E-step (unless ``rw`` (P, K) is given): log pi_k + log N(y; mu_k, Sigma_k) for all
+        clusters by one GEMM per block on the upper-triangle outer products,
+        maha = y^T L y - 2 y^T L mu + mu^T L mu (L the precision).  M-step statistics
+        (``stats``): W_k = sum rw, S1 = rw^T Y, S2 = rw^T YY, accumulated per block so no
+        (P, D^2) array is ever formed.  Returns (log p(y) (P,) or None, resp (P, K) or None,
+        (W_k, S1, S2) or None).
         """
-        K, D = self.mu.shape
-        if shift is None:
-            shift = self.pi @ self.mu
-            Y = Y - shift
-        if YY is None:
-            YY = _outer_upper(Y)
-        iu0, iu1 = np.triu_indices(D)
-        prec = self._prec
-        lam = prec[:, iu0, iu1] * np.where(iu0 == iu1, 1.0, 2.0)  # (K, Du)
-        muc = self.mu - shift
-        lmu = np.einsum("kij,kj->ki", prec, muc)  # (K, D)
-        maha = YY @ lam.T
-        maha -= 2.0 * (Y @ lmu.T)
-        maha += np.einsum("ki,ki->k", muc, lmu)
-        np.maximum(maha, 0.0, out=maha)
-        with np.errstate(divide="ignore"):
-            logpi = np.log(self.pi)
-        return (logpi - 0.5 * (D * _LOG2PI + self._logdet)) - 0.5 * maha
+        P, D = Yc.shape
+        Du = D * (D + 1) // 2
+        buf = np.empty((min(_BLOCK, P), Du))
+        estep = rw is None
+        if estep:
+            K = self.K
+            iu0, iu1 = np.triu_indices(D)
+            prec = self._prec
+            lam_T = np.ascontiguousarray((prec[:, iu0, iu1] * np.where(iu0 == iu1, 1.0, 2.0)).T)
+            muc = self.mu - self._shift
+            lmu2_T = np.ascontiguousarray(-2.0 * np.einsum("kij,kj->ik", prec, muc))  # (D, K)
+            with np.errstate(divide="ignore"):
+                logpi = np.log(self.pi)
+            const = logpi - 0.5 * (D * _LOG2PI + self._logdet)
+            mql = np.einsum("ki,kij,kj->k", muc, prec, muc)
+            logp = np.empty(P)
+        else:
+            K = rw.shape[1]
+            logp = None
+        R = np.empty((P, K)) if resp else None
+        if stats:
+            Wk, S1, S2 = np.zeros(K), np.zeros((K, D)), np.zeros((K, Du))
+        for s0 in range(0, P, _BLOCK):
+            Yb = Yc[s0 : s0 + _BLOCK]
+            YYb = _outer_upper_into(Yb, buf[: Yb.shape[0]])
+            if estep:
+                maha = YYb @ lam_T
+                maha += Yb @ lmu2_T
+                maha += mql
+                np.maximum(maha, 0.0, out=maha)
+                maha *= -0.5
+                maha += const
+                lse, r = self._normalize(maha)
+                logp[s0 : s0 + Yb.shape[0]] = lse
+                if resp:
+                    R[s0 : s0 + Yb.shape[0]] = r
+                rwb = r if w is None else r * w[s0 : s0 + Yb.shape[0], None]
+            else:
+                rwb = rw[s0 : s0 + Yb.shape[0]]
+            if stats:
+                Wk += rwb.sum(axis=0)
+                S1 += rwb.T @ Yb
+                S2 += rwb.T @ YYb
+        return logp, R, ((Wk, S1, S2) if stats else None)
+
+    def _query(self, points):
+        Y = self._check_query(points)
+        self._shift = self.pi @ self.mu
+        return self._pass(Y - self._shift, stats=False, resp=True)
 
     @staticmethod
     def _normalize(logj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -213,11 +281,11 @@ class GMM:
 
     def logpdf(self, points) -> np.ndarray:
         """log p(y) of the mixture at points (P, D): (P,)."""
-        return self._normalize(self._log_joint(self._check_query(points)))[0]
+        return self._query(points)[0]
 
     def responsibilities(self, points) -> np.ndarray:
         """Posterior cluster probabilities p(k | y) at points (P, D): (P, K), rows sum to 1."""
-        return self._normalize(self._log_joint(self._check_query(points)))[1]
+        return self._query(points)[1]
 
     def moment_match(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Single Gaussian matching the mixture reweighted by w (B, K) (rows sum to 1).
@@ -257,34 +325,28 @@ class GMM:
         return NIW(mu0, strength * S, s, s)
 
     # ------------------------------------------------------------------ EM
-    def _m_step(self, Y: np.ndarray, YY: np.ndarray, rw: np.ndarray, Psi: np.ndarray) -> None:
-        """Parameters from weighted responsibilities rw (P, K) = w_n r_nk (shifted data Y).
+    def _m_step(self, stats, Psi: np.ndarray) -> None:
+        """Parameters from the statistics (W_k, S1, S2) of ``_pass``.
 
-        Sigma_k = (scatter_k + Psi) / (W_k + nu), Psi = nu Sigma_data + c I; the scatter of all
-        clusters comes from one GEMM rw^T YY.  A cluster with no weight (and nu = 0) keeps its
-        previous parameters with pi_k = 0.
+        Sigma_k = (scatter_k + Psi) / (W_k + nu), Psi = nu Sigma_data + c I.  A cluster with no
+        weight (and nu = 0) keeps its previous parameters with pi_k = 0.
         """
-        K = rw.shape[1]
-        D = Y.shape[1]
-        Wk = rw.sum(axis=0)
+        Wk, S1, S2 = stats
+        K, D = S1.shape
         live = Wk > 0
         Wk_safe = np.where(live, Wk, 1.0)
-        mu = (rw.T @ Y) / Wk_safe[:, None]
-        S2 = _unpack_upper(rw.T @ YY, D)  # (K, D, D): sum_n rw_nk y_n y_n^T
-        scatter = S2 - Wk[:, None, None] * (mu[:, :, None] * mu[:, None, :])
+        muc = S1 / Wk_safe[:, None]
+        scatter = _unpack_upper(S2, D) - Wk[:, None, None] * (muc[:, :, None] * muc[:, None, :])
         denom = Wk + self.shrinkage
         ok = denom > 0
-        sigma = self.sigma.copy() if self.sigma is not None and self.sigma.shape == (K, D, D) else None
         new_sigma = (scatter + Psi) / np.where(ok, denom, 1.0)[:, None, None]
-        if sigma is None:
-            sigma = new_sigma
-        else:
-            sigma[ok] = new_sigma[ok]
-        mu = mu + self._shift
+        if self.sigma is not None and self.sigma.shape == (K, D, D) and not ok.all():
+            new_sigma[~ok] = self.sigma[~ok]
+        mu = muc + self._shift
         if self.mu is not None and self.mu.shape == mu.shape:
             mu[~live] = self.mu[~live]
         self.mu = mu
-        self.sigma = 0.5 * (sigma + np.swapaxes(sigma, 1, 2))
+        self.sigma = 0.5 * (new_sigma + np.swapaxes(new_sigma, 1, 2))
         self.pi = Wk / Wk.sum()
 
     def _reseed(self, Y, w, logp, Psi, bad: np.ndarray) -> None:
@@ -321,7 +383,7 @@ class GMM:
             d2 = np.minimum(d2, ((Z - Z[i]) ** 2).sum(axis=1))
         return np.asarray(chosen)
 
-    def _cold_init(self, Y, Yc, YY, w, K, Psi) -> None:
+    def _cold_init(self, Y, Yc, w, K, Psi) -> None:
         P, D = Y.shape
         mean = (w @ Y) / w.sum()
         scale = np.sqrt((w @ (Y - mean) ** 2) / w.sum())
@@ -338,7 +400,7 @@ class GMM:
             nonempty = Wk > 0
             C[nonempty] = (rw.T @ Z)[nonempty] / Wk[nonempty, None]
         self.mu = self.sigma = None
-        self._m_step(Yc, YY, rw, Psi)
+        self._m_step(self._pass(Yc, rw=rw)[2], Psi)
         empty = np.flatnonzero(~nonempty)
         if empty.size:  # duplicate centers: reseed at the k-means++ center itself
             self.mu[empty] = C[empty] * scale + mean
@@ -349,7 +411,7 @@ class GMM:
             self.pi[empty] = 1.0 / K
             self.pi /= self.pi.sum()
 
-    def _random_init(self, Y, Yc, YY, w, K, Psi) -> None:
+    def _random_init(self, Y, Yc, w, K, Psi) -> None:
         """Random hard assignment (the reference's scheme), then an M-step; empty clusters
         are re-seeded."""
         P = Y.shape[0]
@@ -358,7 +420,7 @@ class GMM:
         R[np.arange(P), idx] = 1.0
         rw = R * w[:, None]
         self.mu = self.sigma = None
-        self._m_step(Yc, YY, rw, Psi)
+        self._m_step(self._pass(Yc, rw=rw)[2], Psi)
         empty = np.flatnonzero(rw.sum(axis=0) <= 0)
         if empty.size:
             self._reseed(Y, w, np.zeros(P), Psi, empty)
@@ -419,7 +481,6 @@ class GMM:
         c = self.regularization * Wtot / K
         self._shift = (w @ Y) / Wtot
         Yc = Y - self._shift
-        YY = _outer_upper(Yc)
         S_data = (Yc.T * w) @ Yc / Wtot
         nu = self.shrinkage
         Psi = nu * S_data + c * np.eye(D)
@@ -430,17 +491,19 @@ class GMM:
                 self._resize(Y, w, K)
         else:
             if self.init == "random":
-                self._random_init(Y, Yc, YY, w, K, Psi)
+                self._random_init(Y, Yc, w, K, Psi)
             else:
-                self._cold_init(Y, Yc, YY, w, K, Psi)
+                self._cold_init(Y, Yc, w, K, Psi)
         self.n_data = P
         self.ll_history, self.objective_history, self.reseed_iterations = [], [], []
         self.converged = False
         it = 0
         n_reseeded = 0
+        wv = None if weights is None else w
         while True:
+            # one fused sweep: log-likelihood of the current parameters + M-step statistics
             self._factor()
-            logp, r = self._normalize(self._log_joint(Yc, YY, self._shift))
+            logp, _, stats = self._pass(Yc, w=wv)
             ll = float(w @ logp) / Wtot
             trace = float(np.einsum("ij,kij->", Psi, self._prec))
             pen = 0.5 * (trace + nu * float(self._logdet.sum())) / Wtot
@@ -452,9 +515,8 @@ class GMM:
                 break
             if it >= max_it:
                 break
-            rw = r * w[:, None]
-            self._m_step(Yc, YY, rw, Psi)
-            Wk = rw.sum(axis=0)
+            self._m_step(stats, Psi)
+            Wk = stats[0]
             bad = np.flatnonzero(
                 (Wk < self.min_mass_fraction * Wtot / K)
                 | ~np.isfinite(self.mu).all(axis=1)

@@ -34,7 +34,13 @@ class GMMPrior:
     max_clusters, min_samples_per_cluster: K = clip(floor(P / min_samples_per_cluster), 2,
     max_clusters) for P buffered points.  max_samples: trajectories kept (the newest).
     strength: pseudo-count of the prior.  rng: np.random.Generator or seed for the GMM.
-    Remaining keyword arguments configure the GMM (regularization, max_iterations, tol).
+    Remaining keyword arguments configure the GMM (regularization, max_iterations, tol, init).
+    shrinkage: pseudo-points pulling each cluster covariance towards the data covariance
+    (GMM docstring); None (default) = D, the point dimension.  Without it, clusters of
+    P/K ~ 40-100 points in D = 59 dimensions have nearly singular covariances and the prior
+    is poor (prediction MSE 10-100x worse in benchmarks/bench_dynamics.py).
+    tol: relative EM tolerance; 1e-4 (the reference's 1e-5 gives the same fit accuracy in
+    the benchmark at 1.5-3x the EM iterations).
     """
 
     def __init__(
@@ -48,7 +54,7 @@ class GMMPrior:
         initial_state_var: float = 1e-6,
         regularization: float = 1e-6,
         max_iterations: int = 100,
-        tol: float = 1e-5,
+        tol: float = 1e-4,
         shrinkage: float | None = None,
         init: str = "kmeans++",
     ):
