@@ -85,13 +85,25 @@ def _explain(exc: Exception, overrides: list[str], cfg_keys: list[str]) -> str:
         if f"Could not find '{group}/" in msg:
             bad = msg.split(f"'{group}/", 1)[1].split("'", 1)[0]
             return f"unknown {group} {bad!r}; allowed: {', '.join(group_options(group))}"
-    if "Key '" in msg and ("not in struct" in msg or "Could not override" in msg or "Could not append" in msg):
-        key = msg.split("Key '", 1)[1].split("'", 1)[0]
-        full = msg.split("Could not override '", 1)[1].split("'", 1)[0] if "Could not override '" in msg else key
-        near = difflib.get_close_matches(full.split(".")[-1], cfg_keys, n=1)
-        hint = f"; did you mean {near[0]!r}?" if near else ""
-        return f"unknown config key {full!r}{hint} (top-level keys: {', '.join(cfg_keys)})"
+    if "Could not override '" in msg or ("Key '" in msg and "not in struct" in msg):
+        full = (msg.split("Could not override '", 1)[1] if "Could not override '" in msg
+                else msg.split("Key '", 1)[1]).split("'", 1)[0]
+        parent, _, leaf = full.rpartition(".")
+        keys = cfg_keys if not parent else _keys_of(overrides, parent)
+        near = difflib.get_close_matches(leaf, keys, n=1)
+        hint = f"; did you mean {(parent + '.' if parent else '') + near[0]!r}?" if near else ""
+        return f"unknown config key {full!r}{hint} (keys of {parent or 'the config'}: {', '.join(keys)})"
     return _first_line(exc)
+
+
+def _keys_of(overrides: list[str], node: str) -> list[str]:
+    """Keys of a config node after composing the group choices among the overrides."""
+    groups = [o for o in overrides if o.split("=", 1)[0] in GROUPS]
+    try:
+        sub = OmegaConf.select(compose(groups), node)
+        return sorted(sub.keys()) if OmegaConf.is_dict(sub) else []
+    except Exception:
+        return []
 
 
 def _expand(overrides: list[str]) -> list[list[str]]:

@@ -216,7 +216,7 @@ def run(cfg: DictConfig) -> list[SeedResult]:
         resolve_target(resolved["algo"]["_target_"])
     except ValueError as exc:
         raise ConfigError(f"task/algo config: {exc}") from None
-    metric = task.metric_name
+    metric, goal = task.metric_name, task.metric_goal
     uri = tracking.resolve_uri(resolved.get("tracking_uri"), resolved["output_root"])
     exp_id = tracking.init_store(uri, resolved["experiment"], resolved["output_root"])
     client = MlflowClient(uri)
@@ -277,16 +277,16 @@ def run(cfg: DictConfig) -> list[SeedResult]:
         plog.text(tracking.csv_text(agg), "curves.csv")
     failed = [r for r in results if r.status != "FINISHED"]
     client.set_terminated(parent_id, "FAILED" if failed else "FINISHED")
-    _print_summary(results, metric, uri, parent_id)
+    _print_summary(results, metric, goal, uri, parent_id)
     return results
 
 
-def _print_summary(results: list[SeedResult], metric: str, uri: str, parent_id: str) -> None:
+def _print_summary(results: list[SeedResult], metric: str, goal: str, uri: str, parent_id: str) -> None:
     print(f"\n{'seed':>5}  {'status':<9} {'run id':<34} {'final ' + metric:>22} {'best':>10} {'samples':>8}")
     for r in results:
         vals = [row[metric] for row in r.rows]
         final = f"{vals[-1]:.4f}" if vals else "-"
-        best = f"{min(vals) if metric != 'distance_travelled' else max(vals):.4f}" if vals else "-"
+        best = f"{(max if goal == 'max' else min)(vals):.4f}" if vals else "-"
         samples = r.rows[-1]["samples"] if r.rows else 0
         print(f"{r.seed:>5}  {r.status:<9} {r.run_id:<34} {final:>22} {best:>10} {samples:>8}")
         if r.error:

@@ -17,6 +17,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+
 __all__ = ["resolve_uri", "check_reachable", "init_store", "flatten", "RunLog", "StoreInitCallback",
            "ui_command", "TrackingError"]
 

@@ -132,6 +132,8 @@ class MujocoTask:
         if self._metric.get("type") not in _METRICS:
             raise ValueError(f"task {name}: unknown metric type {self._metric.get('type')!r}; allowed: {list(_METRICS)}")
         self.metric_name = self._metric.get("name", "target_distance")
+        # displacement is to be maximized, distances minimized (used for "best" in summaries)
+        self.metric_goal = "max" if self._metric["type"] == "displacement" else "min"
         self.point_sites = [self._id("site", s) for s in (point or {}).get("sites", [])]
         self.target_site = None if target_site is None else self._id("site", target_site)
         needs_kin = any(t.needs_kinematics for t in self.cost_terms) or self._metric["type"] != "displacement"

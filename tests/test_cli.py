@@ -1,0 +1,49 @@
+"""Bad input stops before any work with one clear line naming the value and what is allowed."""
+import pytest
+
+from gpsexp import cli
+
+
+@pytest.mark.parametrize(
+    "override, expected",
+    [
+        ("task=nope", r"unknown task 'nope'; allowed: .*peg2d.*reach2d"),
+        ("algo=xyz", r"unknown algo 'xyz'; allowed: .*lqr"),
+        ("prior=foo", r"unknown prior 'foo'; allowed: gmm, none"),
+        ("samples=0", r"samples=0 is not allowed: samples must be a positive integer"),
+        ("samples=-3", r"samples=-3 is not allowed"),
+        ("samples=abc", r"samples='abc' is not allowed"),
+        ("iterations=0", r"iterations=0 is not allowed: iterations must be a positive integer"),
+        ("seeds=0", r"seeds=0 is not allowed"),
+        ("sampels=5", r"unknown config key 'sampels'; did you mean 'samples'\?"),
+        ("algo.kl_stpe=1", r"unknown config key 'algo.kl_stpe'; did you mean 'algo.kl_step'\?"),
+        ("algo.kl_step=-1", r"algo.kl_step=-1 is not allowed: it must be a positive number"),
+        ("tracking_uri=http://127.0.0.1:9", r"tracking URI http://127.0.0.1:9 is unreachable"),
+        ("tracking_uri=ftp://x", r"unknown scheme"),
+        ("task.T=abc", r"task.T='abc' is not allowed"),
+    ],
+)
+def test_bad_input_one_line(override, expected, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["task=reach2d", override, f"output_root={tmp_path}"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith("gpsexp: error: ")
+    import re
+
+    assert re.search(expected, err), err
+    assert not (tmp_path / "mlflow.db").exists()  # stopped before any work
+
+
+def test_bad_value_inside_multirun_sweep(capsys, tmp_path):
+    with pytest.raises(SystemExit):
+        cli.main(["-m", "task=reach2d,nope", f"output_root={tmp_path}"])
+    assert "unknown task 'nope'" in capsys.readouterr().err
+
+
+def test_bad_task_parameter_is_reported(capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["task=reach2d", "+task.bogus=1", f"output_root={tmp_path}"])
+    assert exc.value.code == 2
+    assert "unknown task parameters ['bogus']" in capsys.readouterr().err
