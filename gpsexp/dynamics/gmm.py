@@ -299,8 +299,9 @@ class GMM:
         muc = self.mu - c
         second = (self.sigma + muc[:, :, None] * muc[:, None, :]).reshape(K, D * D)
         m0c = w @ muc
-        S = (w @ second).reshape(-1, D, D) - m0c[:, :, None] * m0c[:, None, :]
-        return m0c + c, 0.5 * (S + np.swapaxes(S, 1, 2))
+        S = (w @ second).reshape(-1, D, D)
+        S -= m0c[:, :, None] * m0c[:, None, :]
+        return m0c + c, S
 
     def inference(self, points, strength: float = 1.0) -> NIW:
         """NIW prior for query points (N, D) (gps_reference 4.2).

@@ -110,8 +110,9 @@ def empirical_moments(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     N = Y.shape[1]
     mu = Y.mean(axis=1)
     Yc = Y - mu[:, None, :]
-    S = np.matmul(np.swapaxes(Yc, 1, 2), Yc) / N
-    return mu, symmetrize(S)
+    S = np.matmul(np.swapaxes(Yc, 1, 2), Yc)
+    S /= N
+    return mu, S
 
 
 def niw_covariance(mu_bar: np.ndarray, S_emp: np.ndarray, N: int, prior: NIW) -> np.ndarray:
@@ -123,9 +124,13 @@ def niw_covariance(mu_bar: np.ndarray, S_emp: np.ndarray, N: int, prior: NIW) ->
     m = np.asarray(prior.m, dtype=np.float64).reshape(-1)
     n0 = np.asarray(prior.n0, dtype=np.float64).reshape(-1)
     d = mu_bar - prior.mu0
-    coef = N * m / (N + m)  # (T,)
-    Sigma = N * S_emp + prior.Phi + coef[:, None, None] * (d[:, :, None] * d[:, None, :])
-    return symmetrize(Sigma / (N + n0)[:, None, None])
+    coef = np.sqrt(N * m / (N + m))  # (T,)
+    d *= coef[:, None]
+    Sigma = N * S_emp
+    Sigma += prior.Phi
+    Sigma += d[:, :, None] * d[:, None, :]
+    Sigma /= (N + n0)[:, None, None]
+    return symmetrize(Sigma)
 
 
 def condition_gaussian(
@@ -136,7 +141,7 @@ def condition_gaussian(
     mu (T, D), Sigma (T, D, D); ``regularization`` (scalar or (T,)) is added to the diagonal of
     the p-block only.  Returns Fm (T, b, a), fv (T, b), cov (T, b, b) with
     q | p ~ N(Fm p + fv, cov):  Fm = Sigma_qp Sigma_pp^-1 (via a Cholesky factor L of Sigma_pp),
-    cov = Sigma_qq - W^T W with W = L^-1 Sigma_pq.
+    cov = Sigma_qq - W^T W with W = L^-1 Sigma_pq (negative rounding eigenvalues set to 0).
     """
     T, D = mu.shape
     reg = np.broadcast_to(np.asarray(regularization, dtype=np.float64), (T,))
@@ -156,12 +161,29 @@ def condition_gaussian(
                     f"(smallest eigenvalue {eig:.3g}); increase regularization"
                 ) from None
         raise  # pragma: no cover
-    W = np.linalg.solve(L, Spq)  # L^-1 Sigma_pq, (T, a, b)
-    FmT = np.linalg.solve(np.swapaxes(L, 1, 2), W)  # Sigma_pp^-1 Sigma_pq
+    Linv = np.linalg.solve(L, np.broadcast_to(np.eye(a), L.shape))  # triangular: exact
+    W = Linv @ Spq  # L^-1 Sigma_pq, (T, a, b)
+    FmT = np.swapaxes(Linv, 1, 2) @ W  # Sigma_pp^-1 Sigma_pq
     Fm = np.swapaxes(FmT, 1, 2)
     fv = mu[:, a:] - np.einsum("tba,ta->tb", Fm, mu[:, :a])
-    cov = symmetrize(Sqq - np.matmul(np.swapaxes(W, 1, 2), W))
+    cov = _clip_psd(symmetrize(Sqq - np.matmul(np.swapaxes(W, 1, 2), W)))
     return Fm, fv, cov
+
+
+def _clip_psd(C: np.ndarray) -> np.ndarray:
+    """Set negative eigenvalues of C (T, b, b) to 0 (rounding when a fit is (near-)exact)."""
+    try:
+        np.linalg.cholesky(C)  # the usual case: positive definite, nothing to do
+        return C
+    except np.linalg.LinAlgError:
+        pass
+    w, V = np.linalg.eigh(C)
+    bad = np.flatnonzero(w.min(axis=1) < 0)
+    if bad.size:
+        C = C.copy()
+        Vb = V[bad]
+        C[bad] = symmetrize((Vb * np.maximum(w[bad], 0.0)[:, None, :]) @ np.swapaxes(Vb, 1, 2))
+    return C
 
 
 def _check_points(name: str, a, ndim: int) -> np.ndarray:
