@@ -23,7 +23,9 @@ Stopping: |F_i - F_{i-1}| <= tol * max(1, |F_i|) on the per-weight objective (wo
 sign), or ``max_iterations`` M-steps.  Clusters whose weight falls below
 ``min_mass_fraction * W / K`` (or whose parameters become non-finite) are re-seeded at the
 worst-explained points (lowest log p(y)), with the mixture's average covariance; those
-iterations are listed in ``reseed_iterations`` (F may drop there).
+iterations are listed in ``reseed_iterations`` (F may drop there).  At most
+``max_reseeds_per_cluster * K`` re-seeds per fit (so EM cannot cycle); a cluster that dies
+after that keeps pi_k = 0.
 
 Initialization (cold): k-means++ seeding on per-dimension standardized data, a few Lloyd steps,
 then one M-step from the hard assignment.  Warm start: the previous parameters if K and D are
@@ -187,8 +189,9 @@ class GMM:
             inv, info = _potri(c, lower=0)
             if info != 0:  # pragma: no cover
                 raise ValueError(f"sigma: covariance of cluster {k} is singular")
-            inv = np.triu(inv)
-            prec[k] = inv + np.triu(inv, 1).T
+            # potrf(clean=1) zeroed the strict lower triangle and potri leaves it alone
+            prec[k] = inv + inv.T
+            prec[k].flat[:: D + 1] *= 0.5
         self._prec = prec
         self._logdet = logdet
 
@@ -371,7 +374,9 @@ class GMM:
         P = Z.shape[0]
         chosen = [] if centers is None else list(centers)
         if chosen:
-            d2 = np.min(((Z[:, None, :] - np.asarray(chosen)[None]) ** 2).sum(-1), axis=1)
+            C = np.asarray(chosen)
+            d2 = (Z * Z).sum(1)[:, None] - 2.0 * Z @ C.T + (C * C).sum(1)[None]
+            d2 = np.maximum(d2.min(axis=1), 0.0)
         else:
             i = self.rng.choice(P, p=w / w.sum())
             chosen.append(Z[i])
