@@ -87,13 +87,13 @@ def make_problem(T: int, dX: int, dU: int, seed: int = 0, dt: float = 0.05):
     return init_lqr(T, dX, dU, x0, dt), dyn, cost
 
 
-def _times_ms(fn, reps: int) -> np.ndarray:
+def _times_ms(fn, reps: int, clock=time.perf_counter) -> np.ndarray:
     fn()  # warm-up
     times = []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return 1e3 * np.array(times)
 
 
@@ -130,6 +130,9 @@ def rows(reps: int = 21) -> list[dict]:
         step = _times_ms(lambda: trajopt.kl_step(prev, dyn, cost, eps, eta=1.0), reps)
         row.update({
             "kl_step_ms": float(np.median(step)), "kl_step_min_ms": float(step.min()),
+            # CPU time of this thread: robust against other processes sharing the cores
+            "kl_step_cpu_ms": float(np.median(_times_ms(
+                lambda: trajopt.kl_step(prev, dyn, cost, eps, eta=1.0), reps, time.thread_time))),
             "ref_kl_step_ms": REFERENCE_MS[(T, dX, dU)],
         })
         row["speedup"] = row["ref_kl_step_ms"] / row["kl_step_ms"]
@@ -142,7 +145,7 @@ def main() -> None:
           f"load average {os.getloadavg()[0]:.2f}")
     table = rows()
     cols = ["T", "dX", "dU", "n_bwd", "eta", "kl/eps", "converged", "bwd_ms", "fwd_ms", "kl_ms",
-            "aug_ms", "kl_step_ms", "kl_step_min_ms", "ref_kl_step_ms", "speedup"]
+            "aug_ms", "kl_step_ms", "kl_step_min_ms", "kl_step_cpu_ms", "ref_kl_step_ms", "speedup"]
     print(" | ".join(cols))
     for r in table:
         cells = []

@@ -115,19 +115,15 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, K, k, cov, chol, Vxx, Vx):
         else:
             Q[:, :] = 0.0
             q[:] = 0.0
-        if add:
-            for i in range(n):
-                q[i] += scale * cv[t, i] + vp[t, i]
-                for j in range(n):
-                    Q[i, j] += scale * Cm[t, i, j] + Mp[t, i, j]
-        else:
-            for i in range(n):
-                q[i] += scale * cv[t, i]
-                for j in range(n):
-                    Q[i, j] += scale * Cm[t, i, j]
-        for i in range(n):  # symmetrize
-            for j in range(i + 1, n):
-                s = 0.5 * (Q[i, j] + Q[j, i])
+        # add the step cost and symmetrize, one pass over the upper triangle
+        for i in range(n):
+            q[i] += scale * cv[t, i]
+            if add:
+                q[i] += vp[t, i]
+            for j in range(i, n):
+                s = 0.5 * (Q[i, j] + Q[j, i] + scale * (Cm[t, i, j] + Cm[t, j, i]))
+                if add:
+                    s += 0.5 * (Mp[t, i, j] + Mp[t, j, i])
                 Q[i, j] = s
                 Q[j, i] = s
         for i in range(dU):

@@ -93,7 +93,7 @@ class _Problem:
         self.M, self.v, _ = _neg_log_policy(prev)
 
     def solve(self, nu: float):
-        """(K, k, cov, chol, mu, sigma, kl) at eta = exp(nu), or None if some Quu_t is not PD."""
+        """(K, k, cov, chol, mu, sigma, kl) at eta = exp(nu), or the int t where Quu_t is not PD."""
         fail, K, k, cov, chol, _, _ = lqg._backward_arrays(
             self.dyn, self.cost.Cm, self.cost.cv, np.exp(-nu), self.M, self.v)
         if fail >= 0:
@@ -108,9 +108,10 @@ class _Problem:
 
 
 def _interpolate(points, target: float):
-    """nu where y = log KL reaches target, from the (nu, y) points nearest to it; None if unusable.
+    """nu where y = log KL reaches target, from the (up to 3) (nu, y) points nearest to it.
 
-    Three points: inverse quadratic interpolation nu(y); two: secant; one: slope -1.
+    Three points: inverse quadratic interpolation nu(y); two: secant; one (or degenerate
+    points): an assumed slope d log KL / d log eta = -1. The caller safeguards the result.
     """
     pts = sorted(points, key=lambda p: abs(p[1] - target))[:3]
     if len(pts) == 3:
