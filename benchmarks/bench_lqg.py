@@ -109,6 +109,40 @@ def first_call_s() -> float:
     return time.perf_counter() - t0
 
 
+def reference_rule_passes(prev, dyn, cost, epsilon: float, eta: float = 1.0) -> int:
+    """Backward passes of the reference HEAD's eta search (gps_reference.md 1.6), for comparison.
+
+    Geometric bisection in log eta, each step limited to a factor 10 while the other end of the
+    bracket is at its initial extreme; accept |KL - eps| < 0.1 eps. (Our problems are PD.)
+    """
+    lo, hi = 1e-8, 1e16
+    for i in range(1, 51):
+        ctrl = lqg.backward(dyn, trajopt.augmented_cost(cost, prev, eta))
+        mu, sigma = lqg.forward(dyn, ctrl)
+        con = lqg.kl_divergence(ctrl, prev, mu, sigma) - epsilon
+        if abs(con) < 0.1 * epsilon:
+            return i
+        if con < 0:
+            hi = eta
+            eta = max(np.sqrt(lo * hi), 0.1 * hi)
+        else:
+            lo = eta
+            eta = min(np.sqrt(lo * hi), 10.0 * lo)
+    return 50
+
+
+def pass_counts(eps_per_step=(0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0)) -> list[dict]:
+    """Mean backward passes of kl_step vs the reference rule over a range of epsilon (eta0 = 1)."""
+    out = []
+    for T, dX, dU in SHAPES:
+        prev, dyn, cost = make_problem(T, dX, dU)
+        ours = [trajopt.kl_step(prev, dyn, cost, e * T, eta=1.0).iterations for e in eps_per_step]
+        ref = [reference_rule_passes(prev, dyn, cost, e * T) for e in eps_per_step]
+        out.append({"T": T, "dX": dX, "dU": dU, "ours": ours, "reference_rule": ref,
+                    "ours_mean": float(np.mean(ours)), "ref_mean": float(np.mean(ref))})
+    return out
+
+
 def rows(reps: int = 21) -> list[dict]:
     out = []
     for T, dX, dU in SHAPES:
@@ -153,6 +187,10 @@ def main() -> None:
             v = r[c]
             cells.append(f"{v:.3g}" if isinstance(v, float) else str(v))
         print(" | ".join(cells))
+    print("\nbackward passes over epsilon/T in (0.02, 0.05, 0.1, 0.2, 0.5, 1, 2), eta0 = 1:")
+    for r in pass_counts():
+        print(f"T={r['T']} dX={r['dX']} dU={r['dU']}: kl_step {r['ours']} (mean {r['ours_mean']:.2f})"
+              f" | reference rule {r['reference_rule']} (mean {r['ref_mean']:.2f})")
 
 
 if __name__ == "__main__":
