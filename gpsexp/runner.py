@@ -258,7 +258,7 @@ def run(cfg: DictConfig) -> list[SeedResult]:
     print(f"gpsexp: {tags['task']} / {tags['algo']} / prior={tags['prior']}  samples={resolved['samples']}"
           f"  seeds={seeds}  iterations={resolved['iterations']}  workers={n_jobs}\n"
           f"MLflow: {uri}  experiment={resolved['experiment']}  parent run={parent_id}", flush=True)
-    jobs = [delayed(run_seed)(resolved, s, children[s], uri, bool(resume) and resume != "false", n_jobs > 1)
+    jobs = [delayed(run_seed)(resolved, s, children[s], uri, bool(resume) and resume != "false", True)
             for s in todo]
     try:
         results = list(Parallel(n_jobs=n_jobs, backend="loky")(jobs)) if n_jobs > 1 else [j[0](*j[1], **j[2]) for j in jobs]
