@@ -2,19 +2,6 @@
 import numpy as np
 import pytest
 
-try:  # multithreaded BLAS on these skinny GEMMs is slow and erratic on a shared machine
-    from threadpoolctl import threadpool_limits
-except ImportError:  # pragma: no cover
-    threadpool_limits = None
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _single_threaded_blas():
-    if threadpool_limits is None:
-        yield
-    else:
-        with threadpool_limits(limits=1, user_api="blas"):
-            yield
 from scipy.stats import multivariate_normal
 
 from gpsexp.dynamics import GMM, GMMPrior, dynamics_points
