@@ -85,4 +85,8 @@ def sample_controller(task, cond, ctrl: LinearGaussianController, noise: np.ndar
         Xs.append(X)
         Us.append(U)
     X, U = np.stack(Xs), np.stack(Us)
-    return SampleBatch(X, U, task.observe(X), task.cost(X, U, cond), task.metric(X, cond), noise)
+    if hasattr(task, "evaluate"):  # one kinematics pass for both
+        cost, metric = task.evaluate(X, U, cond)
+    else:
+        cost, metric = task.cost(X, U, cond), task.metric(X, cond)
+    return SampleBatch(X, U, task.observe(X), cost, metric, noise)

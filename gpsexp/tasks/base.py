@@ -222,30 +222,34 @@ class MujocoTask:
         N, T, _ = X.shape
         m, d = self.model, self._kin_data
         self._apply(cond)
-        P = np.empty((N, T, 3))
-        J = np.zeros((N, T, 3, self.nq)) if jacobian else None
-        jac = np.empty((3, self.model.nv))
-        w = 1.0 / len(self.point_sites)
-        for n in range(N):
-            for t in range(T):
-                d.qpos[:] = X[n, t, : self.nq]
-                mujoco.mj_kinematics(m, d)
-                P[n, t] = d.site_xpos[self.point_sites].mean(axis=0)
-                if jacobian:
-                    mujoco.mj_comPos(m, d)
-                    for s in self.point_sites:
-                        mujoco.mj_jacSite(m, d, jac, None, s)
-                        J[n, t] += w * jac
+        sites = self.point_sites
+        Q = np.asarray(X, dtype=np.float64).reshape(N * T, -1)[:, : self.nq]
+        P = np.empty((N * T, len(sites), 3))
+        J = np.empty((N * T, len(sites), 3, m.nv)) if jacobian else None
+        for i in range(N * T):
+            d.qpos[:] = Q[i]
+            mujoco.mj_kinematics(m, d)
+            P[i] = d.site_xpos[sites]
+            if jacobian:
+                mujoco.mj_comPos(m, d)
+                for j, s in enumerate(sites):
+                    mujoco.mj_jacSite(m, d, J[i, j], None, s)
+        P = P.mean(axis=1).reshape(N, T, 3)
+        if jacobian:
+            J = J.mean(axis=1).reshape(N, T, 3, self.nq)
         return {"point": P, "point_jac": J, "target": cond.target, "nq": self.nq}
 
-    def _terms(self, X, U, cond, derivatives: bool) -> CostTerms:
+    def _needs_point(self) -> bool:
+        return bool(self.point_sites) and self.target_site is not None
+
+    def _terms(self, X, U, cond, derivatives: bool, kin: dict | None = None) -> CostTerms:
         X = np.asarray(X, dtype=np.float64)
         U = np.asarray(U, dtype=np.float64)
         if X.ndim != 3 or U.ndim != 3 or X.shape[:2] != U.shape[:2] or X.shape[2] != self.dX or U.shape[2] != self.dU:
             raise ValueError(f"task {self.name}: expected X (N, T, {self.dX}) and U (N, T, {self.dU}), "
                              f"got {np.shape(X)} and {np.shape(U)}")
-        kin = self.kinematics(X, cond, jacobian=derivatives) if any(
-            t.needs_kinematics for t in self.cost_terms) else None
+        if kin is None and any(t.needs_kinematics for t in self.cost_terms):
+            kin = self.kinematics(X, cond, jacobian=derivatives)
         total = CostTerms.zeros(X.shape[0], X.shape[1], self.dX, self.dU, derivatives)
         for term in self.cost_terms:
             term(X, U, kin, total)
@@ -254,6 +258,11 @@ class MujocoTask:
     def cost(self, X: np.ndarray, U: np.ndarray, cond: Condition) -> np.ndarray:
         """Per-step cost (N, T) of Appendix B."""
         return self._terms(X, U, cond, derivatives=False).l
+
+    def evaluate(self, X: np.ndarray, U: np.ndarray, cond: Condition) -> tuple[np.ndarray, np.ndarray]:
+        """(cost (N, T), metric (N,)) from one kinematics pass over the rollouts."""
+        kin = self.kinematics(X, cond, jacobian=False) if self._needs_point() else None
+        return self._terms(X, U, cond, derivatives=False, kin=kin).l, self._metric_from(X, cond, kin)
 
     def cost_terms_at(self, X, U, cond) -> CostTerms:
         """Per-sample values and analytic derivatives (for tests and expansions)."""
@@ -275,11 +284,14 @@ class MujocoTask:
 
     def metric(self, X: np.ndarray, cond: Condition) -> np.ndarray:
         """The figure's y-axis per sample (N,): min/final tip-target distance or displacement."""
+        return self._metric_from(X, cond, None)
+
+    def _metric_from(self, X: np.ndarray, cond: Condition, kin: dict | None) -> np.ndarray:
         kind = self._metric["type"]
         if kind == "displacement":
             i = int(self._metric["index"])
             return X[:, -1, i] - X[:, 0, i]
-        P = self.kinematics(X, cond, jacobian=False)["point"]
+        P = (kin or self.kinematics(X, cond, jacobian=False))["point"]
         dist = np.linalg.norm(P - cond.target, axis=-1)
         return dist.min(axis=1) if kind == "min_distance" else dist[:, -1]
 
