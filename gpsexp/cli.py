@@ -47,11 +47,15 @@ def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     informational = any(a in ("-h", "--help", "--hydra-help", "-c", "--cfg", "-i", "--info", "--version",
                               "--shell-completion", "-sc") for a in argv)
-    if not informational:
+    # With another primary config (--config-name/--config-dir, e.g. the sweeps/ grids) the same
+    # checks run inside each job instead, before it does any work.
+    own_config = any(a.startswith(("--config-name", "--config-dir", "-cn", "-cd")) for a in argv)
+    if not informational and not own_config:
         overrides, multirun = _split(argv)
         try:
             check_overrides(overrides, multirun)
-            cfg = compose([o for o in overrides if "," not in o or not multirun])
+            plain = [o for o in overrides if not o.startswith(("hydra.", "hydra/")) and ("," not in o or not multirun)]
+            cfg = compose(plain)
             check_reachable(resolve_uri(cfg.get("tracking_uri"), cfg.get("output_root", "outputs")))
         except (ConfigError, TrackingError) as exc:
             print(f"gpsexp: error: {exc}", file=sys.stderr)

@@ -193,12 +193,16 @@ def _aggregate(results: list[SeedResult]) -> list[dict]:
     return out
 
 
-def _in_multirun() -> bool:
+def _in_parallel_multirun() -> bool:
+    """True inside a Hydra multirun job whose launcher runs jobs in parallel (e.g. joblib):
+    then the seeds run serially, one level of parallelism (nested pools would run serially anyway)."""
     try:
         from hydra.core.hydra_config import HydraConfig
         from hydra.types import RunMode
 
-        return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+        if not (HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN):
+            return False
+        return "BasicLauncher" not in str(HydraConfig.get().launcher.get("_target_", ""))
     except Exception:
         return False
 
@@ -254,7 +258,7 @@ def run(cfg: DictConfig) -> list[SeedResult]:
             clog.text(OmegaConf.to_yaml(OmegaConf.create({**resolved, "seed": s})), "config.yaml")
     todo = [s for s in seeds if client.get_run(children[s]).info.status != "FINISHED"]
     done = [s for s in seeds if s not in todo]
-    n_jobs = 1 if _in_multirun() else min(len(todo) or 1, os.cpu_count() or 1, resolved.get("n_jobs") or 10**6)
+    n_jobs = 1 if _in_parallel_multirun() else min(len(todo) or 1, os.cpu_count() or 1, resolved.get("n_jobs") or 10**6)
     print(f"gpsexp: {tags['task']} / {tags['algo']} / prior={tags['prior']}  samples={resolved['samples']}"
           f"  seeds={seeds}  iterations={resolved['iterations']}  workers={n_jobs}\n"
           f"MLflow: {uri}  experiment={resolved['experiment']}  parent run={parent_id}", flush=True)

@@ -194,3 +194,16 @@ def test_real_tracking_server(tmp_path, mlflow_server):
         vals = [m.value for m in sorted(c.get_metric_history(r.info.run_id, "samples"), key=lambda m: m.step)]
         assert vals == [3.0, 6.0]
         assert "checkpoints/state.pkl" in _artifacts(c, r.info.run_id)
+
+
+def test_figure1_sweep_grid_pairs_prior_and_samples(tmp_path):
+    """sweeps/figure1.yaml: each task with (GMM, 5 samples) and (no prior, 20 samples)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "-m", "--config-dir", os.path.join(root, "sweeps"),
+                        "--config-name", "figure1", "hydra.sweeper.params.task=reach2d", "iterations=1",
+                        "seeds=1", "render_every=0", f"output_root={tmp_path}"],
+                       capture_output=True, text=True, env=_env(), timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    _, parents, children = _runs(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    assert sorted((r.data.tags["prior"], r.data.tags["samples"]) for r in parents) == [("gmm", "5"), ("none", "20")]
+    assert len(children) == 2
