@@ -53,13 +53,14 @@ class LQR:
     """KL-constrained LQR on fitted time-varying linear dynamics, one controller per condition.
 
     cfg: kl_step (epsilon per time step; the total bound is kl_step * step_mult * T),
-    min_step_mult, max_step_mult, init_eta, noise_sigma (time steps), noise_renormalize,
+    min_step_mult, max_step_mult (bounds of the adapted step_mult; default floor 1.0, see
+    conf/algo/lqr.yaml), init_eta, noise_sigma (time steps), noise_renormalize,
     regularization (of the dynamics fit), eta_min, eta_max.
     """
 
     def __init__(self, task, cfg: dict, prior_cfg: dict, samples: int, rng: np.random.Generator):
         self.task = task
-        self.cfg = {"kl_step": 0.2, "min_step_mult": 0.01, "max_step_mult": 10.0, "init_eta": 1.0,
+        self.cfg = {"kl_step": 0.2, "min_step_mult": 1.0, "max_step_mult": 10.0, "init_eta": 1.0,
                     "noise_sigma": 2.0, "noise_renormalize": True, "regularization": 1e-6,
                     "eta_min": 1e-8, "eta_max": 1e16, **{k: v for k, v in cfg.items()
                                                           if k not in ("name", "_target_")}}
@@ -86,7 +87,7 @@ class LQR:
     def iterate(self) -> IterationLog:
         task, cfg = self.task, self.cfg
         times = {"time_sample_s": 0.0, "time_fit_s": 0.0, "time_opt_s": 0.0}
-        batches, evals, logs = {}, {}, []
+        batches, evals, logs, diag = {}, {}, [], []
         for m, cond in enumerate(task.conditions):
             t0 = time.perf_counter()
             noise = smooth_noise(self.rng, self.N, task.T, task.dU, cfg["noise_sigma"],
@@ -102,6 +103,7 @@ class LQR:
                 J_prev = trajopt.laplace_cost(prev.ctrl, prev.dyn, prev.cost)
                 J_pred = trajopt.laplace_cost(self.ctrl[m], prev.dyn, prev.cost)
                 J_act = trajopt.laplace_cost(self.ctrl[m], dyn, cost)
+                diag.append({"J_prev": J_prev, "J_pred": J_pred, "J_act": J_act})
                 self.step_mult[m] = trajopt.adapt_step(
                     J_prev, J_pred, J_act, self.step_mult[m],
                     min_mult=cfg["min_step_mult"], max_mult=cfg["max_step_mult"])
@@ -124,6 +126,12 @@ class LQR:
             "step_mult": float(np.mean(self.step_mult)),
             "dual_iterations": float(np.mean([r.iterations for r in logs])), **times,
         }
+        if diag:  # Laplace estimates behind the step adaptation (from the 2nd iteration on)
+            for key in ("J_prev", "J_pred", "J_act"):
+                metrics[key] = float(np.mean([d[key] for d in diag]))
+            metrics["predicted_improvement"] = metrics["J_prev"] - metrics["J_pred"]
+            metrics["actual_improvement"] = metrics["J_prev"] - metrics["J_act"]
+        metrics["kl_converged"] = float(np.mean([r.converged for r in logs]))
         log = IterationLog(self.iteration, self.N * len(task.conditions), metrics, evals)
         self.iteration += 1
         return log
