@@ -81,10 +81,17 @@ def test_parallel_seeds_logged_to_sqlite(tmp_path):
     assert "curves.csv" in _artifacts(c, parent.info.run_id)
 
 
-def _wait_for_metric(uri, key, n, proc, timeout=300):
+def _wait_for_metric(uri, key, n, proc, artifacts, timeout=300):
+    """Poll the store, but only once the run has created it (a reader must not race the schema
+    creation of a cold SQLite file): the first checkpoint artifact marks that."""
     t0 = time.time()
     while time.time() - t0 < timeout:
-        assert proc.poll() is None, "run finished before it could be killed"
+        if proc.poll() is not None:
+            raise AssertionError(f"run ended (rc={proc.returncode}) before it could be killed: "
+                                 f"{proc.stderr.read().decode()[-2000:]}")
+        if not any(artifacts.glob("*/artifacts/checkpoints/state.pkl")):
+            time.sleep(0.2)
+            continue
         try:
             c, _, children = _runs(uri)
             if children and len(c.get_metric_history(children[0].info.run_id, key)) >= n:
@@ -103,7 +110,7 @@ def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_env(),
                             start_new_session=True)
     try:
-        _wait_for_metric(uri, "samples", 4, proc)
+        _wait_for_metric(uri, "samples", 4, proc, tmp_path / "mlartifacts")
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
