@@ -207,6 +207,49 @@ def _in_parallel_multirun() -> bool:
         return False
 
 
+def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], parent) -> tuple[str, dict]:
+    """Create (or, resuming, reuse) the parent run and one child run per seed, with tags, params
+    and the resolved config; all in this process, before any worker starts."""
+    tags = {"task": resolved["task"]["name"], "algo": resolved["algo"]["name"],
+            "prior": resolved["prior"]["name"], "samples": str(resolved["samples"]),
+            "git_commit": _git_commit(), "gpsexp.config_hash": config_hash(resolved),
+            **{str(k): str(v) for k, v in (resolved.get("tags") or {}).items()}}
+    if parent is None:
+        name = f"{tags['task']}-{tags['algo']}-{tags['prior']}-n{resolved['samples']}"
+        parent = client.create_run(exp_id, run_name=name, tags={**tags, "gpsexp.role": "parent"})
+        children = {}
+    else:
+        children = _children(client, exp_id, parent.info.run_id)
+        client.update_run(parent.info.run_id, status="RUNNING")
+    parent_id = parent.info.run_id
+    params = tracking.flatten(resolved)
+    plog = tracking.RunLog(uri, parent_id)
+    plog.params(params)
+    plog.text(OmegaConf.to_yaml(OmegaConf.create(resolved)), "config.yaml")
+    for s in seeds:
+        if s in children:
+            continue
+        r = client.create_run(exp_id, run_name=f"seed{s}", tags={
+            **tags, "seed": str(s), "gpsexp.role": "seed", "mlflow.parentRunId": parent_id})
+        children[s] = r.info.run_id
+        clog = tracking.RunLog(uri, children[s])
+        clog.params({**params, "seed": str(s)})
+        clog.text(OmegaConf.to_yaml(OmegaConf.create({**resolved, "seed": s})), "config.yaml")
+    return parent_id, children
+
+
+def _log_aggregate(plog: tracking.RunLog, results: list[SeedResult]) -> None:
+    """Mean/std over seeds per iteration on the parent run (steps not logged yet only)."""
+    agg = _aggregate(results)
+    if not agg:
+        return
+    logged = plog.history("samples_mean")
+    for row in agg:
+        if row["iteration"] not in logged:
+            plog.metrics({k: v for k, v in row.items() if k != "iteration"}, step=row["iteration"])
+    plog.text(tracking.csv_text(agg), "curves.csv")
+
+
 def run(cfg: DictConfig) -> list[SeedResult]:
     """Run all seeds of one experiment config; returns one SeedResult per seed."""
     from joblib import Parallel, delayed
@@ -220,68 +263,37 @@ def run(cfg: DictConfig) -> list[SeedResult]:
         resolve_target(resolved["algo"]["_target_"])
     except ValueError as exc:
         raise ConfigError(f"task/algo config: {exc}") from None
-    metric, goal = task.metric_name, task.metric_goal
     uri = tracking.resolve_uri(resolved.get("tracking_uri"), resolved["output_root"])
     exp_id = tracking.init_store(uri, resolved["experiment"], resolved["output_root"])
     client = MlflowClient(uri)
-    chash = config_hash(resolved)
     seeds = [resolved["seed"] + i for i in range(resolved["seeds"])]
-    resume = resolved.get("resume", False)
-    parent = _find_resumable(client, exp_id, resume, chash) if resume not in (False, "false") else None
-    if resume not in (False, "false") and parent is None:
+    resume = resolved.get("resume", False) not in (False, None, "false")
+    parent = _find_resumable(client, exp_id, resolved["resume"], config_hash(resolved)) if resume else None
+    if resume and parent is None:
         print("resume: no unfinished run of this config found; starting a new one", flush=True)
-    tags = {"task": resolved["task"]["name"], "algo": resolved["algo"]["name"],
-            "prior": resolved["prior"]["name"], "samples": resolved["samples"],
-            "git_commit": _git_commit(), "gpsexp.config_hash": chash,
-            **{str(k): str(v) for k, v in (resolved.get("tags") or {}).items()}}
-    if parent is None:
-        name = f"{tags['task']}-{tags['algo']}-{tags['prior']}-n{resolved['samples']}"
-        parent = client.create_run(exp_id, run_name=name, tags={**{k: str(v) for k, v in tags.items()},
-                                                                 "gpsexp.role": "parent"})
-        children = {}
-    else:
-        children = _children(client, exp_id, parent.info.run_id)
-        client.update_run(parent.info.run_id, status="RUNNING")
-    parent_id = parent.info.run_id
-    params = tracking.flatten(resolved)
-    plog = tracking.RunLog(uri, parent_id)
-    plog.params(params)
-    plog.text(OmegaConf.to_yaml(OmegaConf.create(resolved)), "config.yaml")
-    for s in seeds:
-        if s not in children:
-            r = client.create_run(exp_id, run_name=f"seed{s}", tags={
-                **{k: str(v) for k, v in tags.items()}, "seed": str(s), "gpsexp.role": "seed",
-                "mlflow.parentRunId": parent_id})
-            children[s] = r.info.run_id
-            clog = tracking.RunLog(uri, children[s])
-            clog.params({**params, "seed": str(s)})
-            clog.text(OmegaConf.to_yaml(OmegaConf.create({**resolved, "seed": s})), "config.yaml")
+    parent_id, children = _open_runs(client, uri, exp_id, resolved, seeds, parent)
     todo = [s for s in seeds if client.get_run(children[s]).info.status != "FINISHED"]
-    done = [s for s in seeds if s not in todo]
-    n_jobs = 1 if _in_parallel_multirun() else min(len(todo) or 1, os.cpu_count() or 1, resolved.get("n_jobs") or 10**6)
-    print(f"gpsexp: {tags['task']} / {tags['algo']} / prior={tags['prior']}  samples={resolved['samples']}"
-          f"  seeds={seeds}  iterations={resolved['iterations']}  workers={n_jobs}\n"
+    n_jobs = 1 if _in_parallel_multirun() else min(len(todo) or 1, os.cpu_count() or 1,
+                                                  resolved.get("n_jobs") or 10**6)
+    print(f"gpsexp: {resolved['task']['name']} / {resolved['algo']['name']} / prior={resolved['prior']['name']}"
+          f"  samples={resolved['samples']}  seeds={seeds}  iterations={resolved['iterations']}  workers={n_jobs}\n"
           f"MLflow: {uri}  experiment={resolved['experiment']}  parent run={parent_id}", flush=True)
-    jobs = [delayed(run_seed)(resolved, s, children[s], uri, bool(resume) and resume != "false", True)
-            for s in todo]
+    args = [(resolved, s, children[s], uri, resume, True) for s in todo]
     try:
-        results = list(Parallel(n_jobs=n_jobs, backend="loky")(jobs)) if n_jobs > 1 else [j[0](*j[1], **j[2]) for j in jobs]
+        if n_jobs > 1:
+            results = list(Parallel(n_jobs=n_jobs, backend="loky")(delayed(run_seed)(*a) for a in args))
+        else:
+            results = [run_seed(*a) for a in args]
     except KeyboardInterrupt:
         client.set_terminated(parent_id, "KILLED")
         raise
-    for s in done:  # finished earlier (resume): read their curves back for the aggregate
+    for s in (s for s in seeds if s not in todo):  # finished earlier (resume): their curves
         blob = tracking.RunLog(uri, children[s]).download(STATE_ARTIFACT)
-        rows = pickle.loads(blob)["rows"] if blob else []
-        results.append(SeedResult(s, children[s], "FINISHED", rows))
+        results.append(SeedResult(s, children[s], "FINISHED", pickle.loads(blob)["rows"] if blob else []))
     results.sort(key=lambda r: r.seed)
-    agg = _aggregate(results)
-    for row in agg:
-        plog.metrics({k: v for k, v in row.items() if k != "iteration"}, step=row["iteration"])
-    if agg:
-        plog.text(tracking.csv_text(agg), "curves.csv")
-    failed = [r for r in results if r.status != "FINISHED"]
-    client.set_terminated(parent_id, "FAILED" if failed else "FINISHED")
-    _print_summary(results, metric, goal, uri, parent_id)
+    _log_aggregate(tracking.RunLog(uri, parent_id), results)
+    client.set_terminated(parent_id, "FINISHED" if all(r.status == "FINISHED" for r in results) else "FAILED")
+    _print_summary(results, task.metric_name, task.metric_goal, uri, parent_id)
     return results
 
 
