@@ -24,7 +24,11 @@ _METRICS = ("target_distance", "distance_travelled")
 
 
 def collect(uri: str, experiment: str, tasks: list[str] | None = None) -> dict:
-    """{task: {(algo, prior, samples): [per-seed curve dict: key -> (steps, values)]}}."""
+    """{task: {(algo, prior, samples): [per-seed curve dict: key -> (steps, values)]}}.
+
+    Where one (task, algo, prior, samples) group was launched several times, the launch (parent
+    run) with the most iterations is used, the latest among equals.
+    """
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(uri)
@@ -33,20 +37,33 @@ def collect(uri: str, experiment: str, tasks: list[str] | None = None) -> dict:
         raise SystemExit(f"gpsexp-report: error: no experiment {experiment!r} in {uri}")
     runs = client.search_runs([exp.experiment_id], filter_string="tags.`gpsexp.role` = 'seed'",
                               max_results=50000)
-    out: dict = defaultdict(lambda: defaultdict(list))
+    launches: dict = defaultdict(list)  # (task, group, parent id) -> seed runs
     for r in runs:
         t = r.data.tags
         if tasks and t.get("task") not in tasks:
             continue
-        keys = [k for k in r.data.metrics if k in _METRICS or k.startswith(("test_", "eval_", "time_"))
-                or k in ("samples", "cost")]
-        curve = {}
-        for k in keys:
-            hist = sorted(client.get_metric_history(r.info.run_id, k), key=lambda m: m.step)
-            curve[k] = (np.array([m.step for m in hist]), np.array([m.value for m in hist]))
-        if "samples" in curve:
-            out[t.get("task", "?")][(t.get("algo", "?"), t.get("prior", "?"), t.get("samples", "?"))].append(curve)
+        group = (t.get("algo", "?"), t.get("prior", "?"), t.get("samples", "?"))
+        launches[(t.get("task", "?"), group, t.get("mlflow.parentRunId", r.info.run_id))].append(r)
+    chosen: dict = {}
+    for (task, group, _), rs in launches.items():
+        length = min(len(client.get_metric_history(r.info.run_id, "samples")) for r in rs)
+        key = (length, max(r.info.start_time for r in rs))
+        if (task, group) not in chosen or key > chosen[(task, group)][0]:
+            chosen[(task, group)] = (key, rs)
+    out: dict = defaultdict(dict)
+    for (task, group), (_, rs) in chosen.items():
+        out[task][group] = [_curve(client, r) for r in rs]
     return out
+
+
+def _curve(client, r) -> dict:
+    keys = [k for k in r.data.metrics if k in _METRICS or k.startswith(("test_", "eval_", "time_"))
+            or k in ("samples", "cost")]
+    curve = {}
+    for k in keys:
+        hist = sorted(client.get_metric_history(r.info.run_id, k), key=lambda m: m.step)
+        curve[k] = (np.array([m.step for m in hist]), np.array([m.value for m in hist]))
+    return curve
 
 
 def _stack(curves: list[dict], key: str):
@@ -103,8 +120,8 @@ def summary_rows(data: dict) -> list[dict]:
             best = (np.max if metric == "distance_travelled" else np.min)(m)
             row = {"task": task, "algo": algo, "prior": prior, "samples_per_iter": samples,
                    "seeds": len(curves), "iterations": len(m), "total_samples": int(x[-1]),
-                   f"final_{metric}_mean": round(float(m[-1]), 4), f"final_{metric}_std": round(float(s[-1]), 4),
-                   "best_mean": round(float(best), 4)}
+                   "metric": metric, "final_mean": round(float(m[-1]), 4),
+                   "final_std": round(float(s[-1]), 4), "best_mean": round(float(best), 4)}
             for k in ("time_sample_s", "time_fit_s", "time_opt_s"):
                 st = _stack(curves, k)
                 if st is not None:

@@ -80,6 +80,15 @@ def test_parallel_seeds_logged_to_sqlite(tmp_path):
     assert sorted(m.step for m in agg) == [0, 1, 2]
     assert "curves.csv" in _artifacts(c, parent.info.run_id)
 
+    # the report command draws the curve and tabulates the group from these runs
+    from gpsexp import report
+
+    report.main(["--output-root", str(tmp_path), "--out", str(tmp_path / "fig")])
+    assert (tmp_path / "fig" / "reach2d.png").stat().st_size > 1000
+    table = (tmp_path / "fig" / "summary.csv").read_text().splitlines()
+    assert table[0].startswith("task,algo,prior,samples_per_iter,seeds,iterations,total_samples,metric")
+    assert table[1].startswith("reach2d,lqr,gmm,3,2,3,9,target_distance")
+
 
 def _wait_for_metric(uri, key, n, proc, artifacts, timeout=300):
     """Poll the store, but only once the run has created it (a reader must not race the schema
