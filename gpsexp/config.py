@@ -51,8 +51,8 @@ def validate(cfg: DictConfig) -> None:
     for group in GROUPS:
         if not isinstance(cfg.get(group), DictConfig):
             raise ConfigError(f"{group}: missing config group; allowed: {', '.join(group_options(group))}")
-    if cfg.prior.get("name") not in ("gmm", "none"):
-        raise ConfigError(f"prior.name={cfg.prior.get('name')!r} is not allowed; allowed: gmm, none")
+    if cfg.prior.get("name") not in ("gmm", "none", "window"):
+        raise ConfigError(f"prior.name={cfg.prior.get('name')!r} is not allowed; allowed: gmm, none, window")
     if cfg.prior.name == "gmm":
         for key in ("max_clusters", "min_samples_per_cluster", "max_samples"):
             _positive_int(cfg, f"prior.{key}")

@@ -226,3 +226,247 @@ def test_validation_errors():
         dynamics.conditional_gaussian_fit(X, U, regularization=-1.0)
     with pytest.raises(ValueError, match="NIW.Phi"):
         NIW(np.zeros(3), np.eye(2), 1.0, 1.0)
+
+
+# ------------------------------------------------ time window (our extension) and WindowPrior
+
+
+def _drifting_system(rng, T, dX=4, dU=2, period=200.0):
+    """Time-varying LG system Fm_t = Fm0 + sin(2 pi t / period) dF: slow for a long period."""
+    Q = np.linalg.qr(rng.normal(size=(dX, dX)))[0]
+    F0 = np.concatenate([0.8 * Q, rng.normal(size=(dX, dU))], axis=1)  # stable: |eig A| <= 0.95
+    dF = np.concatenate([0.15 * np.linalg.qr(rng.normal(size=(dX, dX)))[0],
+                         rng.normal(scale=0.5, size=(dX, dU))], axis=1)
+    f0, df = rng.normal(size=dX), rng.normal(size=dX)
+    s = np.sin(2 * np.pi * np.arange(T - 1) / period)
+    Fm = F0 + s[:, None, None] * dF
+    fv = f0 + s[:, None] * df
+    cov = np.broadcast_to(0.01 * np.eye(dX), (T - 1, dX, dX)).copy()
+    return Fm, fv, cov
+
+
+def _param_err(d, Fm, fv):
+    """Mean over t of the largest absolute error in [Fm_t, fv_t]."""
+    return np.mean(np.maximum(np.abs(d.Fm - Fm).max(axis=(1, 2)), np.abs(d.fv - fv).max(axis=1)))
+
+
+def _direct_window_fit(X, U, w, prior=None, reg=1e-6):
+    """Loop over t: stack the points of steps max(0,t-w)..min(T-2,t+w), np.cov, inverse."""
+    Y = dynamics.dynamics_points(X, U)  # (N, T-1, D)
+    Tm, a = Y.shape[1], X.shape[2] + U.shape[2]
+    Fm, fv, cov = [], [], []
+    for t in range(Tm):
+        P = Y[:, max(0, t - w):min(Tm, t + w + 1)].reshape(-1, Y.shape[2])
+        n, mu = P.shape[0], P.mean(0)
+        Sig = np.cov(P.T, bias=True)
+        if prior is not None:
+            d = mu - prior.mu0[t]
+            m, n0 = prior.m[t], prior.n0[t]
+            Sig = (n * Sig + prior.Phi[t] + n * m / (n + m) * np.outer(d, d)) / (n + n0)
+        Sig[:a, :a] += reg * np.eye(a)
+        F = Sig[a:, :a] @ np.linalg.inv(Sig[:a, :a])
+        Fm.append(F)
+        fv.append(mu[a:] - F @ mu[:a])
+        cov.append(Sig[a:, a:] - F @ Sig[:a, :a] @ F.T)
+    return np.array(Fm), np.array(fv), np.array(cov)
+
+
+def test_window_zero_is_the_per_step_fit():
+    rng = np.random.default_rng(10)
+    Fm, fv, cov = _drifting_system(rng, 12)
+    X, U = _sample_lg(rng, Fm, fv, cov, 8, 2)
+    d_default, d0 = dynamics.fit(X, U), dynamics.fit(X, U, window=0)
+    for key in ("Fm", "fv", "cov", "x0mu", "x0cov"):
+        np.testing.assert_array_equal(getattr(d0, key), getattr(d_default, key))
+    Fm2, fv2, cov2 = _direct_window_fit(X, U, 0)
+    np.testing.assert_allclose(d0.Fm, Fm2, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(d0.fv, fv2, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(d0.cov, cov2, rtol=1e-7, atol=1e-12)
+
+
+@pytest.mark.parametrize("with_prior", [False, True])
+def test_windowed_fit_matches_direct_pooling(with_prior):
+    rng = np.random.default_rng(11)
+    T, w = 9, 3  # windows truncated at both ends: steps 0..3 at t=0, 4..7 at t=7
+    Fm, fv, cov = _drifting_system(rng, T, period=8.0)
+    X, U = _sample_lg(rng, Fm, fv, cov, 4, 2)
+    X += 50.0  # a large offset: the cumulative-sum moments must not cancel badly
+    prior = None
+    if with_prior:
+        D = 10
+        G = rng.normal(size=(T - 1, D, D))
+        prior = NIW(rng.normal(size=(T - 1, D)) + 25.0, G @ np.swapaxes(G, 1, 2),
+                    rng.uniform(0.5, 3.0, T - 1), rng.uniform(0.5, 3.0, T - 1))
+    d = dynamics.fit(X, U, prior=prior, window=w)
+    Fm2, fv2, cov2 = _direct_window_fit(X, U, w, prior)
+    np.testing.assert_allclose(d.Fm, Fm2, rtol=1e-7, atol=1e-8)
+    np.testing.assert_allclose(d.fv, fv2, rtol=1e-7, atol=1e-6)
+    np.testing.assert_allclose(d.cov, cov2, rtol=1e-6, atol=1e-9)
+
+
+def test_window_trades_variance_for_bias():
+    rng = np.random.default_rng(12)
+    T = 60
+    slow = _drifting_system(rng, T, period=2000.0)
+    # slowly varying, 5 samples per step (fewer than dX + dU + 1 = 7): pooling wins clearly
+    X, U = _sample_lg(rng, *slow, 5, 2)
+    e0 = _param_err(dynamics.fit(X, U), *slow[:2])
+    e4 = _param_err(dynamics.fit(X, U, window=4), *slow[:2])
+    assert e4 * 10 < e0, (e4, e0)
+    # ... and recovers the system as N grows (bias small against the noise at these N)
+    errs = []
+    for N in (20, 1280):
+        X, U = _sample_lg(rng, *slow, N, 2)
+        errs.append(_param_err(dynamics.fit(X, U, window=4), *slow[:2]))
+    assert errs[1] < 0.015 and errs[0] / errs[1] > 3.0, errs
+    # fast-varying system (period 6 steps): a wide window is biased, the error does not vanish
+    fast = _drifting_system(rng, T, period=6.0)
+    X, U = _sample_lg(rng, *fast, 2000, 2)
+    e_fast_w0 = _param_err(dynamics.fit(X, U), *fast[:2])
+    e_fast_w5 = _param_err(dynamics.fit(X, U, window=5), *fast[:2])
+    assert e_fast_w0 < 0.02 and e_fast_w5 > 0.2, (e_fast_w0, e_fast_w5)
+
+
+def _buffer_windows(P, t, w):
+    """Mean and biased covariance of the buffered points (n, Tp, D) at steps t-w..t+w."""
+    Q = P[:, max(0, t - w):min(P.shape[1], t + w + 1)].reshape(-1, P.shape[2])
+    return Q.mean(0), np.cov(Q.T, bias=True)
+
+
+def test_window_prior_buffer_and_moments():
+    rng = np.random.default_rng(13)
+    T, w = 15, 3
+    sysp = _drifting_system(rng, T, period=30.0)
+    prior = dynamics.WindowPrior(max_samples=10, window=w, strength=2.0, min_var=1e-4)
+    batches = [_sample_lg(rng, *sysp, 4, 2) for _ in range(3)]
+    for X, U in batches:
+        prior.update(X, U)
+    Xall = np.concatenate([b[0] for b in batches])
+    Uall = np.concatenate([b[1] for b in batches])
+    assert prior.n_trajectories == 10  # 12 rollouts in, the newest 10 kept
+    np.testing.assert_array_equal(prior.points, dynamics.dynamics_points(Xall, Uall)[-10:])
+    np.testing.assert_array_equal(prior.x0, Xall[-10:, 0])
+    pts = dynamics.dynamics_points(*batches[-1]).transpose(1, 0, 2)  # (T-1, N, D)
+    niw = prior.eval_batch(pts)
+    assert niw.batch_shape == (T - 1,)
+    np.testing.assert_allclose(niw.m, 2.0)
+    np.testing.assert_allclose(niw.n0, 2.0)
+    for t in (0, 1, 7, T - 2):  # edges: t = 0 (steps 0..3) and t = T-2 (steps 10..13)
+        mu, S = _buffer_windows(prior.points, t, w)
+        np.testing.assert_allclose(niw.mu0[t], mu, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(niw.Phi[t], 2.0 * (S + 1e-4 * np.eye(10)), rtol=1e-9, atol=1e-11)
+        one = prior.eval(pts[t], t=t)
+        np.testing.assert_array_equal(one.mu0, niw.mu0[t])
+        np.testing.assert_array_equal(one.Phi, niw.Phi[t])
+    # with a single buffered trajectory and w = 0, Phi is the ridge only: still PD
+    p1 = dynamics.WindowPrior(max_samples=1, window=0).update(*batches[0])
+    assert p1.n_trajectories == 1
+    assert np.linalg.eigvalsh(p1.eval_batch(pts).Phi).min() > 0
+
+
+def test_window_prior_beats_no_prior_3x():
+    rng = np.random.default_rng(14)
+    T = 50
+    sysp = _drifting_system(rng, T, period=100.0)
+    prior = dynamics.WindowPrior()  # defaults: 20 trajectories, w = 3, strength 1
+    for _ in range(3):  # previous iterations' rollouts of the same system
+        prior.update(*_sample_lg(rng, *sysp, 5, 2))
+    X, U = _sample_lg(rng, *sysp, 5, 2)
+    prior.update(X, U)  # as algo=lqr: the current batch joins the buffer before the fit
+    Xh, Uh = _sample_lg(np.random.default_rng(99), *sysp, 200, 2)
+    err_plain = _mse(dynamics.fit(X, U), Xh, Uh)
+    err_prior = _mse(dynamics.fit(X, U, prior), Xh, Uh)
+    assert err_prior * 3 <= err_plain, (err_prior, err_plain)
+    d = dynamics.fit(X, U, prior)
+    np.testing.assert_allclose(d.x0cov, dynamics.initial_state_fit(X[:, 0], prior.initial_state())[1])
+
+
+def test_window_prior_state_dict_round_trip():
+    rng = np.random.default_rng(15)
+    sysp = _drifting_system(rng, 10, period=20.0)
+    p = dynamics.WindowPrior(max_samples=7, window=2, strength=0.5, min_var=1e-3)
+    p.update(*_sample_lg(rng, *sysp, 5, 2))
+    q = dynamics.WindowPrior().load_state_dict(p.state_dict())
+    more = _sample_lg(rng, *sysp, 4, 2)
+    p.update(*more)
+    q.update(*more)
+    pts = dynamics.dynamics_points(*more).transpose(1, 0, 2)
+    a, b = p.eval_batch(pts), q.eval_batch(pts)
+    assert (q.max_samples, q.window, q.strength, q.min_var) == (7, 2, 0.5, 1e-3)
+    np.testing.assert_array_equal(a.mu0, b.mu0)
+    np.testing.assert_array_equal(a.Phi, b.Phi)
+    np.testing.assert_array_equal(p.x0, q.x0)
+    empty = dynamics.WindowPrior().load_state_dict(dynamics.WindowPrior().state_dict())
+    assert empty.points is None and empty.initial_state() is None
+
+
+def test_window_validation_errors():
+    rng = np.random.default_rng(16)
+    X = rng.normal(size=(3, 6, 2))
+    U = rng.normal(size=(3, 6, 1))
+    for bad in (-1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match=r"window: must be an integer >= 0, got"):
+            dynamics.fit(X, U, window=bad)
+    with pytest.raises(ValueError, match="window: must be an integer >= 0, got -2"):
+        dynamics.WindowPrior(window=-2)
+    with pytest.raises(ValueError, match="max_samples: must be an integer >= 1, got 0"):
+        dynamics.WindowPrior(max_samples=0)
+    with pytest.raises(ValueError, match="strength: must be finite and > 0"):
+        dynamics.WindowPrior(strength=0.0)
+    with pytest.raises(ValueError, match="min_var: must be finite and >= 0"):
+        dynamics.WindowPrior(min_var=-1.0)
+    p = dynamics.WindowPrior(window=1)
+    with pytest.raises(ValueError, match="WindowPrior: no data yet"):
+        p.eval_batch(np.zeros((5, 3, 5)))
+    with pytest.raises(ValueError, match=r"X, U: expected shapes \(N, T, dX\), \(N, T, dU\)"):
+        p.update(X, U[:2])
+    p.update(X, U)
+    with pytest.raises(ValueError, match=r"expected points of shape \(5, N, 5\) \(all time steps"):
+        p.eval_batch(np.zeros((4, 3, 5)))
+    with pytest.raises(ValueError, match="pass t"):
+        p.eval(np.zeros((3, 5)))
+    with pytest.raises(ValueError, match=r"t must be an integer in 0\.\.4, got 5"):
+        p.eval(np.zeros((3, 5)), t=5)
+    with pytest.raises(ValueError, match=r"per-trajectory shape \(4, 5\) differs"):
+        p.update(X[:, :5], U[:, :5])
+    with pytest.raises(ValueError, match="prior: dimension"):  # fit checks the prior's D
+        dynamics.fit(X, U, prior=NIW(np.zeros(4), np.eye(4), 1.0, 1.0), window=1)
+    # one sample: impossible without a prior at w = 0, fine with a window
+    with pytest.raises(ValueError, match="N = 1 sample cannot be fitted without a prior"):
+        dynamics.fit(X[:1], U[:1])
+    assert np.isfinite(dynamics.fit(X[:1], U[:1], window=2).Fm).all()
+
+
+def test_lqr_builds_and_passes_the_priors():
+    from gpsexp.algos.lqr import LQR, make_dynamics_prior
+
+    assert make_dynamics_prior({"name": "none"}, None) is None
+    assert make_dynamics_prior({"name": "none", "window": 0}, None) is None
+    p = make_dynamics_prior({"name": "window", "max_samples": 6, "window": 1, "strength": 2.0}, None)
+    assert isinstance(p, dynamics.WindowPrior) and (p.max_samples, p.window, p.strength) == (6, 1, 2.0)
+    with pytest.raises(ValueError, match="allowed: gmm, none, window"):
+        make_dynamics_prior({"name": "oracle"}, None)
+    rng = np.random.default_rng(17)
+    X, U = _sample_lg(rng, *_drifting_system(rng, 10, period=20.0), 3, 2)
+
+    class Batch:
+        pass
+
+    class Task:
+        conditions = [None]
+
+        def cost_expansion(self, X, U, cond):
+            return None
+
+    batch = Batch()
+    batch.X, batch.U = X, U
+    alg = LQR.__new__(LQR)  # only what _fit needs
+    alg.task, alg.cfg = Task(), {"regularization": 1e-6}
+    alg.priors = [make_dynamics_prior({"name": "none", "window": 2}, None)]
+    dyn, _ = alg._fit(0, batch)
+    np.testing.assert_array_equal(dyn.Fm, dynamics.fit(X, U, window=2).Fm)
+    alg.priors = [make_dynamics_prior({"name": "window", "window": 1}, None)]
+    dyn, _ = alg._fit(0, batch)
+    assert alg.priors[0].n_trajectories == 3  # the batch joined the buffer before the fit
+    ref = dynamics.WindowPrior(window=1).update(X, U)
+    np.testing.assert_array_equal(dyn.Fm, dynamics.fit(X, U, prior=ref).Fm)

@@ -21,13 +21,21 @@ __all__ = ["LQR", "make_dynamics_prior"]
 
 
 def make_dynamics_prior(prior_cfg: dict, rng: np.random.Generator):
-    """None for prior=none, else a ``dynamics.GMMPrior`` from the prior config group."""
+    """The dynamics prior from the prior config group (keys other than name go to it).
+
+    prior=none: None (plain per-step regression), or ``dynamics.NoPrior(window)`` if
+    ``window`` > 0 (regression pooled over steps t-w..t+w); prior=gmm: ``dynamics.GMMPrior``;
+    prior=window: ``dynamics.WindowPrior`` (our per-time-step extension).
+    """
     cfg = dict(prior_cfg or {})
     name = cfg.pop("name", "none")
     if name == "none":
-        return None
+        prior = dynamics.NoPrior(**cfg)
+        return prior if prior.window > 0 else None
+    if name == "window":
+        return dynamics.WindowPrior(**cfg)
     if name != "gmm":
-        raise ValueError(f"unknown prior {name!r}; allowed: gmm, none")
+        raise ValueError(f"unknown prior {name!r}; allowed: gmm, none, window")
     return dynamics.GMMPrior(rng=rng, **cfg)
 
 
@@ -79,9 +87,13 @@ class LQR:
         cond = self.task.conditions[m]
         cost = self.task.cost_expansion(batch.X, batch.U, cond)
         prior = self.priors[m]
+        window = 0
+        if isinstance(prior, dynamics.NoPrior):  # plain regression pooled over steps t-w..t+w
+            window, prior = prior.window, None
         if prior is not None:
             prior.update(batch.X, batch.U)
-        dyn = dynamics.fit(batch.X, batch.U, prior=prior, regularization=self.cfg["regularization"])
+        dyn = dynamics.fit(batch.X, batch.U, prior=prior, regularization=self.cfg["regularization"],
+                           window=window)
         return dyn, cost
 
     def iterate(self) -> IterationLog:

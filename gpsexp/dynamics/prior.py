@@ -1,5 +1,9 @@
 """GMM priors (paper Sec. 3.2 for the dynamics, Appendix A for the policy linearization).
 
+Also ``WindowPrior`` (our extension, not in the paper): a per-time-step background
+distribution from the buffered trajectories, and ``NoPrior`` (no background distribution;
+carries the regression window of plain per-step fits for ``algo=lqr``).
+
 ``GMMPrior`` keeps a bounded buffer of trajectories, each a set of points (Tp, D) split into
 an input block and an output block (dynamics: [x_t, u_t | x_{t+1}], Tp = T-1; policy:
 [x_t | pi(x_t)], Tp = T), refits a GMM over all buffered points, and turns the GMM into a
@@ -18,9 +22,9 @@ from __future__ import annotations
 import numpy as np
 
 from gpsexp.dynamics.gmm import GMM
-from gpsexp.dynamics.regression import NIW
+from gpsexp.dynamics.regression import NIW, check_window, windowed_moments
 
-__all__ = ["GMMPrior", "dynamics_points"]
+__all__ = ["GMMPrior", "WindowPrior", "NoPrior", "dynamics_points"]
 
 
 def dynamics_points(X: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -207,4 +211,202 @@ class GMMPrior:
         self.gmm.load_state_dict(d["gmm"])
         self.points = np.array(d["points"], dtype=np.float64) if "points" in d else None
         self.x0 = np.array(d["x0"], dtype=np.float64) if "x0" in d else None
+        return self
+
+
+def _check_rollouts(X, U) -> tuple[np.ndarray, np.ndarray]:
+    X = np.asarray(X, dtype=np.float64)
+    U = np.asarray(U, dtype=np.float64)
+    if X.ndim != 3 or U.ndim != 3 or X.shape[:2] != U.shape[:2] or X.shape[1] < 2 or min(X.shape + U.shape) < 1:
+        raise ValueError(
+            f"X, U: expected shapes (N, T, dX), (N, T, dU) with N >= 1, T >= 2, got {X.shape}, {U.shape}"
+        )
+    for name, a in (("X", X), ("U", U)):
+        if not np.isfinite(a).all():
+            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+            raise ValueError(f"{name}: non-finite value at index {bad}")
+    return X, U
+
+
+class WindowPrior:
+    """Per-time-step background distribution from recent trajectories (OUR EXTENSION).
+
+    Not in the paper, which uses a GMM over all time steps (``GMMPrior``, Section 3.2).  The
+    prior of step t is the Gaussian of the buffered points y = [x_t', u_t', x_t'+1] of the last
+    ``max_samples`` trajectories (current and previous iterations) at the steps
+    t' = max(0, t-w)..min(Tp-1, t+w), as an NIW with mu0 = their mean,
+    Phi = strength (S + min_var I) (S their biased covariance; the ridge keeps Phi positive
+    definite with few points), m = n0 = strength (worth ``strength`` samples, as GMMPrior).
+
+    Why: the GMM's state-space clusters pool points of many time steps; where the dynamics
+    vary along the trajectory more than across the state space (the swimmer's gait phases) the
+    slopes they give are biased for the per-step linearization, and with 5 samples the prior
+    dominates.  Evidence (swimmer, T=400, dX=10, dU=2, samples=5): prior=gmm plateaus at
+    ~1.5 m distance travelled (paper: >= 2 m); this prior (20 trajectories, w=3, strength 1)
+    reached 2.0-2.8 m on 3/3 seeds within 100-200 samples (scripts/swim_oracle_prior.py).
+    It assumes that the trajectories are time-aligned (same task, same T), which holds for the
+    rollouts of one condition's controller.
+
+    Interface as GMMPrior where ``algo=lqr`` uses it: ``update(X, U)``, ``eval_batch(points
+    (Tp, N, D))`` (all steps in order) -> NIW batched (Tp,), ``eval(points, t)``,
+    ``initial_state()``, ``state_dict()`` / ``load_state_dict()``.  ``update_points`` and
+    ``set_points`` take point sets (n, Tp, D) directly (any input/output split).
+    """
+
+    def __init__(
+        self,
+        max_samples: int = 20,
+        window: int = 3,
+        strength: float = 1.0,
+        min_var: float = 1e-6,
+        initial_state_var: float = 1e-6,
+    ):
+        if isinstance(max_samples, bool) or int(max_samples) != max_samples or max_samples < 1:
+            raise ValueError(f"max_samples: must be an integer >= 1, got {max_samples!r}")
+        if not (np.isfinite(strength) and strength > 0):
+            raise ValueError(f"strength: must be finite and > 0, got {strength!r}")
+        for name, v in (("min_var", min_var), ("initial_state_var", initial_state_var)):
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
+        self.max_samples = int(max_samples)
+        self.window = check_window(window)
+        self.strength = float(strength)
+        self.min_var = float(min_var)
+        self.initial_state_var = float(initial_state_var)
+        self.points: np.ndarray | None = None  # (n_traj, Tp, D)
+        self.x0: np.ndarray | None = None  # (n_x0, dX)
+        self._mu: np.ndarray | None = None  # (Tp, D)
+        self._S: np.ndarray | None = None  # (Tp, D, D), ridge included
+
+    @property
+    def n_trajectories(self) -> int:
+        return 0 if self.points is None else self.points.shape[0]
+
+    # ------------------------------------------------------------------ buffer
+    def update_points(self, points) -> "WindowPrior":
+        """Append trajectories' point sets (n, Tp, D), keep the newest max_samples."""
+        P = np.asarray(points, dtype=np.float64)
+        if P.ndim != 3 or min(P.shape) < 1:
+            raise ValueError(f"points: expected shape (n_traj, Tp, D) with all >= 1, got {P.shape}")
+        if not np.isfinite(P).all():
+            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(P))[0])
+            raise ValueError(f"points: non-finite value at index {bad}")
+        if self.points is not None and P.shape[1:] != self.points.shape[1:]:
+            raise ValueError(
+                f"points: per-trajectory shape {P.shape[1:]} differs from the buffer's "
+                f"{self.points.shape[1:]}"
+            )
+        buf = P if self.points is None else np.concatenate([self.points, P])
+        self.points = buf[-self.max_samples:].copy()
+        self._refresh()
+        return self
+
+    def set_points(self, points) -> "WindowPrior":
+        """Replace the buffer by points (n, Tp, D) (newest max_samples kept)."""
+        self.points = None
+        return self.update_points(points)
+
+    def update(self, X, U) -> "WindowPrior":
+        """Dynamics prior: add rollouts X (N, T, dX), U (N, T, dU) to the buffer."""
+        X, U = _check_rollouts(X, U)
+        if self.x0 is not None and self.x0.shape[1] != X.shape[2]:
+            raise ValueError(f"X: state dimension {X.shape[2]} differs from the buffer's {self.x0.shape[1]}")
+        self.update_points(dynamics_points(X, U))
+        x0 = X[:, 0] if self.x0 is None else np.concatenate([self.x0, X[:, 0]])
+        self.x0 = x0[-self.max_samples:].copy()
+        return self
+
+    def _refresh(self) -> None:
+        """Windowed per-step moments of the buffer (O(Tp D^2), ``windowed_moments``)."""
+        mu, S, _ = windowed_moments(self.points.transpose(1, 0, 2), self.window)
+        S += self.min_var * np.eye(S.shape[-1])
+        self._mu, self._S = mu, S
+
+    # ------------------------------------------------------------------ priors
+    def _require(self) -> None:
+        if self.points is None:
+            raise ValueError("WindowPrior: no data yet (call update / update_points first)")
+
+    def eval_batch(self, points) -> NIW:
+        """NIW priors for the points (Tp, N, D) of all Tp steps, in order (batched (Tp,))."""
+        self._require()
+        P = np.asarray(points)
+        Tp, D = self._mu.shape
+        if P.ndim != 3 or P.shape[0] != Tp or P.shape[2] != D:
+            raise ValueError(
+                f"WindowPrior.eval_batch: expected points of shape ({Tp}, N, {D}) (all time steps "
+                f"in order), got {P.shape}"
+            )
+        s = self.strength
+        return NIW(self._mu, s * self._S, np.full(Tp, s), np.full(Tp, s))
+
+    def eval(self, points, t: int | None = None) -> NIW:
+        """NIW prior of time step t (the points (N, D) only fix the dimension)."""
+        self._require()
+        Tp, D = self._mu.shape
+        if t is None:
+            raise ValueError(
+                "WindowPrior.eval: the prior depends on the time step; pass t (0..Tp-1) or use "
+                "eval_batch with the points of all steps"
+            )
+        if isinstance(t, bool) or int(t) != t or not 0 <= t < Tp:
+            raise ValueError(f"WindowPrior.eval: t must be an integer in 0..{Tp - 1}, got {t!r}")
+        P = np.asarray(points)
+        if P.ndim != 2 or P.shape[1] != D:
+            raise ValueError(f"WindowPrior.eval: expected points of shape (N, {D}), got {P.shape}")
+        t = int(t)
+        return NIW(self._mu[t], self.strength * self._S[t], self.strength, self.strength)
+
+    def initial_state(self) -> NIW | None:
+        """NIW over x_0 from the buffered initial states (as GMMPrior), or None without any."""
+        if self.x0 is None:
+            return None
+        dX = self.x0.shape[1]
+        n0 = dX * self.strength
+        var = np.maximum(self.x0.var(axis=0), self.initial_state_var)
+        return NIW(self.x0.mean(axis=0), n0 * np.diag(var), n0, n0)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        d = {"max_samples": self.max_samples, "window": self.window, "strength": self.strength,
+             "min_var": self.min_var, "initial_state_var": self.initial_state_var}
+        if self.points is not None:
+            d["points"] = self.points.copy()
+        if self.x0 is not None:
+            d["x0"] = self.x0.copy()
+        return d
+
+    def load_state_dict(self, d: dict) -> "WindowPrior":
+        self.max_samples = int(d["max_samples"])
+        self.window = check_window(int(d["window"]))
+        self.strength = float(d["strength"])
+        self.min_var = float(d["min_var"])
+        self.initial_state_var = float(d["initial_state_var"])
+        self.points = np.array(d["points"], dtype=np.float64) if "points" in d else None
+        self.x0 = np.array(d["x0"], dtype=np.float64) if "x0" in d else None
+        self._mu = self._S = None
+        if self.points is not None:
+            self._refresh()
+        return self
+
+
+class NoPrior:
+    """No background distribution: plain per-step regression (the paper's "no prior").
+
+    Only carries ``window`` (the regression pooling of ``fit(..., window=w)``) so that
+    ``algo=lqr`` can keep it with its per-condition priors; ``fit`` itself takes
+    ``prior=None, window=w``.  ``update`` does nothing.
+    """
+
+    def __init__(self, window: int = 0):
+        self.window = check_window(window)
+
+    def update(self, X, U) -> "NoPrior":
+        return self
+
+    def state_dict(self) -> dict:
+        return {"window": self.window}
+
+    def load_state_dict(self, d: dict) -> "NoPrior":
+        self.window = check_window(int(d["window"]))
         return self

@@ -20,6 +20,13 @@ prior (a point that may lie in another linear regime) biases fv there, while the
 information about the *slopes* already enters through Sigma.  ``posterior_mean=True`` selects
 the NIW posterior mean instead.
 
+Time window (``window`` w >= 0, our extension, not in the paper): the Gaussian of step t is
+fitted to the pooled points of steps max(0, t-w)..min(T-1, t+w) (T point sets), all with
+equal weight, so with N samples per step the fit of an interior step sees (2w+1) N points.
+This trades bias (the dynamics change within the window) for variance; w = 0 is the paper's
+per-step fit, computed exactly as without the option.  With a prior, the pooled points count
+as (2w+1) N samples against the prior's pseudo-counts.
+
 Only numpy; everything is batched over time steps.
 """
 from __future__ import annotations
@@ -32,7 +39,10 @@ from gpsexp.lingauss import LinearGaussianDynamics, symmetrize
 
 __all__ = [
     "NIW",
+    "check_window",
     "empirical_moments",
+    "windowed_moments",
+    "window_bounds",
     "niw_covariance",
     "condition_gaussian",
     "conditional_gaussian_fit",
@@ -115,18 +125,72 @@ def empirical_moments(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mu, S
 
 
-def niw_covariance(mu_bar: np.ndarray, S_emp: np.ndarray, N: int, prior: NIW) -> np.ndarray:
+def check_window(window) -> int:
+    """``window`` as an int >= 0, else ValueError."""
+    if isinstance(window, (bool, np.bool_)) or not isinstance(window, (int, np.integer, float)):
+        raise ValueError(f"window: must be an integer >= 0, got {window!r}")
+    if not np.isfinite(window) or int(window) != window or window < 0:
+        raise ValueError(f"window: must be an integer >= 0, got {window!r}")
+    return int(window)
+
+
+def window_bounds(T: int, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Half-open step ranges [lo_t, hi_t) = [max(0, t-w), min(T, t+w+1)) for t = 0..T-1."""
+    t = np.arange(T)
+    return np.maximum(t - window, 0), np.minimum(t + window + 1, T)
+
+
+def windowed_moments(Y: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Equal-weight moments of the points of steps max(0,t-w)..min(T-1,t+w), for each t.
+
+    Y (T, N, D) -> mean (T, D), biased covariance (T, D, D), point counts (T,) (ints).
+    w = 0 is ``empirical_moments`` (same code path).  Pooled from the per-step means mu_t and
+    covariances S_t: mu = avg mu_t', Sigma = avg (S_t' + (mu_t' - mu)(mu_t' - mu)^T) over the
+    window, accumulated over the 2w+1 offsets (O(w T D^2), vectorized over t).  No cumulative
+    sums over t: their differences lose the small windows of trajectories whose spread changes
+    by orders of magnitude along t.
+    """
+    window = check_window(window)
+    T, N, D = Y.shape
+    if window == 0:
+        mu, S = empirical_moments(Y)
+        return mu, S, np.full(T, N)
+    mu_t, S_t = empirical_moments(Y)
+    w = min(window, T - 1)  # wider windows are the same
+    lo, hi = window_bounds(T, w)
+    steps = (hi - lo).astype(np.float64)
+    offsets = range(-w, w + 1)
+
+    def span(k):  # steps t with t + k inside 0..T-1
+        return slice(max(0, -k), min(T, T - k))
+
+    mu = np.zeros((T, D))
+    for k in offsets:
+        a = span(k)
+        mu[a] += mu_t[a.start + k:a.stop + k]
+    mu /= steps[:, None]
+    S = np.zeros((T, D, D))
+    for k in offsets:
+        a = span(k)
+        d = mu_t[a.start + k:a.stop + k] - mu[a]
+        S[a] += S_t[a.start + k:a.stop + k] + d[:, :, None] * d[:, None, :]
+    S /= steps[:, None, None]
+    return mu, symmetrize(S), (hi - lo) * N
+
+
+def niw_covariance(mu_bar: np.ndarray, S_emp: np.ndarray, N, prior: NIW) -> np.ndarray:
     """NIW covariance (gps_reference 4.1), batched over T.
 
-    mu_bar (T, D), S_emp (T, D, D), prior batched (T,):
+    mu_bar (T, D), S_emp (T, D, D), N the point count (scalar or (T,)), prior batched (T,):
     Sigma = (N S_emp + Phi + N m/(N+m) d d^T) / (N + n0), d = mu_bar - mu0.
     """
     m = np.asarray(prior.m, dtype=np.float64).reshape(-1)
     n0 = np.asarray(prior.n0, dtype=np.float64).reshape(-1)
+    N = np.asarray(N, dtype=np.float64)
     d = mu_bar - prior.mu0
     coef = np.sqrt(N * m / (N + m))  # (T,)
     d *= coef[:, None]
-    Sigma = N * S_emp
+    Sigma = (N[:, None, None] if N.ndim else N) * S_emp
     Sigma += prior.Phi
     Sigma += d[:, :, None] * d[:, None, :]
     Sigma /= (N + n0)[:, None, None]
@@ -232,14 +296,19 @@ def conditional_gaussian_fit(
     prior=None,
     regularization=1e-6,
     posterior_mean: bool = False,
+    window: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fit out | inp ~ N(Fm inp + fv, cov) per step from inp (T, N, a), out (T, N, b).
 
     ``prior``: None (maximum likelihood), an NIW (unbatched or batched (T,)), or an object with
-    ``eval(points (N, a+b)) -> NIW`` and optionally ``eval_batch(points (T, N, a+b)) -> NIW``.
+    ``eval(points (N, a+b)) -> NIW`` and optionally ``eval_batch(points (T, N, a+b)) -> NIW``
+    (called with the points of each step itself, not the window's).
     ``regularization`` (scalar or (T,)) is added to the input block's diagonal only.
-    N = 1 needs a prior.  Returns Fm (T, b, a), fv (T, b), cov (T, b, b).
+    ``window`` w: pool steps max(0,t-w)..min(T-1,t+w) into step t's Gaussian (module doc).
+    Without a prior every step needs >= 2 pooled points.
+    Returns Fm (T, b, a), fv (T, b), cov (T, b, b).
     """
+    window = check_window(window)
     inp = _check_points("inp", inp, 3)
     out = _check_points("out", out, 3)
     T, N, a = inp.shape
@@ -256,16 +325,17 @@ def conditional_gaussian_fit(
         raise ValueError(f"regularization: must be finite and >= 0, got {regularization}")
     Y = np.concatenate([inp, out], axis=2)
     niw = _resolve_prior(prior, Y)
-    if niw is None and N < 2:
+    if niw is None and N * (min(window, T - 1) + 1) < 2:
         raise ValueError("N = 1 sample cannot be fitted without a prior; pass a prior or N >= 2")
-    mu, S = empirical_moments(Y)
+    mu, S, n = windowed_moments(Y, window)
     if niw is None:
         Sigma = S
     else:
-        Sigma = niw_covariance(mu, S, N, niw)
+        n = N if window == 0 else n
+        Sigma = niw_covariance(mu, S, n, niw)
         if posterior_mean:
             m = np.asarray(niw.m, dtype=np.float64).reshape(-1)
-            mu = (N * mu + m[:, None] * niw.mu0) / (N + m)[:, None]
+            mu = (n * mu + m[:, None] * niw.mu0) / (n + m)[:, None]
     return condition_gaussian(mu, Sigma, a, reg)
 
 
@@ -304,14 +374,18 @@ def fit(
     regularization: float = 1e-6,
     initial_state_var: float = 1e-6,
     posterior_mean: bool = False,
+    window: int = 0,
 ) -> LinearGaussianDynamics:
     """Time-varying linear-Gaussian dynamics from X (N, T, dX), U (N, T, dU) (paper Sec. 3.2).
 
     For t = 0..T-2 a Gaussian over [x_t, u_t, x_{t+1}] (NIW posterior if ``prior`` is given,
     see ``conditional_gaussian_fit``) is conditioned on (x_t, u_t).  ``regularization`` goes
     on the [x, u] block.  If the prior has ``initial_state() -> NIW | None`` it also informs
-    x0cov (``initial_state_fit``).  N = 1 requires a prior.
+    x0cov (``initial_state_fit``).  ``window`` w >= 0 (our extension): the Gaussian of step t
+    pools the transitions of steps max(0,t-w)..min(T-2,t+w) with equal weights; w = 0 (the
+    default) is the paper's per-step fit.  N = 1 requires a prior or w >= 1.
     """
+    window = check_window(window)
     X = _check_points("X", X, 3)
     U = _check_points("U", U, 3)
     N, T, dX = X.shape
@@ -323,12 +397,13 @@ def fit(
         raise ValueError(f"X: need T >= 2 time steps, got shape {X.shape}")
     if dX < 1 or U.shape[2] < 1:
         raise ValueError(f"X/U: need dX, dU >= 1, got X {X.shape}, U {U.shape}")
-    if prior is None and N < 2:
+    if prior is None and N * (min(window, T - 2) + 1) < 2:
         raise ValueError("N = 1 sample cannot be fitted without a prior; pass a prior or N >= 2")
     inp = np.concatenate([X[:, :-1], U[:, :-1]], axis=2).transpose(1, 0, 2)  # (T-1, N, dX+dU)
     out = X[:, 1:].transpose(1, 0, 2)  # (T-1, N, dX)
     Fm, fv, cov = conditional_gaussian_fit(
-        inp, out, prior, regularization=regularization, posterior_mean=posterior_mean
+        inp, out, prior, regularization=regularization, posterior_mean=posterior_mean,
+        window=window,
     )
     x0_prior = None
     if prior is not None and hasattr(prior, "initial_state"):
