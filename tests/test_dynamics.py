@@ -440,9 +440,12 @@ def test_window_validation_errors():
 def test_lqr_builds_and_passes_the_priors():
     from gpsexp.algos.lqr import LQR, make_dynamics_prior
 
-    assert make_dynamics_prior({"name": "none"}, None) is None
-    assert make_dynamics_prior({"name": "none", "window": 0}, None) is None
-    p = make_dynamics_prior({"name": "window", "max_samples": 6, "window": 1, "strength": 2.0}, None)
+    assert make_dynamics_prior({"name": "none"}, None) == (None, 0)
+    assert make_dynamics_prior({"name": "none", "window": 3}, None) == (None, 3)
+    with pytest.raises(ValueError, match="prior=none: unknown parameters"):
+        make_dynamics_prior({"name": "none", "strength": 1.0}, None)
+    p, w = make_dynamics_prior({"name": "window", "max_samples": 6, "window": 1, "strength": 2.0}, None)
+    assert w == 0
     assert isinstance(p, dynamics.WindowPrior) and (p.max_samples, p.window, p.strength) == (6, 1, 2.0)
     with pytest.raises(ValueError, match="allowed: gmm, none, window"):
         make_dynamics_prior({"name": "oracle"}, None)
@@ -462,10 +465,10 @@ def test_lqr_builds_and_passes_the_priors():
     batch.X, batch.U = X, U
     alg = LQR.__new__(LQR)  # only what _fit needs
     alg.task, alg.cfg = Task(), {"regularization": 1e-6}
-    alg.priors = [make_dynamics_prior({"name": "none", "window": 2}, None)]
+    alg.priors, alg.fit_window = [None], 2
     dyn, _ = alg._fit(0, batch)
     np.testing.assert_array_equal(dyn.Fm, dynamics.fit(X, U, window=2).Fm)
-    alg.priors = [make_dynamics_prior({"name": "window", "window": 1}, None)]
+    alg.priors, alg.fit_window = [make_dynamics_prior({"name": "window", "window": 1}, None)[0]], 0
     dyn, _ = alg._fit(0, batch)
     assert alg.priors[0].n_trajectories == 3  # the batch joined the buffer before the fit
     ref = dynamics.WindowPrior(window=1).update(X, U)

@@ -21,22 +21,24 @@ __all__ = ["LQR", "make_dynamics_prior"]
 
 
 def make_dynamics_prior(prior_cfg: dict, rng: np.random.Generator):
-    """The dynamics prior from the prior config group (keys other than name go to it).
+    """(prior, fit_window) from the prior config group (keys other than name go to the prior).
 
-    prior=none: None (plain per-step regression), or ``dynamics.NoPrior(window)`` if
-    ``window`` > 0 (regression pooled over steps t-w..t+w); prior=gmm: ``dynamics.GMMPrior``;
-    prior=window: ``dynamics.WindowPrior`` (our per-time-step extension).
+    prior=none: (None, window): plain per-step regression, pooled over steps t-w..t+w when the
+    config's ``window`` w > 0; prior=gmm: ``dynamics.GMMPrior``; prior=window:
+    ``dynamics.WindowPrior`` (our per-time-step extension); both with fit_window 0.
     """
     cfg = dict(prior_cfg or {})
     name = cfg.pop("name", "none")
     if name == "none":
-        prior = dynamics.NoPrior(**cfg)
-        return prior if prior.window > 0 else None
+        window = dynamics.check_window(cfg.pop("window", 0))
+        if cfg:
+            raise ValueError(f"prior=none: unknown parameters {sorted(cfg)}; allowed: window")
+        return None, window
     if name == "window":
-        return dynamics.WindowPrior(**cfg)
+        return dynamics.WindowPrior(**cfg), 0
     if name != "gmm":
         raise ValueError(f"unknown prior {name!r}; allowed: gmm, none, window")
-    return dynamics.GMMPrior(rng=rng, **cfg)
+    return dynamics.GMMPrior(rng=rng, **cfg), 0
 
 
 @dataclass
@@ -81,19 +83,18 @@ class LQR:
         self.eta = [float(self.cfg["init_eta"])] * len(task.conditions)
         self.step_mult = [1.0] * len(task.conditions)
         self.prev: list[_Model | None] = [None] * len(task.conditions)
-        self.priors = [make_dynamics_prior(prior_cfg, rng) for _ in task.conditions]
+        made = [make_dynamics_prior(prior_cfg, rng) for _ in task.conditions]
+        self.priors = [p for p, _ in made]
+        self.fit_window = made[0][1] if made else 0
 
     def _fit(self, m: int, batch) -> tuple[LinearGaussianDynamics, QuadraticCost]:
         cond = self.task.conditions[m]
         cost = self.task.cost_expansion(batch.X, batch.U, cond)
         prior = self.priors[m]
-        window = 0
-        if isinstance(prior, dynamics.NoPrior):  # plain regression pooled over steps t-w..t+w
-            window, prior = prior.window, None
         if prior is not None:
             prior.update(batch.X, batch.U)
         dyn = dynamics.fit(batch.X, batch.U, prior=prior, regularization=self.cfg["regularization"],
-                           window=window)
+                           window=self.fit_window)
         return dyn, cost
 
     def iterate(self) -> IterationLog:

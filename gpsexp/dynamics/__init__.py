@@ -4,11 +4,10 @@
 (background distribution, also usable for the policy linearization of Appendix A through
 ``update_points`` and ``conditional_gaussian_fit``).  Our extensions beyond the paper: the
 regression ``window`` (pool steps t-w..t+w into the fit of step t) and ``WindowPrior``
-(a per-time-step background distribution from the recent trajectories); ``NoPrior`` is the
-paper's "no prior" carrying that regression window for ``algo=lqr``.
+(a per-time-step background distribution from the recent trajectories).
 """
 from gpsexp.dynamics.gmm import GMM
-from gpsexp.dynamics.prior import GMMPrior, NoPrior, WindowPrior, dynamics_points
+from gpsexp.dynamics.prior import GMMPrior, WindowPrior, dynamics_points
 from gpsexp.dynamics.regression import (
     NIW,
     condition_gaussian,
@@ -26,7 +25,6 @@ __all__ = [
     "GMM",
     "GMMPrior",
     "NIW",
-    "NoPrior",
     "WindowPrior",
     "check_window",
     "condition_gaussian",

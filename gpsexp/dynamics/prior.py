@@ -1,8 +1,7 @@
 """GMM priors (paper Sec. 3.2 for the dynamics, Appendix A for the policy linearization).
 
 Also ``WindowPrior`` (our extension, not in the paper): a per-time-step background
-distribution from the buffered trajectories, and ``NoPrior`` (no background distribution;
-carries the regression window of plain per-step fits for ``algo=lqr``).
+distribution from the buffered trajectories.
 
 ``GMMPrior`` keeps a bounded buffer of trajectories, each a set of points (Tp, D) split into
 an input block and an output block (dynamics: [x_t, u_t | x_{t+1}], Tp = T-1; policy:
@@ -24,7 +23,7 @@ import numpy as np
 from gpsexp.dynamics.gmm import GMM
 from gpsexp.dynamics.regression import NIW, check_window, windowed_moments
 
-__all__ = ["GMMPrior", "WindowPrior", "NoPrior", "dynamics_points"]
+__all__ = ["GMMPrior", "WindowPrior", "dynamics_points"]
 
 
 def dynamics_points(X: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -387,26 +386,4 @@ class WindowPrior:
         self._mu = self._S = None
         if self.points is not None:
             self._refresh()
-        return self
-
-
-class NoPrior:
-    """No background distribution: plain per-step regression (the paper's "no prior").
-
-    Only carries ``window`` (the regression pooling of ``fit(..., window=w)``) so that
-    ``algo=lqr`` can keep it with its per-condition priors; ``fit`` itself takes
-    ``prior=None, window=w``.  ``update`` does nothing.
-    """
-
-    def __init__(self, window: int = 0):
-        self.window = check_window(window)
-
-    def update(self, X, U) -> "NoPrior":
-        return self
-
-    def state_dict(self) -> dict:
-        return {"window": self.window}
-
-    def load_state_dict(self, d: dict) -> "NoPrior":
-        self.window = check_window(int(d["window"]))
         return self
