@@ -1,4 +1,4 @@
-"""Throwaway: one-step prediction error of the fitted dynamics on held-out rollouts.
+"""Diagnostic: one-step prediction error of the fitted dynamics on held-out rollouts.
 
 python scripts/dyn_fit_quality.py peg3d [ctrl_pickle]
 Fits with prior=none (N=20, various regularization) and GMM (N=5) on rollouts of the init

@@ -1,4 +1,4 @@
-"""Throwaway: pyinstrument profile of N iterations of algo=lqr on a task (GMM prior, 5 samples).
+"""Profiling: pyinstrument profile of N iterations of algo=lqr on a task (GMM prior, 5 samples).
 
 python scripts/profile_lqr.py TASK ITERS [prior: gmm|none] [samples]
 """
