@@ -42,7 +42,7 @@ def collect(uri: str, experiment: str, tasks: list[str] | None = None) -> dict:
         t = r.data.tags
         if tasks and t.get("task") not in tasks:
             continue
-        group = (t.get("algo", "?"), t.get("prior", "?"), t.get("samples", "?"))
+        group = (t.get("algo", "?"), _prior_label(t.get("prior", "?"), r.data.params), t.get("samples", "?"))
         launches[(t.get("task", "?"), group, t.get("mlflow.parentRunId", r.info.run_id))].append(r)
     chosen: dict = {}
     for (task, group, _), rs in launches.items():
@@ -54,6 +54,12 @@ def collect(uri: str, experiment: str, tasks: list[str] | None = None) -> dict:
     for (task, group), (_, rs) in chosen.items():
         out[task][group] = [_curve(client, r) for r in rs]
     return out
+
+
+def _prior_label(prior: str, params: dict) -> str:
+    """The prior's name, plus the regression window of prior=none when it pools time steps."""
+    window = params.get("prior.window", "0")
+    return f"{prior}+window{window}" if prior == "none" and window not in ("0", "None") else prior
 
 
 def _curve(client, r) -> dict:
@@ -86,7 +92,8 @@ def plot_task(task: str, groups: dict, out_dir: Path) -> Path:
     metric = next((m for g in groups.values() for c in g for m in _METRICS if m in c), _METRICS[0])
     fig, ax = plt.subplots(figsize=(6, 4))
     for (algo, prior, samples), curves in sorted(groups.items()):
-        label = f"{algo} ({samples} samples{', GMM' if prior == 'gmm' else ''})"
+        extra = {"gmm": ", GMM", "none": "", "window": ", window prior"}.get(prior, f", {prior}")
+        label = f"{algo} ({samples} samples{extra})"
         for key, style in ((metric, "-"), (f"test_{metric}", "--")):
             st = _stack(curves, key)
             if st is None:
