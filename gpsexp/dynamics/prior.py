@@ -23,7 +23,7 @@ import numpy as np
 from gpsexp.dynamics.gmm import GMM
 from gpsexp.dynamics.regression import NIW, check_window, windowed_moments
 
-__all__ = ["GMMPrior", "WindowPrior", "dynamics_points"]
+__all__ = ["TrajectoryBuffer", "GMMPrior", "WindowPrior", "dynamics_points"]
 
 
 def dynamics_points(X: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -31,7 +31,108 @@ def dynamics_points(X: np.ndarray, U: np.ndarray) -> np.ndarray:
     return np.concatenate([X[:, :-1], U[:, :-1], X[:, 1:]], axis=2)
 
 
-class GMMPrior:
+def _check_rollouts(X, U) -> tuple[np.ndarray, np.ndarray]:
+    X = np.asarray(X, dtype=np.float64)
+    U = np.asarray(U, dtype=np.float64)
+    if X.ndim != 3 or U.ndim != 3 or X.shape[:2] != U.shape[:2] or X.shape[1] < 2 or min(X.shape + U.shape) < 1:
+        raise ValueError(
+            f"X, U: expected shapes (N, T, dX), (N, T, dU) with N >= 1, T >= 2, got {X.shape}, {U.shape}"
+        )
+    for name, a in (("X", X), ("U", U)):
+        if not np.isfinite(a).all():
+            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+            raise ValueError(f"{name}: non-finite value at index {bad}")
+    return X, U
+
+
+class TrajectoryBuffer:
+    """The bounded buffer both priors keep: the point sets (n_traj, Tp, D) of the newest
+    ``max_samples`` trajectories and their initial states; subclasses implement ``refit()``
+    (called after every change of the buffer) and the NIW evaluation."""
+
+    def __init__(self, max_samples: int, strength: float, initial_state_var: float):
+        if isinstance(max_samples, bool) or int(max_samples) != max_samples or max_samples < 1:
+            raise ValueError(f"max_samples: must be an integer >= 1, got {max_samples!r}")
+        if not (np.isfinite(strength) and strength > 0):
+            raise ValueError(f"strength: must be finite and > 0, got {strength!r}")
+        if not (np.isfinite(initial_state_var) and initial_state_var >= 0):
+            raise ValueError(f"initial_state_var: must be finite and >= 0, got {initial_state_var!r}")
+        self.max_samples = int(max_samples)
+        self.strength = float(strength)
+        self.initial_state_var = float(initial_state_var)
+        self.points: np.ndarray | None = None  # (n_traj, Tp, D)
+        self.x0: np.ndarray | None = None  # (n_x0, dX)
+
+    @property
+    def n_trajectories(self) -> int:
+        return 0 if self.points is None else self.points.shape[0]
+
+    def refit(self):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _check_traj_points(self, points) -> np.ndarray:
+        P = np.asarray(points, dtype=np.float64)
+        if P.ndim != 3 or min(P.shape) < 1:
+            raise ValueError(f"points: expected shape (n_traj, Tp, D) with all >= 1, got {P.shape}")
+        if not np.isfinite(P).all():
+            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(P))[0])
+            raise ValueError(f"points: non-finite value at index {bad}")
+        if self.points is not None and P.shape[1:] != self.points.shape[1:]:
+            raise ValueError(
+                f"points: per-trajectory shape {P.shape[1:]} differs from the buffer's "
+                f"{self.points.shape[1:]}"
+            )
+        return P
+
+    def update_points(self, points):
+        """Append trajectories' point sets (n, Tp, D), keep the newest max_samples, refit."""
+        P = self._check_traj_points(points)
+        buf = P if self.points is None else np.concatenate([self.points, P])
+        self.points = buf[-self.max_samples:].copy()
+        return self.refit()
+
+    def set_points(self, points):
+        """Replace the buffer by points (n, Tp, D) (newest max_samples kept) and refit."""
+        self.points = None
+        return self.update_points(points)
+
+    def update(self, X, U):
+        """Dynamics prior: add rollouts X (N, T, dX), U (N, T, dU) and refit (Sec. 3.2)."""
+        X, U = _check_rollouts(X, U)
+        if self.x0 is not None and self.x0.shape[1] != X.shape[2]:
+            raise ValueError(f"X: state dimension {X.shape[2]} differs from the buffer's {self.x0.shape[1]}")
+        self.update_points(dynamics_points(X, U))
+        x0 = X[:, 0] if self.x0 is None else np.concatenate([self.x0, X[:, 0]])
+        self.x0 = x0[-self.max_samples:].copy()
+        return self
+
+    def initial_state(self) -> NIW | None:
+        """NIW over x_0 from the buffered initial states, or None without any."""
+        if self.x0 is None:
+            return None
+        dX = self.x0.shape[1]
+        n0 = dX * self.strength
+        var = np.maximum(self.x0.var(axis=0), self.initial_state_var)
+        return NIW(self.x0.mean(axis=0), n0 * np.diag(var), n0, n0)
+
+    def _buffer_state(self) -> dict:
+        d = {"max_samples": self.max_samples, "strength": self.strength,
+             "initial_state_var": self.initial_state_var}
+        if self.points is not None:
+            d["points"] = self.points.copy()
+        if self.x0 is not None:
+            d["x0"] = self.x0.copy()
+        return d
+
+    def _load_buffer(self, d: dict) -> None:
+        self.max_samples = int(d["max_samples"])
+        self.strength = float(d["strength"])
+        self.initial_state_var = float(d["initial_state_var"])
+        self.points = np.array(d["points"], dtype=np.float64) if "points" in d else None
+        self.x0 = np.array(d["x0"], dtype=np.float64) if "x0" in d else None
+
+
+class GMMPrior(TrajectoryBuffer):
     """Background distribution over trajectory point sets, used as an NIW prior.
 
     max_clusters, min_samples_per_cluster: K = clip(floor(P / min_samples_per_cluster), 2,
@@ -64,18 +165,13 @@ class GMMPrior:
         for name, v, lo in (
             ("max_clusters", max_clusters, 2),
             ("min_samples_per_cluster", min_samples_per_cluster, 1),
-            ("max_samples", max_samples, 1),
         ):
             if int(v) != v or v < lo:
                 raise ValueError(f"{name}: must be an integer >= {lo}, got {v}")
-        if not (np.isfinite(strength) and strength > 0):
-            raise ValueError(f"strength: must be finite and > 0, got {strength}")
+        super().__init__(max_samples, strength, initial_state_var)
         self.max_clusters = int(max_clusters)
         self.min_samples_per_cluster = int(min_samples_per_cluster)
-        self.max_samples = int(max_samples)
-        self.strength = float(strength)
         self.warm_start = bool(warm_start)
-        self.initial_state_var = float(initial_state_var)
         self.shrinkage = None if shrinkage is None else float(shrinkage)
         self.gmm = GMM(
             rng,
@@ -85,13 +181,6 @@ class GMMPrior:
             shrinkage=0.0 if shrinkage is None else shrinkage,
             init=init,
         )
-        self.points: np.ndarray | None = None  # (n_traj, Tp, D)
-        self.x0: np.ndarray | None = None  # (n_x0, dX)
-
-    # ------------------------------------------------------------------ buffer
-    @property
-    def n_trajectories(self) -> int:
-        return 0 if self.points is None else self.points.shape[0]
 
     @property
     def K(self) -> int:
@@ -99,32 +188,6 @@ class GMMPrior:
 
     def choose_K(self, n_points: int) -> int:
         return int(np.clip(n_points // self.min_samples_per_cluster, 2, self.max_clusters))
-
-    def _check_traj_points(self, points) -> np.ndarray:
-        P = np.asarray(points, dtype=np.float64)
-        if P.ndim != 3 or min(P.shape) < 1:
-            raise ValueError(f"points: expected shape (n_traj, Tp, D) with all >= 1, got {P.shape}")
-        if not np.isfinite(P).all():
-            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(P))[0])
-            raise ValueError(f"points: non-finite value at index {bad}")
-        if self.points is not None and P.shape[1:] != self.points.shape[1:]:
-            raise ValueError(
-                f"points: per-trajectory shape {P.shape[1:]} differs from the buffer's "
-                f"{self.points.shape[1:]}"
-            )
-        return P
-
-    def update_points(self, points) -> "GMMPrior":
-        """Append trajectories' point sets (n, Tp, D), keep the newest max_samples, refit."""
-        P = self._check_traj_points(points)
-        buf = P if self.points is None else np.concatenate([self.points, P])
-        self.points = buf[-self.max_samples:]
-        return self.refit()
-
-    def set_points(self, points) -> "GMMPrior":
-        """Replace the buffer by points (n, Tp, D) (newest max_samples kept) and refit."""
-        self.points = None
-        return self.update_points(points)
 
     def refit(self) -> "GMMPrior":
         """Refit the GMM (warm-started if enabled) on all buffered points."""
@@ -135,25 +198,6 @@ class GMMPrior:
         if self.shrinkage is None:  # default: D pseudo-points towards the data covariance
             self.gmm.shrinkage = float(data.shape[1])
         self.gmm.fit(data, K, warm_start=self.warm_start)
-        return self
-
-    def update(self, X, U) -> "GMMPrior":
-        """Dynamics prior: add rollouts X (N, T, dX), U (N, T, dU) and refit (Sec. 3.2)."""
-        X = np.asarray(X, dtype=np.float64)
-        U = np.asarray(U, dtype=np.float64)
-        if X.ndim != 3 or U.ndim != 3 or X.shape[:2] != U.shape[:2] or X.shape[1] < 2:
-            raise ValueError(
-                f"X, U: expected shapes (N, T, dX), (N, T, dU) with T >= 2, got {X.shape}, {U.shape}"
-            )
-        for name, a in (("X", X), ("U", U)):
-            if not np.isfinite(a).all():
-                bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
-                raise ValueError(f"{name}: non-finite value at index {bad}")
-        if self.x0 is not None and self.x0.shape[1] != X.shape[2]:
-            raise ValueError(f"X: state dimension {X.shape[2]} differs from the buffer's {self.x0.shape[1]}")
-        self.update_points(dynamics_points(X, U))
-        x0 = X[:, 0] if self.x0 is None else np.concatenate([self.x0, X[:, 0]])
-        self.x0 = x0[-self.max_samples:]
         return self
 
     # ------------------------------------------------------------------ priors
@@ -171,63 +215,29 @@ class GMMPrior:
         self._require()
         return self.gmm.inference_batch(points, self.strength)
 
-    def initial_state(self) -> NIW | None:
-        """NIW over x_0 from the buffered initial states, or None without any."""
-        if self.x0 is None:
-            return None
-        dX = self.x0.shape[1]
-        n0 = dX * self.strength
-        var = np.maximum(self.x0.var(axis=0), self.initial_state_var)
-        return NIW(self.x0.mean(axis=0), n0 * np.diag(var), n0, n0)
-
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
-        d = {
+        return {
+            **self._buffer_state(),
             "max_clusters": self.max_clusters,
             "min_samples_per_cluster": self.min_samples_per_cluster,
-            "max_samples": self.max_samples,
-            "strength": self.strength,
             "warm_start": self.warm_start,
-            "initial_state_var": self.initial_state_var,
             "shrinkage": np.nan if self.shrinkage is None else self.shrinkage,
             "gmm": self.gmm.state_dict(),
         }
-        if self.points is not None:
-            d["points"] = self.points.copy()
-        if self.x0 is not None:
-            d["x0"] = self.x0.copy()
-        return d
 
     def load_state_dict(self, d: dict) -> "GMMPrior":
+        self._load_buffer(d)
         self.max_clusters = int(d["max_clusters"])
         self.min_samples_per_cluster = int(d["min_samples_per_cluster"])
-        self.max_samples = int(d["max_samples"])
-        self.strength = float(d["strength"])
         self.warm_start = bool(d["warm_start"])
-        self.initial_state_var = float(d["initial_state_var"])
         sh = float(d["shrinkage"])
         self.shrinkage = None if np.isnan(sh) else sh
         self.gmm.load_state_dict(d["gmm"])
-        self.points = np.array(d["points"], dtype=np.float64) if "points" in d else None
-        self.x0 = np.array(d["x0"], dtype=np.float64) if "x0" in d else None
         return self
 
 
-def _check_rollouts(X, U) -> tuple[np.ndarray, np.ndarray]:
-    X = np.asarray(X, dtype=np.float64)
-    U = np.asarray(U, dtype=np.float64)
-    if X.ndim != 3 or U.ndim != 3 or X.shape[:2] != U.shape[:2] or X.shape[1] < 2 or min(X.shape + U.shape) < 1:
-        raise ValueError(
-            f"X, U: expected shapes (N, T, dX), (N, T, dU) with N >= 1, T >= 2, got {X.shape}, {U.shape}"
-        )
-    for name, a in (("X", X), ("U", U)):
-        if not np.isfinite(a).all():
-            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
-            raise ValueError(f"{name}: non-finite value at index {bad}")
-    return X, U
-
-
-class WindowPrior:
+class WindowPrior(TrajectoryBuffer):
     """Per-time-step background distribution from recent trajectories (OUR EXTENSION).
 
     Not in the paper, which uses a GMM over all time steps (``GMMPrior``, Section 3.2).  The
@@ -260,66 +270,21 @@ class WindowPrior:
         min_var: float = 1e-6,
         initial_state_var: float = 1e-6,
     ):
-        if isinstance(max_samples, bool) or int(max_samples) != max_samples or max_samples < 1:
-            raise ValueError(f"max_samples: must be an integer >= 1, got {max_samples!r}")
-        if not (np.isfinite(strength) and strength > 0):
-            raise ValueError(f"strength: must be finite and > 0, got {strength!r}")
-        for name, v in (("min_var", min_var), ("initial_state_var", initial_state_var)):
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
-        self.max_samples = int(max_samples)
+        if not (np.isfinite(min_var) and min_var >= 0):
+            raise ValueError(f"min_var: must be finite and >= 0, got {min_var!r}")
+        super().__init__(max_samples, strength, initial_state_var)
         self.window = check_window(window)
-        self.strength = float(strength)
         self.min_var = float(min_var)
-        self.initial_state_var = float(initial_state_var)
-        self.points: np.ndarray | None = None  # (n_traj, Tp, D)
-        self.x0: np.ndarray | None = None  # (n_x0, dX)
         self._mu: np.ndarray | None = None  # (Tp, D)
         self._S: np.ndarray | None = None  # (Tp, D, D), ridge included
 
-    @property
-    def n_trajectories(self) -> int:
-        return 0 if self.points is None else self.points.shape[0]
-
     # ------------------------------------------------------------------ buffer
-    def update_points(self, points) -> "WindowPrior":
-        """Append trajectories' point sets (n, Tp, D), keep the newest max_samples."""
-        P = np.asarray(points, dtype=np.float64)
-        if P.ndim != 3 or min(P.shape) < 1:
-            raise ValueError(f"points: expected shape (n_traj, Tp, D) with all >= 1, got {P.shape}")
-        if not np.isfinite(P).all():
-            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(P))[0])
-            raise ValueError(f"points: non-finite value at index {bad}")
-        if self.points is not None and P.shape[1:] != self.points.shape[1:]:
-            raise ValueError(
-                f"points: per-trajectory shape {P.shape[1:]} differs from the buffer's "
-                f"{self.points.shape[1:]}"
-            )
-        buf = P if self.points is None else np.concatenate([self.points, P])
-        self.points = buf[-self.max_samples:].copy()
-        self._refresh()
-        return self
-
-    def set_points(self, points) -> "WindowPrior":
-        """Replace the buffer by points (n, Tp, D) (newest max_samples kept)."""
-        self.points = None
-        return self.update_points(points)
-
-    def update(self, X, U) -> "WindowPrior":
-        """Dynamics prior: add rollouts X (N, T, dX), U (N, T, dU) to the buffer."""
-        X, U = _check_rollouts(X, U)
-        if self.x0 is not None and self.x0.shape[1] != X.shape[2]:
-            raise ValueError(f"X: state dimension {X.shape[2]} differs from the buffer's {self.x0.shape[1]}")
-        self.update_points(dynamics_points(X, U))
-        x0 = X[:, 0] if self.x0 is None else np.concatenate([self.x0, X[:, 0]])
-        self.x0 = x0[-self.max_samples:].copy()
-        return self
-
-    def _refresh(self) -> None:
+    def refit(self) -> "WindowPrior":
         """Windowed per-step moments of the buffer (O(Tp D^2), ``windowed_moments``)."""
         mu, S, _ = windowed_moments(self.points.transpose(1, 0, 2), self.window)
         S += self.min_var * np.eye(S.shape[-1])
         self._mu, self._S = mu, S
+        return self
 
     # ------------------------------------------------------------------ priors
     def _require(self) -> None:
@@ -356,34 +321,15 @@ class WindowPrior:
         t = int(t)
         return NIW(self._mu[t], self.strength * self._S[t], self.strength, self.strength)
 
-    def initial_state(self) -> NIW | None:
-        """NIW over x_0 from the buffered initial states (as GMMPrior), or None without any."""
-        if self.x0 is None:
-            return None
-        dX = self.x0.shape[1]
-        n0 = dX * self.strength
-        var = np.maximum(self.x0.var(axis=0), self.initial_state_var)
-        return NIW(self.x0.mean(axis=0), n0 * np.diag(var), n0, n0)
-
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
-        d = {"max_samples": self.max_samples, "window": self.window, "strength": self.strength,
-             "min_var": self.min_var, "initial_state_var": self.initial_state_var}
-        if self.points is not None:
-            d["points"] = self.points.copy()
-        if self.x0 is not None:
-            d["x0"] = self.x0.copy()
-        return d
+        return {**self._buffer_state(), "window": self.window, "min_var": self.min_var}
 
     def load_state_dict(self, d: dict) -> "WindowPrior":
-        self.max_samples = int(d["max_samples"])
+        self._load_buffer(d)
         self.window = check_window(int(d["window"]))
-        self.strength = float(d["strength"])
         self.min_var = float(d["min_var"])
-        self.initial_state_var = float(d["initial_state_var"])
-        self.points = np.array(d["points"], dtype=np.float64) if "points" in d else None
-        self.x0 = np.array(d["x0"], dtype=np.float64) if "x0" in d else None
         self._mu = self._S = None
         if self.points is not None:
-            self._refresh()
+            self.refit()
         return self
