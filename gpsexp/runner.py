@@ -258,11 +258,12 @@ def run(cfg: DictConfig) -> list[SeedResult]:
     validate(cfg)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     resolved.pop("hydra", None)
-    try:
-        task = make_task(resolved["task"])  # fail on a bad task config before any run exists
-        resolve_target(resolved["algo"]["_target_"])
-    except ValueError as exc:
-        raise ConfigError(f"task/algo config: {exc}") from None
+    try:  # build task and algorithm once: a bad task/algo/prior config fails before any run exists
+        task = make_task(resolved["task"])
+        cls = resolve_target(resolved["algo"]["_target_"])
+        cls(task, dict(resolved["algo"]), dict(resolved["prior"]), resolved["samples"], np.random.default_rng(0))
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"task/algo/prior config: {exc}") from None
     uri = tracking.resolve_uri(resolved.get("tracking_uri"), resolved["output_root"])
     exp_id = tracking.init_store(uri, resolved["experiment"], resolved["output_root"])
     client = MlflowClient(uri)

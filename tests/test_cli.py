@@ -47,3 +47,22 @@ def test_bad_task_parameter_is_reported(capsys, tmp_path):
         cli.main(["task=reach2d", "+task.bogus=1", f"output_root={tmp_path}"])
     assert exc.value.code == 2
     assert "unknown task parameters ['bogus']" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "overrides, expected",
+    [
+        (["prior=none", "prior.window=-1"], r"window: must be an integer >= 0, got -1"),
+        (["prior=none", "+prior.strength=2"], r"prior=none: unknown parameters \['strength'\]; allowed: window"),
+        (["prior=window", "+prior.bogus=1"], r"unexpected keyword argument 'bogus'"),
+    ],
+)
+def test_bad_prior_parameters_fail_before_any_run(overrides, expected, capsys, tmp_path):
+    import re
+
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["task=reach2d", *overrides, f"output_root={tmp_path}"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("gpsexp: error: task/algo/prior config: ") and re.search(expected, err), err
+    assert not (tmp_path / "mlflow.db").exists()
