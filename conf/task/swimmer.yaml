@@ -17,5 +17,6 @@ test_conditions: []
 # Initial controller: PD hold of the straight pose (kp in N m/rad, kd in N m s/rad) plus noise of
 # variance var (N m)^2 per joint: joint angles wander by about 24 deg (std), it travels < 0.3 m.
 init: {kp: 30.0, kd: 10.0, var: 400.0, u0: 0.0, gravity_comp: false}
+point: {sites: [root]}  # drawn as the path in renders (no cost or metric uses it)
 obs_indices: null
-render: {width: 480, height: 360, camera: track}
+render: {width: 480, height: 360, camera: track, path_width: 0.015}

@@ -99,7 +99,7 @@ class MujocoTask:
         init: initial controller {"kp", "kd", "var", "u0", "gravity_comp"}: a PD controller that
             holds the initial pose, with covariance var * I.
         obs_indices: state indices the policy may observe (None: the whole state).
-        render: {"width", "height", "camera"} for ``render``.
+        render: {"width", "height", "camera", "path_width"} for ``render``.
     """
 
     def __init__(self, name: str, model: str, T: int, dt: float, cost: list, metric: dict,
@@ -143,7 +143,7 @@ class MujocoTask:
         self.obs_indices = None if obs_indices is None else np.asarray(obs_indices, dtype=int)
         self.dO = self.dX if self.obs_indices is None else len(self.obs_indices)
         self.init_cfg = {"kp": 0.0, "kd": 0.0, "var": 1.0, "u0": 0.0, "gravity_comp": False, **(init or {})}
-        self.render_cfg = {"width": 480, "height": 360, "camera": -1, **(render or {})}
+        self.render_cfg = {"width": 480, "height": 360, "camera": -1, "path_width": 0.004, **(render or {})}
         self.conditions = [self._make_condition(i, c, False) for i, c in enumerate(conditions or [{}])]
         self.test_conditions = [self._make_condition(i, c, True) for i, c in enumerate(test_conditions or [])]
         self._renderer = None
@@ -351,7 +351,7 @@ class MujocoTask:
             r = self._renderer
             r.update_scene(d, camera=self.render_cfg["camera"])
             if path is not None:
-                _add_path(r.scene, np.asarray(path, dtype=np.float64))
+                _add_path(r.scene, np.asarray(path, dtype=np.float64), float(self.render_cfg["path_width"]))
             return r.render().copy()
         except Exception as exc:  # no GL context, missing libraries, ...
             warnings.warn(f"task {self.name}: rendering unavailable, image skipped ({exc})", RuntimeWarning)
