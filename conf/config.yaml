@@ -29,4 +29,11 @@ hydra:
     mlflow_store:
       _target_: gpsexp.tracking.StoreInitCallback
   job:
+    name: gpsexp
     chdir: false
+  help:
+    header: |-
+      gpsexp: guided policy search under unknown dynamics (Levine & Abbeel, NIPS 2014).
+        gpsexp task=peg2d algo=lqr prior=gmm samples=5 seeds=3 iterations=20
+        gpsexp -m --config-dir sweeps --config-name figure1     # the Figure 1 grid
+      Results go to MLflow (default sqlite:///outputs/mlflow.db; browse with mlflow ui).
