@@ -56,21 +56,30 @@ def test_no_prior_fewer_samples_than_dims_is_regularized():
     np.testing.assert_allclose(pred, X[:, 1:], atol=1e-3)
 
 
-def _direct_niw_fit(Y, a, prior, reg):
-    """Loop over t with np.cov and explicit inverses: the NIW formula of gps_reference 4.1."""
-    T, N, D = Y.shape
+def _direct_gauss_fit(P_steps, a, prior, reg):
+    """Loop over t with np.cov and explicit inverses: the NIW formula of gps_reference 4.1.
+
+    P_steps: the point set (n_t, D) of each step; prior: a batched NIW or None.
+    """
     Fm, fv, cov = [], [], []
-    for t in range(T):
-        mu = Y[t].mean(0)
-        S = np.cov(Y[t].T, bias=True)
-        d = mu - prior.mu0[t]
-        Sig = (N * S + prior.Phi[t] + N * prior.m[t] / (N + prior.m[t]) * np.outer(d, d)) / (N + prior.n0[t])
+    for t, P in enumerate(P_steps):
+        n, mu = P.shape[0], P.mean(0)
+        Sig = np.cov(P.T, bias=True)
+        if prior is not None:
+            d = mu - prior.mu0[t]
+            m, n0 = prior.m[t], prior.n0[t]
+            Sig = (n * Sig + prior.Phi[t] + n * m / (n + m) * np.outer(d, d)) / (n + n0)
         Sig[:a, :a] += reg * np.eye(a)
         F = Sig[a:, :a] @ np.linalg.inv(Sig[:a, :a])
         Fm.append(F)
         fv.append(mu[a:] - F @ mu[:a])
         cov.append(Sig[a:, a:] - F @ Sig[:a, :a] @ F.T)
     return np.array(Fm), np.array(fv), np.array(cov)
+
+
+def _direct_niw_fit(Y, a, prior, reg):
+    """Per-step reference fit of Y (T, N, D)."""
+    return _direct_gauss_fit(list(Y), a, prior, reg)
 
 
 def test_niw_posterior_matches_direct_computation():
@@ -251,24 +260,11 @@ def _param_err(d, Fm, fv):
 
 
 def _direct_window_fit(X, U, w, prior=None, reg=1e-6):
-    """Loop over t: stack the points of steps max(0,t-w)..min(T-2,t+w), np.cov, inverse."""
+    """Reference windowed fit: stack the points of steps max(0,t-w)..min(T-2,t+w) for step t."""
     Y = dynamics.dynamics_points(X, U)  # (N, T-1, D)
     Tm, a = Y.shape[1], X.shape[2] + U.shape[2]
-    Fm, fv, cov = [], [], []
-    for t in range(Tm):
-        P = Y[:, max(0, t - w):min(Tm, t + w + 1)].reshape(-1, Y.shape[2])
-        n, mu = P.shape[0], P.mean(0)
-        Sig = np.cov(P.T, bias=True)
-        if prior is not None:
-            d = mu - prior.mu0[t]
-            m, n0 = prior.m[t], prior.n0[t]
-            Sig = (n * Sig + prior.Phi[t] + n * m / (n + m) * np.outer(d, d)) / (n + n0)
-        Sig[:a, :a] += reg * np.eye(a)
-        F = Sig[a:, :a] @ np.linalg.inv(Sig[:a, :a])
-        Fm.append(F)
-        fv.append(mu[a:] - F @ mu[:a])
-        cov.append(Sig[a:, a:] - F @ Sig[:a, :a] @ F.T)
-    return np.array(Fm), np.array(fv), np.array(cov)
+    steps = [Y[:, max(0, t - w):min(Tm, t + w + 1)].reshape(-1, Y.shape[2]) for t in range(Tm)]
+    return _direct_gauss_fit(steps, a, prior, reg)
 
 
 def test_window_zero_is_the_per_step_fit():
