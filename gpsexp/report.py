@@ -92,7 +92,8 @@ def plot_task(task: str, groups: dict, out_dir: Path) -> Path:
     metric = next((m for g in groups.values() for c in g for m in _METRICS if m in c), _METRICS[0])
     fig, ax = plt.subplots(figsize=(6, 4))
     for (algo, prior, samples), curves in sorted(groups.items()):
-        extra = {"gmm": ", GMM", "none": "", "window": ", window prior"}.get(prior, f", {prior}")
+        extra = {"gmm": ", GMM", "none": "", "window": ", window prior"}.get(
+            prior, f", no prior, steps pooled +-{prior.rpartition('window')[2]}" if prior.startswith("none+") else f", {prior}")
         label = f"{algo} ({samples} samples{extra})"
         for key, style in ((metric, "-"), (f"test_{metric}", "--")):
             st = _stack(curves, key)
