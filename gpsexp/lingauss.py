@@ -160,9 +160,6 @@ class LinearGaussianController:
             u = u + noise @ self.chol[t].T
         return u
 
-    def with_cov(self, cov: np.ndarray) -> "LinearGaussianController":
-        return LinearGaussianController(self.K, self.k, cov)
-
     def state_dict(self) -> dict:
         return {"K": self.K, "k": self.k, "cov": self.cov}
 

@@ -33,17 +33,6 @@ class SampleBatch:
     def N(self) -> int:
         return self.X.shape[0]
 
-    def concat(self, other: "SampleBatch") -> "SampleBatch":
-        return SampleBatch(*(np.concatenate([getattr(self, f), getattr(other, f)])
-                             for f in ("X", "U", "obs", "cost", "metric", "noise")))
-
-    def state_dict(self) -> dict:
-        return {f: getattr(self, f) for f in ("X", "U", "obs", "cost", "metric", "noise")}
-
-    @classmethod
-    def from_state_dict(cls, d: dict) -> "SampleBatch":
-        return cls(**{f: np.asarray(d[f]) for f in ("X", "U", "obs", "cost", "metric", "noise")})
-
 
 def smooth_noise(rng: np.random.Generator, N: int, T: int, dU: int, sigma: float = 2.0,
                  renormalize: bool = True) -> np.ndarray:

@@ -235,10 +235,9 @@ def test_prior_generic_points_and_errors():
 
 
 def test_outer_products_kernel_matches_numpy():
-    from gpsexp.dynamics.gmm import _outer_upper_into, _outer_upper_numpy
+    from gpsexp.dynamics.gmm import _outer_upper_into
 
     Y = np.random.default_rng(17).normal(size=(9, 5))
     iu0, iu1 = np.triu_indices(5)
     expect = Y[:, iu0] * Y[:, iu1]
     np.testing.assert_allclose(_outer_upper_into(Y, np.empty((9, 15))), expect, rtol=1e-15)
-    np.testing.assert_allclose(_outer_upper_numpy(Y, np.empty((9, 15))), expect, rtol=1e-15)

@@ -34,6 +34,7 @@ from the old means; if K shrinks, the heaviest clusters are kept.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.linalg.lapack import dpotri as _potri
@@ -49,38 +50,23 @@ _FLUSH_LOG = -300.0  # responsibilities below exp(-300) are set to 0 (avoids sub
 _BLOCK = 128  # points per block: the block's outer products (128 x D(D+1)/2) stay in cache
 
 
-def _outer_upper_numpy(Y: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """Upper-triangle outer products y_i y_j (i <= j) of the rows of Y (b, D) into out (b, Du)."""
-    D = Y.shape[1]
-    pos = 0
-    for i in range(D):
-        n = D - i
-        np.multiply(Y[:, i : i + 1], Y[:, i:], out=out[:, pos : pos + n])
-        pos += n
+@numba.njit(cache=True)
+def _outer_upper_nb(Y, out):  # pragma: no cover - compiled
+    b, D = Y.shape
+    for n in range(b):
+        pos = 0
+        for i in range(D):
+            yi = Y[n, i]
+            for j in range(i, D):
+                out[n, pos] = yi * Y[n, j]
+                pos += 1
     return out
 
 
-try:  # the same loop compiled: ~8x faster than D numpy calls per block
-    import numba
-
-    @numba.njit(cache=True)
-    def _outer_upper_nb(Y, out):  # pragma: no cover - compiled
-        b, D = Y.shape
-        for n in range(b):
-            pos = 0
-            for i in range(D):
-                yi = Y[n, i]
-                for j in range(i, D):
-                    out[n, pos] = yi * Y[n, j]
-                    pos += 1
-        return out
-
-    def _outer_upper_into(Y: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Upper-triangle outer products of the rows of Y (b, D) into out (b, D(D+1)/2)."""
-        return _outer_upper_nb(np.ascontiguousarray(Y), out)
-
-except ImportError:  # pragma: no cover
-    _outer_upper_into = _outer_upper_numpy
+def _outer_upper_into(Y: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Upper-triangle outer products y_i y_j (i <= j) of the rows of Y (b, D) into out
+    (b, D(D+1)/2); compiled (~8x faster than D numpy calls per block)."""
+    return _outer_upper_nb(np.ascontiguousarray(Y), out)
 
 
 def _unpack_upper(V: np.ndarray, D: int) -> np.ndarray:
