@@ -24,6 +24,7 @@ __all__ = [
     "LinearGaussianController",
     "LinearGaussianDynamics",
     "QuadraticCost",
+    "as_finite_array",
     "batched_cholesky",
     "symmetrize",
 ]
@@ -36,13 +37,23 @@ def symmetrize(A: np.ndarray) -> np.ndarray:
     return 0.5 * (A + np.swapaxes(A, -1, -2))
 
 
-def _as_float_array(name: str, value, ndim: int) -> np.ndarray:
+def _as_float_array(name: str, value, ndim: int | None) -> np.ndarray:
     try:
         a = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name}: cannot be converted to a float array ({exc})") from None
-    if a.ndim != ndim:
+    if ndim is not None and a.ndim != ndim:
         raise ValueError(f"{name}: expected a {ndim}-d array, got shape {a.shape}")
+    return a
+
+
+def as_finite_array(name: str, value, ndim: int | None = None) -> np.ndarray:
+    """value as a float64 array (with ndim dimensions if given) of finite entries only;
+    ValueError naming ``name`` and the shape or the first non-finite index otherwise."""
+    a = _as_float_array(name, value, ndim)
+    if not np.isfinite(a).all():
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+        raise ValueError(f"{name}: non-finite value at index {bad}")
     return a
 
 

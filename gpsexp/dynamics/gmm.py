@@ -40,6 +40,7 @@ from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.linalg.lapack import dpotri as _potri
 
 from gpsexp.dynamics.regression import NIW
+from gpsexp.lingauss import as_finite_array
 
 __all__ = ["GMM"]
 
@@ -449,9 +450,7 @@ class GMM:
         Y = np.asarray(data, dtype=np.float64)
         if Y.ndim != 2 or Y.shape[0] < 1 or Y.shape[1] < 1:
             raise ValueError(f"data: expected shape (P, D) with P, D >= 1, got {Y.shape}")
-        if not np.isfinite(Y).all():
-            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(Y))[0])
-            raise ValueError(f"data: non-finite value at index {bad}")
+        as_finite_array("data", Y)
         P, D = Y.shape
         if int(K) != K or K < 1:
             raise ValueError(f"K: must be a positive integer, got {K}")

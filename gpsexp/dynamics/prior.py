@@ -22,6 +22,7 @@ import numpy as np
 
 from gpsexp.dynamics.gmm import GMM
 from gpsexp.dynamics.regression import NIW, check_window, windowed_moments
+from gpsexp.lingauss import as_finite_array
 
 __all__ = ["TrajectoryBuffer", "GMMPrior", "WindowPrior", "dynamics_points"]
 
@@ -38,11 +39,7 @@ def _check_rollouts(X, U) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(
             f"X, U: expected shapes (N, T, dX), (N, T, dU) with N >= 1, T >= 2, got {X.shape}, {U.shape}"
         )
-    for name, a in (("X", X), ("U", U)):
-        if not np.isfinite(a).all():
-            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
-            raise ValueError(f"{name}: non-finite value at index {bad}")
-    return X, U
+    return as_finite_array("X", X), as_finite_array("U", U)
 
 
 class TrajectoryBuffer:
@@ -74,9 +71,7 @@ class TrajectoryBuffer:
         P = np.asarray(points, dtype=np.float64)
         if P.ndim != 3 or min(P.shape) < 1:
             raise ValueError(f"points: expected shape (n_traj, Tp, D) with all >= 1, got {P.shape}")
-        if not np.isfinite(P).all():
-            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(P))[0])
-            raise ValueError(f"points: non-finite value at index {bad}")
+        as_finite_array("points", P)
         if self.points is not None and P.shape[1:] != self.points.shape[1:]:
             raise ValueError(
                 f"points: per-trajectory shape {P.shape[1:]} differs from the buffer's "

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gpsexp.lingauss import LinearGaussianDynamics, symmetrize
+from gpsexp.lingauss import LinearGaussianDynamics, as_finite_array, symmetrize
 
 __all__ = [
     "NIW",
@@ -250,19 +250,6 @@ def _clip_psd(C: np.ndarray) -> np.ndarray:
     return C
 
 
-def _check_points(name: str, a, ndim: int) -> np.ndarray:
-    try:
-        arr = np.asarray(a, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: cannot be converted to a float array ({exc})") from None
-    if arr.ndim != ndim:
-        raise ValueError(f"{name}: expected a {ndim}-d array, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
-        raise ValueError(f"{name}: non-finite value at index {bad}")
-    return arr
-
-
 def _resolve_prior(prior, Y: np.ndarray) -> NIW | None:
     """The prior for each of the T point sets Y (T, N, D), batched (T,), or None."""
     if prior is None:
@@ -309,8 +296,8 @@ def conditional_gaussian_fit(
     Returns Fm (T, b, a), fv (T, b), cov (T, b, b).
     """
     window = check_window(window)
-    inp = _check_points("inp", inp, 3)
-    out = _check_points("out", out, 3)
+    inp = as_finite_array("inp", inp, 3)
+    out = as_finite_array("out", out, 3)
     T, N, a = inp.shape
     if out.shape[:2] != (T, N):
         raise ValueError(
@@ -350,7 +337,7 @@ def initial_state_fit(
     (N + n0) on top of diag(var); we divide, as the NIW update requires.)  x0mu stays the
     empirical mean.
     """
-    x0 = _check_points("x0", x0, 2)
+    x0 = as_finite_array("x0", x0, 2)
     N, dX = x0.shape
     if N < 1:
         raise ValueError("x0: need at least one sample")
@@ -386,8 +373,8 @@ def fit(
     default) is the paper's per-step fit.  N = 1 requires a prior or w >= 1.
     """
     window = check_window(window)
-    X = _check_points("X", X, 3)
-    U = _check_points("U", U, 3)
+    X = as_finite_array("X", X, 3)
+    U = as_finite_array("U", U, 3)
     N, T, dX = X.shape
     if U.shape[:2] != (N, T):
         raise ValueError(f"U: expected leading shape (N, T) = {(N, T)} to match X, got {U.shape}")
