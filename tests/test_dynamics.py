@@ -469,3 +469,18 @@ def test_lqr_builds_and_passes_the_priors():
     assert alg.priors[0].n_trajectories == 3  # the batch joined the buffer before the fit
     ref = dynamics.WindowPrior(window=1).update(X, U)
     np.testing.assert_array_equal(dyn.Fm, dynamics.fit(X, U, prior=ref).Fm)
+
+
+def test_posterior_mean_with_a_window():
+    """posterior_mean pulls the fitted centre towards mu0 by the pooled counts (window > 0)."""
+    rng = np.random.default_rng(21)
+    T, N, a, b, w = 6, 3, 3, 2, 1
+    inp, out = rng.normal(size=(T, N, a)), rng.normal(size=(T, N, b))
+    prior = NIW(np.full(a + b, 5.0), np.eye(a + b), 2.0, 2.0)
+    Fm, fv, _ = dynamics.conditional_gaussian_fit(inp, out, prior, window=w, posterior_mean=True)
+    Y = np.concatenate([inp, out], axis=2)
+    for t in (0, 3, T - 1):  # edge and interior windows: 2N or 3N pooled points
+        P = Y[max(0, t - w):t + w + 1].reshape(-1, a + b)
+        n = P.shape[0]
+        mu = (n * P.mean(0) + 2.0 * 5.0) / (n + 2.0)
+        np.testing.assert_allclose(fv[t], mu[a:] - Fm[t] @ mu[:a], rtol=1e-10, atol=1e-12)

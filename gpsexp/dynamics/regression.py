@@ -318,11 +318,10 @@ def conditional_gaussian_fit(
     if niw is None:
         Sigma = S
     else:
-        n = N if window == 0 else n
         Sigma = niw_covariance(mu, S, n, niw)
         if posterior_mean:
             m = np.asarray(niw.m, dtype=np.float64).reshape(-1)
-            mu = (n * mu + m[:, None] * niw.mu0) / (n + m)[:, None]
+            mu = (n[:, None] * mu + m[:, None] * niw.mu0) / (n + m)[:, None]
     return condition_gaussian(mu, Sigma, a, reg)
 
 
@@ -384,8 +383,6 @@ def fit(
         raise ValueError(f"X: need T >= 2 time steps, got shape {X.shape}")
     if dX < 1 or U.shape[2] < 1:
         raise ValueError(f"X/U: need dX, dU >= 1, got X {X.shape}, U {U.shape}")
-    if prior is None and N * (min(window, T - 2) + 1) < 2:
-        raise ValueError("N = 1 sample cannot be fitted without a prior; pass a prior or N >= 2")
     inp = np.concatenate([X[:, :-1], U[:, :-1]], axis=2).transpose(1, 0, 2)  # (T-1, N, dX+dU)
     out = X[:, 1:].transpose(1, 0, 2)  # (T-1, N, dX)
     Fm, fv, cov = conditional_gaussian_fit(
