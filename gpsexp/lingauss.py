@@ -172,11 +172,14 @@ class LinearGaussianController:
         return u
 
     def state_dict(self) -> dict:
-        return {"K": self.K, "k": self.k, "cov": self.cov}
+        return {"K": self.K, "k": self.k, "cov": self.cov, "chol": self.chol}
 
     @classmethod
     def from_state_dict(cls, d: dict) -> "LinearGaussianController":
-        return cls(np.asarray(d["K"]), np.asarray(d["k"]), np.asarray(d["cov"]))
+        """Inverse of ``state_dict``; the saved factor is reused, so a resumed run is bit-exact."""
+        chol = d.get("chol")
+        return cls(np.asarray(d["K"]), np.asarray(d["k"]), np.asarray(d["cov"]),
+                   _chol=None if chol is None else np.asarray(chol))
 
 
 @dataclass(frozen=True, eq=False)

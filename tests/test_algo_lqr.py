@@ -53,10 +53,10 @@ def test_state_dict_round_trip_continues_identically(reach):
     skip = {"time_sample_s", "time_fit_s", "time_opt_s"}
     for r, g in zip(ref, got):
         assert set(r) == set(g)
-        for k in set(r) - skip:  # same rng stream and data; round-off level differences only
-            np.testing.assert_allclose(g[k], r[k], rtol=1e-9, err_msg=k)
-    np.testing.assert_allclose(a.ctrl[0].K, b.ctrl[0].K, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(a.ctrl[0].cov, b.ctrl[0].cov, rtol=1e-9, atol=1e-12)
+        for k in set(r) - skip:  # same rng stream, data and factors: bit-exact
+            assert g[k] == r[k], k
+    np.testing.assert_array_equal(a.ctrl[0].K, b.ctrl[0].K)
+    np.testing.assert_array_equal(a.ctrl[0].cov, b.ctrl[0].cov)
     assert a.step_mult == b.step_mult and a.iteration == b.iteration
 
 

@@ -79,6 +79,14 @@ def _unpack_upper(V: np.ndarray, D: int) -> np.ndarray:
     return M
 
 
+def _standardize(Y: np.ndarray, w: np.ndarray):
+    """Per-dimension weighted standardization: (Z, mean, scale) with Z = (Y - mean) / scale."""
+    mean = (w @ Y) / w.sum()
+    scale = np.sqrt((w @ (Y - mean) ** 2) / w.sum())
+    scale = np.where(scale > 0, scale, 1.0)
+    return (Y - mean) / scale, mean, scale
+
+
 def _as_rng(rng) -> np.random.Generator:
     if isinstance(rng, np.random.Generator):
         return rng
@@ -378,10 +386,7 @@ class GMM:
 
     def _cold_init(self, Y, Yc, w, K, Psi) -> None:
         P, D = Y.shape
-        mean = (w @ Y) / w.sum()
-        scale = np.sqrt((w @ (Y - mean) ** 2) / w.sum())
-        scale = np.where(scale > 0, scale, 1.0)
-        Z = (Y - mean) / scale
+        Z, mean, scale = _standardize(Y, w)
         C = self._kmeanspp(Z, w, K)
         for _ in range(self.kmeans_iterations + 1):
             d2 = (Z * Z).sum(1)[:, None] - 2.0 * Z @ C.T + (C * C).sum(1)[None]
@@ -426,10 +431,7 @@ class GMM:
             self.mu, self.sigma, self.pi = self.mu[keep], self.sigma[keep], self.pi[keep]
             self.pi = self.pi / self.pi.sum()
             return
-        mean = (w @ Y) / w.sum()
-        scale = np.sqrt((w @ (Y - mean) ** 2) / w.sum())
-        scale = np.where(scale > 0, scale, 1.0)
-        Z = (Y - mean) / scale
+        Z, mean, scale = _standardize(Y, w)
         C = self._kmeanspp(Z, w, K, centers=(self.mu - mean) / scale)
         avg_cov = np.einsum("k,kij->ij", self.pi, self.sigma)
         new_mu = C[Kold:] * scale + mean
@@ -550,8 +552,9 @@ class GMM:
         self.n_data = int(d["n_data"])
         self.rng.bit_generator.state = d["rng_state"]
         self.ll_history = [float(v) for v in np.asarray(d["ll_history"])]
-        if "mu" in d:
-            self.set_params(d["mu"], d["sigma"], d["pi"])
+        if "mu" in d:  # exactly as saved (set_params would re-symmetrize and re-normalize)
+            self.mu, self.sigma, self.pi = (np.array(d[k], dtype=np.float64) for k in ("mu", "sigma", "pi"))
+            self._factor()
         else:
             self.mu = self.sigma = self.pi = None
         return self
