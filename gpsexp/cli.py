@@ -17,7 +17,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import hydra  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
-from gpsexp.config import ConfigError, check_overrides, compose  # noqa: E402
+from gpsexp.config import ConfigError, check_overrides  # noqa: E402
 from gpsexp.paths import conf_dir  # noqa: E402
 from gpsexp.tracking import TrackingError, check_reachable, resolve_uri  # noqa: E402
 
@@ -53,10 +53,10 @@ def main(argv: list[str] | None = None) -> None:
     if not informational and not own_config:
         overrides, multirun = _split(argv)
         try:
-            check_overrides(overrides, multirun)
-            plain = [o for o in overrides if not o.startswith(("hydra.", "hydra/")) and ("," not in o or not multirun)]
-            cfg = compose(plain)
-            check_reachable(resolve_uri(cfg.get("tracking_uri"), cfg.get("output_root", "outputs")))
+            uris = {resolve_uri(c.get("tracking_uri"), c.get("output_root", "outputs"))
+                    for c in check_overrides(overrides, multirun)}
+            for uri in sorted(uris):
+                check_reachable(uri)
         except (ConfigError, TrackingError) as exc:
             print(f"gpsexp: error: {exc}", file=sys.stderr)
             sys.exit(2)

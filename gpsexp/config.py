@@ -133,8 +133,9 @@ def compose(overrides: list[str]) -> DictConfig:
         return hydra_compose(config_name="config", overrides=overrides)
 
 
-def check_overrides(overrides: list[str], multirun: bool = False) -> None:
-    """Raise ConfigError (one line) if any combination of the overrides is not a valid config."""
+def check_overrides(overrides: list[str], multirun: bool = False) -> list[DictConfig]:
+    """The composed config of every combination of the overrides (sweeps expanded); ConfigError
+    (one line) if any of them is not a valid config."""
     base = OmegaConf.load(Path(conf_dir()) / "config.yaml")
     cfg_keys = sorted(k for k in base if k not in ("defaults", "hydra")) + list(GROUPS)
     plain = [o for o in overrides if not o.startswith("hydra.") and not o.startswith("hydra/")]
@@ -142,6 +143,7 @@ def check_overrides(overrides: list[str], multirun: bool = False) -> None:
         combos = _expand(plain) if multirun else [plain]
     except Exception as exc:
         raise ConfigError(f"malformed override: {_first_line(exc)}") from None
+    configs = []
     for combo in combos:
         try:
             cfg = compose(combo)
@@ -153,3 +155,5 @@ def check_overrides(overrides: list[str], multirun: bool = False) -> None:
             raise
         except Exception as exc:  # e.g. an interpolation that cannot resolve
             raise ConfigError(f"invalid config: {_first_line(exc)}") from None
+        configs.append(cfg)
+    return configs
