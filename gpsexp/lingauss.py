@@ -25,6 +25,7 @@ __all__ = [
     "LinearGaussianDynamics",
     "QuadraticCost",
     "as_finite_array",
+    "expansion_sums",
     "batched_cholesky",
     "symmetrize",
 ]
@@ -302,7 +303,15 @@ class QuadraticCost:
         l (N, T) cost values, lz (N, T, n) gradients, lzz (N, T, n, n) Hessians at Z.
         l(z) ~= l + lz^T (z - Z) + 1/2 (z - Z)^T lzz (z - Z), re-centred at 0 and averaged.
         """
-        lzzZ = np.einsum("ntij,ntj->nti", lzz, Z)
-        cv = lz - lzzZ
-        cc = l - np.einsum("nti,nti->nt", lz, Z) + 0.5 * np.einsum("nti,nti->nt", Z, lzzZ)
-        return QuadraticCost(lzz.mean(axis=0), cv.mean(axis=0), cc.mean(axis=0))
+        Cm, cv, cc = expansion_sums(Z, l, lz, lzz)
+        N = Z.shape[0]
+        return QuadraticCost(Cm / N, cv / N, cc / N)
+
+
+def expansion_sums(Z: np.ndarray, l: np.ndarray, lz: np.ndarray, lzz: np.ndarray):
+    """Sums over the N samples of the re-centred expansions (see ``QuadraticCost.from_expansion``):
+    (Cm (T, n, n), cv (T, n), cc (T,)); summing per chunk of samples bounds the memory."""
+    lzzZ = np.einsum("ntij,ntj->nti", lzz, Z)
+    cv = lz - lzzZ
+    cc = l - np.einsum("nti,nti->nt", lz, Z) + 0.5 * np.einsum("nti,nti->nt", Z, lzzZ)
+    return lzz.sum(axis=0), cv.sum(axis=0), cc.sum(axis=0)

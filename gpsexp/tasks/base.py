@@ -25,7 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede th
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from gpsexp.lingauss import LinearGaussianController, QuadraticCost  # noqa: E402
+from gpsexp.lingauss import LinearGaussianController, QuadraticCost, expansion_sums  # noqa: E402
 from gpsexp.tasks.costs import CostTerms, build_term  # noqa: E402
 
 ASSETS = Path(__file__).resolve().parent / "assets"
@@ -271,16 +271,19 @@ class MujocoTask:
     def cost_expansion(self, X: np.ndarray, U: np.ndarray, cond: Condition) -> QuadraticCost:
         """Quadratic expansion around each sample, averaged, in absolute coordinates.
 
-        One sample at a time, so memory stays O(T (dX+dU)^2) whatever N is.
+        Samples are processed in chunks of about 32 MB of Hessians, so memory stays bounded
+        whatever N is.
         """
-        parts = []
-        for n in range(np.shape(X)[0]):
-            terms = self._terms(X[n : n + 1], U[n : n + 1], cond, derivatives=True)
-            Z = np.concatenate([X[n : n + 1], U[n : n + 1]], axis=-1)
-            parts.append(QuadraticCost.from_expansion(Z, terms.l, terms.gradient(), terms.hessian()))
-        N = len(parts)
-        return QuadraticCost(sum(p.Cm for p in parts) / N, sum(p.cv for p in parts) / N,
-                             sum(p.cc for p in parts) / N)
+        N, T = np.shape(X)[:2]
+        n = self.dX + self.dU
+        chunk = max(1, int(32e6 // (8 * T * n * n)))
+        sums = None
+        for s in range(0, N, chunk):
+            Xc, Uc = X[s : s + chunk], U[s : s + chunk]
+            terms = self._terms(Xc, Uc, cond, derivatives=True)
+            part = expansion_sums(np.concatenate([Xc, Uc], axis=-1), terms.l, terms.gradient(), terms.hessian())
+            sums = part if sums is None else tuple(a + b for a, b in zip(sums, part))
+        return QuadraticCost(*(a / N for a in sums))
 
     def metric(self, X: np.ndarray, cond: Condition) -> np.ndarray:
         """The figure's y-axis per sample (N,): min/final tip-target distance or displacement."""
