@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gpsexp import dynamics, trajopt
+from gpsexp import dynamics, lqg, trajopt
 from gpsexp.algos.base import IterationLog, batch_summary, rng_state, set_rng_state
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
 from gpsexp.sampling import sample_controller, smooth_noise
@@ -43,20 +43,24 @@ def make_dynamics_prior(prior_cfg: dict, rng: np.random.Generator):
 
 @dataclass
 class _Model:
-    """The controller that produced a batch, with the dynamics and cost fitted to that batch."""
+    """The controller that produced a batch, with the dynamics and cost fitted to that batch,
+    and J_pred: the Laplace cost the KL step predicted for its new controller under them."""
 
     ctrl: LinearGaussianController
     dyn: LinearGaussianDynamics
     cost: QuadraticCost
+    J_pred: float
 
     def state_dict(self) -> dict:
         return {"ctrl": self.ctrl.state_dict(), "dyn": self.dyn.state_dict(),
-                "cost": {"Cm": self.cost.Cm, "cv": self.cost.cv, "cc": self.cost.cc}}
+                "cost": {"Cm": self.cost.Cm, "cv": self.cost.cv, "cc": self.cost.cc},
+                "J_pred": self.J_pred}
 
     @classmethod
     def from_state_dict(cls, d: dict) -> "_Model":
         return cls(LinearGaussianController.from_state_dict(d["ctrl"]),
-                   LinearGaussianDynamics.from_state_dict(d["dyn"]), QuadraticCost(**d["cost"]))
+                   LinearGaussianDynamics.from_state_dict(d["dyn"]), QuadraticCost(**d["cost"]),
+                   float(d["J_pred"]))
 
 
 class LQR:
@@ -114,7 +118,7 @@ class LQR:
             prev = self.prev[m]
             if prev is not None:
                 J_prev = trajopt.laplace_cost(prev.ctrl, prev.dyn, prev.cost)
-                J_pred = trajopt.laplace_cost(self.ctrl[m], prev.dyn, prev.cost)
+                J_pred = prev.J_pred
                 J_act = trajopt.laplace_cost(self.ctrl[m], dyn, cost)
                 diag.append({"J_prev": J_prev, "J_pred": J_pred, "J_act": J_act})
                 self.step_mult[m] = trajopt.adapt_step(
@@ -123,7 +127,8 @@ class LQR:
             epsilon = cfg["kl_step"] * self.step_mult[m] * task.T
             res = trajopt.kl_step(self.ctrl[m], dyn, cost, epsilon, self.eta[m],
                                   eta_min=cfg["eta_min"], eta_max=cfg["eta_max"])
-            self.prev[m] = _Model(self.ctrl[m], dyn, cost)
+            J_pred = float(lqg.expected_cost(cost, res.mu, res.sigma).sum())  # res.ctrl's marginals
+            self.prev[m] = _Model(self.ctrl[m], dyn, cost, J_pred)
             self.ctrl[m], self.eta[m] = res.ctrl, res.eta
             t3 = time.perf_counter()
             times["time_sample_s"] += t1 - t0
