@@ -93,10 +93,11 @@ def _sync_history(log: tracking.RunLog, rows: list) -> int:
     return len(missing)
 
 
-def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, limit_threads: bool) -> SeedResult:
-    """One seed: build task and algorithm, iterate, checkpoint and log every iteration."""
-    if limit_threads:
-        _limit_threads()
+def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool) -> SeedResult:
+    """One seed: build task and algorithm, iterate, checkpoint and log every iteration.
+
+    BLAS is single-threaded (small matrices: threads only add contention between workers)."""
+    _limit_threads()
     log = tracking.RunLog(uri, run_id)
     rows: list[dict] = []
     try:
@@ -129,8 +130,8 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, lim
             log.bytes(pickle.dumps({"algo": state, "rows": rows}, protocol=pickle.HIGHEST_PROTOCOL), STATE_ARTIFACT)
             log.metrics(row, step=it)
             if ckpt_every and ((it + 1) % ckpt_every == 0 or it == iterations - 1):
-                ctrl = {k: state[k] for k in ("ctrl", "policy") if k in state} or state
-                log.bytes(pickle.dumps(ctrl, protocol=pickle.HIGHEST_PROTOCOL), f"checkpoints/iter_{it:04d}.pkl")
+                ckpt = {"ctrl": state["ctrl"]} if "ctrl" in state else state
+                log.bytes(pickle.dumps(ckpt, protocol=pickle.HIGHEST_PROTOCOL), f"checkpoints/iter_{it:04d}.pkl")
             log.text(tracking.csv_text([{"iteration": i, **r} for i, r in enumerate(rows)]), "curves.csv")
             if render_every and ((it + 1) % render_every == 0 or it == iterations - 1):
                 _render(task, log, ilog, it)
@@ -279,7 +280,7 @@ def run(cfg: DictConfig) -> list[SeedResult]:
     print(f"gpsexp: {resolved['task']['name']} / {resolved['algo']['name']} / prior={resolved['prior']['name']}"
           f"  samples={resolved['samples']}  seeds={seeds}  iterations={resolved['iterations']}  workers={n_jobs}\n"
           f"MLflow: {uri}  experiment={resolved['experiment']}  parent run={parent_id}", flush=True)
-    args = [(resolved, s, children[s], uri, resume, True) for s in todo]
+    args = [(resolved, s, children[s], uri, resume) for s in todo]
     try:
         if n_jobs > 1:
             results = list(Parallel(n_jobs=n_jobs, backend="loky")(delayed(run_seed)(*a) for a in args))
