@@ -67,11 +67,101 @@ def _solve_lower_t(L, B):
 
 
 @njit(cache=True)
-def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, K, k, cov, chol, Vxx, Vx):
+def _add_policy_quadratic(Q, q, w, P, Kp, kp, dX):
+    """Q, q += w * quadratic of 1/2 (u - Kp x - kp)^T P (u - Kp x - kp) in z = [x; u] (in place).
+
+    Q_uu += w P, Q_ux += -w P Kp (and its transpose), Q_xx += w Kp^T P Kp,
+    q_u += -w P kp, q_x += w Kp^T P kp.
+    """
+    PK = P @ Kp
+    Pk = P @ kp
+    dU = P.shape[0]
+    for i in range(dU):
+        q[dX + i] -= w * Pk[i]
+        for j in range(dU):
+            Q[dX + i, dX + j] += w * P[i, j]
+        for j in range(dX):
+            Q[dX + i, j] -= w * PK[i, j]
+            Q[j, dX + i] -= w * PK[i, j]
+    KPK = Kp.T @ PK
+    KPk = Kp.T @ Pk
+    for i in range(dX):
+        q[i] += w * KPk[i]
+        for j in range(dX):
+            Q[i, j] += w * 0.5 * (KPK[i, j] + KPK[j, i])
+
+
+@njit(cache=True)
+def _spd_inverse(A):
+    """Inverse of the symmetric positive definite A (symmetrized)."""
+    B = np.linalg.inv(A)
+    return 0.5 * (B + B.T)
+
+
+@njit(cache=True)
+def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C):
+    """Appendix A's controller covariance at one step (policy term KL(pi || p)); C (dU, dU) out.
+
+    Q (n, n), q (n,): the step's Q-function; w = lambda_t / eta; policy linearization
+    N(Kp x + kp, Sp); x_t ~ N(mux, Sx). For a fixed C the mean u(x) = K x + k minimizes
+    Q(x, u) + w/2 (u - Kp x - kp)^T C^-1 (.); for fixed means C is stationary for
+    1/2 tr(Quu C) - 1/2 (1 - w) log|C| + w/2 tr(C^-1 M), M = Sp + E_x[(u(x) - Kp x - kp)(.)^T]:
+    C Quu C - (1 - w) C - w M = 0, so C = A^-1 Y A^-1 with A = Quu^(1/2),
+    Y = (1-w)/2 I + (((1-w)/2)^2 I + w A M A)^(1/2). The two conditions are iterated from
+    C = Quu^-1 (at most n_inner times, until the relative change of C is below tol).
+    Returns False if Quu is not positive definite (the objective is then unbounded below).
+    """
+    n = Q.shape[0]
+    dU = n - dX
+    Quu = np.ascontiguousarray(Q[dX:, dX:])
+    lam, E = np.linalg.eigh(Quu)
+    if not lam.min() > 0.0:
+        return False
+    sq = np.sqrt(lam)
+    A = (E * sq) @ E.T
+    Ainv = (E / sq) @ E.T
+    C[:, :] = (E / lam) @ E.T
+    h = 0.5 * (1.0 - w)
+    R = np.empty((dU, dX + 1))
+    for _ in range(n_inner):
+        P = _spd_inverse(C)
+        H = Quu + w * P
+        R[:, :dX] = Q[dX:, :dX] - w * (P @ Kp)
+        R[:, dX] = q[dX:] - w * (P @ kp)
+        S = -np.linalg.solve(H, R)          # [K | k]
+        D = S[:, :dX] - Kp
+        d = D @ mux + S[:, dX] - kp
+        M = Sp + D @ Sx @ D.T + np.outer(d, d)
+        G = A @ M @ A
+        g, W = np.linalg.eigh(0.5 * (G + G.T))
+        y = h + np.sqrt(h * h + w * np.maximum(g, 0.0))
+        Cn = Ainv @ ((W * y) @ W.T) @ Ainv
+        Cn = 0.5 * (Cn + Cn.T)
+        num = 0.0
+        den = 0.0
+        for i in range(dU):
+            for j in range(dU):
+                num += (Cn[i, j] - C[i, j]) ** 2
+                den += C[i, j] ** 2
+        C[:, :] = Cn
+        if num <= tol * tol * den:
+            break
+    return True
+
+
+@njit(cache=True)
+def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma, form, n_inner,
+                    tol, K, k, cov, chol, Vxx, Vx):
     """Max-entropy LQG backward pass, eq. (1). Returns -1, or the first (largest) t with Quu_t not PD.
 
     Cost at step t: scale * (Cm_t, cv_t) + (Mp_t, vp_t); pass Mp, vp with a leading dimension
     of 0 for no additive term (trajopt passes prev's -log p(u|x) terms and scale = 1/eta).
+    Policy term (Appendix A; lam with a leading dimension of 0 for none): at steps with
+    w = scale * lam_t > 0 the objective gains w KL between the policy linearization
+    N(pK_t x + pk_t, pS_t) and the controller. form 0 (the paper's KL(pi || p)): the covariance
+    from :func:`paper_cov` (x_t ~ N(pmu_t[:dX], psigma_t[:dX, :dX]), the marginals of a previous
+    forward pass) and the mean from Q + w/2 (u - pK x - pk)^T C^-1 (.); form 1 (the reference's
+    KL(p || pi)): the max-entropy solution of (Q - w log pi) / (1 + w), value times (1 + w).
     Inputs Fm (T-1, dX, n), fv (T-1, dX), Cm (T, n, n), cv (T, n), Mp (T|0, n, n), vp (T|0, n).
     Outputs (filled for t >= the returned step only): K (T, dU, dX), k (T, dU),
     cov = Quu^-1 (T, dU, dU), chol = its lower factor, Vxx (T, dX, dX), Vx (T, dX).
@@ -90,6 +180,8 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, K, k, cov, chol, Vxx, Vx):
     Q = np.empty((n, n))
     q = np.empty(n)
     Quu = np.empty((dU, dU))
+    Cp = np.empty((dU, dU))
+    pol = lam.shape[0] > 0
     L = np.zeros((dU, dU))
     Linv = np.empty((dU, dU))
     Y = np.empty((dU, dX))
@@ -126,6 +218,18 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, K, k, cov, chol, Vxx, Vx):
                     s += 0.5 * (Mp[t, i, j] + Mp[t, j, i])
                 Q[i, j] = s
                 Q[j, i] = s
+        w = scale * lam[t] if pol else 0.0
+        if w > 0.0:
+            if form == 0:
+                mx = np.ascontiguousarray(pmu[t, :dX])
+                Sx = np.ascontiguousarray(psigma[t, :dX, :dX])
+                if not paper_cov(Q, q, dX, w, pK[t], pk[t], pS[t], mx, Sx, n_inner, tol, Cp):
+                    return t
+                _add_policy_quadratic(Q, q, w, _spd_inverse(Cp), pK[t], pk[t], dX)
+            else:
+                _add_policy_quadratic(Q, q, w, _spd_inverse(pS[t]), pK[t], pk[t], dX)
+                Q /= 1.0 + w
+                q /= 1.0 + w
         for i in range(dU):
             for j in range(dU):
                 Quu[i, j] = Q[dX + i, dX + j]
@@ -157,6 +261,8 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, K, k, cov, chol, Vxx, Vx):
                     s += Linv[p, i] * Linv[p, j]
                 cov[t, i, j] = s
                 cov[t, j, i] = s
+        if w > 0.0 and form == 0:
+            cov[t] = Cp
         if not _chol_lower(cov[t], chol[t]):
             return t
         # V_t = Qxx - Y^T Y (symmetrized), v_t = qx - Y^T y
@@ -170,6 +276,9 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, K, k, cov, chol, Vxx, Vx):
                 s = 0.5 * (Q[i, j] + Q[j, i]) - 0.5 * (YtY[i, j] + YtY[j, i])
                 V[i, j] = s
                 V[j, i] = s
+        if w > 0.0 and form == 1:
+            V *= 1.0 + w
+            v *= 1.0 + w
         Vxx[t] = V
         Vx[t] = v
     return -1

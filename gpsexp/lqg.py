@@ -9,6 +9,7 @@ over t in compiled code); the expected cost is vectorized over t in numpy. Only 
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -18,6 +19,7 @@ from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, Qu
 
 __all__ = [
     "NotPositiveDefinite",
+    "PolicyTerm",
     "Value",
     "backward",
     "backward_with_value",
@@ -28,6 +30,7 @@ __all__ = [
 
 _EMPTY3 = np.zeros((0, 0, 0))
 _EMPTY2 = np.zeros((0, 0))
+_EMPTY1 = np.zeros(0)
 
 
 class NotPositiveDefinite(ValueError):
@@ -66,9 +69,65 @@ def _check_compatible(dyn: LinearGaussianDynamics, cost: QuadraticCost | None = 
             )
 
 
+_FORMS = {"paper": 0, "reference": 1}
+
+
+@dataclass(frozen=True, eq=False)
+class PolicyTerm:
+    """The policy term of Appendix A: sum_t lam_t KL(p(x_t) pi(u|x_t) || p(x_t, u_t)).
+
+    lin: the policy's linear-Gaussian approximation N(K_pi x + k_pi, cov_pi) (T, dU, dX), ...;
+    lam (T,) >= 0: the multipliers lambda_t (the backward pass weighs the term by
+    w_t = lam_t * scale, i.e. lam_t / eta inside the dual search);
+    form: "paper" (KL(pi || p) as written in Appendix A: the controller covariance solves
+    C Quu C - (1 - w) C - w M = 0, see :func:`gpsexp._lqg_numba.paper_cov`) or "reference"
+    (KL(p || pi), the public reference's C-step, which keeps the step quadratic);
+    inner_iterations, tol: the per-step fixed point between C and the mean (paper form);
+    passes: backward/forward passes per solve, each using the previous pass's state marginals
+    p(x_t) in the paper form's M_t (the first uses the marginals given to the solver).
+    """
+
+    lin: LinearGaussianController
+    lam: np.ndarray
+    form: str = "paper"
+    inner_iterations: int = 30
+    tol: float = 1e-10
+    passes: int = 3
+
+    def __post_init__(self):
+        lam = np.asarray(self.lam, dtype=np.float64)
+        if lam.shape != (self.lin.T,):
+            raise ValueError(f"lam: expected shape ({self.lin.T},) like the policy linearization, got {lam.shape}")
+        if not np.all(np.isfinite(lam)) or np.any(lam < 0):
+            raise ValueError(f"lam: must be finite and >= 0, got min {np.min(lam)!r}")
+        if self.form not in _FORMS:
+            raise ValueError(f"form: unknown policy KL form {self.form!r}; allowed: {', '.join(_FORMS)}")
+        for name in ("inner_iterations", "passes"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or int(v) != v or v < 1:
+                raise ValueError(f"{name}: must be an integer >= 1, got {v!r}")
+        if not (np.isfinite(self.tol) and self.tol >= 0):
+            raise ValueError(f"tol: must be finite and >= 0, got {self.tol!r}")
+        object.__setattr__(self, "lam", lam)
+
+    @property
+    def active(self) -> bool:
+        return bool(np.any(self.lam > 0))
+
+    def kl(self, ctrl: LinearGaussianController, mu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+        """Per-step E_{x_t ~ p}[KL(pi(u|x_t) || ctrl(u|x_t))] (T,) under ctrl's marginals (mu, sigma)
+        (the paper's direction, whichever form the backward pass uses)."""
+        lin = self.lin
+        return _kl_steps(lin.K, lin.k, lin.chol, ctrl.K, ctrl.k, ctrl.chol, mu, sigma)
+
+
 def _backward_arrays(dyn: LinearGaussianDynamics, Cm: np.ndarray, cv: np.ndarray,
-                     scale: float = 1.0, Mp: np.ndarray = _EMPTY3, vp: np.ndarray = _EMPTY2):
-    """Run the kernel on the cost scale*(Cm, cv) + (Mp, vp). Returns (fail_t, K, k, cov, chol, Vxx, Vx)."""
+                     scale: float = 1.0, Mp: np.ndarray = _EMPTY3, vp: np.ndarray = _EMPTY2,
+                     policy: PolicyTerm | None = None, mu: np.ndarray | None = None,
+                     sigma: np.ndarray | None = None):
+    """Run the kernel on the cost scale*(Cm, cv) + (Mp, vp) (+ the policy term, weighed by
+    scale * lam, with state marginals (mu, sigma) for its paper form).
+    Returns (fail_t, K, k, cov, chol, Vxx, Vx)."""
     T, dX, dU = dyn.T, dyn.dX, dyn.dU
     K = np.empty((T, dU, dX))  # the kernel fills every entry for t >= the failing step
     k = np.empty((T, dU))
@@ -77,29 +136,78 @@ def _backward_arrays(dyn: LinearGaussianDynamics, Cm: np.ndarray, cv: np.ndarray
     Vxx = np.empty((T, dX, dX))
     Vx = np.empty((T, dX))
     c = np.ascontiguousarray  # the kernels are compiled for C-contiguous arrays (no-op if so)
-    fail = backward_kernel(c(dyn.Fm), c(dyn.fv), c(Cm), c(cv), float(scale), c(Mp), c(vp),
+    if policy is None or not policy.active:
+        pol = (_EMPTY1, _EMPTY3, _EMPTY2, _EMPTY3, _EMPTY2, _EMPTY3, 0, 1, 0.0)
+    else:
+        lin = policy.lin
+        if policy.form == "paper" and (mu is None or sigma is None):
+            raise ValueError("policy term (paper form): the state marginals mu, sigma are required")
+        n = dX + dU
+        pmu = _EMPTY2 if mu is None else c(mu)
+        psig = _EMPTY3 if sigma is None else c(sigma)
+        if policy.form == "paper":
+            _check_marginals(T, n, pmu, psig)
+        pol = (c(policy.lam), c(lin.K), c(lin.k), c(lin.cov), pmu, psig, _FORMS[policy.form],
+               int(policy.inner_iterations), float(policy.tol))
+    fail = backward_kernel(c(dyn.Fm), c(dyn.fv), c(Cm), c(cv), float(scale), c(Mp), c(vp), *pol,
                            K, k, cov, chol, Vxx, Vx)
     return int(fail), K, k, cov, chol, Vxx, Vx
 
 
-def backward_with_value(dyn: LinearGaussianDynamics, cost: QuadraticCost
+def _solve_policy(dyn, Cm, cv, scale, Mp, vp, policy: PolicyTerm, mu, sigma):
+    """Backward and forward passes with the policy term, ``policy.passes`` times, each backward
+    pass using the state marginals of the previous pass (the first: mu, sigma) in the paper
+    form's M_t. Returns (fail_t, K, k, cov, chol, Vxx, Vx, mu_new, sigma_new)."""
+    T, n = dyn.T, dyn.dX + dyn.dU
+    passes = policy.passes if policy.form == "paper" else 1
+    for _ in range(passes):
+        fail, K, k, cov, chol, Vxx, Vx = _backward_arrays(dyn, Cm, cv, scale, Mp, vp, policy, mu, sigma)
+        if fail >= 0:
+            return fail, K, k, cov, chol, Vxx, Vx, None, None
+        mu, sigma = np.empty((T, n)), np.empty((T, n, n))
+        _forward_arrays(dyn, K, k, cov, mu, sigma)
+    return fail, K, k, cov, chol, Vxx, Vx, mu, sigma
+
+
+def _check_policy(dyn: LinearGaussianDynamics, policy: PolicyTerm | None) -> None:
+    if policy is not None and (policy.lin.T, policy.lin.dX, policy.lin.dU) != (dyn.T, dyn.dX, dyn.dU):
+        raise ValueError(
+            f"policy: expected (T, dX, dU) = {(dyn.T, dyn.dX, dyn.dU)} to match the dynamics, "
+            f"got {(policy.lin.T, policy.lin.dX, policy.lin.dU)}"
+        )
+
+
+def backward_with_value(dyn: LinearGaussianDynamics, cost: QuadraticCost,
+                        policy: PolicyTerm | None = None, mu: np.ndarray | None = None,
+                        sigma: np.ndarray | None = None
                         ) -> tuple[LinearGaussianController, Value]:
     """Backward pass (eq. 1) returning the controller and the value function (Vxx, Vx).
 
     Q_t = l_t + Fm_t^T V_{t+1} Fm_t (symmetrized), K_t = -Quu^-1 Qux, k_t = -Quu^-1 qu,
     controller covariance Quu^-1 (Section 2), V_t = Qxx + Qxu K_t, v_t = qx + Qxu k_t.
+    With a ``policy`` term (Appendix A, weight lam_t), the paper form needs the state
+    marginals (mu (T, n), sigma (T, n, n)) to start its passes from (e.g. a previous forward pass).
     Raises NotPositiveDefinite (with ``.t``) if some Quu_t is not PD.
     """
     _check_compatible(dyn, cost)
-    fail, K, k, cov, chol, Vxx, Vx = _backward_arrays(dyn, cost.Cm, cost.cv)
+    _check_policy(dyn, policy)
+    if policy is None or not policy.active:
+        fail, K, k, cov, chol, Vxx, Vx = _backward_arrays(dyn, cost.Cm, cost.cv)
+    else:
+        if policy.form == "paper" and (mu is None or sigma is None):
+            raise ValueError("policy term (paper form): give the state marginals mu, sigma to start from")
+        fail, K, k, cov, chol, Vxx, Vx, _, _ = _solve_policy(dyn, cost.Cm, cost.cv, 1.0, _EMPTY3, _EMPTY2,
+                                                             policy, mu, sigma)
     if fail >= 0:
         raise NotPositiveDefinite(fail)
     return LinearGaussianController(K, k, cov, _chol=chol), Value(Vxx, Vx)
 
 
-def backward(dyn: LinearGaussianDynamics, cost: QuadraticCost) -> LinearGaussianController:
-    """Maximum-entropy LQG controller p(u|x) = N(Kx + k, Quu^-1) (eq. 1 and Section 2)."""
-    return backward_with_value(dyn, cost)[0]
+def backward(dyn: LinearGaussianDynamics, cost: QuadraticCost, policy: PolicyTerm | None = None,
+             mu: np.ndarray | None = None, sigma: np.ndarray | None = None) -> LinearGaussianController:
+    """Maximum-entropy LQG controller p(u|x) = N(Kx + k, Quu^-1) (eq. 1 and Section 2); with a
+    policy term, Appendix A's controller (see :func:`backward_with_value`)."""
+    return backward_with_value(dyn, cost, policy, mu, sigma)[0]
 
 
 def forward(dyn: LinearGaussianDynamics, ctrl: LinearGaussianController

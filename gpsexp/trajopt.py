@@ -88,21 +88,31 @@ class StepResult:
 class _Problem:
     """The LQG problem at one eta: backward on the augmented cost, forward, KL (raw arrays)."""
 
-    def __init__(self, prev, dyn, cost):
+    def __init__(self, prev, dyn, cost, policy=None):
         self.prev, self.dyn, self.cost = prev, dyn, cost
         self.M, self.v, _ = _neg_log_policy(prev)
+        self.policy = policy if policy is not None and policy.active else None
+        if self.policy is not None:  # the paper form's passes start from prev's marginals
+            self.mu0, self.sigma0 = lqg.forward(dyn, prev)
 
     def solve(self, nu: float):
         """(K, k, cov, chol, mu, sigma, kl) at eta = exp(nu), or the int t where Quu_t is not PD."""
-        fail, K, k, cov, chol, _, _ = lqg._backward_arrays(
-            self.dyn, self.cost.Cm, self.cost.cv, np.exp(-nu), self.M, self.v)
-        if fail >= 0:
-            return fail
         d = self.dyn
-        T, n = d.T, d.dX + d.dU
-        mu = np.empty((T, n))
-        sigma = np.empty((T, n, n))
-        lqg._forward_arrays(d, K, k, cov, mu, sigma)
+        if self.policy is None:
+            fail, K, k, cov, chol, _, _ = lqg._backward_arrays(
+                d, self.cost.Cm, self.cost.cv, np.exp(-nu), self.M, self.v)
+            if fail >= 0:
+                return fail
+            T, n = d.T, d.dX + d.dU
+            mu = np.empty((T, n))
+            sigma = np.empty((T, n, n))
+            lqg._forward_arrays(d, K, k, cov, mu, sigma)
+        else:
+            fail, K, k, cov, chol, _, _, mu, sigma = lqg._solve_policy(
+                d, self.cost.Cm, self.cost.cv, np.exp(-nu), self.M, self.v, self.policy,
+                self.mu0, self.sigma0)
+            if fail >= 0:
+                return fail
         kl = lqg._kl_steps(K, k, chol, self.prev.K, self.prev.k, self.prev.chol, mu, sigma).sum()
         return (K, k, cov, chol, mu, sigma, float(kl))
 
@@ -137,8 +147,14 @@ def _interpolate(points, target: float):
 def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: QuadraticCost,
             epsilon: float, eta: float | None = None, *, eta_min: float = 1e-8,
             eta_max: float = 1e16, rtol: float = 0.1, max_iterations: int = 50,
-            max_log_step: float = 5.0, nu_tol: float = 0.1) -> StepResult:
+            max_log_step: float = 5.0, nu_tol: float = 0.1,
+            policy: lqg.PolicyTerm | None = None) -> StepResult:
     """Solve min E[l] s.t. KL(p || prev) <= epsilon (Section 3.1) by a dual search on nu = log eta.
+
+    With a ``policy`` term (Appendix A) the objective is E[l] + sum_t lambda_t
+    KL(p(x_t) pi(u|x_t) || p(x_t, u_t)) under the same constraint: each backward pass weighs the
+    policy term by lambda_t / eta (lqg.PolicyTerm); lambda = 0 (or policy=None) is exactly the
+    plain Section 3.1 step.
 
     prev: the previous controller p_prev(u|x); dyn, cost: the shared linear-Gaussian dynamics and
     quadratic cost; epsilon: the KL bound, total over all T steps; eta: starting dual variable
@@ -160,8 +176,9 @@ def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: Q
     if int(max_iterations) < 1:
         raise ValueError(f"max_iterations: must be >= 1, got {max_iterations!r}")
     lqg._check_compatible(dyn, cost, prev)
+    lqg._check_policy(dyn, policy)
 
-    problem = _Problem(prev, dyn, cost)
+    problem = _Problem(prev, dyn, cost, policy)
     nu_min, nu_max = np.log(eta_min), np.log(eta_max)
     nu = float(np.clip(np.log(_check_eta("eta", 1.0 if eta is None else eta)), nu_min, nu_max))
     target = np.log(epsilon)

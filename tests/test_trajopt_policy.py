@@ -1,0 +1,248 @@
+"""The policy term of Appendix A in the backward pass and the KL step, against independent truths.
+
+Per-step conditions: at the last step (Q = the step cost) the controller of the backward pass
+must minimize the per-step objective E[l] - H(u|x) + w KL(...) over (K, k, C) for x ~ N(m, S),
+which scipy minimizes numerically over an unconstrained parameterization; the paper's
+KL(pi || p) and the reference's KL(p || pi) are checked separately.
+"""
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from gpsexp import lqg, trajopt
+from gpsexp.lingauss import LinearGaussianController, QuadraticCost
+from tests.test_lqg import random_controller, random_cost, random_dynamics
+
+
+def _spd(rng, d, scale=1.0):
+    A = rng.standard_normal((d, d))
+    return scale * (A @ A.T / d + 0.5 * np.eye(d))
+
+
+def _gauss_kl(m1, S1, m2, S2):
+    """KL(N(m1, S1) || N(m2, S2)) in closed form."""
+    d = len(m1)
+    P2 = np.linalg.inv(S2)
+    r = m2 - m1
+    return 0.5 * (np.trace(P2 @ S1) + r @ P2 @ r - d + np.linalg.slogdet(S2)[1] - np.linalg.slogdet(S1)[1])
+
+
+def _expected_kl(m, S, Ka, ka, Ca, Kb, kb, Cb, rng, n=0):
+    """E_{x ~ N(m, S)} KL(N(Ka x + ka, Ca) || N(Kb x + kb, Cb)): closed form over x for the mean
+    term (a quadratic in x: mean plus trace), exact KL for the covariances."""
+    P = np.linalg.inv(Cb)
+    D = Ka - Kb
+    d = D @ m + ka - kb
+    base = _gauss_kl(np.zeros(len(ka)), Ca, np.zeros(len(ka)), Cb)
+    return base + 0.5 * (d @ P @ d + np.trace(S @ D.T @ P @ D))
+
+
+def _step_problem(seed, dX=3, dU=2):
+    rng = np.random.default_rng(seed)
+    n = dX + dU
+    Cm = _spd(rng, n)
+    cv = rng.standard_normal(n)
+    m = rng.standard_normal(dX)
+    S = _spd(rng, dX, 0.3)
+    Kp = rng.standard_normal((dU, dX)) * 0.5
+    kp = rng.standard_normal(dU)
+    Sp = _spd(rng, dU, 0.2)
+    return rng, Cm, cv, m, S, Kp, kp, Sp
+
+
+def _per_step_objective(theta, dX, dU, Cm, cv, m, S, w, Kp, kp, Sp, form):
+    K = theta[: dU * dX].reshape(dU, dX)
+    k = theta[dU * dX: dU * dX + dU]
+    L = np.zeros((dU, dU))
+    L[np.tril_indices(dU)] = theta[dU * dX + dU:]
+    L[np.diag_indices(dU)] = np.exp(np.diag(L))
+    C = L @ L.T
+    mz = np.concatenate([m, K @ m + k])
+    Sz = np.block([[S, S @ K.T], [K @ S, K @ S @ K.T + C]])
+    El = 0.5 * mz @ Cm @ mz + mz @ cv + 0.5 * np.sum(Cm * Sz)
+    H = 0.5 * np.linalg.slogdet(C)[1]
+    if form == "paper":
+        kl = _expected_kl(m, S, Kp, kp, Sp, K, k, C, None)
+    else:
+        kl = _expected_kl(m, S, K, k, C, Kp, kp, Sp, None)
+    return El - H + w * kl
+
+
+def _last_step_controller(Cm, cv, m, S, Kp, kp, Sp, lam, form, dX, dU):
+    """The backward pass's controller at the last step of a T = 2 problem whose last step
+    has cost (Cm, cv) and state marginal N(m, S) (given to the single pass)."""
+    T, n = 2, dX + dU
+    rng = np.random.default_rng(0)
+    dyn = random_dynamics(rng, T, dX, dU)
+    cost = QuadraticCost(np.stack([_spd(rng, n), Cm]), np.stack([np.zeros(n), cv]), np.zeros(T))
+    lin = LinearGaussianController(np.stack([Kp, Kp]), np.stack([kp, kp]), np.stack([Sp, Sp]))
+    mu = np.zeros((T, n))
+    sigma = np.stack([np.eye(n), np.eye(n)])
+    mu[1, :dX] = m
+    sigma[1, :dX, :dX] = S
+    term = lqg.PolicyTerm(lin, np.array([0.0, lam]), form=form, passes=1, inner_iterations=500, tol=1e-14)
+    ctrl = lqg.backward(dyn, cost, term, mu, sigma)
+    return ctrl.K[1], ctrl.k[1], ctrl.cov[1]
+
+
+@pytest.mark.parametrize("form", ["paper", "reference"])
+@pytest.mark.parametrize("w", [0.3, 2.0])
+def test_per_step_controller_minimizes_the_per_step_objective(form, w):
+    dX, dU = 3, 2
+    rng, Cm, cv, m, S, Kp, kp, Sp = _step_problem(1, dX, dU)
+    K, k, C = _last_step_controller(Cm, cv, m, S, Kp, kp, Sp, w, form, dX, dU)
+    args = (dX, dU, Cm, cv, m, S, w, Kp, kp, Sp, form)
+    L0 = np.linalg.cholesky(np.eye(dU))
+    theta0 = np.concatenate([np.zeros(dU * dX), np.zeros(dU), L0[np.tril_indices(dU)]])
+    res = minimize(_per_step_objective, theta0, args=args, method="BFGS", options={"gtol": 1e-10, "maxiter": 5000})
+    Kn = res.x[: dU * dX].reshape(dU, dX)
+    kn = res.x[dU * dX: dU * dX + dU]
+    Ln = np.zeros((dU, dU))
+    Ln[np.tril_indices(dU)] = res.x[dU * dX + dU:]
+    Ln[np.diag_indices(dU)] = np.exp(np.diag(Ln))
+    np.testing.assert_allclose(K, Kn, atol=2e-5)
+    np.testing.assert_allclose(k, kn, atol=2e-5)
+    np.testing.assert_allclose(C, Ln @ Ln.T, atol=2e-5)
+    # and the kernel's solution is not beaten by the numerical one
+    L = np.linalg.cholesky(C)
+    Lp = L.copy()
+    Lp[np.diag_indices(dU)] = np.log(np.diag(L))
+    ours = _per_step_objective(np.concatenate([K.ravel(), k, Lp[np.tril_indices(dU)]]), *args)
+    assert ours <= res.fun + 1e-9
+
+
+def test_paper_and_reference_forms_differ_in_the_covariance():
+    """KL(pi || p) and KL(p || pi) give different optimal covariances (not the same closed form)."""
+    dX, dU = 3, 2
+    _, Cm, cv, m, S, Kp, kp, Sp = _step_problem(2, dX, dU)
+    _, _, Cpap = _last_step_controller(Cm, cv, m, S, Kp, kp, Sp, 1.5, "paper", dX, dU)
+    _, _, Cref = _last_step_controller(Cm, cv, m, S, Kp, kp, Sp, 1.5, "reference", dX, dU)
+    assert np.max(np.abs(Cpap - Cref)) > 1e-3
+
+
+def _problem(seed, T=12, dX=4, dU=2):
+    rng = np.random.default_rng(seed)
+    dyn = random_dynamics(rng, T, dX, dU)
+    cost = random_cost(rng, T, dX + dU)
+    prev = random_controller(rng, T, dX, dU)
+    lin = random_controller(rng, T, dX, dU, scale=0.1)
+    return dyn, cost, prev, lin
+
+
+def test_lambda_zero_is_the_plain_kl_step_bit_for_bit():
+    dyn, cost, prev, lin = _problem(3)
+    plain = trajopt.kl_step(prev, dyn, cost, 2.0)
+    for form in ("paper", "reference"):
+        zero = trajopt.kl_step(prev, dyn, cost, 2.0, policy=lqg.PolicyTerm(lin, np.zeros(dyn.T), form=form))
+        for a in ("K", "k", "cov"):
+            np.testing.assert_array_equal(getattr(zero.ctrl, a), getattr(plain.ctrl, a))
+        assert zero.eta == plain.eta and zero.kl == plain.kl
+
+
+@pytest.mark.parametrize("form", ["paper", "reference"])
+def test_small_lambda_is_continuous_with_the_plain_step(form):
+    dyn, cost, prev, lin = _problem(4)
+    plain = trajopt.kl_step(prev, dyn, cost, 2.0, rtol=1e-6)
+    tiny = trajopt.kl_step(prev, dyn, cost, 2.0, rtol=1e-6,
+                           policy=lqg.PolicyTerm(lin, np.full(dyn.T, 1e-7), form=form))
+    np.testing.assert_allclose(tiny.ctrl.K, plain.ctrl.K, atol=1e-4)
+    np.testing.assert_allclose(tiny.ctrl.cov, plain.ctrl.cov, atol=1e-4)
+    big = trajopt.kl_step(prev, dyn, cost, 2.0, rtol=1e-6,
+                          policy=lqg.PolicyTerm(lin, np.full(dyn.T, 1.0), form=form))
+    assert np.max(np.abs(big.ctrl.K - plain.ctrl.K)) > 1e-3
+
+
+@pytest.mark.parametrize("form", ["paper", "reference"])
+def test_large_lambda_approaches_the_policy_linearization(form):
+    dyn, cost, prev, lin = _problem(5)
+    # a loose constraint (large epsilon) so the policy term dominates the step
+    res = trajopt.kl_step(prev, dyn, cost, 1e6, policy=lqg.PolicyTerm(lin, np.full(dyn.T, 1e7), form=form))
+    np.testing.assert_allclose(res.ctrl.K, lin.K, atol=1e-3)
+    np.testing.assert_allclose(res.ctrl.k, lin.k, atol=1e-3)
+    np.testing.assert_allclose(res.ctrl.cov, lin.cov, atol=1e-3)
+
+
+@pytest.mark.parametrize("form", ["paper", "reference"])
+@pytest.mark.parametrize("epsilon", [0.2, 2.0, 20.0])
+def test_kl_constraint_holds_with_the_policy_term(form, epsilon):
+    dyn, cost, prev, lin = _problem(6)
+    term = lqg.PolicyTerm(lin, np.linspace(0.0, 3.0, dyn.T), form=form)
+    res = trajopt.kl_step(prev, dyn, cost, epsilon, policy=term)
+    assert res.converged
+    # the constraint measured independently: KL of the new controller against prev under its marginals
+    mu, sigma = lqg.forward(dyn, res.ctrl)
+    kl = lqg.kl_divergence(res.ctrl, prev, mu, sigma)
+    assert kl <= 1.1 * epsilon
+    assert abs(kl - res.kl) < 1e-9 * max(1.0, kl)
+
+
+def test_policy_term_lowers_the_policy_kl():
+    """The per-step KL(pi || p) falls as lambda grows (Appendix A's penalty does its job)."""
+    dyn, cost, prev, lin = _problem(7)
+    kls = []
+    for lam in (0.0, 0.3, 3.0, 30.0):
+        term = lqg.PolicyTerm(lin, np.full(dyn.T, lam))
+        res = trajopt.kl_step(prev, dyn, cost, 50.0, policy=term)
+        kls.append(term.kl(res.ctrl, res.mu, res.sigma).sum())
+    assert all(a > b for a, b in zip(kls, kls[1:])), kls
+
+
+def test_policy_kl_matches_monte_carlo():
+    dyn, cost, prev, lin = _problem(8, T=3)
+    mu, sigma = lqg.forward(dyn, prev)
+    term = lqg.PolicyTerm(lin, np.ones(dyn.T))
+    kl = term.kl(prev, mu, sigma)
+    rng = np.random.default_rng(0)
+    dX = dyn.dX
+    for t in range(dyn.T):
+        x = rng.multivariate_normal(mu[t, :dX], sigma[t, :dX, :dX], size=20000)
+        vals = [_gauss_kl(lin.K[t] @ xi + lin.k[t], lin.cov[t], prev.K[t] @ xi + prev.k[t], prev.cov[t]) for xi in x[:4000]]
+        assert abs(np.mean(vals) - kl[t]) < 0.05 * kl[t] + 1e-3
+
+
+def test_policy_term_validation():
+    dyn, cost, prev, lin = _problem(9)
+    with pytest.raises(ValueError, match="lam"):
+        lqg.PolicyTerm(lin, -np.ones(dyn.T))
+    with pytest.raises(ValueError, match="lam"):
+        lqg.PolicyTerm(lin, np.ones(dyn.T + 1))
+    with pytest.raises(ValueError, match="form"):
+        lqg.PolicyTerm(lin, np.ones(dyn.T), form="badmm")
+    with pytest.raises(ValueError, match="passes"):
+        lqg.PolicyTerm(lin, np.ones(dyn.T), passes=0)
+    with pytest.raises(ValueError, match="marginals"):
+        lqg.backward(dyn, cost, lqg.PolicyTerm(lin, np.ones(dyn.T)))
+
+
+def _gps_objective(dyn, cost, ctrl, term):
+    """sum_t E[l_t] - H(u_t|x_t) + lam_t KL_t over the whole trajectory, in closed form under
+    ctrl's own marginals; KL in the term's form's direction."""
+    mu, sigma = lqg.forward(dyn, ctrl)
+    El = lqg.expected_cost(cost, mu, sigma).sum()
+    H = 0.5 * np.linalg.slogdet(ctrl.cov)[1].sum()
+    lin = term.lin
+    if term.form == "paper":
+        kl = lqg._kl_steps(lin.K, lin.k, lin.chol, ctrl.K, ctrl.k, ctrl.chol, mu, sigma)
+    else:
+        kl = lqg._kl_steps(ctrl.K, ctrl.k, ctrl.chol, lin.K, lin.k, lin.chol, mu, sigma)
+    return El - H + term.lam @ kl
+
+
+@pytest.mark.parametrize("form", ["paper", "reference"])
+def test_whole_trajectory_objective_is_minimized(form):
+    """Random perturbations of K, k, C at all steps never lower the objective (the value-function
+    recursion, including the reference form's (1 + w) rescaling, is right over many steps)."""
+    dyn, cost, prev, lin = _problem(10, T=6, dX=3, dU=2)
+    term = lqg.PolicyTerm(lin, np.linspace(0.5, 2.0, dyn.T), form=form, passes=40)
+    mu0, sigma0 = lqg.forward(dyn, prev)
+    ctrl = lqg.backward(dyn, cost, term, mu0, sigma0)
+    J = _gps_objective(dyn, cost, ctrl, term)
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        dK = rng.standard_normal(ctrl.K.shape) * 1e-2
+        dk = rng.standard_normal(ctrl.k.shape) * 1e-2
+        A = rng.standard_normal(ctrl.cov.shape) * 1e-2
+        cov = ctrl.cov + A @ A.transpose(0, 2, 1)
+        cov = cov - 0.5 * 1e-2 * np.eye(dyn.dU) * rng.uniform(0, 1e-2)
+        pert = LinearGaussianController(ctrl.K + dK, ctrl.k + dk, cov)
+        assert _gps_objective(dyn, cost, pert, term) >= J - 1e-9
