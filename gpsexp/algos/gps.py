@@ -1,0 +1,238 @@
+"""``algo=gps``: guided policy search under unknown dynamics (Algorithm 1, Section 4, Appendix A).
+
+One neural-network policy pi_theta(u|o), o = task.observe(x), is trained from one linear-Gaussian
+controller p_i per training condition. Per iteration k:
+
+  2. N rollouts of every p_i (the policy never collects training samples);
+  3. fit the dynamics p_i(x_{t+1}|x_t, u_t) (Sec. 3.2, prior as configured);
+  4. minimize sum_{i,t} lambda_{i,t} sum_n KL(pi(u|x_{t,n}) || p_i(u|x_{t,n})) over theta (LBFGS),
+     on the new samples and, with a prior or few samples, the states of the previous iterations
+     relabelled with the current p_i (Appendix A, last paragraph);
+  5. linearize pi around each condition's samples (GMM prior over (x, pi(x)) if configured) and
+     update p_i by the KL step of Sec. 3.1 with the policy term lambda_t KL(p(x_t) pi || p(x_t, u_t))
+     (lqg.PolicyTerm, the paper's KL(pi || p) or the reference's KL(p || pi));
+  6. lambda_{i,t} += alpha KL_t(pi || p_i) (the penalty method of Sec. 4, alpha = 10);
+  then the policy is evaluated noise-free on every train and test condition (not samples).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from gpsexp import lqg
+from gpsexp.algos.base import IterationLog, batch_summary
+from gpsexp.algos.local import (LQR_DEFAULTS, POLICY_INIT, POLICY_PRIOR, LocalTrajectory, spawn,
+                                step_metrics)
+
+__all__ = ["GPS", "GPS_DEFAULTS", "action_roughness"]
+
+GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "paper",
+                "augment_iterations": "auto", "policy_prior": "auto", "kl_inner_iterations": 30,
+                "kl_passes": 3}
+_POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "tolerance",
+                "batch_size", "history", "linearization_regularization"}
+_POLICY_DEFAULTS = {"hidden": [40], "activation": "softplus", "init_std": 1.0, "ent_reg": 0.0,
+                    "iterations": 100, "tolerance": 1e-7, "batch_size": None, "history": 10,
+                    "linearization_regularization": 1e-6}
+
+
+def action_roughness(U: np.ndarray) -> float:
+    """Mean squared change of the action between consecutive steps, U (N, T, dU) -> float
+    (how smooth a gait is: Section 5.2's claim about the stationary policy)."""
+    return float(np.mean(np.sum(np.diff(U, axis=1) ** 2, axis=-1)))
+
+
+def _check_cfg(cfg: dict, task) -> None:
+    alpha = cfg["alpha"]
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not np.isfinite(alpha) or alpha < 0:
+        raise ValueError(f"algo.alpha={alpha!r} is not allowed: the dual step must be a number >= 0")
+    lam0 = cfg["lambda0"]
+    if isinstance(lam0, bool) or not isinstance(lam0, (int, float)) or not np.isfinite(lam0) or lam0 < 0:
+        raise ValueError(f"algo.lambda0={lam0!r} is not allowed: the initial lambda must be a number >= 0")
+    if cfg["policy_kl"] not in ("paper", "reference"):
+        raise ValueError(f"algo.policy_kl={cfg['policy_kl']!r} is not allowed; allowed: paper, reference")
+    if cfg["policy_prior"] not in ("auto", "gmm", "none"):
+        raise ValueError(f"algo.policy_prior={cfg['policy_prior']!r} is not allowed; allowed: auto, gmm, none")
+    aug = cfg["augment_iterations"]
+    if aug != "auto" and (isinstance(aug, bool) or not isinstance(aug, int) or aug < 0):
+        raise ValueError(f"algo.augment_iterations={aug!r} is not allowed: use auto or an integer >= 0")
+    if not task.conditions:
+        raise ValueError(f"algo=gps: task {task.name} has no training conditions to train the policy on")
+
+
+class GPS:
+    """Guided policy search with a GaussianMLP policy and one LocalTrajectory per train condition.
+
+    cfg: the LQR keys (``LQR_DEFAULTS``) for the trajectory optimization, and alpha (dual step),
+    lambda0 (initial lambda_{i,t}), policy_kl ("paper" | "reference"), augment_iterations
+    ("auto": 3 with a prior or at most 10 samples, else 0; or a count of previous iterations
+    whose states join the policy's training set), policy_prior ("auto": gmm when prior=gmm,
+    else none), kl_inner_iterations, kl_passes (lqg.PolicyTerm), policy (conf/policy: the
+    network and its LBFGS training).
+    """
+
+    def __init__(self, task, cfg: dict, prior_cfg: dict, samples: int, rng: np.random.Generator):
+        import torch  # noqa: F401  (imported here: algo=lqr never loads torch)
+
+        from gpsexp.policy import GaussianMLP, PolicyPrior
+
+        cfg = {k: v for k, v in dict(cfg).items() if k not in ("name", "_target_")}
+        pcfg = dict(cfg.pop("policy", None) or {})
+        bad = sorted(set(pcfg) - _POLICY_KEYS)
+        if bad:
+            raise ValueError(f"algo.policy: unknown option(s) {bad}; allowed: {', '.join(sorted(_POLICY_KEYS - {'name'}))}")
+        self.pcfg = {**_POLICY_DEFAULTS, **{k: v for k, v in pcfg.items() if k != "name"}}
+        self.cfg = {**GPS_DEFAULTS, **cfg}
+        _check_cfg(self.cfg, task)
+        if isinstance(samples, bool) or int(samples) != samples or int(samples) < 1:
+            raise ValueError(f"samples must be a positive integer, got {samples}")
+        self.task, self.N, self.iteration = task, int(samples), 0
+        prior_cfg = dict(prior_cfg or {})
+        M = len(task.conditions)
+        self.trajs = [LocalTrajectory(task, m, self.cfg, prior_cfg, rng) for m in range(M)]
+        aug = self.cfg["augment_iterations"]
+        if aug == "auto":
+            aug = 3 if prior_cfg.get("name", "none") != "none" or self.N <= 10 else 0
+        self.augment = int(aug)
+        pp = self.cfg["policy_prior"]
+        if pp == "auto":
+            pp = "gmm" if prior_cfg.get("name") == "gmm" else "none"
+        gmm_keys = ("max_clusters", "min_samples_per_cluster", "max_samples", "strength")
+        gmm_cfg = {k: prior_cfg[k] for k in gmm_keys if prior_cfg.get("name") == "gmm" and k in prior_cfg}
+        self.policy_priors = [PolicyPrior(rng=spawn(rng, POLICY_PRIOR, m), **gmm_cfg) if pp == "gmm" else None
+                              for m in range(M)]
+        seed = int(spawn(rng, POLICY_INIT).integers(2**62))
+        self.policy = GaussianMLP(task.dO, task.dU, hidden=tuple(self.pcfg["hidden"]),
+                                  activation=self.pcfg["activation"], init_std=self.pcfg["init_std"], seed=seed)
+        self.lam = np.full((M, task.T), float(self.cfg["lambda0"]))
+        self.history: list[list[np.ndarray]] = [[] for _ in range(M)]  # states of previous iterations
+
+    # -- Algorithm 1 ---------------------------------------------------------------------
+    def _train_policy(self, batches: list) -> dict:
+        """Step 4: the Appendix A objective on the samples (and relabelled earlier states)."""
+        from gpsexp.policy import train_policy
+
+        task = self.task
+        obs, mu, prec, wt = [], [], [], []
+        for m, (lt, batch) in enumerate(zip(self.trajs, batches)):
+            X = np.concatenate([batch.X, *self.history[m]]) if self.history[m] else batch.X
+            c = lt.ctrl
+            n = X.shape[0]
+            obs.append(task.observe(X).reshape(-1, task.dO))
+            mu.append((np.einsum("tux,ntx->ntu", c.K, X) + c.k).reshape(-1, task.dU))
+            prec.append(np.broadcast_to(c.prec, (n,) + c.prec.shape).reshape(-1, task.dU, task.dU))
+            wt.append(np.broadcast_to(self.lam[m], (n, task.T)).reshape(-1))
+        p = self.pcfg
+        return train_policy(self.policy, np.concatenate(obs), np.concatenate(mu), np.concatenate(prec),
+                            np.concatenate(wt), ent_reg=p["ent_reg"], iterations=p["iterations"],
+                            tolerance=p["tolerance"], batch_size=p["batch_size"], history=p["history"],
+                            seed=self.iteration)
+
+    def _linearize(self, m: int, batch, npol):
+        """Step 5 (first half): the policy's linear-Gaussian fit around condition m's samples."""
+        from gpsexp.policy import linearize_policy
+
+        obs = self.task.observe(batch.X)
+        pol_mu = npol.mean(obs)
+        reg = self.pcfg["linearization_regularization"]
+        prior = self.policy_priors[m]
+        if prior is None:
+            return linearize_policy(batch.X, pol_mu, npol.cov, prior=None, regularization=reg)
+        prior.update(batch.X, obs, npol)
+        return prior.fit(batch.X, pol_mu, npol.cov, regularization=reg)
+
+    def _evaluate_policy(self, npol) -> dict:
+        from gpsexp.sampling import sample_policy
+
+        task = self.task
+        zeros = np.zeros((1, task.T, task.dU))
+        return {c.label: sample_policy(task, c, npol, zeros) for c in list(task.conditions) + list(task.test_conditions)}
+
+    def iterate(self) -> IterationLog:
+        task, cfg = self.task, self.cfg
+        times = dict.fromkeys(("time/sample_s", "time/fit_s", "time/policy_s", "time/policy_fit_s",
+                               "time/opt_s", "time/eval_s"), 0.0)
+        t0 = time.perf_counter()
+        batches = [lt.sample(self.N) for lt in self.trajs]
+        evals = {lt.cond.label: lt.evaluate() for lt in self.trajs}
+        t1 = time.perf_counter()
+        models = [lt.fit(b) for lt, b in zip(self.trajs, batches)]
+        diags = [lt.adapt(dyn, cost) for lt, (dyn, cost) in zip(self.trajs, models)]
+        t2 = time.perf_counter()
+        info = self._train_policy(batches)
+        npol = self.policy.numpy_policy()
+        t3 = time.perf_counter()
+        lins = [self._linearize(m, b, npol) for m, b in enumerate(batches)]
+        t4 = time.perf_counter()
+        results, policy_kl = [], []
+        for m, (lt, (dyn, cost), lin) in enumerate(zip(self.trajs, models, lins)):
+            term = lqg.PolicyTerm(lin, self.lam[m].copy(), form=cfg["policy_kl"],
+                                  inner_iterations=cfg["kl_inner_iterations"], passes=cfg["kl_passes"])
+            res = lt.update(dyn, cost, term)
+            kl_t = term.kl(res.ctrl, res.mu, res.sigma)   # KL(pi || p_i) per step, new controller
+            self.lam[m] += cfg["alpha"] * kl_t                # step 6
+            results.append(res)
+            policy_kl.append(kl_t)
+        t5 = time.perf_counter()
+        pevals = self._evaluate_policy(npol)
+        t6 = time.perf_counter()
+        for m, b in enumerate(batches):  # the states that later iterations relabel
+            self.history[m] = ([b.X] + self.history[m])[: self.augment]
+        times.update({"time/sample_s": t1 - t0, "time/fit_s": t2 - t1, "time/policy_s": t3 - t2,
+                      "time/policy_fit_s": t4 - t3, "time/opt_s": t5 - t4, "time/eval_s": t6 - t5})
+        return self._log(batches, evals, pevals, results, diags, policy_kl, info, times)
+
+    def _log(self, batches, evals, pevals, results, diags, policy_kl, info, times) -> IterationLog:
+        task = self.task
+        name = task.metric_name
+        labels = [lt.cond.label for lt in self.trajs]
+        s = batch_summary("", dict(zip(labels, batches)))
+        e = batch_summary("", evals)
+        train = {k: v for k, v in pevals.items() if k in labels}
+        test = {k: v for k, v in pevals.items() if k not in labels}
+        metrics = {name: s["metric"], "cost": s["cost"], f"eval_{name}": e["metric"], "eval_cost": e["cost"],
+                   f"policy_{name}": batch_summary("", train)["metric"],
+                   "policy_cost": batch_summary("", train)["cost"],
+                   "policy_kl": float(np.mean(policy_kl))}
+        if test:
+            metrics[f"test_{name}"] = batch_summary("", test)["metric"]
+            metrics["test_cost"] = batch_summary("", test)["cost"]
+        for label, b in zip(labels, batches):
+            metrics[f"{name}/{label}"] = float(np.mean(b.metric))
+        for label, b in pevals.items():
+            metrics[f"{'policy' if label in labels else 'test'}_{name}/{label}"] = float(b.metric[0])
+        metrics.update(step_metrics(self.trajs, results, diags))
+        metrics.update({"diag/lambda": float(self.lam.mean()), "diag/lambda_max": float(self.lam.max()),
+                        "diag/policy_loss": info["loss_after"], "diag/policy_lbfgs_iterations": info["iterations"],
+                        "diag/policy_std": float(np.mean(np.exp(self.policy.log_std.detach().numpy()))),
+                        "diag/eval_action_roughness": action_roughness(np.concatenate([b.U for b in evals.values()])),
+                        "diag/policy_action_roughness": action_roughness(np.concatenate([b.U for b in train.values()]))})
+        metrics.update(times)
+        # renders: the controllers' mean rollouts on the train conditions, the policy's on the test ones
+        shown = {**evals, **test}
+        log = IterationLog(self.iteration, self.N * len(self.trajs), metrics, shown)
+        self.iteration += 1
+        return log
+
+    # -- artifacts and checkpoints -------------------------------------------------------
+    def models(self) -> dict:
+        """Torch modules to log as MLflow models at the end of a run: {name: (module, input_example)}."""
+        return {"policy": (self.policy, np.zeros((1, self.task.dO)))}
+
+    def state_dict(self) -> dict:
+        return {"iteration": self.iteration, "trajs": [lt.state_dict() for lt in self.trajs],
+                "lam": self.lam.copy(), "policy": self.policy.to_arrays(),
+                "policy_priors": [None if p is None else p.state_dict() for p in self.policy_priors],
+                "history": [list(h) for h in self.history]}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.iteration = int(state["iteration"])
+        for lt, d in zip(self.trajs, state["trajs"]):
+            lt.load_state_dict(d)
+        self.lam = np.array(state["lam"], dtype=np.float64)
+        self.policy.load_arrays(state["policy"])
+        for p, d in zip(self.policy_priors, state["policy_priors"]):
+            if p is not None and d is not None:
+                p.load_state_dict(d)
+        self.history = [[np.array(x, dtype=np.float64) for x in h] for h in state["history"]]

@@ -1,0 +1,216 @@
+"""Per-condition state of the Section 3 trajectory optimizer, shared by ``algo=lqr`` and ``algo=gps``.
+
+A ``LocalTrajectory`` holds one condition's linear-Gaussian controller p(u|x), its dual variable
+eta, the step multiplier, the model fitted at the previous iteration (for the step adaptation),
+the dynamics prior and its own random streams. Its methods are the steps of an iteration:
+``sample`` (rollouts with smoothed noise), ``fit`` (cost expansion + dynamics fit, Sec. 3.2),
+``adapt`` (epsilon from predicted vs actual improvement, Sec. 3.1) and ``update`` (the KL step,
+with the policy term of Appendix A when given).
+
+Random streams (common random numbers): every consumer draws from its own generator, spawned
+from the seed by a fixed key (``spawn``), so two configurations with the same seed see the same
+exploration noise whatever else they draw (e.g. a GMM prior's initialization).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gpsexp import dynamics, lqg, trajopt
+from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
+from gpsexp.sampling import sample_controller, smooth_noise
+
+__all__ = ["LocalTrajectory", "make_dynamics_prior", "spawn", "LQR_DEFAULTS", "trajectory_objective"]
+
+# Keys of the random streams spawned from the seed (see ``spawn``).
+NOISE, DYNAMICS_PRIOR, POLICY_INIT, POLICY_PRIOR = 0, 1, 2, 3
+
+LQR_DEFAULTS = {"kl_step": 0.2, "min_step_mult": 1.0, "max_step_mult": 10.0, "init_eta": 1.0,
+                "noise_sigma": 2.0, "noise_renormalize": True, "regularization": 1e-6,
+                "eta_min": 1e-8, "eta_max": 1e16}
+
+
+def spawn(rng: np.random.Generator, *key: int) -> np.random.Generator:
+    """An independent generator for one consumer, derived from rng's seed and a fixed key.
+
+    Uses rng's SeedSequence (np.random.default_rng(seed) has one) with spawn_key extended by key,
+    so the stream depends only on the seed and the key, not on what other streams draw.
+    """
+    ss = getattr(rng.bit_generator, "seed_seq", None)
+    if not isinstance(ss, np.random.SeedSequence):
+        raise ValueError("rng: expected a generator made by np.random.default_rng(seed)")
+    child = np.random.SeedSequence(ss.entropy, spawn_key=tuple(ss.spawn_key) + tuple(int(k) for k in key),
+                                   pool_size=ss.pool_size)
+    return np.random.default_rng(child)
+
+
+def make_dynamics_prior(prior_cfg: dict, rng: np.random.Generator):
+    """(prior, fit_window) from the prior config group (keys other than name go to the prior).
+
+    prior=none: (None, window): plain per-step regression, pooled over steps t-w..t+w when the
+    config's ``window`` w > 0; prior=gmm: ``dynamics.GMMPrior``; prior=window:
+    ``dynamics.WindowPrior`` (our per-time-step extension); both with fit_window 0.
+    """
+    cfg = dict(prior_cfg or {})
+    name = cfg.pop("name", "none")
+    if name == "none":
+        window = dynamics.check_window(cfg.pop("window", 0))
+        if cfg:
+            raise ValueError(f"prior=none: unknown parameters {sorted(cfg)}; allowed: window")
+        return None, window
+    if name == "window":
+        return dynamics.WindowPrior(**cfg), 0
+    if name != "gmm":
+        raise ValueError(f"unknown prior {name!r}; allowed: gmm, none, window")
+    return dynamics.GMMPrior(rng=rng, **cfg), 0
+
+
+def trajectory_objective(ctrl: LinearGaussianController, dyn: LinearGaussianDynamics,
+                         cost: QuadraticCost, policy: lqg.PolicyTerm | None = None,
+                         marginals=None) -> float:
+    """Laplace estimate of the objective: sum_t E[l_t] (+ sum_t lambda_t KL(pi || p) with a policy
+    term, Appendix A) under ctrl's forward marginals (computed unless given)."""
+    mu, sigma = lqg.forward(dyn, ctrl) if marginals is None else marginals
+    J = float(lqg.expected_cost(cost, mu, sigma).sum())
+    if policy is not None and policy.active:
+        J += float(policy.lam @ policy.kl(ctrl, mu, sigma))
+    return J
+
+
+@dataclass
+class _Model:
+    """The controller that produced a batch, with the dynamics and cost fitted to that batch, the
+    policy term it was updated with, and J_pred: the objective the KL step predicted for the new
+    controller under this model."""
+
+    ctrl: LinearGaussianController
+    dyn: LinearGaussianDynamics
+    cost: QuadraticCost
+    J_pred: float
+    policy: lqg.PolicyTerm | None = None
+
+    def state_dict(self) -> dict:
+        d = {"ctrl": self.ctrl.state_dict(), "dyn": self.dyn.state_dict(),
+             "cost": {"Cm": self.cost.Cm, "cv": self.cost.cv, "cc": self.cost.cc},
+             "J_pred": self.J_pred}
+        if self.policy is not None:
+            d["policy"] = {"lin": self.policy.lin.state_dict(), "lam": self.policy.lam,
+                           "form": self.policy.form, "inner_iterations": self.policy.inner_iterations,
+                           "tol": self.policy.tol, "passes": self.policy.passes}
+        return d
+
+    @classmethod
+    def from_state_dict(cls, d: dict) -> "_Model":
+        policy = None
+        if d.get("policy") is not None:
+            p = dict(d["policy"])
+            policy = lqg.PolicyTerm(LinearGaussianController.from_state_dict(p.pop("lin")), **p)
+        return cls(LinearGaussianController.from_state_dict(d["ctrl"]),
+                   LinearGaussianDynamics.from_state_dict(d["dyn"]), QuadraticCost(**d["cost"]),
+                   float(d["J_pred"]), policy)
+
+
+class LocalTrajectory:
+    """One condition's trajectory distribution p_i and everything the KL step carries over.
+
+    cfg: the LQR keys of ``LQR_DEFAULTS`` (kl_step is epsilon per time step: the bound is
+    kl_step * step_mult * T). rng: the seed's generator; this condition's noise and prior streams
+    are spawned from it with the condition index m.
+    """
+
+    def __init__(self, task, m: int, cfg: dict, prior_cfg: dict, rng: np.random.Generator):
+        self.task, self.m, self.cond = task, m, task.conditions[m]
+        self.cfg = cfg
+        self.noise_rng = spawn(rng, NOISE, m)
+        self.prior, self.fit_window = make_dynamics_prior(prior_cfg, spawn(rng, DYNAMICS_PRIOR, m))
+        self.ctrl = task.init_controller(self.cond)
+        self.eta = float(cfg["init_eta"])
+        self.step_mult = 1.0
+        self.prev: _Model | None = None
+
+    # -- the steps of an iteration -------------------------------------------------------
+    def sample(self, N: int):
+        """N rollouts of the current controller with smoothed exploration noise (SampleBatch)."""
+        task, cfg = self.task, self.cfg
+        noise = smooth_noise(self.noise_rng, N, task.T, task.dU, cfg["noise_sigma"], cfg["noise_renormalize"])
+        return sample_controller(task, self.cond, self.ctrl, noise)
+
+    def evaluate(self):
+        """One noise-free rollout of the controller's mean (not a training sample)."""
+        return sample_controller(self.task, self.cond, self.ctrl, np.zeros((1, self.task.T, self.task.dU)))
+
+    def fit(self, batch) -> tuple[LinearGaussianDynamics, QuadraticCost]:
+        """Quadratic cost expansion around the samples and the dynamics fit (Sec. 3.2)."""
+        cost = self.task.cost_expansion(batch.X, batch.U, self.cond)
+        if self.prior is not None:
+            self.prior.update(batch.X, batch.U)
+        dyn = dynamics.fit(batch.X, batch.U, prior=self.prior, regularization=self.cfg["regularization"],
+                           window=self.fit_window)
+        return dyn, cost
+
+    def adapt(self, dyn: LinearGaussianDynamics, cost: QuadraticCost) -> dict | None:
+        """Adapt step_mult from the previous step's predicted vs actual improvement (Sec. 3.1).
+
+        J_prev: the previous controller under its model; J_pred: the new (current) controller
+        under that same model, as the KL step predicted; J_act: the current controller under the
+        newly fitted model. With a policy term all three include it (the previous step's lambda
+        and policy linearization). Returns the three values (None at the first iteration).
+        """
+        prev = self.prev
+        if prev is None:
+            return None
+        J_prev = trajectory_objective(prev.ctrl, prev.dyn, prev.cost, prev.policy)
+        J_act = trajectory_objective(self.ctrl, dyn, cost, prev.policy)
+        self.step_mult = trajopt.adapt_step(J_prev, prev.J_pred, J_act, self.step_mult,
+                                            min_mult=self.cfg["min_step_mult"],
+                                            max_mult=self.cfg["max_step_mult"])
+        return {"J_prev": J_prev, "J_pred": prev.J_pred, "J_act": J_act}
+
+    @property
+    def epsilon(self) -> float:
+        return self.cfg["kl_step"] * self.step_mult * self.task.T
+
+    def update(self, dyn: LinearGaussianDynamics, cost: QuadraticCost,
+               policy: lqg.PolicyTerm | None = None) -> trajopt.StepResult:
+        """The KL-constrained step (Sec. 3.1; with the policy term of Appendix A if given)."""
+        cfg = self.cfg
+        res = trajopt.kl_step(self.ctrl, dyn, cost, self.epsilon, self.eta, eta_min=cfg["eta_min"],
+                              eta_max=cfg["eta_max"], policy=policy)
+        J_pred = trajectory_objective(res.ctrl, dyn, cost, policy, marginals=(res.mu, res.sigma))
+        self.prev = _Model(self.ctrl, dyn, cost, J_pred, policy)
+        self.ctrl, self.eta = res.ctrl, res.eta
+        return res
+
+    # -- checkpoints ---------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {"ctrl": self.ctrl.state_dict(), "eta": self.eta, "step_mult": self.step_mult,
+                "prev": None if self.prev is None else self.prev.state_dict(),
+                "prior": None if self.prior is None else self.prior.state_dict(),
+                "noise_rng": self.noise_rng.bit_generator.state}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.ctrl = LinearGaussianController.from_state_dict(d["ctrl"])
+        self.eta = float(d["eta"])
+        self.step_mult = float(d["step_mult"])
+        self.prev = None if d["prev"] is None else _Model.from_state_dict(d["prev"])
+        if self.prior is not None and d["prior"] is not None:
+            self.prior.load_state_dict(d["prior"])
+        self.noise_rng.bit_generator.state = d["noise_rng"]
+
+
+def step_metrics(trajs: list[LocalTrajectory], results: list, diags: list) -> dict:
+    """The diag/ metrics of one iteration's KL steps (means over conditions)."""
+    out = {"diag/kl": float(np.mean([r.kl for r in results])),
+           "diag/eta": float(np.mean([r.eta for r in results])),
+           "diag/epsilon": float(np.mean([r.epsilon for r in results])),
+           "diag/step_mult": float(np.mean([t.step_mult for t in trajs])),
+           "diag/dual_iterations": float(np.mean([r.iterations for r in results])),
+           "diag/kl_converged": float(np.mean([r.converged for r in results]))}
+    diags = [d for d in diags if d is not None]
+    if diags:  # Laplace estimates behind the step adaptation (from the 2nd iteration on)
+        for key in ("J_prev", "J_pred", "J_act"):
+            out[f"diag/{key}"] = float(np.mean([d[key] for d in diags]))
+        out["diag/predicted_improvement"] = out["diag/J_prev"] - out["diag/J_pred"]
+        out["diag/actual_improvement"] = out["diag/J_prev"] - out["diag/J_act"]
+    return out
