@@ -1,0 +1,18 @@
+# Neural network policy for guided policy search (gpsexp.policy; paper Section 5, Appendix A).
+# The paper: "neural networks with one hidden layer and a soft rectifier nonlinearity
+# a = log(1 + exp(z)), with learned diagonal Gaussian noise added to the outputs"; trained with
+# LBFGS. It gives neither the hidden width nor the LBFGS settings: those below are ours.
+name: mlp
+# GaussianMLP(dO, dU, hidden, activation, init_std)
+hidden: [40]            # one hidden layer (paper); width 40 is our choice (the reference's TF net uses 40)
+activation: softplus    # softplus (paper) | relu | tanh
+init_std: 1.0           # initial policy std per action dim (the first training sets it: its optimum
+                        # is closed-form, sigma_j^2 = (1 - ent_reg) / mean_i P_i,jj)
+# train_policy(..., ent_reg, iterations, tolerance, batch_size, history)
+ent_reg: 0.0            # entropy penalty weight (Section 4), + ent_reg * H(pi); must be in [0, 1)
+iterations: 100         # LBFGS iterations per policy update
+tolerance: 1.0e-7       # LBFGS tolerance_grad and tolerance_change
+batch_size: null        # null: full batch; else LBFGS runs on minibatches of this many points
+history: 10             # LBFGS memory
+# linearize_policy(..., regularization)
+linearization_regularization: 1.0e-6  # ridge on the state block of the per-step policy fit
