@@ -1,26 +1,42 @@
-"""Rollouts of linear-Gaussian controllers (and, later, policies) on a task -> SampleBatch.
+"""Rollouts of linear-Gaussian controllers and stationary policies on a task -> SampleBatch.
 
 Exploration noise is temporally smoothed as in the reference implementation: unit Gaussian noise
 xi (T, dU) filtered in time with a Gaussian of ``sigma`` steps, then renormalized to unit
 empirical variance per dimension; the action is u_t = K_t x_t + k_t + chol(C_t) xi_t.
+
+Commanded versus applied actions. The controller commands u_t; MuJoCo clamps it to the
+actuators' ctrlrange before applying it. A batch keeps both: ``U_cmd`` (what the controller
+commanded: the variable of the controller's Gaussian p(u|x) and of its KL) and ``U``, the action
+the algorithms fit the dynamics to and evaluate the cost on. ``U`` is chosen by the task option
+``actions`` (conf/task/*.yaml): ``commanded`` (U = U_cmd: the fitted dynamics map what the
+controller outputs to x_{t+1}, clamp included, so the LQR's model and its controller speak about
+the same variable) or ``applied`` (U = clip(U_cmd): the fitted dynamics see the actions the plant
+really applied). Tasks without the option (simple test tasks) behave as ``commanded``.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from gpsexp.lingauss import LinearGaussianController
 
-__all__ = ["SampleBatch", "smooth_noise", "rollout", "sample_controller"]
+__all__ = ["SampleBatch", "Policy", "smooth_noise", "rollout", "sample_controller", "sample_policy"]
 
 
 @dataclass
 class SampleBatch:
-    """N rollouts of one condition: X (N, T, dX), U (N, T, dU), obs (N, T, dO), cost (N, T),
-    metric (N,), noise (N, T, dU) (the unit noise that drove the actions)."""
+    """N rollouts of one condition.
+
+    X (N, T, dX) states, X[:, t] the state at which action t is taken (X[:, 0] = x0);
+    U (N, T, dU) the actions the algorithms use (dynamics fit, cost): the commanded or the applied
+    (clamped) actions according to the task option ``actions``; obs (N, T, dO) observations
+    task.observe(X); cost (N, T) per-step cost of (X, U); metric (N,) the task metric;
+    noise (N, T, dU) the unit noise that drove the actions; U_cmd (N, T, dU) the actions the
+    controller or policy commanded (before MuJoCo's clamp; equal to U under ``commanded``).
+    """
 
     X: np.ndarray
     U: np.ndarray
@@ -28,15 +44,33 @@ class SampleBatch:
     cost: np.ndarray
     metric: np.ndarray
     noise: np.ndarray
+    U_cmd: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.U_cmd is None:
+            self.U_cmd = self.U
 
     @property
     def N(self) -> int:
         return self.X.shape[0]
 
 
+class Policy(Protocol):
+    """A stationary stochastic policy: u = act(obs (dO,), xi (dU,)) with unit noise xi."""
+
+    def act(self, obs: np.ndarray, xi: np.ndarray) -> np.ndarray: ...
+
+
 def smooth_noise(rng: np.random.Generator, N: int, T: int, dU: int, sigma: float = 2.0,
                  renormalize: bool = True) -> np.ndarray:
-    """Temporally smoothed unit noise (N, T, dU); sigma in time steps (0: white noise)."""
+    """Temporally smoothed unit noise (N, T, dU); sigma in time steps (0: white noise).
+
+    Each (rollout, action dimension) sequence of white noise is filtered with a Gaussian kernel
+    of std ``sigma`` steps (scipy ``gaussian_filter1d``, mode "nearest"), then divided by its
+    empirical std over time, so every sequence has unit empirical variance.
+    """
+    if not np.isfinite(sigma) or sigma < 0:
+        raise ValueError(f"noise sigma must be a finite number >= 0 (time steps), got {sigma}")
     xi = rng.standard_normal((N, T, dU))
     if sigma > 0:
         xi = gaussian_filter1d(xi, sigma, axis=1, mode="nearest")
@@ -46,7 +80,10 @@ def smooth_noise(rng: np.random.Generator, N: int, T: int, dU: int, sigma: float
 
 
 def rollout(task, cond, act: Callable[[int, np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """One rollout with action function act(t, x) -> u; returns X (T, dX), U (T, dU)."""
+    """One rollout with action function act(t, x) -> u; returns X (T, dX), U (T, dU) (commanded).
+
+    The last action U[T-1] is recorded but not simulated (no state follows it).
+    """
     T = task.T
     X = np.empty((T, task.dX))
     U = np.empty((T, task.dU))
@@ -59,13 +96,31 @@ def rollout(task, cond, act: Callable[[int, np.ndarray], np.ndarray]) -> tuple[n
     return X, U
 
 
-def sample_controller(task, cond, ctrl: LinearGaussianController, noise: np.ndarray) -> SampleBatch:
-    """Rollouts of a linear-Gaussian controller, one per noise sequence in noise (N, T, dU)
-    (zeros give the noise-free mean rollout)."""
+def _check_noise(task, noise) -> np.ndarray:
     noise = np.asarray(noise, dtype=np.float64)
     if noise.ndim != 3 or noise.shape[1:] != (task.T, task.dU):
         raise ValueError(f"noise must have shape (N, {task.T}, {task.dU}), got {noise.shape}")
-    # u_t = K_t x + k_t + L_t xi_t; precompute the open-loop part k_t + L_t xi_t per rollout.
+    return noise
+
+
+def _batch(task, cond, X: np.ndarray, U_cmd: np.ndarray, noise: np.ndarray) -> SampleBatch:
+    """Cost and metric of rollouts (X, U_cmd) on the actions the task's ``actions`` option picks."""
+    if getattr(task, "actions", "commanded") == "applied":
+        U = task.applied_actions(U_cmd)
+    else:
+        U = U_cmd
+    if hasattr(task, "evaluate"):  # one kinematics pass for both
+        cost, metric = task.evaluate(X, U, cond)
+    else:
+        cost, metric = task.cost(X, U, cond), task.metric(X, cond)
+    return SampleBatch(X, U, task.observe(X), cost, metric, noise, U_cmd)
+
+
+def sample_controller(task, cond, ctrl: LinearGaussianController, noise: np.ndarray) -> SampleBatch:
+    """Rollouts of a linear-Gaussian controller, one per noise sequence in noise (N, T, dU)
+    (zeros give the noise-free mean rollout): u_t = K_t x_t + k_t + chol(C_t) xi_t."""
+    noise = _check_noise(task, noise)
+    # precompute the open-loop part k_t + L_t xi_t per rollout.
     K = ctrl.K
     Xs, Us = [], []
     for xi in noise:
@@ -73,9 +128,16 @@ def sample_controller(task, cond, ctrl: LinearGaussianController, noise: np.ndar
         X, U = rollout(task, cond, lambda t, x: K[t] @ x + ff[t])
         Xs.append(X)
         Us.append(U)
-    X, U = np.stack(Xs), np.stack(Us)
-    if hasattr(task, "evaluate"):  # one kinematics pass for both
-        cost, metric = task.evaluate(X, U, cond)
-    else:
-        cost, metric = task.cost(X, U, cond), task.metric(X, cond)
-    return SampleBatch(X, U, task.observe(X), cost, metric, noise)
+    return _batch(task, cond, np.stack(Xs), np.stack(Us), noise)
+
+
+def sample_policy(task, cond, policy: Policy, noise: np.ndarray) -> SampleBatch:
+    """Rollouts of a stationary policy: u_t = policy.act(task.observe(x_t), xi_t), one per noise
+    sequence in noise (N, T, dU) (zeros: noise-free evaluation rollouts)."""
+    noise = _check_noise(task, noise)
+    Xs, Us = [], []
+    for xi in noise:
+        X, U = rollout(task, cond, lambda t, x: np.asarray(policy.act(task.observe(x), xi[t]), dtype=np.float64))
+        Xs.append(X)
+        Us.append(U)
+    return _batch(task, cond, np.stack(Xs), np.stack(Us), noise)

@@ -52,7 +52,7 @@ def test_dimensions_and_actuators(task):
 
 def test_vertex_positions_match_mujoco_sites(task):
     rng = np.random.default_rng(0)
-    m, d = task.model, task._kin_data
+    m, d = task.model, mujoco.MjData(task.model)
     for _ in range(3):
         q = rng.normal(0, 0.1, task.nq)
         d.qpos[:] = q
@@ -154,10 +154,10 @@ def test_stress_random_and_bang_bang_activations(task):
     """20 s per sequence of uniform or bang-bang activations (base motor +-1), held for 1..40
     physics steps; every physics step checked. The tendon limits are soft constraints, so lengths
     may overshoot a limit during an impact (measured <= 0.075 of the rest length)."""
-    m, d = task.model, task.data
     rng = np.random.default_rng(4)
-    n_steps = int(round(20.0 / m.opt.timestep))
     cond = task.conditions[0]
+    m, d = task.physics(cond).model, task.physics(cond).data
+    n_steps = int(round(20.0 / m.opt.timestep))
     for kind, hold in [("uniform", 20), ("bang", 1), ("bang", 4), ("bang", 20), ("bang", 100), ("uniform", 2)]:
         task.reset(cond)
         Q = np.empty((n_steps, task.nq))

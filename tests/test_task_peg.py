@@ -82,9 +82,9 @@ def test_dimensions_and_physics_settings(task, name):
 
 def test_peg_length_and_slot_geometry(task):
     """Tip 0.5 from the peg's joint axis; the slot leaves a few mm of clearance and is 0.15 deep."""
-    m, d = task.model, mujoco.MjData(task.model)
     cond = task.conditions[0]
-    task._apply(cond)
+    m = task.physics(cond).model
+    d = mujoco.MjData(m)
     d.qpos[:] = cond.x0[: task.nq]
     mujoco.mj_kinematics(m, d)
     s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tip")

@@ -33,3 +33,6 @@ init:
   var: 0.02
   u0: [0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.0]
 render: {width: 480, height: 360, camera: top}
+# Actions the dynamics fit and the cost see: commanded (what the controller outputs, before
+# MuJoCo's ctrlrange clamp) or applied (clamped); see gpsexp/sampling.py.
+actions: commanded

@@ -36,3 +36,6 @@ init:
   gravity_comp: false   # gravity is off in the model
 obs_indices: null
 render: {width: 480, height: 360, camera: side}
+# Actions the dynamics fit and the cost see: commanded (what the controller outputs, before
+# MuJoCo's ctrlrange clamp) or applied (clamped); see gpsexp/sampling.py.
+actions: commanded

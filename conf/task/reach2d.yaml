@@ -14,3 +14,6 @@ conditions:
 test_conditions: []
 init: {kp: 2.0, kd: 0.5, var: 0.5}
 render: {camera: side, width: 320, height: 240}
+# Actions the dynamics fit and the cost see: commanded (what the controller outputs, before
+# MuJoCo's ctrlrange clamp) or applied (clamped); see gpsexp/sampling.py.
+actions: commanded

@@ -20,3 +20,6 @@ init: {kp: 30.0, kd: 10.0, var: 400.0, u0: 0.0, gravity_comp: false}
 point: {sites: [root]}  # drawn as the path in renders (no cost or metric uses it)
 obs_indices: null
 render: {width: 480, height: 360, camera: track, path_width: 0.015}
+# Actions the dynamics fit and the cost see: commanded (what the controller outputs, before
+# MuJoCo's ctrlrange clamp) or applied (clamped); see gpsexp/sampling.py.
+actions: commanded

@@ -1,19 +1,34 @@
 """The Task protocol and a generic MuJoCo task configured entirely from YAML.
 
-A task (design.md section 4) exposes ``dX, dU, dO, T, dt``, ``conditions`` (train) and
-``test_conditions``, ``reset(cond) -> x0``, ``step(u) -> x``, ``cost(X, U, cond) -> (N, T)``,
-``cost_expansion(X, U, cond) -> QuadraticCost`` (analytic derivatives), ``metric(X, cond) -> (N,)``,
-``observe(X) -> obs`` and ``render(x, cond, path) -> RGB array or None``.
+A task (design.md section 4) exposes ``dX, dU, dO, T, dt``, ``metric_name``, ``metric_goal``,
+``conditions`` (train) and ``test_conditions``, and:
+
+* simulation: ``reset(cond) -> x0``, ``set_state(cond, x) -> x``, ``step(u) -> x`` (the condition
+  of the last reset/set_state), ``linearize(cond, x, u) -> (fx, fu)`` (known-model Jacobians of
+  one control step, for iLQG on the true model), ``applied_actions(U)`` (MuJoCo's clamp);
+* cost and metric: ``cost(X, U, cond) -> (N, T)``, ``cost_expansion(X, U, cond) ->
+  QuadraticCost`` (analytic derivatives), ``metric(X, cond) -> (N,)``, ``evaluate(X, U, cond)
+  -> (cost, metric)`` (one kinematics pass), ``kinematics(X, cond, jacobian) -> dict``;
+* ``observe(X) -> obs``, ``init_controller(cond) -> LinearGaussianController`` and
+  ``render(x, cond, path) -> RGB array or None``.
 
 Design change against design.md section 4: cost, expansion and metric take the condition, because
 the target (hole position) differs between conditions (Figure 2 uses 4 train and 4 test holes).
 
-State = (qpos, qvel) for models with hinge and slide joints only (so nq = nv). A condition edits
-the model by name (body/site/geom positions: the hole, the target) and sets the initial state.
-Everything task specific lives in the MJCF model and in ``conf/task/<name>.yaml``.
+Physics per condition (task/physics separation, as in dm_control): every condition owns a
+``Physics``, its own copy of the MjModel with the condition's edits applied once (body/site/geom
+positions: the hole, the target), plus MjData for rollouts and a scratch MjData for kinematics,
+linearization and rendering. Nothing edits a shared model, so computing the kinematics, cost or
+render of one condition in the middle of another's rollout cannot move its hole. ``task.model``
+is the unedited model (names, sizes, actuator ranges); simulations use ``task.physics(cond)``.
+
+State = (qpos, qvel) for models with hinge and slide joints only (nq = nv, no activation
+states). For these joints MuJoCo's tangent space of qpos is qpos itself, so the Jacobians of
+``mjd_transitionFD`` (layout (dqpos, dqvel)) are in the task's state layout.
 """
 from __future__ import annotations
 
+import copy
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -30,7 +45,7 @@ from gpsexp.tasks.costs import CostTerms, build_term  # noqa: E402
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 
-__all__ = ["Task", "Condition", "MujocoTask", "SimulationError", "ASSETS"]
+__all__ = ["Task", "Condition", "Physics", "MujocoTask", "SimulationError", "ASSETS", "ACTIONS"]
 
 
 class SimulationError(RuntimeError):
@@ -43,6 +58,7 @@ class Condition:
 
     x0 (dX,) initial state; target (3,) world position of the target site under this condition
     (None when the task has no target); edits: {"body_pos"|"site_pos"|"geom_pos": {name: xyz}}.
+    Conditions compare by identity (each one owns its simulator in the task).
     """
 
     index: int
@@ -58,6 +74,8 @@ class Condition:
 
 @runtime_checkable
 class Task(Protocol):
+    """What algorithms, samplers and the runner use of a task (see the module docstring)."""
+
     name: str
     dX: int
     dU: int
@@ -65,20 +83,55 @@ class Task(Protocol):
     T: int
     dt: float
     metric_name: str
+    metric_goal: str  # "min" (distances) or "max" (distance travelled): the better direction
     conditions: list
     test_conditions: list
 
     def reset(self, cond: Condition) -> np.ndarray: ...
+    def set_state(self, cond: Condition, x: np.ndarray) -> np.ndarray: ...
     def step(self, u: np.ndarray) -> np.ndarray: ...
+    def linearize(self, cond: Condition, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def applied_actions(self, U: np.ndarray) -> np.ndarray: ...
+    def kinematics(self, X: np.ndarray, cond: Condition, jacobian: bool = True) -> dict: ...
     def cost(self, X: np.ndarray, U: np.ndarray, cond: Condition) -> np.ndarray: ...
     def cost_expansion(self, X: np.ndarray, U: np.ndarray, cond: Condition) -> QuadraticCost: ...
     def metric(self, X: np.ndarray, cond: Condition) -> np.ndarray: ...
+    def evaluate(self, X: np.ndarray, U: np.ndarray, cond: Condition) -> tuple[np.ndarray, np.ndarray]: ...
     def observe(self, X: np.ndarray) -> np.ndarray: ...
+    def init_controller(self, cond: Condition) -> LinearGaussianController: ...
+    def render(self, x: np.ndarray, cond: Condition, path: np.ndarray | None = None) -> np.ndarray | None: ...
+
+
+@dataclass(eq=False)
+class Physics:
+    """The simulator of one condition: its model (the condition's edits applied), ``data`` for
+    rollouts, ``scratch`` for kinematics, linearization and rendering, and a lazy renderer."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    scratch: mujoco.MjData
+    renderer: object | None = None
+
+    @classmethod
+    def build(cls, base: mujoco.MjModel, edits: dict, ids: dict) -> "Physics":
+        """A copy of ``base`` with edits {kind: {name: xyz}} applied; ids[(kind, name)] -> id."""
+        model = copy.deepcopy(base)
+        for kind, named in edits.items():
+            arr = getattr(model, _EDIT_FIELDS[kind][1])
+            for n, v in named.items():
+                arr[ids[(kind, n)]] = v
+        return cls(model, mujoco.MjData(model), mujoco.MjData(model))
+
+    def close(self) -> None:
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None
 
 
 _EDIT_FIELDS = {"body_pos": ("body", "body_pos"), "site_pos": ("site", "site_pos"),
                 "geom_pos": ("geom", "geom_pos")}
 _METRICS = ("min_distance", "final_distance", "displacement")
+ACTIONS = ("commanded", "applied")
 
 
 class MujocoTask:
@@ -100,25 +153,29 @@ class MujocoTask:
             holds the initial pose, with covariance var * I.
         obs_indices: state indices the policy may observe (None: the whole state).
         render: {"width", "height", "camera", "path_width"} for ``render``.
+        actions: which actions samples report for the dynamics fit and the cost: "commanded"
+            (what the controller output) or "applied" (clamped to the actuators' ctrlrange by
+            MuJoCo); see ``gpsexp.sampling``.
     """
 
     def __init__(self, name: str, model: str, T: int, dt: float, cost: list, metric: dict,
                  point: dict | None = None, target_site: str | None = None,
                  conditions: list | None = None, test_conditions: list | None = None,
                  init: dict | None = None, obs_indices: list | None = None,
-                 render: dict | None = None, **unused):
+                 render: dict | None = None, actions: str = "commanded", **unused):
         if unused:
             raise ValueError(f"task {name}: unknown task parameters {sorted(unused)}")
         self.name = name
         if int(T) < 2:
             raise ValueError(f"task {name}: T must be an integer >= 2, got {T}")
         self.T = int(T)
-        self.model = _load_model(model)
-        self.data = mujoco.MjData(self.model)
-        self._kin_data = mujoco.MjData(self.model)
+        self.model = _load_model(model)  # never edited: conditions simulate on their own copies
         m = self.model
         if m.nq != m.nv:
             raise ValueError(f"task {name}: only hinge/slide joints are supported (nq={m.nq}, nv={m.nv})")
+        if m.na:
+            raise ValueError(f"task {name}: actuators with activation states (na={m.na}) are not supported: "
+                             "the state is (qpos, qvel)")
         self.nq = m.nq
         self.dX = 2 * m.nq
         self.dU = m.nu
@@ -139,14 +196,22 @@ class MujocoTask:
         needs_kin = any(t.needs_kinematics for t in self.cost_terms) or self._metric["type"] != "displacement"
         if needs_kin and (not self.point_sites or self.target_site is None):
             raise ValueError(f"task {name}: a point cost or distance metric needs point.sites and target_site")
-        self._defaults = {f: getattr(m, f).copy() for _, f in _EDIT_FIELDS.values()}
         self.obs_indices = None if obs_indices is None else np.asarray(obs_indices, dtype=int)
         self.dO = self.dX if self.obs_indices is None else len(self.obs_indices)
         self.init_cfg = {"kp": 0.0, "kd": 0.0, "var": 1.0, "u0": 0.0, "gravity_comp": False, **(init or {})}
+        if actions not in ACTIONS:
+            raise ValueError(f"task {name}: actions must be one of {list(ACTIONS)}, got {actions!r}")
+        self.actions = actions
+        limited = m.actuator_ctrllimited.astype(bool)
+        if m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CLAMPCTRL:
+            limited[:] = False
+        self.action_low = np.where(limited, m.actuator_ctrlrange[:, 0], -np.inf)
+        self.action_high = np.where(limited, m.actuator_ctrlrange[:, 1], np.inf)
         self.render_cfg = {"width": 480, "height": 360, "camera": -1, "path_width": 0.004, **(render or {})}
+        self._physics: dict[Condition, Physics] = {}
+        self._current: Physics | None = None
         self.conditions = [self._make_condition(i, c, False) for i, c in enumerate(conditions or [{}])]
         self.test_conditions = [self._make_condition(i, c, True) for i, c in enumerate(test_conditions or [])]
-        self._renderer = None
 
     # -- model helpers -------------------------------------------------------------------
     def _id(self, kind: str, name: str) -> int:
@@ -156,6 +221,9 @@ class MujocoTask:
         if i < 0:
             raise ValueError(f"task {self.name}: no {kind} named {name!r} in the model")
         return i
+
+    def _edit_ids(self, edits: dict) -> dict:
+        return {(k, n): self._id(_EDIT_FIELDS[k][0], n) for k, named in edits.items() for n in named}
 
     def _make_condition(self, index: int, spec: dict, test: bool) -> Condition:
         spec = dict(spec or {})
@@ -169,61 +237,138 @@ class MujocoTask:
             raise ValueError(f"task {self.name}: condition {index}: qpos/qvel must have {self.nq} entries")
         edits = {k: {n: np.asarray(v, dtype=np.float64) for n, v in spec[k].items()}
                  for k in _EDIT_FIELDS if k in spec}
+        ids = self._edit_ids(edits)
         for k, named in edits.items():
             for n, v in named.items():
-                self._id(_EDIT_FIELDS[k][0], n)
                 if v.shape != (3,):
                     raise ValueError(f"task {self.name}: condition {index}: {k}.{n} needs 3 numbers")
-        cond = Condition(index, test, np.concatenate([qpos, qvel]), None, edits)
-        self._apply(cond)
-        d = self._kin_data
-        d.qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, d)
-        target = None if self.target_site is None else d.site_xpos[self.target_site].copy()
-        return Condition(index, test, cond.x0, target, edits)
+        phys = Physics.build(self.model, edits, ids)
+        target = None
+        if self.target_site is not None:
+            d = phys.scratch
+            d.qpos[:] = qpos
+            mujoco.mj_kinematics(phys.model, d)
+            target = d.site_xpos[self.target_site].copy()
+        cond = Condition(index, test, np.concatenate([qpos, qvel]), target, edits)
+        self._physics[cond] = phys
+        return cond
 
-    def _apply(self, cond: Condition) -> None:
-        """Restore the model's default positions, then apply this condition's edits."""
-        m = self.model
-        for kind, (obj, fld) in _EDIT_FIELDS.items():
-            arr = getattr(m, fld)
-            arr[:] = self._defaults[fld]
-            for n, v in cond.edits.get(kind, {}).items():
-                arr[self._id(obj, n)] = v
+    def physics(self, cond: Condition) -> Physics:
+        """The simulator of ``cond`` (built once; built on first use for a foreign Condition)."""
+        phys = self._physics.get(cond)
+        if phys is None:
+            if not isinstance(cond, Condition):
+                raise ValueError(f"task {self.name}: expected a Condition, got {type(cond).__name__}")
+            phys = self._physics[cond] = Physics.build(self.model, cond.edits, self._edit_ids(cond.edits))
+        return phys
+
+    @property
+    def data(self) -> mujoco.MjData:
+        """The rollout data of the condition of the last ``reset``/``set_state``."""
+        if self._current is None:
+            raise RuntimeError(f"task {self.name}: no current simulation; call reset(cond) first")
+        return self._current.data
 
     # -- simulation ----------------------------------------------------------------------
     def reset(self, cond: Condition) -> np.ndarray:
-        """Apply the condition and set the initial state; returns x0 (dX,)."""
-        self._apply(cond)
-        d = self.data
-        mujoco.mj_resetData(self.model, d)
-        d.qpos[:] = cond.x0[: self.nq]
-        d.qvel[:] = cond.x0[self.nq:]
-        mujoco.mj_forward(self.model, d)  # derived quantities must not be stale after set_state
+        """Start a rollout of ``cond`` at its initial state; returns x0 (dX,)."""
+        return self.set_state(cond, cond.x0)
+
+    def set_state(self, cond: Condition, x: np.ndarray) -> np.ndarray:
+        """Start a rollout of ``cond`` at state x (dX,) = (qpos, qvel); returns it.
+
+        The whole simulator state is reset first (time 0, controls 0, no solver warmstart), so
+        what follows depends on x only; ``step`` then advances this condition.
+        """
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != (self.dX,):
+            raise ValueError(f"task {self.name}: state must have shape ({self.dX},), got {x.shape}")
+        phys = self.physics(cond)
+        _set(phys.model, phys.data, x, self.nq)
+        self._current = phys
         return self.state()
 
     def state(self) -> np.ndarray:
-        return np.concatenate([self.data.qpos, self.data.qvel])
+        """The current state (dX,) of the condition being simulated."""
+        d = self.data
+        return np.concatenate([d.qpos, d.qvel])
 
     def step(self, u: np.ndarray) -> np.ndarray:
-        """Hold action u (dU,) for one control period; returns the next state (dX,)."""
-        d = self.data
+        """Hold commanded action u (dU,) for one control period (frame_skip physics steps) on the
+        condition of the last reset/set_state; MuJoCo clamps it to ctrlrange. Returns x' (dX,)."""
+        phys = self._current
+        if phys is None:
+            raise RuntimeError(f"task {self.name}: no current simulation; call reset(cond) first")
+        d = phys.data
         d.ctrl[:] = u
-        mujoco.mj_step(self.model, d, nstep=self.frame_skip)
+        mujoco.mj_step(phys.model, d, nstep=self.frame_skip)
+        self._check_stable(d)
+        return self.state()
+
+    def _check_stable(self, d: mujoco.MjData) -> None:
         w = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
         if w.number > 0:
             w.number = 0
             raise SimulationError(f"task {self.name}: unstable simulation (bad acceleration) at time {d.time:.3f}s")
-        return self.state()
+
+    def applied_actions(self, U: np.ndarray) -> np.ndarray:
+        """The actions the plant applies for commanded actions U (..., dU): clipped to the
+        actuators' ctrlrange (unlimited actuators pass through)."""
+        return np.clip(U, self.action_low, self.action_high)
+
+    def linearize(self, cond: Condition, x: np.ndarray, u: np.ndarray, eps: float = 1e-6
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """Jacobians fx (dX, dX), fu (dX, dU) of one control step x' = f(x, u) of ``cond``.
+
+        The step starts as ``set_state(cond, x); step(u)`` does (fresh simulator state). Each of
+        the frame_skip physics steps is linearized with ``mujoco.mjd_transitionFD`` (centered
+        differences, step eps) around the nominal substep trajectory, and the substeps are
+        chained: A = A_n ... A_1, B = sum_i A_n ... A_{i+1} B_i. Why chaining rather than
+        differencing the whole control step: it costs the same number of physics steps
+        (2 (dX + dU) per substep either way), it reuses MuJoCo's own differencing (which saves
+        and restores the full state including the solver warmstart, and respects the control
+        limits) instead of re-implementing it for multi-step rollouts, and each difference spans
+        one physics step, so the result stays a local derivative when the control step is long
+        (10 substeps on the octopus). tests/test_task_linearize.py checks it against a
+        finite difference of the whole step and against perturbed rollouts.
+        u is the commanded action: MuJoCo differences the control inside its ctrlrange only, so
+        an action beyond its limit has a zero column (one-sided at the limit). The rollout data
+        of ``cond`` is not touched (the scratch data is used).
+        """
+        x = np.asarray(x, dtype=np.float64)
+        u = np.asarray(u, dtype=np.float64)
+        if x.shape != (self.dX,) or u.shape != (self.dU,):
+            raise ValueError(f"task {self.name}: linearize needs x ({self.dX},) and u ({self.dU},), "
+                             f"got {x.shape} and {u.shape}")
+        phys = self.physics(cond)
+        m, d = phys.model, phys.scratch
+        _set(m, d, x, self.nq)
+        d.ctrl[:] = u
+        A = np.eye(self.dX)
+        B = np.zeros((self.dX, self.dU))
+        Ai = np.zeros((self.dX, self.dX))
+        Bi = np.zeros((self.dX, self.dU))
+        for _ in range(self.frame_skip):
+            mujoco.mjd_transitionFD(m, d, eps, True, Ai, Bi, None, None)
+            A = Ai @ A
+            B = Ai @ B + Bi
+            mujoco.mj_step(m, d)
+            self._check_stable(d)
+        return A, B
 
     # -- kinematics, costs, metrics ------------------------------------------------------
     def kinematics(self, X: np.ndarray, cond: Condition, jacobian: bool = True) -> dict:
-        """End-effector point (N, T, 3) and its Jacobian wrt qpos (N, T, 3, nq) for states X."""
+        """End-effector point (N, T, 3) and its Jacobian wrt qpos (N, T, 3, nq) for states X
+        (N, T, dX), on the model of ``cond``: {"point", "point_jac" (None unless jacobian),
+        "target" (3,), "nq"}."""
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim != 3 or X.shape[2] != self.dX:
+            raise ValueError(f"task {self.name}: kinematics needs X (N, T, {self.dX}), got {X.shape}")
         N, T, _ = X.shape
-        m, d = self.model, self._kin_data
-        self._apply(cond)
+        phys = self.physics(cond)
+        m, d = phys.model, phys.scratch
         sites = self.point_sites
-        Q = np.asarray(X, dtype=np.float64).reshape(N * T, -1)[:, : self.nq]
+        Q = X.reshape(N * T, -1)[:, : self.nq]
         P = np.empty((N * T, len(sites), 3))
         J = np.empty((N * T, len(sites), 3, m.nv)) if jacobian else None
         for i in range(N * T):
@@ -309,7 +454,8 @@ class MujocoTask:
         u_a = (u0_a + g_a - kp (q_j - q0_j) - kd qd_j) / gear_a for joint actuators (g_a: gravity
         compensation at x0 when enabled); actuators on tendons get u0 only.
         """
-        m, nq, dU = self.model, self.nq, self.dU
+        phys = self.physics(cond)
+        m, nq, dU = phys.model, self.nq, self.dU
         kp, kd = float(self.init_cfg["kp"]), float(self.init_cfg["kd"])
         var = float(self.init_cfg["var"])
         if var <= 0:
@@ -318,9 +464,8 @@ class MujocoTask:
         K = np.zeros((dU, self.dX))
         bias = np.zeros(nq)
         if self.init_cfg["gravity_comp"]:
-            d = self._kin_data
-            d.qpos[:], d.qvel[:] = cond.x0[:nq], 0.0
-            mujoco.mj_forward(m, d)
+            d = phys.scratch
+            _set(m, d, np.concatenate([cond.x0[:nq], np.zeros(nq)]), nq)
             bias = d.qfrc_bias.copy()
         for a in range(dU):
             if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
@@ -338,44 +483,55 @@ class MujocoTask:
 
     # -- rendering -----------------------------------------------------------------------
     def render(self, x: np.ndarray, cond: Condition, path: np.ndarray | None = None) -> np.ndarray | None:
-        """RGB image (H, W, 3) of state x with the end-effector path (P, 3) drawn as a red line.
+        """RGB image (H, W, 3) of state x under ``cond`` with the end-effector path (P, 3) drawn
+        as a red line (RGB 1, 0.1, 0.1; capsules of radius render.path_width).
 
         Returns None (with a warning) where offscreen rendering is unavailable.
         """
+        phys = self.physics(cond)
         try:
-            if self._renderer is None:
-                self._renderer = mujoco.Renderer(self.model, int(self.render_cfg["height"]),
-                                                 int(self.render_cfg["width"]))
-            self._apply(cond)
-            d = self._kin_data
-            d.qpos[:] = x[: self.nq]
-            d.qvel[:] = x[self.nq:]
-            mujoco.mj_forward(self.model, d)
-            r = self._renderer
+            if phys.renderer is None:
+                phys.renderer = mujoco.Renderer(phys.model, int(self.render_cfg["height"]),
+                                                int(self.render_cfg["width"]))
+            d = phys.scratch
+            _set(phys.model, d, np.asarray(x, dtype=np.float64), self.nq)
+            r = phys.renderer
             r.update_scene(d, camera=self.render_cfg["camera"])
             if path is not None:
                 _add_path(r.scene, np.asarray(path, dtype=np.float64), float(self.render_cfg["path_width"]))
             return r.render().copy()
         except Exception as exc:  # no GL context, missing libraries, ...
             warnings.warn(f"task {self.name}: rendering unavailable, image skipped ({exc})", RuntimeWarning)
-            self._renderer = None
+            phys.close()
             return None
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        """Release the renderers (GL contexts)."""
+        for phys in self._physics.values():
+            phys.close()
+
+
+PATH_RGBA = np.array([1.0, 0.1, 0.1, 1.0], dtype=np.float32)
+
+
+def _set(m: mujoco.MjModel, d: mujoco.MjData, x: np.ndarray, nq: int) -> None:
+    """Reset d, set (qpos, qvel) = x and recompute the derived quantities (mj_forward)."""
+    mujoco.mj_resetData(m, d)
+    d.qpos[:] = x[:nq]
+    d.qvel[:] = x[nq:]
+    mujoco.mj_forward(m, d)  # derived quantities must not be stale after set_state
 
 
 def _add_path(scene, path: np.ndarray, width: float = 0.004, max_segments: int = 300) -> None:
     step = max(1, len(path) // max_segments)
     pts = path[::step]
+    if step > 1 and not np.array_equal(pts[-1], path[-1]):
+        pts = np.concatenate([pts, path[-1:]])
     for a, b in zip(pts[:-1], pts[1:]):
         if scene.ngeom >= scene.maxgeom:
             break
         g = scene.geoms[scene.ngeom]
-        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.zeros(9),
-                            np.array([1.0, 0.1, 0.1, 1.0], dtype=np.float32))
+        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.zeros(9), PATH_RGBA)
         mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, width, a, b)
         scene.ngeom += 1
 

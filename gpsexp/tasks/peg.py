@@ -81,8 +81,7 @@ def insertion_plan(task, cond, aim_offset=(0.0, 0.0, 0.0), approach_height: floa
     in joint space over t_move seconds), then descends vertically to target + aim_offset -
     [0, 0, overshoot] over t_descend seconds, then holds. aim_offset (3,) misaims the peg.
     """
-    m = task.model
-    task._apply(cond)
+    m = task.physics(cond).model
     d = mujoco.MjData(m)
     nq, T, dt = task.nq, task.T, task.dt
     q0 = cond.x0[:nq]
@@ -113,7 +112,7 @@ def scripted_insertion(task, cond, aim_offset=(0.0, 0.0, 0.0), kp: float = 100.0
     dt = task.dt
     Qd = np.gradient(Q, dt, axis=0)
     Qdd = np.gradient(Qd, dt, axis=0)
-    m, nq, T = task.model, task.nq, task.T
+    m, nq, T = task.physics(cond).model, task.nq, task.T
     lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
     act_dof = m.jnt_dofadr[m.actuator_trnid[:, 0]]
     gear = m.actuator_gear[:, 0]
