@@ -17,6 +17,11 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 ALGO = {k: v for k, v in OmegaConf.to_container(OmegaConf.load(CONF / "algo" / "lqr.yaml")).items()}
 
 
+def _m(log, name):
+    """A diagnostic metric, under its ``diag/`` name (COMMON.md convention) or its old bare name."""
+    return log.metrics.get("diag/" + name, log.metrics.get(name))
+
+
 @pytest.fixture(scope="module")
 def reach():
     t = make_task(OmegaConf.load(CONF / "task" / "reach2d.yaml"))
@@ -29,10 +34,12 @@ def test_reach2d_converges_within_10_iterations(reach):
     start = None
     dists = []
     for _ in range(10):
-        m = alg.iterate().metrics
+        log = alg.iterate()
+        m = log.metrics
         start = m["target_distance"] if start is None else start
         dists.append(m["eval_target_distance"])
-        assert np.isfinite(m["cost"]) and m["kl"] >= 0 and m["step_mult"] >= ALGO["min_step_mult"]
+        assert np.isfinite(m["cost"]) and _m(log, "kl") >= 0
+        assert _m(log, "step_mult") >= ALGO["min_step_mult"]
     assert start > 0.2  # it does have to move
     assert min(dists) < 0.05, dists
 
@@ -50,10 +57,9 @@ def test_state_dict_round_trip_continues_identically(reach):
     b.load_state_dict(state)
     assert b.iteration == 2
     got = [b.iterate().metrics for _ in range(2)]
-    skip = {"time_sample_s", "time_fit_s", "time_opt_s"}
     for r, g in zip(ref, got):
         assert set(r) == set(g)
-        for k in set(r) - skip:  # same rng stream, data and factors: bit-exact
+        for k in {k for k in r if not k.startswith("time")}:  # same rng, data, factors: bit-exact
             assert g[k] == r[k], k
     np.testing.assert_array_equal(a.ctrl[0].K, b.ctrl[0].K)
     np.testing.assert_array_equal(a.ctrl[0].cov, b.ctrl[0].cov)
@@ -116,13 +122,13 @@ def _algo(task, **kw):
 def test_step_grows_when_predictions_are_accurate():
     task = LinearTask()
     alg = _algo(task)
-    m0 = alg.iterate().metrics
-    m1 = alg.iterate().metrics
+    l0 = alg.iterate()
+    l1 = alg.iterate()
     # exact linear model: predicted and actual improvement agree (both positive)
-    assert m1["predicted_improvement"] > 0
-    assert m1["actual_improvement"] == pytest.approx(m1["predicted_improvement"], rel=0.05)
-    assert m1["step_mult"] > 2.0  # pred / (2 max(1e-4, pred - act)) clipped to 5
-    assert m1["epsilon"] == pytest.approx(m0["epsilon"] * m1["step_mult"])
+    assert _m(l1, "predicted_improvement") > 0
+    assert _m(l1, "actual_improvement") == pytest.approx(_m(l1, "predicted_improvement"), rel=0.05)
+    assert _m(l1, "step_mult") > 2.0  # pred / (2 max(1e-4, pred - act)) clipped to 5
+    assert _m(l1, "epsilon") == pytest.approx(_m(l0, "epsilon") * _m(l1, "step_mult"))
 
 
 def test_step_shrinks_when_the_model_was_wrong():
@@ -130,9 +136,9 @@ def test_step_shrinks_when_the_model_was_wrong():
     alg = _algo(task)
     alg.iterate()
     task.B = -task.B  # the model of the last iteration now predicts the wrong sign of the control
-    m1 = alg.iterate().metrics
-    assert m1["predicted_improvement"] > 0 > m1["actual_improvement"]
-    assert m1["step_mult"] == pytest.approx(0.1)  # change clipped at min_change = 0.1
+    l1 = alg.iterate()
+    assert _m(l1, "predicted_improvement") > 0 > _m(l1, "actual_improvement")
+    assert _m(l1, "step_mult") == pytest.approx(0.1)  # change clipped at min_change = 0.1
 
 
 def test_step_floor_min_step_mult():
@@ -140,4 +146,47 @@ def test_step_floor_min_step_mult():
     alg = _algo(task, min_step_mult=0.5)
     alg.iterate()
     task.B = -task.B
-    assert alg.iterate().metrics["step_mult"] == pytest.approx(0.5)
+    assert _m(alg.iterate(), "step_mult") == pytest.approx(0.5)
+
+
+# ------------------------------------------------- step adaptation on a real task (reach2d)
+# Three rollouts per iteration for dX + dU = 6 regression inputs and no prior: the per-step fits
+# are noisy, the LQR step exploits the fit noise, and the predicted improvement overshoots the
+# actual one -- the situation the shrink rule of Section 3.1 exists for.
+_FEW = {"kl_step": 1.0}
+
+
+def _reach_run(reach, iterations, **cfg):
+    alg = LQR(reach, {**ALGO, **_FEW, **cfg}, {"name": "none"}, samples=3,
+              rng=np.random.default_rng(0))
+    return [alg.iterate() for _ in range(iterations)]
+
+
+def test_step_shrinks_on_reach2d_when_improvement_is_overpredicted(reach):
+    logs = _reach_run(reach, 4, min_step_mult=0.01)
+    mult = [_m(log, "step_mult") for log in logs]
+    assert mult[0] == 1.0  # no adaptation before there is a previous model
+    assert min(np.diff(mult)) < 0, mult  # the shrink path does run
+    assert mult[-1] < 0.5 * max(mult), mult
+    for before, log in zip(mult, logs[1:]):
+        pred, act = _m(log, "predicted_improvement"), _m(log, "actual_improvement")
+        after = _m(log, "step_mult")
+        assert pred == pytest.approx(_m(log, "J_prev") - _m(log, "J_pred"))
+        assert act == pytest.approx(_m(log, "J_prev") - _m(log, "J_act"))
+        # change = pred / (2 (pred - act)) is < 1 exactly when act < pred / 2
+        if act < pred / 2:
+            assert after < before, (pred, act, before, after)
+        else:
+            assert after >= before, (pred, act, before, after)
+    for log in logs:  # the step actually taken is the adapted one: kl_step * step_mult * T
+        eps = _m(log, "epsilon")
+        assert eps == pytest.approx(_FEW["kl_step"] * _m(log, "step_mult") * reach.T)
+        assert _m(log, "kl") <= 1.1 * eps
+
+
+def test_step_floor_min_step_mult_on_reach2d(reach):
+    floor = 0.25
+    logs = _reach_run(reach, 4, min_step_mult=floor)
+    mult = [_m(log, "step_mult") for log in logs]
+    assert min(mult) == pytest.approx(floor), mult  # the rule wanted less: clipped to the floor
+    assert all(m >= floor * (1 - 1e-12) for m in mult), mult
