@@ -1,11 +1,14 @@
-"""gpsexp.trajopt: augmented cost vs scipy logpdf, the KL-constrained step, step adaptation."""
+"""gpsexp.trajopt against independent truths: the augmented cost vs scipy logpdf; the KL step vs
+textbook Riccati, joint-trajectory Gaussians, brute-force minimization and perturbations of the
+Lagrangian E[l] + eta KL (Section 3.1); laplace_cost vs Monte Carlo; step adaptation by hand."""
 import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
 from gpsexp import lqg, trajopt
 from gpsexp.lingauss import LinearGaussianController, QuadraticCost
-from tests.test_lqg import random_controller, random_cost, random_dynamics
+from tests.test_lqg import (_gauss_kl, _joint_gaussian, random_controller, random_cost,
+                            random_dynamics, riccati, rollout)
 
 
 def problem(seed=0, T=20, dX=4, dU=2):
@@ -49,44 +52,142 @@ def test_augmented_cost_rejects_bad_eta_and_shapes():
 
 
 # ----------------------------------------------------------------------------- kl_step
+def lagrangian(ctrl, prev, dyn, cost, eta):
+    """E[l] + eta KL(p || prev) in closed form from lqg.forward / expected_cost / kl_divergence."""
+    mu, sigma = lqg.forward(dyn, ctrl)
+    return (lqg.expected_cost(cost, mu, sigma).sum()
+            + eta * lqg.kl_divergence(ctrl, prev, mu, sigma))
+
+
+def joint_cost_and_kl(ctrl, prev, dyn, cost):
+    """(E[l], KL(p || prev)) from the joint Gaussians of whole trajectories: no lqg kernel."""
+    m1, S1 = _joint_gaussian(dyn, ctrl)
+    m2, S2 = _joint_gaussian(dyn, prev)
+    n = dyn.dX + dyn.dU
+    J = 0.0
+    for t in range(dyn.T):
+        m, S = m1[t * n:(t + 1) * n], S1[t * n:(t + 1) * n, t * n:(t + 1) * n]
+        J += 0.5 * m @ cost.Cm[t] @ m + m @ cost.cv[t] + cost.cc[t] + 0.5 * np.sum(cost.Cm[t] * S)
+    return J, _gauss_kl(m1, S1, m2, S2)
+
+
 @pytest.mark.parametrize("epsilon", [0.05, 0.5, 5.0, 50.0])
 def test_kl_step_meets_constraint_and_improves(epsilon):
-    prev, dyn, cost = problem()
+    prev, dyn, cost = problem(T=8)
     res = trajopt.kl_step(prev, dyn, cost, epsilon)
     assert res.converged
-    assert abs(res.kl - epsilon) <= 0.1 * epsilon
-    mu, sigma = lqg.forward(dyn, res.ctrl)
-    np.testing.assert_allclose(res.mu, mu)
-    np.testing.assert_allclose(res.sigma, sigma)
-    np.testing.assert_allclose(lqg.kl_divergence(res.ctrl, prev, mu, sigma), res.kl, rtol=1e-10)
-    assert expected_total(res.ctrl, dyn, cost) < expected_total(prev, dyn, cost)
-    # the controller is the Lagrangian minimizer at the returned eta (Section 3.1)
-    ref = lqg.backward(dyn, trajopt.augmented_cost(cost, prev, res.eta))
-    np.testing.assert_allclose(res.ctrl.K, ref.K, rtol=1e-8, atol=1e-10)
-    np.testing.assert_allclose(res.ctrl.cov, ref.cov, rtol=1e-8, atol=1e-12)
-    assert res.iterations == len(res.trace) <= 8
+    J_new, kl_joint = joint_cost_and_kl(res.ctrl, prev, dyn, cost)
+    # the returned KL is the trajectory KL (joint-Gaussian computation), within 10% of epsilon
+    np.testing.assert_allclose(res.kl, kl_joint, rtol=1e-8)
+    assert abs(kl_joint - epsilon) <= 0.1 * epsilon
+    J_prev, _ = joint_cost_and_kl(prev, prev, dyn, cost)
+    assert J_new < J_prev
+    # the returned marginals are the new controller's (joint-Gaussian diagonal blocks)
+    m1, S1 = _joint_gaussian(dyn, res.ctrl)
+    n = dyn.dX + dyn.dU
+    np.testing.assert_allclose(res.mu, m1.reshape(dyn.T, n), rtol=1e-9, atol=1e-10)
+    for t in range(dyn.T):
+        np.testing.assert_allclose(res.sigma[t], S1[t * n:(t + 1) * n, t * n:(t + 1) * n],
+                                   rtol=1e-9, atol=1e-10)
+    # the controller is the textbook-Riccati solution of the augmented cost at the returned eta
+    K, k, cov, _, _ = riccati(dyn, trajopt.augmented_cost(cost, prev, res.eta))
+    np.testing.assert_allclose(res.ctrl.K, K, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(res.ctrl.k, k, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(res.ctrl.cov, cov, rtol=1e-7, atol=1e-12)
+    assert res.iterations <= 8  # the dual search is efficient (Section 3.1: "a few iterations")
     assert res.trace[-1] == (res.eta, res.kl)
 
 
-def test_kl_step_solution_beats_feasible_perturbations():
-    """p* minimizes E[l] + eta KL, so no perturbed controller with KL <= KL(p*) costs less."""
-    prev, dyn, cost = problem(seed=3)
+def test_kl_step_controller_minimizes_lagrangian_under_perturbations():
+    """p* minimizes E[l] + eta KL(p || prev) over linear-Gaussian controllers (Section 3.1):
+    random perturbations of K, k and cov never lower it, and it is stationary (no first-order term)."""
+    prev, dyn, cost = problem(seed=3, T=10)
     res = trajopt.kl_step(prev, dyn, cost, 2.0)
-    J = expected_total(res.ctrl, dyn, cost)
+    c, eta = res.ctrl, res.eta
+    L0 = lagrangian(c, prev, dyn, cost, eta)
     rng = np.random.default_rng(4)
-    checked = 0
-    for _ in range(40):
-        c = res.ctrl
-        other = LinearGaussianController(c.K + 0.02 * rng.standard_normal(c.K.shape),
-                                         c.k + 0.02 * rng.standard_normal(c.k.shape), c.cov)
-        mu, sigma = lqg.forward(dyn, other)
-        if lqg.kl_divergence(other, prev, mu, sigma) <= res.kl:
-            checked += 1
-            assert lqg.expected_cost(cost, mu, sigma).sum() > J
-        # and the Lagrangian is minimal whatever the KL
-        lag = lqg.expected_cost(cost, mu, sigma).sum() + res.eta * lqg.kl_divergence(other, prev, mu, sigma)
-        assert lag > J + res.eta * res.kl
-    assert checked > 0
+
+    def moved(h, dK, dk, A):
+        E = np.eye(c.dU) + h * A  # cov -> E cov E^T stays SPD
+        return LinearGaussianController(c.K + h * dK, c.k + h * dk, E @ c.cov @ np.swapaxes(E, 1, 2))
+
+    for _ in range(12):
+        dK = rng.standard_normal(c.K.shape)
+        dk = rng.standard_normal(c.k.shape)
+        A = rng.standard_normal((c.T, c.dU, c.dU))
+        for h in (0.3, 0.03):
+            assert lagrangian(moved(h, dK, dk, A), prev, dyn, cost, eta) > L0
+        h = 1e-3
+        Lp = lagrangian(moved(h, dK, dk, A), prev, dyn, cost, eta)
+        Lm = lagrangian(moved(-h, dK, dk, A), prev, dyn, cost, eta)
+        curvature = Lp + Lm - 2 * L0  # ~ h^2 d^T H d > 0
+        assert curvature > 0
+        assert abs(Lp - Lm) < 0.05 * curvature  # first-order term ~ h g^T d vanishes: g = 0
+
+
+def _params_to_ctrl(theta, T, dX, dU):
+    nK, nk = T * dU * dX, T * dU
+    K = theta[:nK].reshape(T, dU, dX)
+    k = theta[nK:nK + nk].reshape(T, dU)
+    L = np.zeros((T, dU, dU))
+    il = np.tril_indices(dU)
+    L[:, il[0], il[1]] = theta[nK + nk:].reshape(T, -1)
+    d = np.arange(dU)
+    L[:, d, d] = np.exp(L[:, d, d])
+    return LinearGaussianController(K, k, L @ np.swapaxes(L, 1, 2))
+
+
+def test_kl_step_controller_equals_brute_force_lagrangian_minimizer():
+    """Tiny problem: BFGS over (K, k, log-Cholesky of cov) of the joint-Gaussian Lagrangian
+    E[l] + eta KL at the returned eta finds the same controller (and no lower value)."""
+    from scipy.optimize import minimize
+
+    T, dX, dU = 3, 2, 2
+    prev, dyn, cost = problem(seed=11, T=T, dX=dX, dU=dU)
+    res = trajopt.kl_step(prev, dyn, cost, 1.0)
+    assert res.converged
+
+    def objective(theta):
+        J, kl = joint_cost_and_kl(_params_to_ctrl(theta, T, dX, dU), prev, dyn, cost)
+        return J + res.eta * kl
+
+    Lp = np.linalg.cholesky(prev.cov)
+    d = np.arange(dU)
+    Lp[:, d, d] = np.log(Lp[:, d, d])
+    il = np.tril_indices(dU)
+    theta0 = np.concatenate([prev.K.ravel(), prev.k.ravel(), Lp[:, il[0], il[1]].ravel()])
+    opt = minimize(objective, theta0, method="BFGS", options={"gtol": 1e-9, "maxiter": 2000})
+    best = _params_to_ctrl(opt.x, T, dX, dU)
+    J, kl = joint_cost_and_kl(res.ctrl, prev, dyn, cost)
+    assert J + res.eta * kl <= opt.fun + 1e-8
+    np.testing.assert_allclose(res.ctrl.K, best.K, atol=1e-4)
+    np.testing.assert_allclose(res.ctrl.k, best.k, atol=1e-4)
+    np.testing.assert_allclose(res.ctrl.cov, best.cov, atol=1e-4)
+
+
+def test_kl_decreases_and_cost_increases_with_eta():
+    """Along the dual path KL(eta) falls and E[l](eta) rises (minimizers of E + eta KL); eta -> inf
+    gives back prev, eta -> 0 the unconstrained LQR controller (textbook Riccati)."""
+    prev, dyn, cost = problem(seed=12, T=10)
+    etas = np.logspace(-3, 7, 21)
+    kls, Js = [], []
+    for eta in etas:  # one backward pass at exactly this eta
+        r = trajopt.kl_step(prev, dyn, cost, 1.0, eta=eta, max_iterations=1)
+        assert r.eta == pytest.approx(eta, rel=1e-12) and r.iterations == 1
+        J, kl = joint_cost_and_kl(r.ctrl, prev, dyn, cost)
+        np.testing.assert_allclose(r.kl, kl, rtol=1e-6, atol=1e-12)
+        kls.append(kl)
+        Js.append(J)
+        if eta == etas[0]:
+            K, k, _, _, _ = riccati(dyn, cost)
+            np.testing.assert_allclose(r.ctrl.K, K, rtol=1e-2, atol=1e-3)
+            np.testing.assert_allclose(r.ctrl.k, k, rtol=1e-2, atol=1e-3)
+        if eta == etas[-1]:
+            np.testing.assert_allclose(r.ctrl.K, prev.K, atol=1e-5)
+            np.testing.assert_allclose(r.ctrl.cov, prev.cov, rtol=1e-5)
+    assert np.all(np.diff(kls) < 0), kls
+    assert np.all(np.diff(Js) > -1e-9 * np.abs(Js[:-1])), Js
+    assert kls[-1] < 1e-8 < kls[0]
 
 
 def test_kl_step_carried_eta_converges_in_one_pass():
@@ -101,30 +202,43 @@ def test_kl_step_accepts_smallest_eta_when_constraint_inactive():
     prev, dyn, cost = problem(seed=6, T=10)
     res = trajopt.kl_step(prev, dyn, cost, 1e6, eta_min=1e-6)
     assert res.converged and res.eta == pytest.approx(1e-6) and res.kl < 1e6
-    lqr = lqg.backward(dyn, cost)  # eta -> 0: the unconstrained LQR mean controller
-    np.testing.assert_allclose(res.ctrl.K, lqr.K, rtol=1e-4, atol=1e-6)
-    np.testing.assert_allclose(res.ctrl.k, lqr.k, rtol=1e-4, atol=1e-6)
+    K, k, _, _, _ = riccati(dyn, cost)  # eta -> 0: the unconstrained LQR mean controller
+    np.testing.assert_allclose(res.ctrl.K, K, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(res.ctrl.k, k, rtol=1e-4, atol=1e-6)
 
 
 def test_kl_step_raises_eta_until_quu_is_pd():
+    """Non-convex cost at t = 12: eta is raised until every Quu_t is PD (Section 3.1), checked with
+    the textbook Riccati recursion on the augmented cost (Quu^-1 has only positive eigenvalues)."""
     prev, dyn, cost = problem(seed=7)
     dX = dyn.dX
     Cm = cost.Cm.copy()
     Cm[12, dX:, dX:] = -50.0 * np.eye(dyn.dU)  # negative-definite action block at t = 12
     bad = QuadraticCost(Cm, cost.cv, cost.cc)
+
+    def min_quu_inv_eig(eta):
+        return np.linalg.eigvalsh(riccati(dyn, trajopt.augmented_cost(bad, prev, eta))[2]).min(axis=1)
+
     with pytest.raises(lqg.NotPositiveDefinite, match="time step 12") as info:
         lqg.backward(dyn, trajopt.augmented_cost(bad, prev, 1e-2))
     assert info.value.t == 12
+    assert min_quu_inv_eig(1e-2)[12] < 0
     for eps in (1.0, 100.0, 1e4):
         res = trajopt.kl_step(prev, dyn, bad, eps, eta=1e-2)
         assert res.converged and res.trace[0][1] == np.inf
-        assert np.all(np.linalg.eigvalsh(res.ctrl.cov) > 0)
+        assert np.all(min_quu_inv_eig(res.eta) > 0)  # every Quu_t PD at the returned eta
         etas_failed = [e for e, kl in res.trace if kl == np.inf]
+        for e in etas_failed:  # the passes reported non-PD really were
+            assert min_quu_inv_eig(e).min() < 0, e
         assert res.eta > max(etas_failed)
+        _, kl = joint_cost_and_kl(res.ctrl, prev, dyn, bad)
+        np.testing.assert_allclose(res.kl, kl, rtol=1e-6)
         # either KL within 10% of eps, or KL < eps with eta within nu_tol = 0.1 (in log) of a
         # non-PD eta: "increase eta until each Quu_t becomes PD" (Section 3.1)
-        near_boundary = res.kl < eps and np.log(res.eta / max(etas_failed)) <= 0.1
-        assert abs(res.kl - eps) <= 0.1 * eps or near_boundary
+        near_boundary = kl < eps and np.log(res.eta / max(etas_failed)) <= 0.1
+        assert abs(kl - eps) <= 0.1 * eps or near_boundary
+    # the largest step is limited by positive definiteness, not by epsilon
+    assert near_boundary and kl < 0.5 * eps
 
 
 def test_kl_step_not_converged_returns_best_feasible():
@@ -151,9 +265,15 @@ def test_kl_step_validates_arguments():
 
 
 # ----------------------------------------------------------------------------- laplace cost, adapt_step
-def test_laplace_cost_is_sum_of_expected_cost():
-    prev, dyn, cost = problem(seed=10)
-    assert trajopt.laplace_cost(prev, dyn, cost) == pytest.approx(expected_total(prev, dyn, cost))
+def test_laplace_cost_matches_monte_carlo():
+    """laplace_cost = E[sum_t l_t] under the controller and the linear-Gaussian dynamics."""
+    prev, dyn, cost = problem(seed=10, T=8)
+    rng = np.random.default_rng(20)
+    N = 20000
+    X, U = rollout(rng, dyn, prev, N)
+    total = cost.evaluate(X, U).sum(axis=1)
+    J = trajopt.laplace_cost(prev, dyn, cost)
+    assert abs(total.mean() - J) <= 4 * total.std() / np.sqrt(N)
 
 
 def test_adapt_step_rules():
