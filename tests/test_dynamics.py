@@ -44,45 +44,148 @@ def test_recovers_known_lg_system_at_root_n_rate():
     assert np.all((ratio > 2.0) & (ratio < 8.0)), ratio
 
 
+def _ols(inp, out):
+    """Maximum likelihood linear-Gaussian fit by ordinary least squares (numpy.linalg.lstsq) of
+    out (N, b) on [inp, 1] (N, a+1): F (b, a), f (b,), residual covariance / N (b, b)."""
+    Z = np.concatenate([inp, np.ones((inp.shape[0], 1))], axis=1)
+    W = np.linalg.lstsq(Z, out, rcond=None)[0]
+    R = out - Z @ W
+    return W[:-1].T, W[-1], R.T @ R / inp.shape[0]
+
+
+def _steps(X, U):
+    """Per-step regression data: inputs (T-1, N, dX+dU), outputs (T-1, N, dX)."""
+    inp = np.concatenate([X[:, :-1], U[:, :-1]], axis=2).transpose(1, 0, 2)
+    return inp, X[:, 1:].transpose(1, 0, 2)
+
+
+def test_no_prior_fit_is_ordinary_least_squares():
+    """Without a prior or regularization the conditioned Gaussian is the ML fit: OLS of x_{t+1}
+    on [x_t, u_t, 1], with the biased (1/N) residual covariance."""
+    rng = np.random.default_rng(5)
+    Fm, fv, cov = _random_lg_system(rng, T=6, dX=4, dU=2)
+    X, U = _sample_lg(rng, Fm, fv, cov, 10, 2)  # N = 10 > dX + dU + 1: OLS is unique
+    d = dynamics.fit(X, U, regularization=0.0)
+    inp, out = _steps(X, U)
+    for t in range(5):
+        F, f, C = _ols(inp[t], out[t])
+        np.testing.assert_allclose(d.Fm[t], F, rtol=1e-8, atol=1e-9)
+        np.testing.assert_allclose(d.fv[t], f, rtol=1e-8, atol=1e-9)
+        np.testing.assert_allclose(d.cov[t], C, rtol=1e-7, atol=1e-10)
+
+
 def test_no_prior_fewer_samples_than_dims_is_regularized():
+    """N = 4 < dX + dU = 9: the input covariance is singular, the ridge regularization makes the
+    fit well defined: finite, PSD noise, a gain that ignores the directions the data do not span
+    (minimum-norm), bounded by the true gain, passing through the data's mean, and predicting
+    unseen transitions better than their mean does."""
     rng = np.random.default_rng(1)
     Fm, fv, cov = _random_lg_system(rng, T=5, dX=6, dU=3)
-    X, U = _sample_lg(rng, Fm, fv, cov, 4, 3)  # N = 4 < dX + dU = 9
+    X, U = _sample_lg(rng, Fm, fv, cov, 4, 3)
+    with pytest.raises(ValueError, match="not positive definite at time step 0"):
+        dynamics.fit(X, U, regularization=0.0)  # without it: singular
     d = dynamics.fit(X, U)
-    assert np.isfinite(d.Fm).all() and np.isfinite(d.cov).all()
-    # the training transitions are fitted (regression through N points in 9 dims)
-    Z = np.concatenate([X[:, :-1], U[:, :-1]], axis=2)
-    pred = np.einsum("tij,ntj->nti", d.Fm, Z) + d.fv
-    np.testing.assert_allclose(pred, X[:, 1:], atol=1e-3)
+    assert np.isfinite(d.Fm).all() and np.isfinite(d.fv).all() and np.isfinite(d.cov).all()
+    eig = np.linalg.eigvalsh(d.cov)
+    assert eig.min() >= -1e-12 * max(eig.max(), 1.0)
+    inp, out = _steps(X, U)
+    for t in range(4):
+        Zc = inp[t] - inp[t].mean(0)
+        null = np.linalg.svd(Zc)[2][3:]  # directions orthogonal to the N - 1 = 3 centred samples
+        assert np.abs(d.Fm[t] @ null.T).max() < 1e-6
+        assert np.linalg.norm(d.Fm[t], 2) <= 1.5 * np.linalg.norm(Fm[t], 2)
+        np.testing.assert_allclose(d.Fm[t] @ inp[t].mean(0) + d.fv[t], out[t].mean(0), atol=1e-9)
+    Xh, Uh = _sample_lg(np.random.default_rng(2), Fm, fv, cov, 2000, 3)
+    inp_h, out_h = _steps(Xh, Uh)
+    err = ((np.einsum("tij,tnj->tni", d.Fm, inp_h) + d.fv[:, None] - out_h) ** 2).sum(-1).mean()
+    err_mean = ((out.mean(1, keepdims=True) - out_h) ** 2).sum(-1).mean()
+    assert err < 0.9 * err_mean, (err, err_mean)
 
 
-def _direct_gauss_fit(P_steps, a, prior, reg):
-    """Loop over t with np.cov and explicit inverses: the NIW formula of gps_reference 4.1.
+def test_niw_posterior_hand_derived_scalar_case():
+    """1-D input p, 1-D output q; points (p, q) = (0, 1), (1, 2), (2, 4); prior mu0 = (0, 1),
+    Phi = [[2, 1], [1, 2]], m = 2, n0 = 2, no regularization.  On paper:
+    pbar = 1, qbar = 7/3; scatter sums S_pp = 2, S_pq = 3, S_qq = 14/3; d = (1, 4/3);
+    N m/(N+m) = 6/5; Psi = S + Phi + 6/5 d d^T = [[26/5, 28/5], [28/5, 44/5]];
+    Sigma = Psi / (N + n0) = [[26/25, 28/25], [28/25, 44/25]];
+    F = 28/26 = 14/13, fv = qbar - F pbar = 49/39, cov = 44/25 - (28/25)^2 / (26/25) = 36/65.
+    Posterior mean (N ybar + m mu0)/(N + m) = (3/5, 9/5): fv = 9/5 - 14/13 * 3/5 = 15/13."""
+    inp = np.array([[[0.0], [1.0], [2.0]]])
+    out = np.array([[[1.0], [2.0], [4.0]]])
+    prior = NIW(np.array([0.0, 1.0]), np.array([[2.0, 1.0], [1.0, 2.0]]), 2.0, 2.0)
+    Fm, fv, cov = dynamics.conditional_gaussian_fit(inp, out, prior, regularization=0.0)
+    np.testing.assert_allclose(Fm[0, 0, 0], 14 / 13, rtol=1e-13)
+    np.testing.assert_allclose(fv[0, 0], 49 / 39, rtol=1e-13)
+    np.testing.assert_allclose(cov[0, 0, 0], 36 / 65, rtol=1e-12)
+    Fm2, fv2, cov2 = dynamics.conditional_gaussian_fit(inp, out, prior, regularization=0.0,
+                                                       posterior_mean=True)
+    np.testing.assert_allclose(Fm2, Fm, rtol=1e-14)
+    np.testing.assert_allclose(fv2[0, 0], 15 / 13, rtol=1e-13)
+    np.testing.assert_allclose(cov2, cov, rtol=1e-14)
+    # regularization enters the input variance only: F = (28/25) / (26/25 + r)
+    Fm3, _, cov3 = dynamics.conditional_gaussian_fit(inp, out, prior, regularization=0.5)
+    np.testing.assert_allclose(Fm3[0, 0, 0], 1.12 / 1.54, rtol=1e-13)
+    np.testing.assert_allclose(cov3[0, 0, 0], 1.76 - 1.12**2 / 1.54, rtol=1e-12)
 
-    P_steps: the point set (n_t, D) of each step; prior: a batched NIW or None.
-    """
-    Fm, fv, cov = [], [], []
-    for t, P in enumerate(P_steps):
-        n, mu = P.shape[0], P.mean(0)
-        Sig = np.cov(P.T, bias=True)
-        if prior is not None:
-            d = mu - prior.mu0[t]
-            m, n0 = prior.m[t], prior.n0[t]
-            Sig = (n * Sig + prior.Phi[t] + n * m / (n + m) * np.outer(d, d)) / (n + n0)
-        Sig[:a, :a] += reg * np.eye(a)
-        F = Sig[a:, :a] @ np.linalg.inv(Sig[:a, :a])
-        Fm.append(F)
-        fv.append(mu[a:] - F @ mu[:a])
-        cov.append(Sig[a:, a:] - F @ Sig[:a, :a] @ F.T)
-    return np.array(Fm), np.array(fv), np.array(cov)
+
+def _random_niw(rng, D, count):
+    G = rng.normal(size=(D, D))
+    return NIW(rng.normal(size=D) + 2.0, count * (G @ G.T / D + 0.5 * np.eye(D)), count, count)
 
 
-def _direct_niw_fit(Y, a, prior, reg):
-    """Per-step reference fit of Y (T, N, D)."""
-    return _direct_gauss_fit(list(Y), a, prior, reg)
+def _prior_conditional(niw, a):
+    """Conditional of the prior's own Gaussian N(mu0, Phi / n0) on its first a coordinates."""
+    S = niw.Phi / niw.n0
+    F = np.linalg.solve(S[:a, :a], S[:a, a:]).T
+    return F, niw.mu0[a:] - F @ niw.mu0[:a], S[a:, a:] - F @ S[:a, a:]
 
 
-def test_niw_posterior_matches_direct_computation():
+def test_niw_posterior_tends_to_maximum_likelihood_as_n_grows():
+    """A fixed prior's weight vanishes as N -> inf: the posterior fit approaches OLS at rate 1/N."""
+    rng = np.random.default_rng(6)
+    Fm, fv, cov = _random_lg_system(rng, T=3, dX=3, dU=2)
+    prior = _random_niw(rng, 8, 5.0)
+    gaps = []
+    for N in (400, 6400):
+        X, U = _sample_lg(rng, Fm, fv, cov, N, 2)
+        inp, out = _steps(X, U)
+        for pm in (False, True):
+            F, f, C = dynamics.conditional_gaussian_fit(inp, out, prior, 0.0, posterior_mean=pm)
+            ref = [_ols(inp[t], out[t]) for t in range(2)]
+            gaps.append(max(max(np.abs(F[t] - r[0]).max(), np.abs(f[t] - r[1]).max(),
+                                np.abs(C[t] - r[2]).max()) for t, r in enumerate(ref)))
+    gaps = np.array(gaps).reshape(2, 2)  # (N, posterior_mean)
+    assert np.all(gaps[0] > 0.05), gaps  # the prior does pull the fit at N = 400
+    assert np.all(gaps[1] < 0.1), gaps
+    ratio = gaps[0] / gaps[1]  # 16x the samples: ~16x closer
+    assert np.all((ratio > 8) & (ratio < 32)), ratio
+
+
+def test_niw_posterior_tends_to_prior_conditional_as_strength_grows():
+    """m = n0 = s, Phi = s Sigma_p with s -> inf: Fm and cov tend to the conditional of
+    N(mu0, Sigma_p) at rate 1/s; fv to the prior's intercept with posterior_mean, and to the line
+    through the data's mean with the prior's slope otherwise."""
+    rng = np.random.default_rng(7)
+    Fm, fv, cov = _random_lg_system(rng, T=2, dX=3, dU=2)
+    X, U = _sample_lg(rng, Fm, fv, cov, 5, 2)
+    inp, out = _steps(X, U)
+    base = _random_niw(rng, 8, 1.0)
+    Fp, fp, Cp = _prior_conditional(base, 5)
+    gaps = []
+    for s in (1e3, 1e6):
+        prior = NIW(base.mu0, s * base.Phi, s, s)
+        F, f, C = dynamics.conditional_gaussian_fit(inp, out, prior, 0.0)
+        _, f_pm, _ = dynamics.conditional_gaussian_fit(inp, out, prior, 0.0, posterior_mean=True)
+        f_emp = out[0].mean(0) - Fp @ inp[0].mean(0)
+        gaps.append([np.abs(F[0] - Fp).max(), np.abs(C[0] - Cp).max(),
+                     np.abs(f_pm[0] - fp).max(), np.abs(f[0] - f_emp).max()])
+    gaps = np.array(gaps)
+    assert np.all(gaps[1] < 1e-3), gaps
+    assert np.all(gaps[0] / gaps[1] > 300), gaps
+
+
+def test_prior_object_with_eval_equals_batched_niw():
+    """A prior given as an object with eval(points) per step gives the batched NIW's fit."""
     rng = np.random.default_rng(2)
     T, N, a, b = 4, 6, 5, 3
     inp = rng.normal(size=(T, N, a))
@@ -91,25 +194,25 @@ def test_niw_posterior_matches_direct_computation():
     G = rng.normal(size=(T, D, D))
     prior = NIW(rng.normal(size=(T, D)), G @ np.swapaxes(G, 1, 2), np.array([0.5, 1, 2, 3.0]),
                 np.array([1.0, 2, 0.5, 4]))
-    Fm, fv, cov = dynamics.conditional_gaussian_fit(inp, out, prior, regularization=1e-3)
-    Fm2, fv2, cov2 = _direct_niw_fit(np.concatenate([inp, out], 2), a, prior, 1e-3)
-    np.testing.assert_allclose(Fm, Fm2, rtol=1e-8, atol=1e-10)
-    np.testing.assert_allclose(fv, fv2, rtol=1e-8, atol=1e-10)
-    np.testing.assert_allclose(cov, cov2, rtol=1e-8, atol=1e-10)
-    # an object with eval() gives the same as the batched NIW
-    class PerStep:
-        def __init__(self):
-            self.t = -1
-        def eval(self, pts):
-            self.t += 1
-            return NIW(prior.mu0[self.t], prior.Phi[self.t], prior.m[self.t], prior.n0[self.t])
-    Fm3, _, _ = dynamics.conditional_gaussian_fit(inp, out, PerStep(), regularization=1e-3)
-    np.testing.assert_allclose(Fm3, Fm, rtol=1e-12)
-    # posterior mean option: (N mu_bar + m mu0) / (N + m)
-    _, fvp, _ = dynamics.conditional_gaussian_fit(inp, out, prior, 1e-3, posterior_mean=True)
     Y = np.concatenate([inp, out], 2)
-    mup = (N * Y.mean(1) + prior.m[:, None] * prior.mu0) / (N + prior.m[:, None])
-    np.testing.assert_allclose(fvp, mup[:, a:] - np.einsum("tba,ta->tb", Fm, mup[:, :a]), atol=1e-10)
+    seen = []
+
+    class PerStep:
+        def eval(self, pts):
+            t = len(seen)
+            seen.append(pts)
+            return NIW(prior.mu0[t], prior.Phi[t], prior.m[t], prior.n0[t])
+
+    for pm in (False, True):
+        seen.clear()
+        got = dynamics.conditional_gaussian_fit(inp, out, PerStep(), 1e-3, posterior_mean=pm)
+        ref = dynamics.conditional_gaussian_fit(inp, out, prior, 1e-3, posterior_mean=pm)
+        for g, r in zip(got, ref):
+            np.testing.assert_allclose(g, r, rtol=1e-12, atol=1e-14)
+        assert len(seen) == T and all(np.array_equal(p, Y[t]) for t, p in enumerate(seen))
+    # and the per-step prior does matter: each step's fit differs from one with another step's
+    other = NIW(prior.mu0[::-1], prior.Phi[::-1], prior.m[::-1], prior.n0[::-1])
+    assert not np.allclose(dynamics.conditional_gaussian_fit(inp, out, other, 1e-3)[0], ref[0])
 
 
 def test_initial_state_niw_update():
@@ -259,12 +362,23 @@ def _param_err(d, Fm, fv):
     return np.mean(np.maximum(np.abs(d.Fm - Fm).max(axis=(1, 2)), np.abs(d.fv - fv).max(axis=1)))
 
 
-def _direct_window_fit(X, U, w, prior=None, reg=1e-6):
-    """Reference windowed fit: stack the points of steps max(0,t-w)..min(T-2,t+w) for step t."""
+def _direct_window_fit(X, U, w, prior=None):
+    """Reference windowed fit: stack the points of steps max(0,t-w)..min(T-2,t+w) for step t and
+    fit them as one point set: OLS without a prior, else the (separately tested) single-set NIW
+    fit with step t's prior. No regularization."""
     Y = dynamics.dynamics_points(X, U)  # (N, T-1, D)
     Tm, a = Y.shape[1], X.shape[2] + U.shape[2]
-    steps = [Y[:, max(0, t - w):min(Tm, t + w + 1)].reshape(-1, Y.shape[2]) for t in range(Tm)]
-    return _direct_gauss_fit(steps, a, prior, reg)
+    Fm, fv, cov = [], [], []
+    for t in range(Tm):
+        P = Y[:, max(0, t - w):min(Tm, t + w + 1)].reshape(-1, Y.shape[2])
+        if prior is None:
+            F, f, C = _ols(P[:, :a], P[:, a:])
+        else:
+            niw = NIW(prior.mu0[t], prior.Phi[t], prior.m[t], prior.n0[t])
+            F, f, C = (r[0] for r in dynamics.conditional_gaussian_fit(
+                P[None, :, :a], P[None, :, a:], niw, regularization=0.0))
+        Fm.append(F), fv.append(f), cov.append(C)
+    return np.array(Fm), np.array(fv), np.array(cov)
 
 
 def test_window_zero_is_the_per_step_fit():
@@ -274,10 +388,11 @@ def test_window_zero_is_the_per_step_fit():
     d_default, d0 = dynamics.fit(X, U), dynamics.fit(X, U, window=0)
     for key in ("Fm", "fv", "cov", "x0mu", "x0cov"):
         np.testing.assert_array_equal(getattr(d0, key), getattr(d_default, key))
-    Fm2, fv2, cov2 = _direct_window_fit(X, U, 0)
-    np.testing.assert_allclose(d0.Fm, Fm2, rtol=1e-8, atol=1e-10)
-    np.testing.assert_allclose(d0.fv, fv2, rtol=1e-8, atol=1e-10)
-    np.testing.assert_allclose(d0.cov, cov2, rtol=1e-7, atol=1e-12)
+    d0 = dynamics.fit(X, U, window=0, regularization=0.0)
+    Fm2, fv2, cov2 = _direct_window_fit(X, U, 0)  # per-step OLS
+    np.testing.assert_allclose(d0.Fm, Fm2, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(d0.fv, fv2, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(d0.cov, cov2, rtol=1e-6, atol=1e-12)
 
 
 @pytest.mark.parametrize("with_prior", [False, True])
@@ -293,7 +408,7 @@ def test_windowed_fit_matches_direct_pooling(with_prior):
         G = rng.normal(size=(T - 1, D, D))
         prior = NIW(rng.normal(size=(T - 1, D)) + 25.0, G @ np.swapaxes(G, 1, 2),
                     rng.uniform(0.5, 3.0, T - 1), rng.uniform(0.5, 3.0, T - 1))
-    d = dynamics.fit(X, U, prior=prior, window=w)
+    d = dynamics.fit(X, U, prior=prior, window=w, regularization=0.0)
     Fm2, fv2, cov2 = _direct_window_fit(X, U, w, prior)
     np.testing.assert_allclose(d.Fm, Fm2, rtol=1e-7, atol=1e-8)
     np.testing.assert_allclose(d.fv, fv2, rtol=1e-7, atol=1e-6)
