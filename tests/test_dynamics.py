@@ -104,28 +104,29 @@ def test_no_prior_fewer_samples_than_dims_is_regularized():
 
 def test_niw_posterior_hand_derived_scalar_case():
     """1-D input p, 1-D output q; points (p, q) = (0, 1), (1, 2), (2, 4); prior mu0 = (0, 1),
-    Phi = [[2, 1], [1, 2]], m = 2, n0 = 2, no regularization.  On paper:
+    Phi = [[2, 1], [1, 2]], m = 2, n0 = 3, no regularization.  On paper:
     pbar = 1, qbar = 7/3; scatter sums S_pp = 2, S_pq = 3, S_qq = 14/3; d = (1, 4/3);
     N m/(N+m) = 6/5; Psi = S + Phi + 6/5 d d^T = [[26/5, 28/5], [28/5, 44/5]];
-    Sigma = Psi / (N + n0) = [[26/25, 28/25], [28/25, 44/25]];
-    F = 28/26 = 14/13, fv = qbar - F pbar = 49/39, cov = 44/25 - (28/25)^2 / (26/25) = 36/65.
+    Sigma = Psi / (N + n0) = [[13/15, 14/15], [14/15, 22/15]];
+    F = 14/13, fv = qbar - F pbar = 49/39, cov = 22/15 - (14/15)^2 / (13/15) = 6/13.
     Posterior mean (N ybar + m mu0)/(N + m) = (3/5, 9/5): fv = 9/5 - 14/13 * 3/5 = 15/13."""
     inp = np.array([[[0.0], [1.0], [2.0]]])
     out = np.array([[[1.0], [2.0], [4.0]]])
-    prior = NIW(np.array([0.0, 1.0]), np.array([[2.0, 1.0], [1.0, 2.0]]), 2.0, 2.0)
+    prior = NIW(np.array([0.0, 1.0]), np.array([[2.0, 1.0], [1.0, 2.0]]), 2.0, 3.0)
     Fm, fv, cov = dynamics.conditional_gaussian_fit(inp, out, prior, regularization=0.0)
     np.testing.assert_allclose(Fm[0, 0, 0], 14 / 13, rtol=1e-13)
     np.testing.assert_allclose(fv[0, 0], 49 / 39, rtol=1e-13)
-    np.testing.assert_allclose(cov[0, 0, 0], 36 / 65, rtol=1e-12)
+    np.testing.assert_allclose(cov[0, 0, 0], 6 / 13, rtol=1e-12)
     Fm2, fv2, cov2 = dynamics.conditional_gaussian_fit(inp, out, prior, regularization=0.0,
                                                        posterior_mean=True)
     np.testing.assert_allclose(Fm2, Fm, rtol=1e-14)
     np.testing.assert_allclose(fv2[0, 0], 15 / 13, rtol=1e-13)
     np.testing.assert_allclose(cov2, cov, rtol=1e-14)
-    # regularization enters the input variance only: F = (28/25) / (26/25 + r)
-    Fm3, _, cov3 = dynamics.conditional_gaussian_fit(inp, out, prior, regularization=0.5)
-    np.testing.assert_allclose(Fm3[0, 0, 0], 1.12 / 1.54, rtol=1e-13)
-    np.testing.assert_allclose(cov3[0, 0, 0], 1.76 - 1.12**2 / 1.54, rtol=1e-12)
+    # regularization r enters the input variance only: F = (14/15) / (13/15 + r)
+    r = 0.5
+    Fm3, _, cov3 = dynamics.conditional_gaussian_fit(inp, out, prior, regularization=r)
+    np.testing.assert_allclose(Fm3[0, 0, 0], (14 / 15) / (13 / 15 + r), rtol=1e-13)
+    np.testing.assert_allclose(cov3[0, 0, 0], 22 / 15 - (14 / 15) ** 2 / (13 / 15 + r), rtol=1e-12)
 
 
 def _random_niw(rng, D, count):
