@@ -77,7 +77,7 @@ def test_no_prior_fit_is_ordinary_least_squares():
 def test_no_prior_fewer_samples_than_dims_is_regularized():
     """N = 4 < dX + dU = 9: the input covariance is singular, the ridge regularization makes the
     fit well defined: finite, PSD noise, a gain that ignores the directions the data do not span
-    (minimum-norm), bounded by the true gain, passing through the data's mean, and predicting
+    (-> the minimum-norm least-squares gain as the ridge -> 0), bounded by the true gain, passing through the data's mean, and predicting
     unseen transitions better than their mean does."""
     rng = np.random.default_rng(1)
     Fm, fv, cov = _random_lg_system(rng, T=5, dX=6, dU=3)
@@ -93,6 +93,9 @@ def test_no_prior_fewer_samples_than_dims_is_regularized():
         Zc = inp[t] - inp[t].mean(0)
         null = np.linalg.svd(Zc)[2][3:]  # directions orthogonal to the N - 1 = 3 centred samples
         assert np.abs(d.Fm[t] @ null.T).max() < 1e-6
+        # small ridge -> the minimum-norm least-squares gain, pinv(Zc) Yc
+        Yc = out[t] - out[t].mean(0)
+        np.testing.assert_allclose(d.Fm[t], (np.linalg.pinv(Zc) @ Yc).T, rtol=1e-4, atol=1e-4)
         assert np.linalg.norm(d.Fm[t], 2) <= 1.5 * np.linalg.norm(Fm[t], 2)
         np.testing.assert_allclose(d.Fm[t] @ inp[t].mean(0) + d.fv[t], out[t].mean(0), atol=1e-9)
     Xh, Uh = _sample_lg(np.random.default_rng(2), Fm, fv, cov, 2000, 3)
