@@ -66,7 +66,7 @@ def _check_shape(name: str, a: np.ndarray, shape: tuple) -> None:
 def _check_finite(name: str, a: np.ndarray, timed: bool = True) -> None:
     if not np.all(np.isfinite(a)):
         bad = np.argwhere(~np.isfinite(a))[0]
-        where = f" at time step {bad[0]}" if timed and a.ndim > 1 else ""
+        where = f" at time step {bad[0]}" if timed else ""
         raise ValueError(f"{name}: non-finite value{where} (index {tuple(int(i) for i in bad)})")
 
 
