@@ -1,4 +1,6 @@
-"""Every validation error of the gpsexp.lingauss constructors, with its message."""
+"""gpsexp.lingauss: cached factors of random SPD covariances against numpy.linalg, the quadratic
+cost against explicit evaluation and Taylor expansions, and every validation error of the
+constructors, with a message naming the field and the time step."""
 import numpy as np
 import pytest
 
@@ -31,6 +33,64 @@ def test_valid_objects_build():
     np.testing.assert_allclose(c.logdet, 0.0)
 
 
+def random_spd(rng, T, d, cond=50.0):
+    """(T, d, d) SPD matrices with eigenvalues spread over [1/cond, 1] times a random scale."""
+    Q = np.linalg.qr(rng.standard_normal((T, d, d)))[0]
+    w = np.exp(rng.uniform(np.log(1.0 / cond), 0.0, (T, d))) * rng.uniform(0.1, 10.0, (T, 1))
+    return (Q * w[:, None, :]) @ np.swapaxes(Q, 1, 2)
+
+
+@pytest.mark.parametrize("dU", [1, 2, 5])
+def test_controller_factors_of_random_spd_covariances(dU):
+    rng = np.random.default_rng(dU)
+    T, dXc = 6, 3
+    cov = random_spd(rng, T, dU)
+    c = LinearGaussianController(rng.standard_normal((T, dU, dXc)), rng.standard_normal((T, dU)),
+                                 cov)
+    np.testing.assert_allclose(c.prec, np.linalg.inv(cov), rtol=1e-9, atol=1e-12)
+    sign, logdet = np.linalg.slogdet(cov)
+    assert np.all(sign == 1)
+    np.testing.assert_allclose(c.logdet, logdet, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(c.chol @ np.swapaxes(c.chol, 1, 2), cov, rtol=1e-10, atol=1e-14)
+    assert np.all(np.triu(c.chol, 1) == 0) and np.all(np.diagonal(c.chol, axis1=1, axis2=2) > 0)
+    # act: u = K x + k + chol noise
+    x, xi = rng.standard_normal((7, dXc)), rng.standard_normal((7, dU))
+    for t in (0, T - 1):
+        np.testing.assert_allclose(c.act(t, x, xi), x @ c.K[t].T + c.k[t] + xi @ c.chol[t].T)
+        np.testing.assert_allclose(c.act(t, x[0]), c.K[t] @ x[0] + c.k[t])
+    # a state-dict round trip keeps the factor bit-exact (and recomputes nothing else differently)
+    d = LinearGaussianController.from_state_dict(c.state_dict())
+    np.testing.assert_array_equal(d.chol, c.chol)
+    np.testing.assert_array_equal(d.prec, c.prec)
+
+
+def test_cost_evaluate_and_from_expansion():
+    """evaluate = 1/2 z^T Cm z + z^T cv + cc per (n, t); from_expansion is the average of the
+    per-sample second-order Taylor expansions, exactly, at any point z."""
+    rng = np.random.default_rng(7)
+    N, Tc = 4, 3
+    Cm = random_spd(rng, Tc, n) - 0.3 * np.eye(n)  # indefinite is allowed
+    q = QuadraticCost(Cm, rng.standard_normal((Tc, n)), rng.standard_normal(Tc))
+    X, U = rng.standard_normal((N, Tc, dX)), rng.standard_normal((N, Tc, dU))
+    val = q.evaluate(X, U)
+    for i in range(N):
+        for t in range(Tc):
+            z = np.r_[X[i, t], U[i, t]]
+            assert val[i, t] == pytest.approx(0.5 * z @ Cm[t] @ z + z @ q.cv[t] + q.cc[t], rel=1e-12)
+    Z = rng.standard_normal((N, Tc, n))
+    l, lz = rng.standard_normal((N, Tc)), rng.standard_normal((N, Tc, n))
+    lzz = random_spd(rng, N * Tc, n).reshape(N, Tc, n, n)
+    e = QuadraticCost.from_expansion(Z, l, lz, lzz)
+    Xq, Uq = rng.standard_normal((5, Tc, dX)), rng.standard_normal((5, Tc, dU))
+    got = e.evaluate(Xq, Uq)
+    zq = np.concatenate([Xq, Uq], axis=2)
+    for j in range(5):
+        for t in range(Tc):
+            dz = zq[j, t] - Z[:, t]  # (N, n)
+            taylor = l[:, t] + np.sum(lz[:, t] * dz, 1) + 0.5 * np.einsum("ni,nij,nj->n", dz, lzz[:, t], dz)
+            assert got[j, t] == pytest.approx(taylor.mean(), rel=1e-10, abs=1e-12)
+
+
 # ---------------------------------------------------------------- controller
 @pytest.mark.parametrize("field,value,match", [
     ("K", np.zeros((T, dU)), r"K: expected a 3-d array, got shape \(4, 2\)"),
@@ -45,24 +105,29 @@ def test_controller_shape_errors(field, value, match):
         LinearGaussianController(**args)
 
 
+@pytest.mark.parametrize("t", [0, 2, T - 1])
 @pytest.mark.parametrize("field", ["K", "k", "cov"])
-def test_controller_non_finite(field):
+def test_controller_non_finite(field, t):
     args = ctrl_args()
     a = args[field].copy()
-    a[2].flat[0] = np.nan
+    a[t].flat[-1] = np.nan
     args[field] = a
-    with pytest.raises(ValueError, match=rf"{field}: non-finite value at time step 2"):
+    with pytest.raises(ValueError, match=rf"^{field}: non-finite value at time step {t} "):
         LinearGaussianController(**args)
 
 
-def test_controller_asymmetric_and_non_pd_cov():
+@pytest.mark.parametrize("t", [0, 1, T - 1])
+def test_controller_asymmetric_and_non_pd_cov(t):
+    rng = np.random.default_rng(t)
     args = ctrl_args()
-    args["cov"][1, 0, 1] = 0.5
-    with pytest.raises(ValueError, match=r"cov: not symmetric at time step 1"):
+    args["cov"] = random_spd(rng, T, dU)
+    args["cov"][t, 0, 1] += 0.5
+    with pytest.raises(ValueError, match=rf"^cov: not symmetric at time step {t} "):
         LinearGaussianController(**args)
-    args = ctrl_args()
-    args["cov"][3] = np.diag([1.0, -2.0])
-    with pytest.raises(ValueError, match=r"cov: not positive definite at time step 3 "
+    args["cov"] = random_spd(rng, T, dU)
+    Q = np.linalg.qr(rng.standard_normal((dU, dU)))[0]
+    args["cov"][t] = Q @ np.diag([1.0, -2.0]) @ Q.T  # indefinite, not diagonal
+    with pytest.raises(ValueError, match=rf"^cov: not positive definite at time step {t} "
                                          r"\(smallest eigenvalue -2\)"):
         LinearGaussianController(**args)
 
@@ -83,22 +148,24 @@ def test_dynamics_shape_errors(field, value, match):
         LinearGaussianDynamics(**args)
 
 
-@pytest.mark.parametrize("field,match", [
-    ("Fm", r"Fm: non-finite value at time step 1"),
-    ("fv", r"fv: non-finite value at time step 1"),
-    ("cov", r"cov: non-finite value at time step 1"),
-    ("x0mu", r"x0mu: non-finite value \(index"),
-    ("x0cov", r"x0cov: non-finite value \(index"),
-])
-def test_dynamics_non_finite(field, match):
+@pytest.mark.parametrize("t", [0, 1, T - 2])
+@pytest.mark.parametrize("field", ["Fm", "fv", "cov"])
+def test_dynamics_non_finite_names_time_step(field, t):
     args = dyn_args()
     a = args[field].copy()
-    if a.ndim == 3 or (a.ndim == 2 and field == "fv"):
-        a[1].flat[0] = np.inf
-    else:
-        a.flat[0] = np.inf
+    a[t].flat[-1] = np.inf
     args[field] = a
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(ValueError, match=rf"^{field}: non-finite value at time step {t} "):
+        LinearGaussianDynamics(**args)
+
+
+@pytest.mark.parametrize("field", ["x0mu", "x0cov"])
+def test_dynamics_non_finite_initial_state(field):
+    args = dyn_args()
+    a = args[field].copy()
+    a.flat[-1] = np.inf
+    args[field] = a
+    with pytest.raises(ValueError, match=rf"^{field}: non-finite value \(index"):
         LinearGaussianDynamics(**args)
 
 
@@ -111,10 +178,13 @@ def test_dynamics_asymmetric_and_non_psd():
     args["x0cov"][0, 2] = 0.3
     with pytest.raises(ValueError, match=r"x0cov: not symmetric \(max"):
         LinearGaussianDynamics(**args)
-    args = dyn_args()
-    args["cov"][1] = np.diag([1.0, -1.0, 1.0])
-    with pytest.raises(ValueError, match=r"cov: not positive semi-definite at time step 1"):
-        LinearGaussianDynamics(**args)
+    for t in (0, T - 2):
+        args = dyn_args()
+        args["cov"] = random_spd(np.random.default_rng(t), T - 1, dX)
+        args["cov"][t] = np.diag([1.0, -1.0, 1.0])
+        with pytest.raises(ValueError, match=rf"^cov: not positive semi-definite at time step {t} "
+                                             r"\(smallest eigenvalue -1\)"):
+            LinearGaussianDynamics(**args)
     args = dyn_args()
     args["x0cov"] = np.diag([1.0, 1.0, -0.5])
     with pytest.raises(ValueError, match=r"x0cov: not positive semi-definite \(smallest eigenvalue"):
@@ -140,14 +210,16 @@ def test_cost_shape_errors(field, value, match):
 
 
 @pytest.mark.parametrize("field", ["Cm", "cv", "cc"])
-def test_cost_non_finite(field):
+@pytest.mark.parametrize("t", [0, T - 1])
+def test_cost_non_finite(field, t):
     args = cost_args()
     a = args[field].copy()
-    a[3] = np.nan if a.ndim == 1 else a[3]
     if a.ndim > 1:
-        a[3].flat[0] = np.nan
+        a[t].flat[-1] = np.nan
+    else:
+        a[t] = np.nan
     args[field] = a
-    with pytest.raises(ValueError, match=rf"{field}: non-finite value"):
+    with pytest.raises(ValueError, match=rf"^{field}: non-finite value at time step {t} "):
         QuadraticCost(**args)
 
 
