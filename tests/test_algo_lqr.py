@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
+from gpsexp import trajopt
 from gpsexp.algos.lqr import LQR
 from gpsexp.lingauss import LinearGaussianController, QuadraticCost
 from gpsexp.tasks import make_task
@@ -173,6 +174,10 @@ def test_step_shrinks_on_reach2d_when_improvement_is_overpredicted(reach):
         after = _m(log, "step_mult")
         assert pred == pytest.approx(_m(log, "J_prev") - _m(log, "J_pred"))
         assert act == pytest.approx(_m(log, "J_prev") - _m(log, "J_act"))
+        # the rule (tested by hand in test_trajopt) is applied to the logged J_prev, J_pred, J_act
+        assert after == pytest.approx(trajopt.adapt_step(
+            _m(log, "J_prev"), _m(log, "J_pred"), _m(log, "J_act"), before, min_mult=0.01,
+            max_mult=ALGO["max_step_mult"]), rel=1e-12)
         # change = pred / (2 (pred - act)) is < 1 exactly when act < pred / 2
         if act < pred / 2:
             assert after < before, (pred, act, before, after)
