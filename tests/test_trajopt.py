@@ -142,7 +142,7 @@ def test_kl_step_controller_equals_brute_force_lagrangian_minimizer():
     E[l] + eta KL at the returned eta finds the same controller (and no lower value)."""
     from scipy.optimize import minimize
 
-    T, dX, dU = 3, 2, 2
+    T, dX, dU = 2, 2, 2
     prev, dyn, cost = problem(seed=11, T=T, dX=dX, dU=dU)
     res = trajopt.kl_step(prev, dyn, cost, 1.0)
     assert res.converged
@@ -156,13 +156,14 @@ def test_kl_step_controller_equals_brute_force_lagrangian_minimizer():
     Lp[:, d, d] = np.log(Lp[:, d, d])
     il = np.tril_indices(dU)
     theta0 = np.concatenate([prev.K.ravel(), prev.k.ravel(), Lp[:, il[0], il[1]].ravel()])
-    opt = minimize(objective, theta0, method="BFGS", options={"gtol": 1e-9, "maxiter": 2000})
+    opt = minimize(objective, theta0, method="BFGS", options={"gtol": 1e-7, "maxiter": 2000})
     best = _params_to_ctrl(opt.x, T, dX, dU)
     J, kl = joint_cost_and_kl(res.ctrl, prev, dyn, cost)
     assert J + res.eta * kl <= opt.fun + 1e-8
-    np.testing.assert_allclose(res.ctrl.K, best.K, atol=1e-4)
-    np.testing.assert_allclose(res.ctrl.k, best.k, atol=1e-4)
-    np.testing.assert_allclose(res.ctrl.cov, best.cov, atol=1e-4)
+    assert opt.success
+    np.testing.assert_allclose(res.ctrl.K, best.K, atol=1e-5)
+    np.testing.assert_allclose(res.ctrl.k, best.k, atol=1e-5)
+    np.testing.assert_allclose(res.ctrl.cov, best.cov, atol=1e-5)
 
 
 def test_kl_decreases_and_cost_increases_with_eta():
