@@ -62,9 +62,9 @@ def test_state_dict_round_trip_continues_identically(reach):
         assert set(r) == set(g)
         for k in {k for k in r if not k.startswith("time")}:  # same rng, data, factors: bit-exact
             assert g[k] == r[k], k
-    np.testing.assert_array_equal(a.ctrl[0].K, b.ctrl[0].K)
-    np.testing.assert_array_equal(a.ctrl[0].cov, b.ctrl[0].cov)
-    assert a.step_mult == b.step_mult and a.iteration == b.iteration
+    np.testing.assert_array_equal(a.trajs[0].ctrl.K, b.trajs[0].ctrl.K)
+    np.testing.assert_array_equal(a.trajs[0].ctrl.cov, b.trajs[0].ctrl.cov)
+    assert a.trajs[0].step_mult == b.trajs[0].step_mult and a.iteration == b.iteration
 
 
 # ----------------------------------------------------------------------------- step adaptation

@@ -553,7 +553,7 @@ def test_window_validation_errors():
 
 
 def test_lqr_builds_and_passes_the_priors():
-    from gpsexp.algos.lqr import LQR, make_dynamics_prior
+    from gpsexp.algos.local import LQR_DEFAULTS, LocalTrajectory, make_dynamics_prior
 
     assert make_dynamics_prior({"name": "none"}, None) == (None, 0)
     assert make_dynamics_prior({"name": "none", "window": 3}, None) == (None, 3)
@@ -572,20 +572,23 @@ def test_lqr_builds_and_passes_the_priors():
 
     class Task:
         conditions = [None]
+        T, dU = 10, 2
+
+        def init_controller(self, cond):
+            return None
 
         def cost_expansion(self, X, U, cond):
             return None
 
     batch = Batch()
     batch.X, batch.U = X, U
-    alg = LQR.__new__(LQR)  # only what _fit needs
-    alg.task, alg.cfg = Task(), {"regularization": 1e-6}
-    alg.priors, alg.fit_window = [None], 2
-    dyn, _ = alg._fit(0, batch)
+    cfg = {**LQR_DEFAULTS, "regularization": 1e-6}
+    lt = LocalTrajectory(Task(), 0, cfg, {"name": "none", "window": 2}, np.random.default_rng(0))
+    dyn, _ = lt.fit(batch)
     np.testing.assert_array_equal(dyn.Fm, dynamics.fit(X, U, window=2).Fm)
-    alg.priors, alg.fit_window = [make_dynamics_prior({"name": "window", "window": 1}, None)[0]], 0
-    dyn, _ = alg._fit(0, batch)
-    assert alg.priors[0].n_trajectories == 3  # the batch joined the buffer before the fit
+    lt = LocalTrajectory(Task(), 0, cfg, {"name": "window", "window": 1}, np.random.default_rng(0))
+    dyn, _ = lt.fit(batch)
+    assert lt.prior.n_trajectories == 3  # the batch joined the buffer before the fit
     ref = dynamics.WindowPrior(window=1).update(X, U)
     np.testing.assert_array_equal(dyn.Fm, dynamics.fit(X, U, prior=ref).Fm)
 

@@ -1,0 +1,63 @@
+"""One GPS iteration (Algorithm 1) on peg2d_holes next to one algo=lqr iteration on the same 4 conditions.
+
+4 conditions x 5 samples, T = 800, GMM prior; warm-up iterations first (numba compile, GMM cold
+start), then the median over the measured iterations of each phase: sampling, dynamics fit (prior
+update + fit), policy training (LBFGS), policy linearization (policy GMM prior + per-step fit),
+trajectory update (KL step with the policy term), policy evaluation (8 noise-free rollouts).
+
+    OMP_NUM_THREADS=1 python benchmarks/bench_gps.py [--iterations 6] [--warmup 2]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import sys  # noqa: E402
+import time  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import numpy as np  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
+
+from gpsexp.config import compose  # noqa: E402
+from gpsexp.tasks import make_task, resolve_target  # noqa: E402
+
+PHASES = ["time/sample_s", "time/fit_s", "time/policy_s", "time/policy_fit_s", "time/opt_s", "time/eval_s"]
+
+
+def measure(algo: str, iterations: int, warmup: int, extra=()):
+    cfg = OmegaConf.to_container(compose([f"algo={algo}", "task=peg2d_holes", "prior=gmm", "samples=5", *extra]),
+                                 resolve=True)
+    task = make_task(cfg["task"])
+    alg = resolve_target(cfg["algo"]["_target_"])(task, cfg["algo"], cfg["prior"], 5, np.random.default_rng(0))
+    rows = []
+    for i in range(warmup + iterations):
+        t0 = time.perf_counter()
+        m = alg.iterate().metrics
+        m["total"] = time.perf_counter() - t0
+        if i >= warmup:
+            rows.append(m)
+    return {k: float(np.median([r.get(k, 0.0) for r in rows])) for k in PHASES + ["total"]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--iterations", type=int, default=6)
+    ap.add_argument("--warmup", type=int, default=2)
+    args = ap.parse_args()
+    lqr = measure("lqr", args.iterations, args.warmup)
+    gps = measure("gps", args.iterations, args.warmup)
+    print(f"peg2d_holes, 4 conditions x 5 samples, T = 800, GMM prior; median of {args.iterations} iterations "
+          f"after {args.warmup} warm-up (s)")
+    print(f"{'phase':<22}{'lqr':>10}{'gps':>10}")
+    for k in PHASES + ["total"]:
+        print(f"{k:<22}{lqr[k]:>10.3f}{gps[k]:>10.3f}")
+    print(f"GPS / LQR iteration: {gps['total'] / lqr['total']:.2f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,28 @@
+# Guided policy search under unknown dynamics (Algorithm 1, Section 4, Appendix A): one neural
+# network policy (conf/policy, under algo.policy) trained from one linear-Gaussian controller per
+# training condition; evaluated noise-free on the train and test conditions every iteration.
+defaults:
+  - /policy@policy: mlp
+  - _self_
+name: gps
+_target_: gpsexp.algos.gps.GPS
+# trajectory optimization of each controller (as algo=lqr, conf/algo/lqr.yaml)
+kl_step: 0.2
+min_step_mult: 1.0
+max_step_mult: 10.0
+init_eta: 1.0
+noise_sigma: 2.0
+noise_renormalize: true
+regularization: 1.0e-6
+eta_min: 1.0e-8
+eta_max: 1.0e16
+# the policy constraint (Section 4)
+alpha: 10.0              # lambda_{i,t} += alpha * KL_t(pi || p_i) each iteration (paper: "alpha = 10 works well")
+lambda0: 0.01            # initial lambda_{i,t} (not given in the paper; the reference's init_pol_wt is 0.01)
+policy_kl: paper         # paper: KL(pi || p) as in Appendix A; reference: KL(p || pi) (the reference's C-step)
+kl_inner_iterations: 30  # per-step fixed point between C_t and the mean (paper form)
+kl_passes: 3             # backward/forward passes for the state marginals in the paper form's C-step
+augment_iterations: auto # previous iterations whose states are relabelled by the current controllers and
+                         # added to the policy's training set (Appendix A); auto: 3 with a prior or <= 10
+                         # samples, else 0
+policy_prior: auto       # policy linearization prior: gmm (Appendix A) | none; auto: gmm when prior=gmm

@@ -1,0 +1,127 @@
+"""algo=gps (Algorithm 1) on reach2d: end to end, the dual update, checkpoints, bad input; and the
+common random numbers of the per-condition streams."""
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from gpsexp import lqg
+from gpsexp.algos.gps import GPS, action_roughness
+from gpsexp.algos.local import LocalTrajectory, LQR_DEFAULTS, spawn
+from gpsexp.config import compose
+from gpsexp.tasks import make_task
+
+CONDS = "task.conditions=[{qpos:[0.3,0.4]},{qpos:[-0.2,0.9]}] task.test_conditions=[{qpos:[0.05,0.65]}]"
+
+
+def _setup(*extra, samples=5):
+    cfg = OmegaConf.to_container(compose(["task=reach2d", "algo=gps", "prior=gmm", *CONDS.split(), *extra]),
+                                 resolve=True)
+    task = make_task(cfg["task"])
+    return task, cfg["algo"], cfg["prior"], samples
+
+
+@pytest.fixture(scope="module")
+def run():
+    task, algo, prior, N = _setup()
+    alg = GPS(task, algo, prior, N, np.random.default_rng(0))
+    logs = [alg.iterate() for _ in range(8)]
+    return task, alg, logs
+
+
+def test_policy_cost_falls_and_metrics_are_logged(run):
+    task, alg, logs = run
+    first, last = logs[0].metrics, logs[-1].metrics
+    assert last["policy_cost"] < 0.5 * first["policy_cost"]
+    assert last["policy_target_distance"] < first["policy_target_distance"]
+    for key in ("target_distance", "eval_target_distance", "policy_target_distance", "test_target_distance",
+                "policy_kl", "diag/lambda", "time/policy_s", "time/policy_fit_s", "policy_target_distance/train1",
+                "test_target_distance/test0", "target_distance/train0"):
+        assert key in last and np.isfinite(last[key]), key
+    assert all(log.samples == 2 * 5 for log in logs)  # policy evaluations are not samples
+    assert set(logs[0].eval) == {"train0", "train1", "test0"}
+
+
+def test_lambda_is_incremented_by_alpha_times_the_policy_kl():
+    task, algo, prior, N = _setup("algo.alpha=3.0", "algo.lambda0=0.5")
+    alg = GPS(task, algo, prior, N, np.random.default_rng(1))
+    alg.iterate()
+    before = alg.lam.copy()
+    alg.iterate()
+    for m, lt in enumerate(alg.trajs):
+        term = lt.prev.policy  # the term the last update used (lambda before the dual step)
+        np.testing.assert_array_equal(term.lam, before[m])
+        mu, sigma = lqg.forward(lt.prev.dyn, lt.ctrl)
+        kl = term.kl(lt.ctrl, mu, sigma)
+        assert np.all(kl >= 0) and kl.sum() > 0
+        np.testing.assert_allclose(alg.lam[m], before[m] + 3.0 * kl, rtol=1e-9, atol=1e-12)
+
+
+def test_checkpoint_round_trip_is_bit_exact():
+    from gpsexp.checkpoint import dumps, loads
+
+    task, algo, prior, N = _setup()
+    a = GPS(task, algo, prior, N, np.random.default_rng(2))
+    a.iterate()
+    a.iterate()
+    b = GPS(task, algo, prior, N, np.random.default_rng(99))
+    b.load_state_dict(loads(dumps(a.state_dict())))
+    la, lb = a.iterate(), b.iterate()
+    for k, v in la.metrics.items():
+        if not k.startswith("time/"):
+            assert lb.metrics[k] == v, k
+    np.testing.assert_array_equal(a.lam, b.lam)
+    for x, y in zip(a.policy.parameters(), b.policy.parameters()):
+        assert np.array_equal(x.detach().numpy(), y.detach().numpy())
+
+
+@pytest.mark.parametrize("override, match", [
+    ("algo.alpha=-1", "alpha"),
+    ("algo.policy_kl=badmm", "policy_kl"),
+    ("algo.policy.hidden=[0]", "hidden"),
+    ("+algo.policy.width=40", "unknown option"),
+    ("algo.policy.activation=sigmoid", "activation"),
+    ("algo.lambda0=-0.1", "lambda0"),
+])
+def test_bad_input_is_one_line(override, match):
+    task, algo, prior, N = _setup(override)
+    with pytest.raises(ValueError, match=match) as exc:
+        GPS(task, algo, prior, N, np.random.default_rng(0))
+    assert "\n" not in str(exc.value)
+
+
+def test_task_without_training_conditions_is_refused():
+    task, algo, prior, N = _setup()
+    task.conditions = []
+    with pytest.raises(ValueError, match="no training conditions"):
+        GPS(task, algo, prior, N, np.random.default_rng(0))
+
+
+def test_same_seed_same_noise_whatever_the_prior():
+    """Common random numbers: the exploration noise of a condition depends only on the seed."""
+    task, _, _, _ = _setup()
+    cfg = dict(LQR_DEFAULTS)
+    gmm = LocalTrajectory(task, 1, cfg, {"name": "gmm"}, np.random.default_rng(7))
+    none = LocalTrajectory(task, 1, cfg, {"name": "none"}, np.random.default_rng(7))
+    for _ in range(2):
+        b1, b2 = gmm.sample(4), none.sample(4)
+        np.testing.assert_array_equal(b1.noise, b2.noise)
+        gmm.fit(b1)  # the GMM draws from its own stream
+        none.fit(b2)
+    other = LocalTrajectory(task, 0, cfg, {"name": "gmm"}, np.random.default_rng(7))
+    assert not np.array_equal(other.sample(4).noise, gmm.sample(4).noise)  # conditions differ
+
+
+def test_spawn_depends_on_seed_and_key_only():
+    a = spawn(np.random.default_rng(3), 0, 1).standard_normal(5)
+    r = np.random.default_rng(3)
+    r.standard_normal(100)  # drawing from the parent does not move the children
+    np.testing.assert_array_equal(spawn(r, 0, 1).standard_normal(5), a)
+    assert not np.array_equal(spawn(r, 0, 2).standard_normal(5), a)
+    with pytest.raises(ValueError, match="default_rng"):
+        spawn(np.random.Generator(np.random.PCG64()).__class__(np.random.MT19937()), 0)
+
+
+def test_action_roughness():
+    U = np.zeros((2, 4, 1))
+    U[:, :, 0] = [0.0, 1.0, 3.0, 3.0]
+    assert action_roughness(U) == pytest.approx((1 + 4 + 0) / 3)
