@@ -28,7 +28,7 @@ from gpsexp.algos.local import (LQR_DEFAULTS, POLICY_INIT, POLICY_PRIOR, LocalTr
 __all__ = ["GPS", "GPS_DEFAULTS", "action_roughness"]
 
 GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "paper",
-                "augment_iterations": "auto", "policy_prior": "auto", "kl_inner_iterations": 30,
+                "augment_iterations": "auto", "policy_prior": "auto", "dual_update": "paper", "kl_inner_iterations": 30,
                 "kl_passes": 3}
 _POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "tolerance",
                 "batch_size", "history", "linearization_regularization"}
@@ -52,6 +52,8 @@ def _check_cfg(cfg: dict, task) -> None:
         raise ValueError(f"algo.lambda0={lam0!r} is not allowed: the initial lambda must be a number >= 0")
     if cfg["policy_kl"] not in ("paper", "reference"):
         raise ValueError(f"algo.policy_kl={cfg['policy_kl']!r} is not allowed; allowed: paper, reference")
+    if cfg["dual_update"] not in ("paper", "before_update"):
+        raise ValueError(f"algo.dual_update={cfg['dual_update']!r} is not allowed; allowed: paper, before_update")
     if cfg["policy_prior"] not in ("auto", "gmm", "none"):
         raise ValueError(f"algo.policy_prior={cfg['policy_prior']!r} is not allowed; allowed: auto, gmm, none")
     aug = cfg["augment_iterations"]
@@ -166,12 +168,17 @@ class GPS:
         lins = [self._linearize(m, b, npol) for m, b in enumerate(batches)]
         t4 = time.perf_counter()
         results, policy_kl = [], []
+        before = cfg["dual_update"] == "before_update"
         for m, (lt, (dyn, cost), lin) in enumerate(zip(self.trajs, models, lins)):
+            if before:  # the violation left after step 4: the new policy against the controller it fitted
+                kl_t = lqg.PolicyTerm(lin, self.lam[m]).kl(lt.ctrl, *lqg.forward(dyn, lt.ctrl))
+                self.lam[m] += cfg["alpha"] * kl_t
             term = lqg.PolicyTerm(lin, self.lam[m].copy(), form=cfg["policy_kl"],
                                   inner_iterations=cfg["kl_inner_iterations"], passes=cfg["kl_passes"])
             res = lt.update(dyn, cost, term)
-            kl_t = term.kl(res.ctrl, res.mu, res.sigma)   # KL(pi || p_i) per step, new controller
-            self.lam[m] += cfg["alpha"] * kl_t                # step 6
+            if not before:  # step 6 as ordered in Algorithm 1: KL(pi || p_i) per step, new controller
+                kl_t = term.kl(res.ctrl, res.mu, res.sigma)
+                self.lam[m] += cfg["alpha"] * kl_t
             results.append(res)
             policy_kl.append(kl_t)
         t5 = time.perf_counter()
