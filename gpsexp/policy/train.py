@@ -241,11 +241,13 @@ def train_policy(
     batch_size: int | None = None,
     history: int = 10,
     seed: int = 0,
+    closed_form_std: bool = True,
 ) -> dict:
     """Minimise ``policy_objective`` over the policy's parameters with LBFGS (in place).
 
     obs (M, dO), mu (M, dU), prec (M, dU, dU), weight (M,) as in ``policy_objective``.
-    Sets the policy's observation normalization from obs if it was never set.
+    Sets the policy's observation normalization from obs if it was never set (before
+    ``loss_before`` is evaluated).
     iterations: the LBFGS iteration budget (torch ``max_iter``; at most 1.25x as many
     objective evaluations, torch's default ``max_eval``); tolerance: torch's
     ``tolerance_grad`` (max |gradient|) and ``tolerance_change`` (change of the loss or the
@@ -253,6 +255,11 @@ def train_policy(
     LBFGS run.  Otherwise the points are shuffled (``seed``) into ceil(M / batch_size)
     minibatches, and each minibatch gets a fresh LBFGS run of ceil(iterations / n_batches)
     iterations (curvature pairs from different batches would not be consistent).
+    closed_form_std (default True): LBFGS fits the mean's parameters and log_std is set to its
+    exact minimiser 1/2 log((1 - ent_reg) / Pbar_jj) (``optimal_variance``), which is the joint
+    optimum because the objective separates (Sigma_pi does not depend on the state); False puts
+    log_std into the LBFGS run as well (same objective, slower to converge: the quasi-Newton
+    model couples the two blocks).
     Returns {"loss_before", "loss_after" (full-data objective values), "iterations",
     "evaluations", "time_s" (wall clock), "cpu_s" (this process's CPU time)}.
     """
@@ -272,11 +279,13 @@ def train_policy(
     tg = PolicyTargets(obs, mu, prec, weight, dO=policy.dO, dU=policy.dU)
     if not policy.is_normalized:
         policy.set_normalization(tg.obs_np)
-    params = [p for p in policy.parameters() if p.requires_grad]
-
     with torch.no_grad():
         loss_before = float(_objective(policy, tg, ent_reg))
-    # the normalization buffers are not trained: normalize each batch's observations once
+    params = [p for p in policy.parameters() if p.requires_grad
+              and not (closed_form_std and p is policy.log_std)]
+    if closed_form_std:
+        with torch.no_grad():
+            policy.log_std.copy_(0.5 * torch.log((1.0 - ent_reg) / tg.pbar_diag))
 
     if batch_size is None or batch_size >= tg.M:
         batches = [tg]
@@ -287,7 +296,7 @@ def train_policy(
     per_batch = math.ceil(iterations / len(batches))
     n_iter = n_eval = 0
     for b in batches:
-        with torch.no_grad():
+        with torch.no_grad():  # the normalization is not trained: normalize once per batch
             h = policy.normalize(b.obs)
         opt = torch.optim.LBFGS(
             params, lr=1.0, max_iter=per_batch, history_size=history,
@@ -305,7 +314,7 @@ def train_policy(
         state = opt.state[opt._params[0]]
         n_iter += int(state.get("n_iter", 0))
         n_eval += int(state.get("func_evals", 0))
-    for p in params:
+    for p in policy.parameters():
         p.grad = None
     with torch.no_grad():
         loss_after = float(_objective(policy, tg, ent_reg))
