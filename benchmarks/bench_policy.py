@@ -5,7 +5,8 @@
 Problem sizes as in the paper's experiments: 4 conditions x 5 samples x T steps of training
 points (M = 20 T), observation dims dO 6..50, action dims dU 2..19, one softplus hidden layer.
 Targets: a random time-varying linear-Gaussian controller (mu = K_t x + k_t, P = C_t^-1) on
-random states, weights lambda_t = 1.  Prints per case the LBFGS time, iterations, objective
+random states, weights lambda_t = 1.  Prints per case the LBFGS wall and CPU time (on a shared machine
+the CPU time of this process is the better estimate of an unloaded run), iterations, objective
 evaluations and loss before/after; the single-state NumpyPolicy.act time next to
 LinearGaussianController.act (same machine load); and linearize_policy's time.
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 import timeit
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -55,6 +57,16 @@ def main():
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s), LBFGS iterations {args.iterations}")
+    t, c = time.perf_counter(), time.process_time()  # one-time costs: torch._dynamo import, numba cache
+    tiny = GaussianMLP(2, 1, (3,))
+    train_policy(tiny, np.zeros((4, 2)), np.zeros((4, 1)), np.ones((4, 1, 1)), np.ones(4), iterations=1)
+    print(f"first train_policy call in a process (one-time imports): {time.perf_counter() - t:.2f} s wall, "
+          f"{time.process_time() - c:.2f} s CPU")
+    a = np.random.default_rng(1).normal(size=(1000, 1000))
+    c = time.process_time()
+    a @ a
+    print(f"calibration: 1000x1000 float64 matmul {time.process_time() - c:.3f} s CPU "
+          f"({2e9 / max(time.process_time() - c, 1e-9) / 1e9:.0f} GFlop/s)")
     print(f"{'case':12s} {'M':>6s} {'dO':>3s} {'dU':>3s} {'H':>4s} {'train_s':>8s} {'cpu_s':>6s} {'iters':>5s} {'evals':>5s}"
           f" {'loss0':>10s} {'loss1':>10s} {'act_us':>7s} {'lg_act_us':>9s} {'linearize_s':>11s}")
     for name, dO, dU, H, T in CASES:

@@ -6,6 +6,8 @@ the linearization), the closed-form optimal variance, and a bit-exact checkpoint
 """
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pytest
 import torch
@@ -59,6 +61,10 @@ def test_numpy_policy_equals_torch_forward(hidden, activation):
         np.testing.assert_allclose(npol.act(obs[i]), ref[i], rtol=0, atol=1e-13 * scale)
     u1, u2 = npol.act(obs[0]), npol.act(obs[1])
     assert not np.shares_memory(u1, u2)  # a fresh array per call, buffers are internal
+    clone = pickle.loads(pickle.dumps(npol))  # e.g. sent to a worker process: buffers rebuilt
+    xi = rng.normal(size=3)
+    np.testing.assert_array_equal(clone.act(obs[7], xi), npol.act(obs[7], xi))
+    np.testing.assert_array_equal(clone.act(obs[8]), npol.act(obs[8]))
 
 
 def test_softplus_is_exact_log1p_exp():
@@ -445,3 +451,23 @@ def test_linearization_bad_input():
         PolicyPrior().refresh(lambda o: o)
     with pytest.raises(ValueError, match="pass either gmm or GMMPrior keyword arguments"):
         PolicyPrior(gmm=GMMPrior(), max_samples=3)
+
+
+def test_conf_policy_mlp_matches_the_api():
+    """conf/policy/mlp.yaml: its keys are GaussianMLP / train_policy / linearize_policy arguments."""
+    from omegaconf import OmegaConf
+
+    from gpsexp.paths import conf_dir
+
+    cfg = OmegaConf.to_container(OmegaConf.load(conf_dir() / "policy" / "mlp.yaml"))
+    assert cfg["hidden"] == [40] and cfg["activation"] == "softplus" and cfg["batch_size"] is None
+    pol = GaussianMLP(3, 2, hidden=cfg["hidden"], activation=cfg["activation"], init_std=cfg["init_std"])
+    rng = np.random.default_rng(17)
+    X, mu, P, *_ = _linear_gaussian_data(rng, M=30, dX=3)
+    train_policy(pol, X, mu, P, np.ones(30), **{k: cfg[k] for k in ("ent_reg", "iterations", "tolerance",
+                                                                     "batch_size", "history")})
+    Xs = X.reshape(3, 10, 3)
+    linearize_policy(Xs, pol.numpy_policy().mean(Xs), pol.numpy_policy().cov,
+                     regularization=cfg["linearization_regularization"])
+    assert set(cfg) == {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "tolerance",
+                        "batch_size", "history", "linearization_regularization"}

@@ -15,7 +15,14 @@ whitening does, gps_reference 5.6).  Until it is called the normalization is the
 
 Everything is float64.  ``numpy_policy()`` snapshots the weights into numpy arrays for the
 rollout loop (no torch call per step); ``to_arrays`` / ``from_arrays`` are a pickle-free,
-bit-exact checkpoint; the module exports with ``torch.export`` (MLflow's default pt2 format).
+bit-exact checkpoint.
+
+MLflow: ``mlflow.pytorch.log_model(model, name=..., input_example=np.zeros((B, dO)))`` works
+with MLflow's default "pt2" format (``torch.export``; ``mlflow.pytorch.load_model`` then returns
+a graph module computing the mean, without gpsexp).  torch.export specializes a batch size of 1:
+with B = 1 the loaded module accepts only single states, so pass B >= 2 for any batch size.
+Passing ``pip_requirements=["torch"]`` skips MLflow's requirement inference, which reloads the
+model in a subprocess (tens of seconds on a loaded machine).
 """
 from __future__ import annotations
 
@@ -227,6 +234,7 @@ class NumpyPolicy:
     def __init__(self, weights, biases, obs_mean, obs_scale, log_std, activation="softplus"):
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation: must be one of {ACTIVATIONS}, got {activation!r}")
+        self._args = (weights, biases, obs_mean, obs_scale, log_std, activation)
         W = [np.asarray(w, dtype=np.float64) for w in weights]
         b = [np.asarray(x, dtype=np.float64) for x in biases]
         W0 = W[0] * np.asarray(obs_scale, dtype=np.float64)[None, :]
@@ -247,6 +255,12 @@ class NumpyPolicy:
         self._inp = self._bufs[0][: self.dO]
         self._hid = [buf[:n] for buf, n in zip(self._bufs[1:], sizes[1:])]
         self._xi = self._bufs[-1][sizes[-1] + 1:]
+
+    def __getstate__(self):  # pickling (e.g. to joblib workers) rebuilds the buffer views
+        return self._args
+
+    def __setstate__(self, args):
+        self.__init__(*args)
 
     def _nonlin(self, h: np.ndarray) -> np.ndarray:
         if self.activation == "softplus":

@@ -148,19 +148,22 @@ class PolicyTargets:
 
 @njit(cache=True)
 def _weighted_residual_kernel(mu, f, prec_w, g):
-    """d = mu - f and g_i = prec_w_i d_i (into g, (M, dU)); returns 1/2 sum_i d_i . g_i."""
+    """d = mu - f and g_i = prec_w_i d_i (into g, (M, dU)); returns 1/2 sum_i d_i . g_i.
+    prec_w_i is symmetric, so g_i = sum_j d_ij prec_w_i[j, :]: the inner loop runs over
+    contiguous rows (vectorizable without reordering any sum)."""
     M, n = mu.shape
     d = np.empty(n)
     total = 0.0
     for m in range(M):
         for j in range(n):
             d[j] = mu[m, j] - f[m, j]
+            g[m, j] = 0.0
+        for j in range(n):
+            dj = d[j]
+            for i in range(n):
+                g[m, i] += prec_w[m, j, i] * dj
         for i in range(n):
-            acc = 0.0
-            for j in range(n):
-                acc += prec_w[m, i, j] * d[j]
-            g[m, i] = acc
-            total += d[i] * acc
+            total += d[i] * g[m, i]
     return 0.5 * total
 
 
