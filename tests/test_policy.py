@@ -80,6 +80,19 @@ def test_softplus_is_exact_log1p_exp():
     assert a[5] - 21.0 == pytest.approx(np.exp(-21.0), rel=1e-6)
 
 
+def test_seeded_init_is_reproducible_and_leaves_the_global_rng_alone():
+    torch.manual_seed(0)
+    expected = torch.rand(3)
+    torch.manual_seed(0)
+    a = GaussianMLP(5, 2, (7,), seed=3)
+    assert torch.equal(torch.rand(3), expected)
+    b = GaussianMLP(5, 2, (7,), seed=3)
+    for k, v in a.to_arrays().items():
+        assert np.array_equal(v, b.to_arrays()[k]), k
+    assert not np.array_equal(a.to_arrays()["layers.0.weight"], GaussianMLP(5, 2, (7,), seed=4).to_arrays()["layers.0.weight"])
+    assert np.array_equal(a.to_arrays()["log_std"], np.zeros(2))  # init_std = 1
+
+
 def test_normalization_from_data():
     rng = np.random.default_rng(1)
     obs = rng.normal(size=(100, 3)) * [2.0, 0.5, 0.0] + [1.0, -3.0, 7.0]

@@ -94,8 +94,8 @@ class GaussianMLP(nn.Module):
             raise ValueError(f"init_std: must be a finite number > 0, got {init_std!r}")
         self.dO, self.dU, self.hidden, self.activation = dO, dU, hidden, activation
         widths = (dO,) + hidden + (dU,)
-        self.layers = nn.ModuleList(
-            nn.Linear(a, b, dtype=_DTYPE) for a, b in zip(widths[:-1], widths[1:])
+        self.layers = nn.ModuleList(  # skip torch's own init (it would draw from the global RNG)
+            torch.nn.utils.skip_init(nn.Linear, a, b, dtype=_DTYPE) for a, b in zip(widths[:-1], widths[1:])
         )
         gen = None if seed is None else torch.Generator().manual_seed(int(seed))
         with torch.no_grad():
