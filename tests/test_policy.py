@@ -482,5 +482,5 @@ def test_conf_policy_mlp_matches_the_api():
     Xs = X.reshape(3, 10, 3)
     linearize_policy(Xs, pol.numpy_policy().mean(Xs), pol.numpy_policy().cov,
                      regularization=cfg["linearization_regularization"])
-    assert set(cfg) == {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "tolerance",
-                        "batch_size", "history", "linearization_regularization"}
+    assert set(cfg) == {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations",
+                        "tolerance", "batch_size", "history", "linearization_regularization"}

@@ -10,7 +10,8 @@ init_std: 1.0           # initial policy std per action dim (the first training 
                         # is closed-form, sigma_j^2 = (1 - ent_reg) / mean_i P_i,jj)
 # train_policy(..., ent_reg, iterations, tolerance, batch_size, history)
 ent_reg: 0.0            # entropy penalty weight (Section 4), + ent_reg * H(pi); must be in [0, 1)
-iterations: 100         # LBFGS iterations per policy update
+init_iterations: 100    # LBFGS iterations of the first policy update (from the random initialization)
+iterations: 25          # LBFGS iterations of each later update (warm-started from the previous policy)
 tolerance: 1.0e-7       # LBFGS tolerance_grad and tolerance_change
 batch_size: null        # null: full batch; else LBFGS runs on minibatches of this many points
 history: 10             # LBFGS memory

@@ -30,10 +30,10 @@ __all__ = ["GPS", "GPS_DEFAULTS", "action_roughness"]
 GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "paper",
                 "augment_iterations": "auto", "policy_prior": "auto", "dual_update": "paper", "kl_inner_iterations": 30,
                 "kl_passes": 3}
-_POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "tolerance",
+_POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations", "tolerance",
                 "batch_size", "history", "linearization_regularization"}
 _POLICY_DEFAULTS = {"hidden": [40], "activation": "softplus", "init_std": 1.0, "ent_reg": 0.0,
-                    "iterations": 100, "tolerance": 1e-7, "batch_size": None, "history": 10,
+                    "iterations": 25, "init_iterations": 100, "tolerance": 1e-7, "batch_size": None, "history": 10,
                     "linearization_regularization": 1e-6}
 
 
@@ -127,7 +127,8 @@ class GPS:
             wt.append(np.broadcast_to(self.lam[m], (n, task.T)).reshape(-1))
         p = self.pcfg
         return train_policy(self.policy, np.concatenate(obs), np.concatenate(mu), np.concatenate(prec),
-                            np.concatenate(wt), ent_reg=p["ent_reg"], iterations=p["iterations"],
+                            np.concatenate(wt), ent_reg=p["ent_reg"],
+                            iterations=p["init_iterations"] if self.iteration == 0 else p["iterations"],
                             tolerance=p["tolerance"], batch_size=p["batch_size"], history=p["history"],
                             seed=self.iteration)
 
