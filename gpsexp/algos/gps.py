@@ -228,6 +228,11 @@ class GPS:
         """Torch modules to log as MLflow models at the end of a run: {name: (module, input_example)}."""
         return {"policy": (self.policy, np.zeros((1, self.task.dO)))}
 
+    def snapshot(self) -> dict:
+        """What the per-iteration checkpoint artifact keeps: controllers, policy weights and config."""
+        return {"ctrl": [lt.ctrl.state_dict() for lt in self.trajs], "policy": self.policy.to_arrays(),
+                "policy_config": self.policy.config(), "lam": self.lam.copy()}
+
     def state_dict(self) -> dict:
         return {"iteration": self.iteration, "trajs": [lt.state_dict() for lt in self.trajs],
                 "lam": self.lam.copy(), "policy": self.policy.to_arrays(),

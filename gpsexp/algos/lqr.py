@@ -63,6 +63,10 @@ class LQR:
         return log
 
     # -- checkpoints ---------------------------------------------------------------------
+    def snapshot(self) -> dict:
+        """What the per-iteration checkpoint artifact keeps: the controllers (plain data)."""
+        return {"ctrl": [lt.ctrl.state_dict() for lt in self.trajs]}
+
     def state_dict(self) -> dict:
         return {"iteration": self.iteration, "trajs": [lt.state_dict() for lt in self.trajs]}
 
