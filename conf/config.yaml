@@ -28,6 +28,24 @@ hydra:
   callbacks:
     mlflow_store:
       _target_: gpsexp.tracking.StoreInitCallback
+    summary:  # one table over all jobs at the end of a multirun
+      _target_: gpsexp.runner.MultirunSummary
+  job_logging:  # progress lines plain on the console, time-stamped in <run dir>/gpsexp.log
+    formatters:
+      plain:
+        format: '%(message)s'
+      stamped:
+        format: '[%(asctime)s][%(name)s][%(levelname)s] %(message)s'
+    handlers:
+      console:
+        formatter: plain
+      file:
+        formatter: stamped
+    loggers:
+      OpenGL:
+        level: WARNING
+      absl:
+        level: WARNING
   job:
     name: gpsexp
     chdir: false

@@ -1,34 +1,72 @@
-"""Seeds in parallel (joblib), checkpoints, resume, console progress (design.md sections 5, 7, 8).
+"""Seeds in parallel (joblib), checkpoints, resume, progress and summaries (design.md 5, 7, 8).
 
 ``run(cfg)`` validates the config, builds the task once (bad task configs fail before any work),
-creates the MLflow experiment, the parent run and one child run per seed in this process, then runs
-the seeds in joblib worker processes (serially inside a Hydra multirun job: one level of
-parallelism). Each iteration a seed first writes its resume checkpoint (algorithm state + the
-curve so far), then logs the metrics: a killed run therefore resumes (``resume=true``) into the
-same MLflow runs with no iteration lost or duplicated.
+opens the MLflow parent run and one child run per seed in this process, launches the seeds in
+joblib worker processes (serially inside a parallel Hydra multirun job: one level of
+parallelism), aggregates the finished seeds on the parent and prints a summary.
+
+Iterations are numbered 1..K everywhere (MLflow step, ``curves.csv``, artifact names). Each
+iteration a seed first writes its resume state (algorithm state + the curve so far, a
+``gpsexp.checkpoint`` file: data, no pickle) into one of two alternating slots
+(``checkpoints/state_a.ckpt`` after odd iterations, ``state_b.ckpt`` after even ones), then logs the
+metrics. A kill at any point (even halfway through writing a slot) leaves the other slot intact,
+and every logged step is covered by a readable checkpoint; ``resume=true`` continues in the same
+MLflow runs, with no iteration lost or duplicated, and never silently restarts a run that has
+logged steps: without a readable checkpoint for them that seed stops with one line.
+
+Progress lines go through the ``gpsexp`` logger (Hydra: console and ``gpsexp.log``); worker
+processes send theirs to the launcher through a queue. Ctrl-C marks the parent and every
+unfinished seed run KILLED and prints the command that resumes the launch.
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import logging
+import logging.handlers
+import math
 import os
-import pickle
+import shlex
+import signal
 import sys
 import time
 import traceback
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from gpsexp import tracking
-from gpsexp.config import ConfigError, validate
-from gpsexp.tasks import make_task, resolve_target
+for _name in ("OpenGL", "absl"):  # third-party INFO lines at import (before gpsexp.tasks loads them)
+    logging.getLogger(_name).setLevel(logging.WARNING)
 
-__all__ = ["run", "run_seed", "SeedResult", "config_hash"]
+from gpsexp import checkpoint, tracking  # noqa: E402
+from gpsexp.config import ConfigError, validate  # noqa: E402
+from gpsexp.tasks import make_task, resolve_target  # noqa: E402
 
-STATE_ARTIFACT = "checkpoints/state.pkl"
+try:  # compiles/loads the numba kernels once, before the seeds start (optional module)
+    from gpsexp.warmup import warm_up
+except ImportError:  # pragma: no cover - depends on the checkout
+    warm_up = None
+
+try:
+    from hydra.experimental.callback import Callback as _Callback
+except ImportError:  # pragma: no cover
+    _Callback = object
+
+__all__ = ["run", "run_seed", "SeedResult", "config_hash", "aggregate", "progress_line", "resume_command",
+           "MultirunSummary", "STATE_SLOTS", "RESULT_FILE"]
+
+log = logging.getLogger("gpsexp")
+
+STATE_SLOTS = ("checkpoints/state_a.ckpt", "checkpoints/state_b.ckpt")  # odd / even iterations
+RESULT_FILE = "gpsexp_result.json"  # one-line JSON result in a Hydra job directory
+SWEEP_FILE = "gpsexp_sweep.json"    # the swept keys of a multirun, in its sweep directory
+_STATE_FORMAT = "gpsexp-run-state"
 _HASH_EXCLUDE = ("resume", "n_jobs", "iterations", "tags", "render_every", "checkpoint_every")
+_RUN_CONTROL = _HASH_EXCLUDE + ("output_root", "tracking_uri", "experiment")
+_QUIET_LOGGERS = ("OpenGL", "absl")  # third-party INFO lines (OpenGL_accelerate, MUJOCO_GL) at import
+_TERMINAL = ("FINISHED", "FAILED", "KILLED")
 
 
 @dataclass
@@ -36,8 +74,12 @@ class SeedResult:
     seed: int
     run_id: str
     status: str
-    rows: list = field(default_factory=list)
+    rows: list = field(default_factory=list)  # rows[i]: the metrics of iteration i + 1
     error: str | None = None
+
+
+class ResumeError(RuntimeError):
+    """A seed run cannot be continued from its checkpoints (one-line message)."""
 
 
 def config_hash(resolved: dict) -> str:
@@ -69,11 +111,140 @@ def _limit_threads() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
+def _one_line(exc: BaseException) -> str:
+    msg = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+
+
+# -- logging ---------------------------------------------------------------------------------
+def _quiet_third_party() -> None:
+    for name in _QUIET_LOGGERS:
+        logging.getLogger(name).setLevel(logging.WARNING)
+
+
+def _ensure_console() -> None:
+    """Outside Hydra (run() called from Python) nobody configured logging: progress to stdout."""
+    _quiet_third_party()
+    if not logging.getLogger().handlers and not log.handlers:
+        h = logging.StreamHandler(sys.stdout)
+        h.setFormatter(logging.Formatter("%(message)s"))
+        log.addHandler(h)
+        log.setLevel(logging.INFO)
+
+
+def _worker_logging(queue) -> None:
+    """In a worker process: the gpsexp logger sends every record to the launcher's queue only."""
+    for h in list(log.handlers):
+        log.removeHandler(h)
+    log.addHandler(logging.handlers.QueueHandler(queue))
+    log.setLevel(logging.INFO)
+    log.propagate = False
+    _quiet_third_party()
+
+
+class _ToLogger(logging.Handler):
+    """In the launcher: hand records from the workers to the local logger of the same name
+    (so they reach Hydra's console and log file handlers)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        target = logging.getLogger(record.name)
+        if target.isEnabledFor(record.levelno):
+            target.handle(record)
+
+
+def progress_line(tag: str, it: int, iterations: int, row: dict, metric: str) -> str:
+    """``[seed 0] iter   3/20  samples    15  target_distance 0.4113  eval 0.4402  eta 0.054  0.2s``
+    with whatever of the metric, its evaluation and diag/eta the row has."""
+    parts = [f"[{tag}] iter {it:3d}/{iterations}", f"samples {int(row['samples']):5d}"]
+    if metric in row:
+        parts.append(f"{metric} {row[metric]:.4f}")
+    if f"eval_{metric}" in row:
+        parts.append(f"eval {row['eval_' + metric]:.4f}")
+    if "diag/eta" in row:
+        parts.append(f"eta {row['diag/eta']:.3g}")
+    if "time/iteration_s" in row:
+        parts.append(f"{row['time/iteration_s']:.1f}s")
+    return "  ".join(parts)
+
+
+# -- Hydra context ---------------------------------------------------------------------------
+def _hydra_cfg():
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return HydraConfig.get() if HydraConfig.initialized() else None
+    except Exception:
+        return None
+
+
+def _in_parallel_multirun() -> bool:
+    """True inside a Hydra multirun job whose launcher runs jobs in parallel (e.g. joblib):
+    then the seeds run serially, one level of parallelism (nested pools would run serially anyway)."""
+    hc = _hydra_cfg()
+    try:
+        from hydra.types import RunMode
+
+        if hc is None or hc.mode != RunMode.MULTIRUN:
+            return False
+        return "BasicLauncher" not in str(hc.launcher.get("_target_", ""))
+    except Exception:
+        return False
+
+
+def _override_key(override: str) -> str:
+    return override.split("=", 1)[0].lstrip("+~")
+
+
+def _job_label() -> str:
+    """The overrides that tell this job apart from the other jobs of a parallel multirun
+    (the swept keys the MultirunSummary callback recorded; else all but run-control keys)."""
+    hc = _hydra_cfg()
+    if hc is None:
+        return ""
+    overrides = list(hc.overrides.task)
+    swept = None
+    try:
+        swept = json.loads((Path(hc.runtime.output_dir).parent / SWEEP_FILE).read_text())["swept"]
+    except Exception:
+        pass
+    keep = [o for o in overrides if (_override_key(o) in swept if swept is not None
+                                     else _override_key(o) not in _RUN_CONTROL)]
+    return " ".join(keep)
+
+
+def resume_command(overrides: list[str] | None = None, config_dir: str | None = None,
+                   config_name: str | None = None) -> str:
+    """The command line that continues this job: the same overrides with resume=true."""
+    prog = "gpsexp" if os.path.basename(sys.argv[0] or "") == "gpsexp" else "python -m gpsexp.cli"
+    head = [prog]
+    if config_name and config_name != "config":
+        if config_dir:
+            head += ["--config-dir", shlex.quote(config_dir)]
+        head += ["--config-name", shlex.quote(config_name)]
+    keep = [shlex.quote(o) for o in (overrides or []) if _override_key(o) != "resume"]
+    return " ".join(head + keep + ["resume=true"])
+
+
+def _resume_hint(parent_id: str) -> str:
+    hc = _hydra_cfg()
+    if hc is None:
+        return f"continue with the same config and resume={parent_id}"
+    config_dir = None
+    try:
+        for src in hc.runtime.config_sources:
+            if src.provider == "command-line":
+                config_dir = str(src.path).removeprefix("file://")
+    except Exception:
+        pass
+    return "continue with: " + resume_command(list(hc.overrides.task), config_dir, hc.job.config_name)
+
+
+# -- one seed (runs in a worker process) -----------------------------------------------------
 def _conditions_by_label(task) -> dict:
     return {c.label: c for c in list(task.conditions) + list(task.test_conditions)}
 
 
-def _render(task, log: tracking.RunLog, ilog, it: int) -> None:
+def _render(task, rlog: tracking.RunLog, ilog, it: int) -> None:
     conds = _conditions_by_label(task)
     for label, batch in ilog.eval.items():
         cond = conds[label]
@@ -81,79 +252,144 @@ def _render(task, log: tracking.RunLog, ilog, it: int) -> None:
         path = task.kinematics(X, cond, jacobian=False)["point"][0] if getattr(task, "point_sites", None) else None
         img = task.render(X[0, -1], cond, path)
         if img is not None:
-            log.image(img, f"renders/{label}/iter_{it:04d}.png")
+            rlog.image(img, f"renders/{label}/iter_{it:04d}.png")
 
 
-def _sync_history(log: tracking.RunLog, rows: list) -> int:
+def _state_bytes(algo_state: dict, rows: list[dict]) -> bytes:
+    return checkpoint.dumps({"format": _STATE_FORMAT, "iteration": len(rows), "algo": algo_state,
+                             "rows": rows})
+
+
+def _read_state(blob: bytes) -> dict:
+    st = checkpoint.loads(blob)
+    if (not isinstance(st, dict) or st.get("format") != _STATE_FORMAT or not isinstance(st.get("rows"), list)
+            or not isinstance(st.get("algo"), dict) or st.get("iteration") != len(st["rows"])):
+        raise checkpoint.CheckpointError("a gpsexp checkpoint, but not a run state")
+    return st
+
+
+def _restore(rlog: tracking.RunLog, algo) -> tuple[list[dict], str]:
+    """Load the newest readable state slot into ``algo``; returns (rows, slot). ResumeError when
+    the checkpoints cannot cover the steps MLflow already has (never a silent restart)."""
+    try:
+        logged = rlog.history("samples")
+    except Exception as exc:
+        raise ResumeError(f"cannot read its logged steps ({_one_line(exc)})") from None
+    best, slot, problems = None, None, []
+    for name in STATE_SLOTS:
+        try:
+            blob = rlog.download(name)
+        except tracking.TrackingError as exc:
+            raise ResumeError(f"cannot download {name} ({exc})") from None
+        if blob is None:
+            problems.append(f"{name} missing")
+            continue
+        try:
+            st = _read_state(blob)
+        except checkpoint.CheckpointError as exc:
+            problems.append(f"{name}: {exc}")
+            continue
+        if best is None or len(st["rows"]) > len(best["rows"]):
+            best, slot = st, name
+    last_logged = max(logged, default=0)
+    if best is None:
+        if logged:
+            raise ResumeError(f"no readable checkpoint ({'; '.join(problems)}) but MLflow has steps up to "
+                              f"{last_logged}; not restarting it at iteration 1")
+        return [], ""  # killed before its first checkpoint and first metrics: nothing to lose
+    if last_logged > len(best["rows"]):
+        raise ResumeError(f"its newest readable checkpoint ({slot}) ends at iteration {len(best['rows'])} "
+                          f"but MLflow has steps up to {last_logged} ({'; '.join(problems) or 'no other slot'})")
+    algo.load_state_dict(best["algo"])
+    return list(best["rows"]), slot
+
+
+def _sync_history(rlog: tracking.RunLog, rows: list) -> int:
     """Log checkpointed iterations missing from MLflow (killed between checkpoint and log)."""
-    logged = log.history("samples")
-    missing = [i for i in range(len(rows)) if i not in logged]
-    for i in missing:
-        log.metrics(rows[i], step=i)
+    logged = rlog.history("samples")
+    missing = [it for it in range(1, len(rows) + 1) if it not in logged]
+    for it in missing:
+        rlog.metrics(rows[it - 1], step=it)
     return len(missing)
 
 
-def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool) -> SeedResult:
-    """One seed: build task and algorithm, iterate, checkpoint and log every iteration.
+def _record_failure(rlog: tracking.RunLog, message: str, tb: str) -> None:
+    """Tag gpsexp.error (one line), artifact error.txt (traceback), status FAILED, where the
+    store is reachable."""
+    for action in (lambda: rlog.tags({"gpsexp.error": message[:5000]}), lambda: rlog.text(tb, "error.txt"),
+                   lambda: rlog.status("FAILED")):
+        try:
+            action()
+        except Exception:
+            pass
 
-    BLAS is single-threaded (small matrices: threads only add contention between workers)."""
+
+def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, tag: str) -> None:
+    """Iterate from len(rows) + 1 to K: state slot, metrics, controller checkpoint, curves, render."""
+    render_every = int(resolved.get("render_every", 0))
+    ckpt_every = int(resolved.get("checkpoint_every", 1))
+    iterations = int(resolved["iterations"])
+    metric = task.metric_name
+    for it in range(len(rows) + 1, iterations + 1):
+        t0 = time.perf_counter()
+        ilog = algo.iterate()
+        total = (int(rows[-1]["samples"]) if rows else 0) + int(ilog.samples)
+        row = {"samples": total, **ilog.metrics, "time/iteration_s": time.perf_counter() - t0}
+        rows.append(row)
+        state = algo.state_dict()
+        rlog.bytes(_state_bytes(state, rows), STATE_SLOTS[(it - 1) % 2])
+        rlog.metrics(row, step=it)
+        if ckpt_every and (it % ckpt_every == 0 or it == iterations):
+            ckpt = {"iteration": it, **({"ctrl": state["ctrl"]} if "ctrl" in state else {"algo": state})}
+            rlog.bytes(checkpoint.dumps(ckpt), f"checkpoints/iter_{it:04d}.ckpt")
+        rlog.text(tracking.csv_text([{"iteration": i, **r} for i, r in enumerate(rows, 1)]), "curves.csv")
+        if render_every and (it % render_every == 0 or it == iterations):
+            _render(task, rlog, ilog, it)
+        log.info(progress_line(tag, it, iterations, row, metric))
+
+
+def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log_queue=None,
+             label: str = "") -> SeedResult:
+    """One seed: build task and algorithm, (resume,) iterate, checkpoint and log every iteration.
+
+    In a worker process (``log_queue`` given) Ctrl-C is left to the launcher, which stops the
+    workers and marks the runs. BLAS is single-threaded (small matrices: threads only add
+    contention between workers)."""
+    if log_queue is not None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        _worker_logging(log_queue)
     _limit_threads()
-    log = tracking.RunLog(uri, run_id)
+    tag = f"{label} seed {seed}".strip()
+    rlog = tracking.RunLog(uri, run_id)
     rows: list[dict] = []
     try:
         task = make_task(resolved["task"])
-        algo_cfg = dict(resolved["algo"])
-        cls = resolve_target(algo_cfg["_target_"])
-        rng = np.random.default_rng(seed)
-        algo = cls(task, algo_cfg, dict(resolved["prior"]), resolved["samples"], rng)
+        cls = resolve_target(resolved["algo"]["_target_"])
+        algo = cls(task, dict(resolved["algo"]), dict(resolved["prior"]), resolved["samples"],
+                   np.random.default_rng(seed))
         if resume:
-            blob = log.download(STATE_ARTIFACT)
-            if blob is not None:
-                state = pickle.loads(blob)
-                algo.load_state_dict(state["algo"])
-                rows = list(state["rows"])
-                n = _sync_history(log, rows)
-                print(f"[seed {seed}] resumed at iteration {len(rows)}"
-                      f"{f' ({n} checkpointed iterations re-logged)' if n else ''}", flush=True)
-            log.client.update_run(run_id, status="RUNNING")
-        render_every = int(resolved.get("render_every", 0))
-        ckpt_every = int(resolved.get("checkpoint_every", 1))
-        iterations = int(resolved["iterations"])
-        name = task.metric_name
-        for it in range(len(rows), iterations):
-            t0 = time.perf_counter()
-            ilog = algo.iterate()
-            total = (rows[-1]["samples"] if rows else 0) + ilog.samples
-            row = {"samples": total, **ilog.metrics, "time_iteration_s": time.perf_counter() - t0}
-            rows.append(row)
-            state = algo.state_dict()
-            log.bytes(pickle.dumps({"algo": state, "rows": rows}, protocol=pickle.HIGHEST_PROTOCOL), STATE_ARTIFACT)
-            log.metrics(row, step=it)
-            if ckpt_every and ((it + 1) % ckpt_every == 0 or it == iterations - 1):
-                ckpt = {"ctrl": state["ctrl"]} if "ctrl" in state else state
-                log.bytes(pickle.dumps(ckpt, protocol=pickle.HIGHEST_PROTOCOL), f"checkpoints/iter_{it:04d}.pkl")
-            log.text(tracking.csv_text([{"iteration": i, **r} for i, r in enumerate(rows)]), "curves.csv")
-            if render_every and ((it + 1) % render_every == 0 or it == iterations - 1):
-                _render(task, log, ilog, it)
-            print(f"[seed {seed}] iter {it + 1:3d}/{iterations}  samples {total:5d}  {name} {row[name]:.4f}"
-                  f"  eval {row.get('eval_' + name, float('nan')):.4f}  eta {row.get('eta', float('nan')):.3g}"
-                  f"  {row['time_iteration_s']:.1f}s", flush=True)
-        log.status("FINISHED")
+            rows, slot = _restore(rlog, algo)
+            n = _sync_history(rlog, rows) if rows else 0
+            if rows:
+                log.info(f"[{tag}] resumed at iteration {len(rows) + 1} from {slot}"
+                         f"{f' ({n} checkpointed iterations re-logged)' if n else ''}")
+            rlog.client.update_run(run_id, status="RUNNING")
+        if log_queue is not None and warm_up is not None:
+            warm_up()  # loads the kernels compiled by the launcher: not inside iteration 1's timing
+        _iterations(resolved, task, algo, rlog, rows, tag)
+        rlog.status("FINISHED")
         return SeedResult(seed, run_id, "FINISHED", rows)
-    except KeyboardInterrupt:
-        log.status("KILLED")
-        raise
     except Exception as exc:
-        tb = traceback.format_exc()
-        try:
-            log.text(tb, "error.txt")
-            log.status("FAILED")
-        except Exception:
-            pass
-        print(f"[seed {seed}] FAILED at iteration {len(rows)}: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
-        return SeedResult(seed, run_id, "FAILED", rows, f"{type(exc).__name__}: {exc}")
+        if isinstance(exc, ResumeError):
+            msg = f"run {run_id} cannot resume: {exc}"
+        else:
+            msg = f"run {run_id} failed at iteration {len(rows) + 1}: {_one_line(exc)}"
+        _record_failure(rlog, msg, traceback.format_exc())
+        log.error(f"[{tag}] FAILED: {msg}")
+        return SeedResult(seed, run_id, "FAILED", rows, msg)
 
 
+# -- the launch (runs in the launching process) ----------------------------------------------
 def _find_resumable(client, exp_id: str, resume, chash: str):
     """The parent run to resume: by id, or the latest unfinished parent with this config."""
     if isinstance(resume, str) and resume.lower() not in ("true", "latest"):
@@ -178,39 +414,10 @@ def _children(client, exp_id: str, parent_id: str) -> dict:
     return {int(r.data.tags["seed"]): r.info.run_id for r in runs if "seed" in r.data.tags}
 
 
-def _aggregate(results: list[SeedResult]) -> list[dict]:
-    ok = [r.rows for r in results if r.rows]
-    if not ok:
-        return []
-    n = min(len(r) for r in ok)
-    out = []
-    for i in range(n):
-        row = {"iteration": i}
-        for k in ok[0][i]:
-            vals = np.array([r[i][k] for r in ok if k in r[i]], dtype=float)
-            row[f"{k}_mean"] = float(vals.mean())
-            row[f"{k}_std"] = float(vals.std())
-        out.append(row)
-    return out
-
-
-def _in_parallel_multirun() -> bool:
-    """True inside a Hydra multirun job whose launcher runs jobs in parallel (e.g. joblib):
-    then the seeds run serially, one level of parallelism (nested pools would run serially anyway)."""
-    try:
-        from hydra.core.hydra_config import HydraConfig
-        from hydra.types import RunMode
-
-        if not (HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN):
-            return False
-        return "BasicLauncher" not in str(HydraConfig.get().launcher.get("_target_", ""))
-    except Exception:
-        return False
-
-
-def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], parent) -> tuple[str, dict]:
+def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], parent) -> tuple[str, dict, set]:
     """Create (or, resuming, reuse) the parent run and one child run per seed, with tags, params
-    and the resolved config; all in this process, before any worker starts."""
+    and the resolved config; all in this process, before any worker starts.
+    Returns (parent id, {seed: child run id}, seeds whose child run existed before)."""
     tags = {"task": resolved["task"]["name"], "algo": resolved["algo"]["name"],
             "prior": resolved["prior"]["name"], "samples": str(resolved["samples"]),
             "git_commit": _git_commit(), "gpsexp.config_hash": config_hash(resolved),
@@ -222,6 +429,7 @@ def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], 
     else:
         children = _children(client, exp_id, parent.info.run_id)
         client.update_run(parent.info.run_id, status="RUNNING")
+    existed = set(children)
     parent_id = parent.info.run_id
     params = tracking.flatten(resolved)
     plog = tracking.RunLog(uri, parent_id)
@@ -236,35 +444,151 @@ def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], 
         clog = tracking.RunLog(uri, children[s])
         clog.params({**params, "seed": str(s)})
         clog.text(OmegaConf.to_yaml(OmegaConf.create({**resolved, "seed": s})), "config.yaml")
-    return parent_id, children
+    return parent_id, children, existed
 
 
-def _log_aggregate(plog: tracking.RunLog, results: list[SeedResult]) -> None:
-    """Mean/std over seeds per iteration on the parent run (steps not logged yet only)."""
-    agg = _aggregate(results)
-    if not agg:
-        return
-    logged = plog.history("samples_mean")
-    for row in agg:
-        if row["iteration"] not in logged:
-            plog.metrics({k: v for k, v in row.items() if k != "iteration"}, step=row["iteration"])
-    plog.text(tracking.csv_text(agg), "curves.csv")
+def _launch(args: list[tuple], n_jobs: int, label: str = "") -> list[SeedResult]:
+    """Run the seeds: in this process (n_jobs 1) or in loky workers whose log records come back
+    through a queue to this process's handlers (console, Hydra's gpsexp.log)."""
+    if warm_up is not None:
+        warm_up()
+    if n_jobs <= 1:
+        return [run_seed(*a, None, label) for a in args]
+    import multiprocessing
+    from multiprocessing.managers import SyncManager
 
-
-def run(cfg: DictConfig) -> list[SeedResult]:
-    """Run all seeds of one experiment config; returns one SeedResult per seed."""
     from joblib import Parallel, delayed
-    from mlflow.tracking import MlflowClient
 
-    validate(cfg)
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    resolved.pop("hydra", None)
-    try:  # build task and algorithm once: a bad task/algo/prior config fails before any run exists
+    manager = SyncManager(ctx=multiprocessing.get_context("fork"))
+    manager.start(signal.signal, (signal.SIGINT, signal.SIG_IGN))  # Ctrl-C is the launcher's business
+    try:
+        queue = manager.Queue()
+        listener = logging.handlers.QueueListener(queue, _ToLogger())
+        listener.start()
+        try:
+            return list(Parallel(n_jobs=n_jobs, backend="loky")(delayed(run_seed)(*a, queue, label)
+                                                                for a in args))
+        finally:
+            listener.stop()
+    finally:
+        manager.shutdown()
+
+
+def _interrupted(client, parent_id: str, children: dict) -> None:
+    """Ctrl-C: parent and every unfinished seed run KILLED, one line with the resume command."""
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut this short
+    except ValueError:  # not the main thread
+        pass
+    killed = []
+    for s, rid in sorted(children.items()):
+        try:
+            if client.get_run(rid).info.status not in _TERMINAL:
+                client.set_terminated(rid, "KILLED")
+                killed.append(s)
+        except Exception:
+            pass
+    try:
+        client.set_terminated(parent_id, "KILLED")
+    except Exception:
+        pass
+    log.warning(f"interrupted: parent run {parent_id} and seed runs {killed or 'none'} marked KILLED; "
+                f"{_resume_hint(parent_id)}")
+
+
+def _curve(client, run_id: str) -> dict[int, dict]:
+    """{step: {key: value}} of one run, from MLflow."""
+    out: dict[int, dict] = {}
+    for key in client.get_run(run_id).data.metrics:
+        for m in client.get_metric_history(run_id, key):
+            out.setdefault(int(m.step), {})[key] = m.value
+    return out
+
+
+def aggregate(curves: dict[int, dict[int, dict]]) -> list[dict]:
+    """Mean/std over seeds per iteration step: curves {seed: {step: {key: value}}}; the steps
+    every seed has, the keys every seed has at that step. Rows {"iteration", "<k>_mean", "<k>_std"}."""
+    if not curves:
+        return []
+    steps = sorted(set.intersection(*(set(c) for c in curves.values())))
+    out = []
+    for step in steps:
+        rows = [c[step] for c in curves.values()]
+        row: dict = {"iteration": step}
+        for k in rows[0]:
+            if all(k in r for r in rows):
+                vals = np.array([r[k] for r in rows], dtype=float)
+                row[f"{k}_mean"], row[f"{k}_std"] = float(vals.mean()), float(vals.std())
+        out.append(row)
+    return out
+
+
+def _aggregate_parent(client, uri: str, parent_id: str, seeds: list[int], children: dict) -> dict[int, dict]:
+    """Mean/std curves over the FINISHED seeds on the parent, aligned by step; tags which seeds
+    are in. Returns the curves of the finished seeds."""
+    status = {s: client.get_run(children[s]).info.status for s in seeds}
+    done = [s for s in seeds if status[s] == "FINISHED"]
+    curves = {s: _curve(client, children[s]) for s in done}
+    plog = tracking.RunLog(uri, parent_id)
+    seeds_in = ",".join(map(str, done))
+    previous = client.get_run(parent_id).data.tags.get("gpsexp.seeds_aggregated")
+    plog.tags({"gpsexp.seeds_aggregated": seeds_in,
+               "gpsexp.seeds_missing": ",".join(str(s) for s in seeds if s not in done)})
+    agg = aggregate(curves)
+    if agg:
+        # the same seeds as a previous launch: only new steps; other seeds: all steps again (latest wins)
+        logged = plog.history("samples_mean") if previous == seeds_in else {}
+        for row in agg:
+            if row["iteration"] not in logged:
+                plog.metrics({k: v for k, v in row.items() if k != "iteration"}, step=row["iteration"])
+        plog.text(tracking.csv_text(agg), "curves.csv")
+    return curves
+
+
+def _final_stats(results: list[SeedResult], metric: str) -> tuple[float, float, int]:
+    finals = [r.rows[-1][metric] for r in results if r.status == "FINISHED" and r.rows and metric in r.rows[-1]]
+    if not finals:
+        return math.nan, math.nan, 0
+    return float(np.mean(finals)), float(np.std(finals)), len(finals)
+
+
+def _write_job_result(resolved: dict, results: list[SeedResult], metric: str, parent_id: str, status: str) -> None:
+    """Inside a Hydra job: one-line JSON result in the job directory (read by MultirunSummary)."""
+    hc = _hydra_cfg()
+    if hc is None:
+        return
+    mean, std, n = _final_stats(results, metric)
+    res = {"label": _job_label() or " ".join(hc.overrides.task), "task": resolved["task"]["name"],
+           "algo": resolved["algo"]["name"], "prior": resolved["prior"]["name"], "samples": resolved["samples"],
+           "seeds": len(results), "finished": n, "metric": metric, "final_mean": mean, "final_std": std,
+           "parent_run_id": parent_id, "status": status}
+    try:
+        (Path(hc.runtime.output_dir) / RESULT_FILE).write_text(json.dumps(res) + "\n")
+    except OSError as exc:
+        log.warning(f"could not write {RESULT_FILE}: {exc}")
+
+
+def _build_check(resolved: dict):
+    """Build task and algorithm once: a bad task/algo/prior config fails before any run exists."""
+    try:
         task = make_task(resolved["task"])
         cls = resolve_target(resolved["algo"]["_target_"])
         cls(task, dict(resolved["algo"]), dict(resolved["prior"]), resolved["samples"], np.random.default_rng(0))
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"task/algo/prior config: {exc}") from None
+    return task
+
+
+def run(cfg: DictConfig) -> list[SeedResult]:
+    """Run all seeds of one experiment config; returns one SeedResult per seed.
+    Ctrl-C: runs marked KILLED, one line with the resume command, SystemExit(130)."""
+    from mlflow.tracking import MlflowClient
+
+    _ensure_console()
+    validate(cfg)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    resolved.pop("hydra", None)
+    task = _build_check(resolved)
     uri = tracking.resolve_uri(resolved.get("tracking_uri"), resolved["output_root"])
     exp_id = tracking.init_store(uri, resolved["experiment"], resolved["output_root"])
     client = MlflowClient(uri)
@@ -272,41 +596,105 @@ def run(cfg: DictConfig) -> list[SeedResult]:
     resume = resolved.get("resume", False) not in (False, None, "false")
     parent = _find_resumable(client, exp_id, resolved["resume"], config_hash(resolved)) if resume else None
     if resume and parent is None:
-        print("resume: no unfinished run of this config found; starting a new one", flush=True)
-    parent_id, children = _open_runs(client, uri, exp_id, resolved, seeds, parent)
+        log.info("resume: no unfinished run of this config found; starting a new one")
+    parent_id, children, existed = _open_runs(client, uri, exp_id, resolved, seeds, parent)
     todo = [s for s in seeds if client.get_run(children[s]).info.status != "FINISHED"]
     n_jobs = 1 if _in_parallel_multirun() else min(len(todo) or 1, os.cpu_count() or 1,
                                                   resolved.get("n_jobs") or 10**6)
-    print(f"gpsexp: {resolved['task']['name']} / {resolved['algo']['name']} / prior={resolved['prior']['name']}"
-          f"  samples={resolved['samples']}  seeds={seeds}  iterations={resolved['iterations']}  workers={n_jobs}\n"
-          f"MLflow: {uri}  experiment={resolved['experiment']}  parent run={parent_id}", flush=True)
-    args = [(resolved, s, children[s], uri, resume) for s in todo]
+    label = _job_label() if _in_parallel_multirun() else ""
+    log.info(f"gpsexp: {resolved['task']['name']} / {resolved['algo']['name']} / prior={resolved['prior']['name']}"
+             f"  samples={resolved['samples']}  seeds={seeds}  iterations={resolved['iterations']}  workers={n_jobs}")
+    log.info(f"MLflow: {uri}  experiment={resolved['experiment']}  parent run={parent_id}")
+    args = [(resolved, s, children[s], uri, s in existed) for s in todo]
     try:
-        if n_jobs > 1:
-            results = list(Parallel(n_jobs=n_jobs, backend="loky")(delayed(run_seed)(*a) for a in args))
-        else:
-            results = [run_seed(*a) for a in args]
+        results = _launch(args, n_jobs, label)
     except KeyboardInterrupt:
-        client.set_terminated(parent_id, "KILLED")
-        raise
-    for s in (s for s in seeds if s not in todo):  # finished earlier (resume): their curves
-        blob = tracking.RunLog(uri, children[s]).download(STATE_ARTIFACT)
-        results.append(SeedResult(s, children[s], "FINISHED", pickle.loads(blob)["rows"] if blob else []))
+        _interrupted(client, parent_id, children)
+        raise SystemExit(130) from None
+    curves = _aggregate_parent(client, uri, parent_id, seeds, children)
+    for s in (s for s in seeds if s not in todo):  # finished in an earlier launch: their curves
+        results.append(SeedResult(s, children[s], "FINISHED", [curves[s][k] for k in sorted(curves.get(s, {}))]))
     results.sort(key=lambda r: r.seed)
-    _log_aggregate(tracking.RunLog(uri, parent_id), results)
-    client.set_terminated(parent_id, "FINISHED" if all(r.status == "FINISHED" for r in results) else "FAILED")
+    status = "FINISHED" if all(r.status == "FINISHED" for r in results) else "FAILED"
+    client.set_terminated(parent_id, status)
     _print_summary(results, task.metric_name, task.metric_goal, uri, parent_id)
+    _write_job_result(resolved, results, task.metric_name, parent_id, status)
     return results
 
 
 def _print_summary(results: list[SeedResult], metric: str, goal: str, uri: str, parent_id: str) -> None:
-    print(f"\n{'seed':>5}  {'status':<9} {'run id':<34} {'final ' + metric:>22} {'best':>10} {'samples':>8}")
+    """Per-seed table (errors were printed once, when they happened, and are in the runs)."""
+    lines = ["", f"{'seed':>5}  {'status':<9} {'run id':<34} {'final ' + metric:>22} {'best':>10} {'samples':>8}"]
     for r in results:
-        vals = [row[metric] for row in r.rows]
+        vals = [row[metric] for row in r.rows if metric in row]
         final = f"{vals[-1]:.4f}" if vals else "-"
         best = f"{(max if goal == 'max' else min)(vals):.4f}" if vals else "-"
-        samples = r.rows[-1]["samples"] if r.rows else 0
-        print(f"{r.seed:>5}  {r.status:<9} {r.run_id:<34} {final:>22} {best:>10} {samples:>8}")
-        if r.error:
-            print(f"       error: {r.error}")
-    print(f"\nparent run {parent_id}; browse with: {tracking.ui_command(uri)}", flush=True)
+        samples = int(r.rows[-1]["samples"]) if r.rows else 0
+        lines.append(f"{r.seed:>5}  {r.status:<9} {r.run_id:<34} {final:>22} {best:>10} {samples:>8}")
+    lines += ["", f"parent run {parent_id}; browse with: {tracking.ui_command(uri)}"]
+    for line in lines:
+        log.info(line)
+
+
+# -- multirun summary ------------------------------------------------------------------------
+def summary_table(results: list[dict | None], labels: list[str]) -> str:
+    """One row per multirun job (results from the jobs' RESULT_FILE; None: job left no result)."""
+    head = (f"{'job':<28} {'task':<10} {'algo':<6} {'prior':<7} {'samples':>7} {'seeds':>7} "
+            f"{'final metric (mean +- std)':<36} parent run id")
+    out = [head]
+    for label, r in zip(labels, results):
+        if r is None:
+            out.append(f"{label:<28} (no result: the job failed or was interrupted)")
+            continue
+        m = r["final_mean"]
+        final = "-" if m is None or (isinstance(m, float) and math.isnan(m)) else \
+            f"{r['metric']} {m:.4f} +- {r['final_std']:.4f}"
+        out.append(f"{r.get('label') or label:<28} {r['task']:<10} {r['algo']:<6} {r['prior']:<7} "
+                   f"{r['samples']:>7} {str(r['finished']) + '/' + str(r['seeds']):>7} {final:<36} "
+                   f"{r['parent_run_id']}")
+    return "\n".join(out)
+
+
+class MultirunSummary(_Callback):
+    """Hydra callback: records the swept keys (so parallel jobs can label their progress lines)
+    and, when the multirun ends, prints one table over all its jobs (also ``summary.txt`` in the
+    sweep directory)."""
+
+    def __init__(self) -> None:
+        self.sweep_dir: Path | None = None
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        try:
+            from hydra.core.override_parser.overrides_parser import OverridesParser
+
+            self.sweep_dir = Path(str(config.hydra.sweep.dir)).absolute()
+            parsed = OverridesParser.create().parse_overrides(list(config.hydra.overrides.task))
+            swept = [_override_key(o.input_line) for o in parsed if o.is_sweep_override()]
+            swept += [_override_key(str(k)) for k in (config.hydra.sweeper.get("params") or {})]
+            self.sweep_dir.mkdir(parents=True, exist_ok=True)
+            (self.sweep_dir / SWEEP_FILE).write_text(json.dumps({"swept": sorted(set(swept))}) + "\n")
+        except Exception as exc:  # labels fall back to the non-run-control overrides
+            print(f"gpsexp: could not record the swept keys: {exc}", file=sys.stderr)
+
+    def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
+        sweep_dir = self.sweep_dir or Path(str(config.hydra.sweep.dir)).absolute()
+        jobs = sorted((d for d in sweep_dir.iterdir() if (d / ".hydra").is_dir()),
+                      key=lambda d: (len(d.name), d.name)) if sweep_dir.is_dir() else []
+        results, labels = [], []
+        for d in jobs:
+            try:
+                results.append(json.loads((d / RESULT_FILE).read_text()))
+            except (OSError, ValueError):
+                results.append(None)
+            try:
+                labels.append(" ".join(OmegaConf.load(d / ".hydra" / "overrides.yaml")))
+            except Exception:
+                labels.append(d.name)
+        if not jobs:
+            return
+        table = summary_table(results, labels)
+        print(f"\nmultirun summary ({len(jobs)} jobs, {sweep_dir}):\n{table}", flush=True)
+        try:
+            (sweep_dir / "summary.txt").write_text(table + "\n")
+        except OSError:
+            pass
