@@ -1,4 +1,5 @@
-"""End to end through the real CLI: parallel seeds, MLflow schema, kill + resume, a real server."""
+"""End to end through the real CLI: parallel seeds, MLflow schema, logs, SIGKILL + resume, Ctrl-C,
+parallel multirun summary, a real server."""
 from __future__ import annotations
 
 import os
@@ -43,13 +44,32 @@ def _artifacts(c, run_id, path=None):
     return out
 
 
+def _key(c, run_id, new, old):
+    """The metric name the algorithm logs: the new convention (diag/..., time/...) or, until the
+    algorithm's rename lands, the old one; exactly one of them exists."""
+    have = [k for k in (new, old) if c.get_metric_history(run_id, k)]
+    assert len(have) == 1, (new, old, have)
+    return have[0]
+
+
+def _hydra_log(tmp_path):
+    logs = sorted((tmp_path / "hydra").glob("*/*/gpsexp.log"))
+    assert logs, "no Hydra run directory with gpsexp.log"
+    return logs[-1].read_text()
+
+
 def test_parallel_seeds_logged_to_sqlite(tmp_path):
     p = _gpsexp(["seeds=2", "iterations=3", "render_every=3"], tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
     out = p.stdout
     assert "workers=2" in out
-    assert out.count("[seed 0] iter") == 3 and out.count("[seed 1] iter") == 3
+    assert out.count("[seed 0] iter") == 3 and out.count("[seed 1] iter") == 3  # workers' lines, once
+    assert "[seed 0] iter   1/3" in out and "[seed 1] iter   3/3" in out  # 1-based
     assert "mlflow ui --backend-store-uri sqlite:///" in out
+    assert "OpenGL_accelerate" not in out + p.stderr and "INFO:absl" not in out + p.stderr
+    logfile = _hydra_log(tmp_path)  # the same progress lines in the Hydra run directory's log
+    assert logfile.count("[seed 0] iter") == 3 and logfile.count("[seed 1] iter") == 3
+    assert "parent run" in logfile
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     c, parents, children = _runs(uri)
     assert len(parents) == 1 and len(children) == 2
@@ -62,22 +82,36 @@ def test_parallel_seeds_logged_to_sqlite(tmp_path):
             assert tag in r.data.tags
         assert r.data.params["task.name"] == "reach2d" and r.data.params["samples"] == "3"
     for r in children:
-        hist = c.get_metric_history(r.info.run_id, "target_distance")
-        assert sorted(m.step for m in hist) == [0, 1, 2]
-        samples = sorted((m.step, m.value) for m in c.get_metric_history(r.info.run_id, "samples"))
+        rid = r.info.run_id
+        hist = c.get_metric_history(rid, "target_distance")
+        assert sorted(m.step for m in hist) == [1, 2, 3]
+        samples = sorted((m.step, m.value) for m in c.get_metric_history(rid, "samples"))
         assert [v for _, v in samples] == [3, 6, 9]
-        for key in ("cost", "kl", "eta", "epsilon", "time_sample_s", "time_fit_s", "time_opt_s",
-                    "eval_target_distance"):
-            assert len(c.get_metric_history(r.info.run_id, key)) == 3, key
-        arts = _artifacts(c, r.info.run_id)
-        for a in ("config.yaml", "curves.csv", "checkpoints/state.pkl", "checkpoints/iter_0002.pkl"):
-            assert a in arts
-        assert any(a.startswith("renders/train0/iter_0002") for a in arts) or "rendering unavailable" in p.stderr
-        csv = c.download_artifacts(r.info.run_id, "curves.csv", str(tmp_path / r.info.run_id))
+        keys = ["cost", "eval_target_distance", "time/iteration_s"] + [
+            _key(c, rid, f"diag/{k}", k) for k in ("kl", "eta", "epsilon")] + [
+            _key(c, rid, f"time/{k}_s", f"time_{k}_s") for k in ("sample", "fit", "opt")]
+        for key in keys:
+            assert sorted(m.step for m in c.get_metric_history(rid, key)) == [1, 2, 3], key
+        assert not c.get_metric_history(rid, "time_iteration_s")
+        arts = _artifacts(c, rid)
+        for a in ("config.yaml", "curves.csv", "checkpoints/state_a.ckpt", "checkpoints/state_b.ckpt",
+                  "checkpoints/iter_0001.ckpt", "checkpoints/iter_0003.ckpt"):
+            assert a in arts, a
+        assert not any(a.endswith(".pkl") or "iter_0000" in a for a in arts), arts
+        assert any(a.startswith("renders/train0/iter_0003") for a in arts) or "rendering unavailable" in p.stderr
+        csv = c.download_artifacts(rid, "curves.csv", str(tmp_path / rid))
         lines = open(csv).read().strip().splitlines()
         assert lines[0].startswith("iteration,samples,target_distance") and len(lines) == 4
+        assert [ln.split(",")[0] for ln in lines[1:]] == ["1", "2", "3"]
+        # the state checkpoint is data: it loads without pickle and holds the curve
+        from gpsexp import checkpoint
+
+        st = checkpoint.loads(open(c.download_artifacts(rid, "checkpoints/state_a.ckpt",
+                                                        str(tmp_path / rid)), "rb").read())
+        assert st["iteration"] == 3 and [row["samples"] for row in st["rows"]] == [3, 6, 9]
     agg = c.get_metric_history(parent.info.run_id, "target_distance_mean")
-    assert sorted(m.step for m in agg) == [0, 1, 2]
+    assert sorted(m.step for m in agg) == [1, 2, 3]
+    assert parent.data.tags["gpsexp.seeds_aggregated"] == "0,1" and parent.data.tags["gpsexp.seeds_missing"] == ""
     assert "curves.csv" in _artifacts(c, parent.info.run_id)
 
     # the report command draws the curve and tabulates the group from these runs
@@ -90,20 +124,22 @@ def test_parallel_seeds_logged_to_sqlite(tmp_path):
     assert table[1].startswith("reach2d,lqr,gmm,3,2,3,9,target_distance")
 
 
-def _wait_for_metric(uri, key, n, proc, artifacts, timeout=300):
-    """Poll the store, but only once the run has created it (a reader must not race the schema
-    creation of a cold SQLite file): the first checkpoint artifact marks that."""
+def _wait_for_steps(uri, n, proc, artifacts, timeout=400):
+    """Poll the store until every seed run has logged step n, but only once the run has created
+    the store (a reader must not race the schema creation of a cold SQLite file): the first
+    state checkpoint artifact marks that."""
     t0 = time.time()
     while time.time() - t0 < timeout:
         if proc.poll() is not None:
             raise AssertionError(f"run ended (rc={proc.returncode}) before it could be killed: "
                                  f"{proc.stderr.read().decode()[-2000:]}")
-        if not any(artifacts.glob("*/artifacts/checkpoints/state.pkl")):
+        if not any(artifacts.glob("*/artifacts/checkpoints/state_a.ckpt")):
             time.sleep(0.2)
             continue
         try:
             c, _, children = _runs(uri)
-            if children and len(c.get_metric_history(children[0].info.run_id, key)) >= n:
+            if children and all(n in {m.step for m in c.get_metric_history(r.info.run_id, "samples")}
+                                for r in children):
                 return
         except Exception:
             pass
@@ -111,32 +147,79 @@ def _wait_for_metric(uri, key, n, proc, artifacts, timeout=300):
     raise AssertionError("timed out waiting for the run to log")
 
 
-def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
-    iters = 40
+def _assert_complete(uri, parents, children, iters):
+    """The same runs as before, every step 1..K logged exactly once, all FINISHED."""
+    c, parents2, children2 = _runs(uri)
+    assert [r.info.run_id for r in parents2] == [r.info.run_id for r in parents]  # the same runs
+    assert sorted(r.info.run_id for r in children2) == sorted(r.info.run_id for r in children)
+    for r in children2:
+        hist = c.get_metric_history(r.info.run_id, "samples")
+        assert sorted(m.step for m in hist) == list(range(1, iters + 1))  # none lost, none duplicated
+        assert sorted(m.value for m in hist) == [3.0 * i for i in range(1, iters + 1)]
+        assert r.info.status == "FINISHED"
+    assert parents2[0].info.status == "FINISHED"
+    return c, parents2, children2
+
+
+@pytest.mark.parametrize("delay_seed", [0])
+def test_sigkill_mid_iteration_and_resume_loses_and_duplicates_nothing(tmp_path, delay_seed):
+    """SIGKILL the whole process group at a random moment inside an iteration (sampling, fitting,
+    writing a state slot or logging), with two parallel seed workers; resume=true continues."""
+    import random
+
+    iters = 10
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    args = [sys.executable, "-m", "gpsexp.cli", *SMOKE, f"output_root={tmp_path}", "seeds=1",
+    args = [sys.executable, "-m", "gpsexp.cli", *SMOKE, f"output_root={tmp_path}", "seeds=2",
             f"iterations={iters}", "render_every=0"]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_env(),
                             start_new_session=True)
     try:
-        _wait_for_metric(uri, "samples", 4, proc, tmp_path / "mlartifacts")
+        _wait_for_steps(uri, 3, proc, tmp_path / "mlartifacts")
+        time.sleep(random.Random(delay_seed).uniform(0.0, 0.6))  # reach2d: ~0.2-0.5 s per iteration
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     c, parents, children = _runs(uri)
-    done_before = len(c.get_metric_history(children[0].info.run_id, "samples"))
-    assert 4 <= done_before < iters
-    p = subprocess.run(args + ["resume=true"], capture_output=True, text=True, env=_env(), timeout=600)
+    done_before = [len(c.get_metric_history(r.info.run_id, "samples")) for r in children]
+    assert all(3 <= n < iters for n in done_before), done_before
+    p = subprocess.run(args + ["resume=true"], capture_output=True, text=True, env=_env(), timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
-    assert "resumed at iteration" in p.stdout
-    c, parents2, children2 = _runs(uri)
-    assert [r.info.run_id for r in parents2] == [r.info.run_id for r in parents]  # the same runs
-    assert [r.info.run_id for r in children2] == [r.info.run_id for r in children]
-    hist = c.get_metric_history(children2[0].info.run_id, "samples")
-    steps = sorted(m.step for m in hist)
-    assert steps == list(range(iters))  # none lost, none duplicated
-    assert sorted(m.value for m in hist) == [3.0 * (i + 1) for i in range(iters)]
-    assert children2[0].info.status == "FINISHED" and parents2[0].info.status == "FINISHED"
+    assert p.stdout.count("resumed at iteration") == 2
+    _assert_complete(uri, parents, children, iters)
+
+
+def test_ctrl_c_marks_runs_killed_and_prints_the_resume_command(tmp_path):
+    """SIGINT to the process group (what Ctrl-C in a terminal sends) during a parallel launch:
+    one line, no traceback, parent and unfinished seed runs KILLED, and the printed command
+    continues the launch into the same runs."""
+    iters = 8
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    args = [*SMOKE, f"output_root={tmp_path}", "seeds=2", f"iterations={iters}", "render_every=0"]
+    proc = subprocess.Popen([sys.executable, "-m", "gpsexp.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env=_env(), start_new_session=True)
+    try:
+        _wait_for_steps(uri, 2, proc, tmp_path / "mlartifacts")
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    out, err = out.decode(), err.decode()
+    assert proc.returncode == 130, err[-3000:]
+    assert "Traceback" not in out + err and "KeyboardInterrupt" not in out + err, (out + err)[-3000:]
+    lines = [ln for ln in (out + err).splitlines() if "interrupted" in ln]
+    assert len(lines) == 1, lines
+    c, parents, children = _runs(uri)
+    assert parents[0].info.status == "KILLED"
+    assert all(r.info.status == "KILLED" for r in children)
+    assert parents[0].info.run_id in lines[0]
+    cmd = lines[0].split("continue with: ", 1)[1].split()
+    assert cmd[:3] == ["python", "-m", "gpsexp.cli"] and cmd[-1] == "resume=true"
+    assert cmd[3:-1] == args  # the same overrides
+    p = subprocess.run([sys.executable, *cmd[1:]], capture_output=True, text=True, env=_env(), timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    _assert_complete(uri, parents, children, iters)
 
 
 def test_crash_between_checkpoint_and_metrics_is_repaired(tmp_path, monkeypatch):
@@ -149,7 +232,7 @@ def test_crash_between_checkpoint_and_metrics_is_repaired(tmp_path, monkeypatch)
     calls = {"n": 0}
 
     def flaky(self, values, step):
-        if "target_distance" in values and step == 2 and calls["n"] == 0:
+        if "target_distance" in values and step == 3 and calls["n"] == 0:
             calls["n"] += 1
             raise RuntimeError("simulated crash")
         return real(self, values, step)
@@ -162,7 +245,32 @@ def test_crash_between_checkpoint_and_metrics_is_repaired(tmp_path, monkeypatch)
     assert res2[0].status == "FINISHED"
     c, _, children = _runs(f"sqlite:///{tmp_path / 'mlflow.db'}")
     steps = sorted(m.step for m in c.get_metric_history(children[0].info.run_id, "target_distance"))
-    assert steps == [0, 1, 2, 3, 4]
+    assert steps == [1, 2, 3, 4, 5]
+
+
+def test_parallel_multirun_labels_lines_and_prints_one_summary(tmp_path):
+    """hydra/launcher=joblib: jobs in parallel, every progress line prefixed with the job's
+    swept overrides, each job's gpsexp.log with its lines, one summary table over all jobs."""
+    p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "-m", *SMOKE, "prior=gmm,none", "hydra/launcher=joblib",
+                        "hydra.launcher.n_jobs=2", "seeds=1", "iterations=2", "render_every=0",
+                        f"output_root={tmp_path}"], capture_output=True, text=True, env=_env(), timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    out = p.stdout
+    progress = [ln for ln in out.splitlines() if " iter " in ln and "/2" in ln]
+    assert len(progress) == 4 and all(ln.startswith(("[prior=gmm seed 0] iter", "[prior=none seed 0] iter"))
+                                      for ln in progress), progress
+    summary = out.split("multirun summary (2 jobs", 1)[1].splitlines()
+    _, parents, children = _runs(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    assert len(parents) == 2 and len(children) == 2
+    rows = [ln for ln in summary if ln.startswith("prior=")]
+    assert len(rows) == 2 and sorted(r.split()[0] for r in rows) == ["prior=gmm", "prior=none"]
+    for r in parents:
+        row = next(ln for ln in rows if ln.startswith(f"prior={r.data.tags['prior']} "))
+        assert r.info.run_id in row and " 1/1 " in row and "target_distance" in row and "+-" in row
+    logs = sorted((tmp_path / "multirun").glob("*/*/*/gpsexp.log"))
+    assert len(logs) == 2
+    for f in logs:
+        assert f.read_text().count("seed 0] iter") == 2
 
 
 def _free_port():
@@ -209,7 +317,8 @@ def test_real_tracking_server(tmp_path, mlflow_server):
     for r in children:
         vals = [m.value for m in sorted(c.get_metric_history(r.info.run_id, "samples"), key=lambda m: m.step)]
         assert vals == [3.0, 6.0]
-        assert "checkpoints/state.pkl" in _artifacts(c, r.info.run_id)
+        assert sorted(m.step for m in c.get_metric_history(r.info.run_id, "samples")) == [1, 2]
+        assert {"checkpoints/state_a.ckpt", "checkpoints/state_b.ckpt"} <= set(_artifacts(c, r.info.run_id))
 
 
 def test_figure1_sweep_grid_pairs_prior_and_samples(tmp_path):

@@ -1,0 +1,257 @@
+"""gpsexp.runner in-process: bit-exact resume, safe resume, aggregates over finished seeds by step,
+errors recorded once, progress/summary formatting, the multirun summary callback."""
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+
+import numpy as np
+import pytest
+from mlflow.tracking import MlflowClient
+from omegaconf import OmegaConf
+
+from gpsexp import checkpoint, runner, tracking
+from gpsexp.algos.lqr import LQR
+from gpsexp.config import compose
+
+SMOKE = ["task=reach2d", "samples=3", "render_every=0"]
+
+
+def _cfg(root, *extra):
+    # the URI explicitly: mlflow.set_tracking_uri (tracking.init_store) exports MLFLOW_TRACKING_URI,
+    # which would send a second run() in this process to the first one's store
+    return compose([*SMOKE, f"output_root={root}", f"tracking_uri=sqlite:///{root / 'mlflow.db'}", *extra])
+
+
+def _store(root):
+    c = MlflowClient(f"sqlite:///{root / 'mlflow.db'}")
+    exp = c.get_experiment_by_name("gpsexp")
+    runs = c.search_runs([exp.experiment_id])
+    parents = [r for r in runs if r.data.tags.get("gpsexp.role") == "parent"]
+    children = sorted((r for r in runs if r.data.tags.get("gpsexp.role") == "seed"),
+                      key=lambda r: int(r.data.tags["seed"]))
+    return c, parents, children
+
+
+def _histories(c, run_id) -> dict:
+    """{key: [(step, value bits)]} of every metric but timings."""
+    out = {}
+    for key in c.get_run(run_id).data.metrics:
+        if key.startswith("time"):
+            continue
+        out[key] = sorted((m.step, np.float64(m.value).tobytes()) for m in c.get_metric_history(run_id, key))
+    return out
+
+
+def _crash_at(monkeypatch, iteration, flag=lambda algo: True):
+    """LQR.iterate raises once at the given 1-based iteration (for algorithms ``flag`` selects)."""
+    real = LQR.iterate
+    state = {"done": False}
+
+    def iterate(self):
+        if not state["done"] and self.iteration + 1 == iteration and flag(self):
+            state["done"] = True
+            raise RuntimeError("simulated crash")
+        return real(self)
+
+    monkeypatch.setattr(LQR, "iterate", iterate)
+
+
+# -- pure helpers ----------------------------------------------------------------------------
+def test_aggregate_aligns_by_step_not_position():
+    curves = {0: {1: {"a": 1.0, "b": 2.0}, 2: {"a": 3.0}, 3: {"a": 5.0}},
+              1: {4: {"a": 1.0}, 3: {"a": 9.0}, 2: {"a": 7.0}}}  # seed 1 lacks step 1, has step 4
+    agg = runner.aggregate(curves)
+    assert [r["iteration"] for r in agg] == [2, 3]
+    assert agg[0] == {"iteration": 2, "a_mean": 5.0, "a_std": 2.0}
+    assert agg[1] == {"iteration": 3, "a_mean": 7.0, "a_std": 2.0}
+    assert runner.aggregate({}) == []
+
+
+def test_progress_line_prints_what_exists():
+    row = {"samples": 15, "target_distance": 0.41129, "eval_target_distance": 0.44, "diag/eta": 0.0543,
+           "time/iteration_s": 0.24}
+    line = runner.progress_line("seed 0", 3, 20, row, "target_distance")
+    assert line == "[seed 0] iter   3/20  samples    15  target_distance 0.4113  eval 0.4400  eta 0.0543  0.2s"
+    del row["diag/eta"], row["eval_target_distance"]
+    line = runner.progress_line("prior=none seed 1", 1, 2, row, "target_distance")
+    assert line == "[prior=none seed 1] iter   1/2  samples    15  target_distance 0.4113  0.2s"
+
+
+def test_resume_command_keeps_overrides_and_replaces_resume():
+    cmd = runner.resume_command(["task=peg2d", "tags.note=a b", "resume=abc", "+preset=gmm5"])
+    assert cmd.endswith("task=peg2d 'tags.note=a b' +preset=gmm5 resume=true")
+    assert "resume=abc" not in cmd
+    cmd = runner.resume_command(["iterations=3"], "/x/sweeps", "figure1")
+    assert "--config-dir /x/sweeps --config-name figure1 iterations=3 resume=true" in cmd
+    assert runner.resume_command([], None, "config").split()[-1] == "resume=true"
+
+
+def test_summary_table_rows():
+    res = {"label": "prior=gmm", "task": "reach2d", "algo": "lqr", "prior": "gmm", "samples": 3, "seeds": 2,
+           "finished": 1, "metric": "target_distance", "final_mean": 0.25, "final_std": 0.0,
+           "parent_run_id": "abc123", "status": "FAILED"}
+    nan = {**res, "label": "prior=none", "prior": "none", "finished": 0, "final_mean": float("nan")}
+    table = runner.summary_table([res, nan, None], ["prior=gmm", "prior=none", "prior=window"]).splitlines()
+    assert len(table) == 4
+    assert "1/2" in table[1] and "target_distance 0.2500 +- 0.0000" in table[1] and "abc123" in table[1]
+    assert "0/2" in table[2] and "+-" not in table[2]
+    assert table[3].startswith("prior=window") and "no result" in table[3]
+
+
+def test_multirun_summary_callback(tmp_path, capsys):
+    cb = runner.MultirunSummary()
+    sweep = tmp_path / "sweep"
+    cfg = OmegaConf.create({"hydra": {"sweep": {"dir": str(sweep)},
+                                      "overrides": {"task": ["prior=gmm,none", "samples=3", "task=reach2d"]},
+                                      "sweeper": {"params": {"+preset": "gmm5,none20"}}}})
+    cb.on_multirun_start(cfg)
+    assert json.loads((sweep / runner.SWEEP_FILE).read_text()) == {"swept": ["preset", "prior"]}
+    for num, prior in ((0, "gmm"), (1, "none")):
+        (sweep / str(num) / ".hydra").mkdir(parents=True)
+        OmegaConf.save(OmegaConf.create([f"prior={prior}", "samples=3"]), sweep / str(num) / ".hydra" / "overrides.yaml")
+    (sweep / "0" / runner.RESULT_FILE).write_text(json.dumps(
+        {"label": "prior=gmm", "task": "reach2d", "algo": "lqr", "prior": "gmm", "samples": 3, "seeds": 1,
+         "finished": 1, "metric": "target_distance", "final_mean": 0.5, "final_std": 0.0,
+         "parent_run_id": "p0", "status": "FINISHED"}))
+    cb.on_multirun_end(cfg)
+    out = capsys.readouterr().out
+    assert "multirun summary (2 jobs" in out
+    assert "prior=gmm" in out and "p0" in out and "prior=none samples=3" in out and "no result" in out
+    assert (sweep / "summary.txt").read_text().count("\n") == 3
+
+
+# -- resume ----------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted 4-iteration run (seed 0): the truth every resumed run must reproduce."""
+    root = tmp_path_factory.mktemp("reference")
+    res = runner.run(_cfg(root, "seeds=1", "iterations=4"))
+    assert res[0].status == "FINISHED"
+    c, _, children = _store(root)
+    rid = children[0].info.run_id
+    ckpt = checkpoint.loads(open(c.download_artifacts(rid, "checkpoints/iter_0004.ckpt", str(root / "dl")), "rb").read())
+    return _histories(c, rid), ckpt
+
+
+@pytest.mark.parametrize("where", ["in_iteration", "writing_state_slot"])
+def test_resume_is_bit_exact(tmp_path, monkeypatch, reference, where):
+    """Stopped in iteration 3 (the algorithm, or halfway through writing the state slot, which
+    leaves a truncated file), then resumed: every metric of every step, and the final
+    controllers, equal the uninterrupted run bit for bit."""
+    hist_ref, ckpt_ref = reference
+    if where == "in_iteration":
+        _crash_at(monkeypatch, 3)
+    else:
+        real = tracking.RunLog.bytes
+        state = {"done": False}
+
+        def torn(self, data, artifact_file):
+            if artifact_file == runner.STATE_SLOTS[0] and not state["done"] and \
+                    checkpoint.loads(data)["iteration"] == 3:
+                state["done"] = True
+                real(self, data[: len(data) // 2], artifact_file)
+                raise RuntimeError("killed while writing")
+            return real(self, data, artifact_file)
+
+        monkeypatch.setattr(tracking.RunLog, "bytes", torn)
+    assert runner.run(_cfg(tmp_path, "seeds=1", "iterations=4"))[0].status == "FAILED"
+    monkeypatch.undo()
+    c, _, children = _store(tmp_path)
+    assert sorted(m.step for m in c.get_metric_history(children[0].info.run_id, "samples")) == [1, 2]
+    res = runner.run(_cfg(tmp_path, "seeds=1", "iterations=4", "resume=true"))
+    assert res[0].status == "FINISHED"
+    c, parents, children2 = _store(tmp_path)
+    assert [r.info.run_id for r in children2] == [r.info.run_id for r in children]
+    hist = _histories(c, children2[0].info.run_id)
+    assert set(hist) == set(hist_ref)
+    for key in hist_ref:
+        assert hist[key] == hist_ref[key], key
+    ckpt = checkpoint.loads(open(c.download_artifacts(children2[0].info.run_id, "checkpoints/iter_0004.ckpt",
+                                                      str(tmp_path / "dl")), "rb").read())
+    assert ckpt["iteration"] == 4
+    for a, b in zip(ckpt["ctrl"], ckpt_ref["ctrl"]):
+        for name in ("K", "k", "cov", "chol"):
+            assert a[name].tobytes() == b[name].tobytes()
+    assert parents[0].info.status == "FINISHED"
+
+
+@pytest.mark.parametrize("damage", ["missing", "corrupt", "server_down"])
+def test_resume_without_usable_checkpoint_stops_the_seed(tmp_path, monkeypatch, caplog, damage):
+    """A seed run with logged steps whose checkpoints are missing, corrupt or cannot be
+    downloaded stops with one line naming the run: never a fresh start at iteration 1."""
+    caplog.set_level(logging.INFO, logger="gpsexp")
+    _crash_at(monkeypatch, 3)
+    runner.run(_cfg(tmp_path, "seeds=1", "iterations=4"))
+    monkeypatch.undo()
+    c, _, children = _store(tmp_path)
+    rid = children[0].info.run_id
+    if damage == "missing":
+        art = c.get_run(rid).info.artifact_uri.removeprefix("file://")
+        shutil.rmtree(f"{art}/checkpoints")
+    elif damage == "corrupt":
+        for slot in runner.STATE_SLOTS:
+            tracking.RunLog(f"sqlite:///{tmp_path / 'mlflow.db'}", rid).bytes(b"PK\x03\x04garbage", slot)
+    else:
+        def down(self, artifact_file):
+            raise tracking.TrackingError("tracking URI http://x is unreachable")
+
+        monkeypatch.setattr(tracking.RunLog, "download", down)
+    caplog.clear()
+    res = runner.run(_cfg(tmp_path, "seeds=1", "iterations=4", "resume=true"))
+    monkeypatch.undo()
+    assert res[0].status == "FAILED" and res[0].run_id == rid
+    msg = res[0].error
+    assert "\n" not in msg and rid in msg and "cannot resume" in msg
+    want = {"missing": "missing", "corrupt": "corrupt or truncated", "server_down": "cannot download"}[damage]
+    assert want in msg, msg
+    c, _, children = _store(tmp_path)
+    hist = c.get_metric_history(rid, "samples")
+    assert sorted((m.step, m.value) for m in hist) == [(1, 3.0), (2, 6.0)]  # nothing re-logged from 1
+    assert children[0].info.status == "FAILED" and children[0].data.tags["gpsexp.error"] == msg
+    assert "ResumeError" in open(c.download_artifacts(rid, "error.txt", str(tmp_path / "dl"))).read()
+    errors = [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
+    assert len(errors) == 1 and msg in errors[0]
+
+
+def test_resume_before_any_checkpoint_starts_at_one(tmp_path, monkeypatch):
+    """Killed before its first checkpoint and first metrics: nothing to lose, iteration 1."""
+    _crash_at(monkeypatch, 1)
+    runner.run(_cfg(tmp_path, "seeds=1", "iterations=2"))
+    monkeypatch.undo()
+    res = runner.run(_cfg(tmp_path, "seeds=1", "iterations=2", "resume=true"))
+    assert res[0].status == "FINISHED"
+    c, _, children = _store(tmp_path)
+    assert sorted(m.step for m in c.get_metric_history(children[0].info.run_id, "samples")) == [1, 2]
+
+
+# -- aggregates and errors -------------------------------------------------------------------
+def test_failed_seed_is_left_out_of_the_aggregate_and_reported_once(tmp_path, monkeypatch, caplog):
+    caplog.set_level(logging.INFO, logger="gpsexp")
+    seed1 = np.random.default_rng(1).bit_generator.state
+    real_init = LQR.__init__
+
+    def init(self, task, cfg, prior_cfg, samples, rng):
+        self._is_seed1 = rng.bit_generator.state == seed1
+        real_init(self, task, cfg, prior_cfg, samples, rng)
+
+    monkeypatch.setattr(LQR, "__init__", init)
+    _crash_at(monkeypatch, 2, flag=lambda algo: algo._is_seed1)
+    res = runner.run(_cfg(tmp_path, "seeds=2", "iterations=3", "n_jobs=1"))
+    assert [r.status for r in res] == ["FINISHED", "FAILED"]
+    c, parents, children = _store(tmp_path)
+    parent = parents[0]
+    assert parent.info.status == "FAILED"
+    assert parent.data.tags["gpsexp.seeds_aggregated"] == "0" and parent.data.tags["gpsexp.seeds_missing"] == "1"
+    mean = sorted((m.step, m.value) for m in c.get_metric_history(parent.info.run_id, "target_distance_mean"))
+    seed0 = sorted((m.step, m.value) for m in c.get_metric_history(children[0].info.run_id, "target_distance"))
+    assert mean == seed0 and len(mean) == 3  # the finished seed alone, not averaged with seed 1's step 1
+    assert all(m.value == 0.0 for m in c.get_metric_history(parent.info.run_id, "target_distance_std"))
+    failed = children[1]
+    assert failed.info.status == "FAILED"
+    assert failed.data.tags["gpsexp.error"] == res[1].error and "simulated crash" in res[1].error
+    assert failed.info.run_id in res[1].error and "iteration 2" in res[1].error
+    assert "Traceback" in open(c.download_artifacts(failed.info.run_id, "error.txt", str(tmp_path / "dl"))).read()
+    text = "\n".join(r.getMessage() for r in caplog.records)
+    assert text.count("simulated crash") == 1  # printed when it happened, not again in the summary
