@@ -414,10 +414,10 @@ def _children(client, exp_id: str, parent_id: str) -> dict:
     return {int(r.data.tags["seed"]): r.info.run_id for r in runs if "seed" in r.data.tags}
 
 
-def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], parent) -> tuple[str, dict, set]:
+def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], parent, launch: _Launch) -> None:
     """Create (or, resuming, reuse) the parent run and one child run per seed, with tags, params
-    and the resolved config; all in this process, before any worker starts.
-    Returns (parent id, {seed: child run id}, seeds whose child run existed before)."""
+    and the resolved config; all in this process, before any worker starts. Fills in
+    launch.parent_id, launch.children ({seed: child run id}) and launch.existed as it goes."""
     tags = {"task": resolved["task"]["name"], "algo": resolved["algo"]["name"],
             "prior": resolved["prior"]["name"], "samples": str(resolved["samples"]),
             "git_commit": _git_commit(), "gpsexp.config_hash": config_hash(resolved),
@@ -425,12 +425,12 @@ def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], 
     if parent is None:
         name = f"{tags['task']}-{tags['algo']}-{tags['prior']}-n{resolved['samples']}"
         parent = client.create_run(exp_id, run_name=name, tags={**tags, "gpsexp.role": "parent"})
-        children = {}
     else:
-        children = _children(client, exp_id, parent.info.run_id)
+        launch.children.update(_children(client, exp_id, parent.info.run_id))
         client.update_run(parent.info.run_id, status="RUNNING")
-    existed = set(children)
-    parent_id = parent.info.run_id
+    children = launch.children
+    launch.existed = set(children)
+    parent_id = launch.parent_id = parent.info.run_id
     params = tracking.flatten(resolved)
     plog = tracking.RunLog(uri, parent_id)
     plog.params(params)
@@ -444,7 +444,6 @@ def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], 
         clog = tracking.RunLog(uri, children[s])
         clog.params({**params, "seed": str(s)})
         clog.text(OmegaConf.to_yaml(OmegaConf.create({**resolved, "seed": s})), "config.yaml")
-    return parent_id, children, existed
 
 
 def _launch(args: list[tuple], n_jobs: int, label: str = "") -> list[SeedResult]:
@@ -474,14 +473,17 @@ def _launch(args: list[tuple], n_jobs: int, label: str = "") -> list[SeedResult]
         manager.shutdown()
 
 
-def _interrupted(client, parent_id: str, children: dict) -> None:
+def _interrupted(launch: _Launch) -> None:
     """Ctrl-C: parent and every unfinished seed run KILLED, one line with the resume command."""
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut this short
     except ValueError:  # not the main thread
         pass
-    killed = []
-    for s, rid in sorted(children.items()):
+    if launch.parent_id is None:
+        log.warning("interrupted before any run was created")
+        return
+    client, killed = launch.client, []
+    for s, rid in sorted(launch.children.items()):
         try:
             if client.get_run(rid).info.status not in _TERMINAL:
                 client.set_terminated(rid, "KILLED")
@@ -489,11 +491,11 @@ def _interrupted(client, parent_id: str, children: dict) -> None:
         except Exception:
             pass
     try:
-        client.set_terminated(parent_id, "KILLED")
+        client.set_terminated(launch.parent_id, "KILLED")
     except Exception:
         pass
-    log.warning(f"interrupted: parent run {parent_id} and seed runs {killed or 'none'} marked KILLED; "
-                f"{_resume_hint(parent_id)}")
+    log.warning(f"interrupted: parent run {launch.parent_id} and seed runs {killed or 'none'} marked KILLED; "
+                f"{_resume_hint(launch.parent_id)}")
 
 
 def _curve(client, run_id: str) -> dict[int, dict]:
@@ -579,47 +581,75 @@ def _build_check(resolved: dict):
     return task
 
 
-def run(cfg: DictConfig) -> list[SeedResult]:
-    """Run all seeds of one experiment config; returns one SeedResult per seed.
-    Ctrl-C: runs marked KILLED, one line with the resume command, SystemExit(130)."""
+@dataclass
+class _Launch:
+    """What a launch has opened so far (filled in as it goes, so Ctrl-C can close it)."""
+
+    resolved: dict
+    task: object = None
+    uri: str = ""
+    client: object = None
+    seeds: list = field(default_factory=list)
+    parent_id: str | None = None
+    children: dict = field(default_factory=dict)  # seed -> child run id
+    existed: set = field(default_factory=set)     # seeds whose child run existed before (resume)
+
+
+def _open(cfg: DictConfig, launch: _Launch) -> None:
+    """Validate, build-check, init the store, find the run to resume, open parent and children."""
     from mlflow.tracking import MlflowClient
 
-    _ensure_console()
     validate(cfg)
-    resolved = OmegaConf.to_container(cfg, resolve=True)
+    resolved = launch.resolved = OmegaConf.to_container(cfg, resolve=True)
     resolved.pop("hydra", None)
-    task = _build_check(resolved)
-    uri = tracking.resolve_uri(resolved.get("tracking_uri"), resolved["output_root"])
-    exp_id = tracking.init_store(uri, resolved["experiment"], resolved["output_root"])
-    client = MlflowClient(uri)
-    seeds = [resolved["seed"] + i for i in range(resolved["seeds"])]
+    launch.task = _build_check(resolved)
+    launch.uri = tracking.resolve_uri(resolved.get("tracking_uri"), resolved["output_root"])
+    exp_id = tracking.init_store(launch.uri, resolved["experiment"], resolved["output_root"])
+    client = launch.client = MlflowClient(launch.uri)
+    launch.seeds = [resolved["seed"] + i for i in range(resolved["seeds"])]
     resume = resolved.get("resume", False) not in (False, None, "false")
     parent = _find_resumable(client, exp_id, resolved["resume"], config_hash(resolved)) if resume else None
     if resume and parent is None:
         log.info("resume: no unfinished run of this config found; starting a new one")
-    parent_id, children, existed = _open_runs(client, uri, exp_id, resolved, seeds, parent)
-    todo = [s for s in seeds if client.get_run(children[s]).info.status != "FINISHED"]
-    n_jobs = 1 if _in_parallel_multirun() else min(len(todo) or 1, os.cpu_count() or 1,
-                                                  resolved.get("n_jobs") or 10**6)
-    label = _job_label() if _in_parallel_multirun() else ""
-    log.info(f"gpsexp: {resolved['task']['name']} / {resolved['algo']['name']} / prior={resolved['prior']['name']}"
-             f"  samples={resolved['samples']}  seeds={seeds}  iterations={resolved['iterations']}  workers={n_jobs}")
-    log.info(f"MLflow: {uri}  experiment={resolved['experiment']}  parent run={parent_id}")
-    args = [(resolved, s, children[s], uri, s in existed) for s in todo]
-    try:
-        results = _launch(args, n_jobs, label)
-    except KeyboardInterrupt:
-        _interrupted(client, parent_id, children)
-        raise SystemExit(130) from None
-    curves = _aggregate_parent(client, uri, parent_id, seeds, children)
+    _open_runs(client, launch.uri, exp_id, resolved, launch.seeds, parent, launch)
+
+
+def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list[SeedResult]:
+    """Aggregate the finished seeds on the parent, close it, print the summary."""
+    client, seeds, children = launch.client, launch.seeds, launch.children
+    curves = _aggregate_parent(client, launch.uri, launch.parent_id, seeds, children)
     for s in (s for s in seeds if s not in todo):  # finished in an earlier launch: their curves
         results.append(SeedResult(s, children[s], "FINISHED", [curves[s][k] for k in sorted(curves.get(s, {}))]))
     results.sort(key=lambda r: r.seed)
     status = "FINISHED" if all(r.status == "FINISHED" for r in results) else "FAILED"
-    client.set_terminated(parent_id, status)
-    _print_summary(results, task.metric_name, task.metric_goal, uri, parent_id)
-    _write_job_result(resolved, results, task.metric_name, parent_id, status)
+    client.set_terminated(launch.parent_id, status)
+    metric = launch.task.metric_name
+    _print_summary(results, metric, launch.task.metric_goal, launch.uri, launch.parent_id)
+    _write_job_result(launch.resolved, results, metric, launch.parent_id, status)
     return results
+
+
+def run(cfg: DictConfig) -> list[SeedResult]:
+    """Run all seeds of one experiment config; returns one SeedResult per seed.
+    Ctrl-C: runs marked KILLED, one line with the resume command, SystemExit(130)."""
+    _ensure_console()
+    launch = _Launch(resolved={})
+    try:
+        _open(cfg, launch)
+        resolved, client = launch.resolved, launch.client
+        todo = [s for s in launch.seeds if client.get_run(launch.children[s]).info.status != "FINISHED"]
+        parallel_multirun = _in_parallel_multirun()
+        n_jobs = 1 if parallel_multirun else min(len(todo) or 1, os.cpu_count() or 1, resolved.get("n_jobs") or 10**6)
+        log.info(f"gpsexp: {resolved['task']['name']} / {resolved['algo']['name']} / prior={resolved['prior']['name']}"
+                 f"  samples={resolved['samples']}  seeds={launch.seeds}  iterations={resolved['iterations']}"
+                 f"  workers={n_jobs}")
+        log.info(f"MLflow: {launch.uri}  experiment={resolved['experiment']}  parent run={launch.parent_id}")
+        args = [(resolved, s, launch.children[s], launch.uri, s in launch.existed) for s in todo]
+        results = _launch(args, n_jobs, _job_label() if parallel_multirun else "")
+        return _finish(launch, results, todo)
+    except KeyboardInterrupt:
+        _interrupted(launch)
+        raise SystemExit(130) from None
 
 
 def _print_summary(results: list[SeedResult], metric: str, goal: str, uri: str, parent_id: str) -> None:
