@@ -374,8 +374,8 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log
                 log.info(f"[{tag}] resumed at iteration {len(rows) + 1} from {slot}"
                          f"{f' ({n} checkpointed iterations re-logged)' if n else ''}")
             rlog.client.update_run(run_id, status="RUNNING")
-        if log_queue is not None and warm_up is not None:
-            warm_up()  # loads the kernels compiled by the launcher: not inside iteration 1's timing
+        if log_queue is not None:
+            _warm_up()  # loads the kernels the launcher compiled: not inside iteration 1's timing
         _iterations(resolved, task, algo, rlog, rows, tag)
         rlog.status("FINISHED")
         return SeedResult(seed, run_id, "FINISHED", rows)
@@ -446,11 +446,20 @@ def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], 
         clog.text(OmegaConf.to_yaml(OmegaConf.create({**resolved, "seed": s})), "config.yaml")
 
 
+def _warm_up() -> None:
+    """Compile/load the numba kernels before any iteration is timed (gpsexp.warmup, if present)."""
+    if warm_up is None:
+        return
+    try:
+        warm_up()
+    except Exception as exc:  # an optimization only: the kernels compile on first use instead
+        log.warning(f"warm-up skipped: {_one_line(exc)}")
+
+
 def _launch(args: list[tuple], n_jobs: int, label: str = "") -> list[SeedResult]:
     """Run the seeds: in this process (n_jobs 1) or in loky workers whose log records come back
     through a queue to this process's handlers (console, Hydra's gpsexp.log)."""
-    if warm_up is not None:
-        warm_up()
+    _warm_up()
     if n_jobs <= 1:
         return [run_seed(*a, None, label) for a in args]
     import multiprocessing
