@@ -255,3 +255,16 @@ def test_failed_seed_is_left_out_of_the_aggregate_and_reported_once(tmp_path, mo
     assert "Traceback" in open(c.download_artifacts(failed.info.run_id, "error.txt", str(tmp_path / "dl"))).read()
     text = "\n".join(r.getMessage() for r in caplog.records)
     assert text.count("simulated crash") == 1  # printed when it happened, not again in the summary
+
+
+def test_warm_up_runs_once_before_the_first_iteration(tmp_path, monkeypatch):
+    """gpsexp.warmup.warm_up (when present) runs in the launcher before any seed iterates, so
+    kernel compilation never lands in an iteration's timing."""
+    calls = []
+    monkeypatch.setattr(runner, "warm_up", lambda: calls.append("warm_up"))
+    real = LQR.iterate
+    monkeypatch.setattr(LQR, "iterate", lambda self: calls.append("iterate") or real(self))
+    assert runner.run(_cfg(tmp_path, "seeds=2", "iterations=1", "n_jobs=1"))[0].status == "FINISHED"
+    assert calls == ["warm_up", "iterate", "iterate"]
+    monkeypatch.setattr(runner, "warm_up", lambda: (_ for _ in ()).throw(RuntimeError("no compiler")))
+    assert runner.run(_cfg(tmp_path, "seeds=1", "iterations=1", "seed=5"))[0].status == "FINISHED"
