@@ -58,7 +58,7 @@ def _hydra_log(tmp_path):
     return logs[-1].read_text()
 
 
-def test_parallel_seeds_logged_to_sqlite(tmp_path):
+def test_parallel_seeds_logged_to_sqlite(tmp_path, monkeypatch):
     p = _gpsexp(["seeds=2", "iterations=3", "render_every=3"], tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
     out = p.stdout
@@ -117,6 +117,7 @@ def test_parallel_seeds_logged_to_sqlite(tmp_path):
     # the report command draws the curve and tabulates the group from these runs
     from gpsexp import report
 
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)  # an in-process run may have exported one
     report.main(["--output-root", str(tmp_path), "--out", str(tmp_path / "fig")])
     assert (tmp_path / "fig" / "reach2d.png").stat().st_size > 1000
     table = (tmp_path / "fig" / "summary.csv").read_text().splitlines()
@@ -226,6 +227,8 @@ def test_crash_between_checkpoint_and_metrics_is_repaired(tmp_path, monkeypatch)
     """The window a kill can hit: checkpoint written, metrics not yet logged."""
     from gpsexp import runner, tracking
     from gpsexp.config import compose
+
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)  # restored (unset) after the test
 
     cfg = compose([*SMOKE, f"output_root={tmp_path}", "seeds=1", "iterations=5", "render_every=0"])
     real = tracking.RunLog.metrics

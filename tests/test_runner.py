@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import shutil
 
 import numpy as np
@@ -22,6 +23,14 @@ def _cfg(root, *extra):
     # the URI explicitly: mlflow.set_tracking_uri (tracking.init_store) exports MLFLOW_TRACKING_URI,
     # which would send a second run() in this process to the first one's store
     return compose([*SMOKE, f"output_root={root}", f"tracking_uri=sqlite:///{root / 'mlflow.db'}", *extra])
+
+
+@pytest.fixture(autouse=True)
+def _no_exported_uri():
+    """tracking.init_store -> mlflow.set_tracking_uri exports MLFLOW_TRACKING_URI: do not let it
+    leak into later tests (which would then use this test's store)."""
+    yield
+    os.environ.pop("MLFLOW_TRACKING_URI", None)
 
 
 def _store(root):
@@ -127,7 +136,10 @@ def test_multirun_summary_callback(tmp_path, capsys):
 def reference(tmp_path_factory):
     """An uninterrupted 4-iteration run (seed 0): the truth every resumed run must reproduce."""
     root = tmp_path_factory.mktemp("reference")
-    res = runner.run(_cfg(root, "seeds=1", "iterations=4"))
+    try:
+        res = runner.run(_cfg(root, "seeds=1", "iterations=4"))
+    finally:
+        os.environ.pop("MLFLOW_TRACKING_URI", None)
     assert res[0].status == "FINISHED"
     c, _, children = _store(root)
     rid = children[0].info.run_id
