@@ -228,7 +228,8 @@ def test_crash_between_checkpoint_and_metrics_is_repaired(tmp_path, monkeypatch)
     from gpsexp import runner, tracking
     from gpsexp.config import compose
 
-    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)  # restored (unset) after the test
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "")  # run() exports one: unset again after the test
+    monkeypatch.delenv("MLFLOW_TRACKING_URI")
 
     cfg = compose([*SMOKE, f"output_root={tmp_path}", "seeds=1", "iterations=5", "render_every=0"])
     real = tracking.RunLog.metrics
