@@ -340,12 +340,21 @@ def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, t
         rlog.bytes(_state_bytes(state, rows), STATE_SLOTS[(it - 1) % 2])
         rlog.metrics(row, step=it)
         if ckpt_every and (it % ckpt_every == 0 or it == iterations):
-            ckpt = {"iteration": it, **({"ctrl": state["ctrl"]} if "ctrl" in state else {"algo": state})}
+            ckpt = {"iteration": it, **(algo.snapshot() if hasattr(algo, "snapshot") else {"algo": state})}
             rlog.bytes(checkpoint.dumps(ckpt), f"checkpoints/iter_{it:04d}.ckpt")
         rlog.text(tracking.csv_text([{"iteration": i, **r} for i, r in enumerate(rows, 1)]), "curves.csv")
         if render_every and (it % render_every == 0 or it == iterations):
             _render(task, rlog, ilog, it)
         log.info(progress_line(tag, it, iterations, row, metric))
+
+
+def _log_models(rlog: tracking.RunLog, algo) -> None:
+    """The algorithm's final torch modules (e.g. the GPS policy) as MLflow PyTorch models
+    (``models/<name>``, loadable with ``mlflow.pytorch.load_model``)."""
+    if not hasattr(algo, "models"):
+        return
+    for name, (module, example) in algo.models().items():
+        rlog.pytorch_model(module, name, example)
 
 
 def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log_queue=None,
@@ -367,6 +376,7 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log
         cls = resolve_target(resolved["algo"]["_target_"])
         algo = cls(task, dict(resolved["algo"]), dict(resolved["prior"]), resolved["samples"],
                    np.random.default_rng(seed))
+        _limit_threads()  # again: the algorithm may have loaded torch
         if resume:
             rows, slot = _restore(rlog, algo)
             n = _sync_history(rlog, rows) if rows else 0
@@ -377,6 +387,7 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log
         if log_queue is not None:
             _warm_up()  # loads the kernels the launcher compiled: not inside iteration 1's timing
         _iterations(resolved, task, algo, rlog, rows, tag)
+        _log_models(rlog, algo)
         rlog.status("FINISHED")
         return SeedResult(seed, run_id, "FINISHED", rows)
     except Exception as exc:
