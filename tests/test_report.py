@@ -211,6 +211,14 @@ def test_legends_band_note_and_scales(crafted):
     assert band[:, 1].min() == pytest.approx(0.01) and band[:, 1].max() == pytest.approx(3.0)
 
 
+def test_curve_label_texts():
+    assert report.curve_label(None, "gmm", None, 5, 2, 3) == "GMM, 5 samples (2/3 seeds)"
+    assert report.curve_label(None, "none", 0, 20, 3, 3) == "no prior, 20 samples (3 seeds)"
+    assert report.curve_label(None, "none", 2, 20, 1, 1) == "no prior, window 2, 20 samples (1 seed)"
+    assert report.curve_label(None, "window", 3, 5, 0, 3) == "window prior, window 3, 5 samples (0/3 seeds)"
+    assert report.curve_label("gps", "gmm", None, 5, 3, 3) == "gps: GMM, 5 samples (3 seeds)"  # several algos
+
+
 def test_log_scale_rule():
     assert report.use_log_scale([np.array([0.9, 0.1, 1e-4])], "min")
     assert not report.use_log_scale([np.array([0.9, 0.1, 0.03])], "min")  # 1.48 decades
