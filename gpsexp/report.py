@@ -359,16 +359,16 @@ def collect(uri: str, experiment: str, tasks: list[str] | None = None, runs: lis
     ReportError when the store, the experiment, a --run id or any usable run is missing."""
     check_store(uri)
     client, exp = _client_and_experiment(uri, experiment)
-    launches = load_launches(client, exp.experiment_id, None)
-    if not launches:
-        raise ReportError(f"no seed runs in experiment {experiment!r} at {uri}")
-    all_tasks = sorted({la.task for la in launches})
-    if tasks:
-        unknown = [t for t in tasks if t not in all_tasks]
-        if unknown:
-            raise ReportError(f"no runs of task {', '.join(map(repr, unknown))} in experiment {experiment!r} "
-                              f"at {uri}; tasks there: {', '.join(all_tasks)}")
-        launches = [la for la in launches if la.task in tasks]
+    launches = load_launches(client, exp.experiment_id, tasks)
+    unknown = [t for t in tasks or [] if t not in {la.task for la in launches}]
+    if unknown or not launches:
+        seeds = client.search_runs([exp.experiment_id], filter_string="tags.`gpsexp.role` = 'seed'",
+                                   max_results=50000)
+        there = sorted({r.data.tags.get("task", "?") for r in seeds})
+        if not there:
+            raise ReportError(f"no seed runs in experiment {experiment!r} at {uri}")
+        raise ReportError(f"no runs of task {', '.join(map(repr, unknown))} in experiment {experiment!r} "
+                          f"at {uri}; tasks there: {', '.join(there)}")
     by_config: dict = defaultdict(list)
     for la in launches:
         by_config[la.config].append(la)

@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 import pytest
-from mlflow.entities import Metric
+from mlflow.entities import Metric, Param
 from mlflow.tracking import MlflowClient
 
 from gpsexp import report
@@ -57,15 +57,13 @@ def _launch(client, exp_id, task, prior, samples, seeds, start, *, window=None, 
         params["prior.window"] = str(window)
     parent = client.create_run(exp_id, start_time=start, tags={**tags, "gpsexp.role": "parent"})
     pid = parent.info.run_id
-    for k, v in params.items():
-        client.log_param(pid, k, v)
+    ps = [Param(k, v) for k, v in params.items()]
+    client.log_batch(pid, params=ps)
     for seed, (status, hist) in seeds.items():
         r = client.create_run(exp_id, start_time=start + 1 + seed, tags={
             **tags, "seed": str(seed), "gpsexp.role": "seed", "mlflow.parentRunId": pid})
-        for k, v in params.items():
-            client.log_param(r.info.run_id, k, v)
         ms = [Metric(k, float(v), 0, int(s)) for k, h in hist.items() for s, v in h.items()]
-        client.log_batch(r.info.run_id, metrics=ms)
+        client.log_batch(r.info.run_id, metrics=ms, params=ps)
         client.set_terminated(r.info.run_id, status)
     client.set_terminated(pid, "FINISHED")
     return pid
@@ -111,6 +109,7 @@ def crafted(tmp_path_factory):
                                "distance_travelled")),
         1: ("FINISHED", _named(_hist(5, [0.02, 0.9, 1.1, 2.0], time_key="time_iteration_s", time=4.0),
                                "distance_travelled"))}, 4000, metric="distance_travelled")
+    client.create_experiment("empty", artifact_location=(root / "art2").as_uri())
     v["s0"], v["s1"] = s0, s1
     return uri, v
 
@@ -328,8 +327,11 @@ def test_unknown_experiment_task_and_run(crafted, tmp_path, capsys, monkeypatch)
     out = str(tmp_path / "fig")
     _fails(["--tracking-uri", uri, "--experiment", "nope", "--out", out], capsys,
            "no experiment 'nope'", uri, "crafted")
+    _fails(["--tracking-uri", uri, "--experiment", "empty", "--out", out], capsys, "no seed runs in experiment 'empty'")
     _fails(["--tracking-uri", uri, "--experiment", "crafted", "--task", "peg9d", "--out", out], capsys,
            "peg9d", "tasks there: peg2d, swimmer")
+    _fails(["--tracking-uri", uri, "--experiment", "crafted", "--task", "swimmer", "--run", v["P2"], "--out", out],
+           capsys, "among tasks swimmer")
     _fails(["--tracking-uri", uri, "--experiment", "crafted", "--run", "0" * 32, "--out", out], capsys,
            "--run " + "0" * 32)
     seed = MlflowClient(uri).search_runs(
