@@ -35,16 +35,21 @@ def runner_store(tmp_path_factory):
     from gpsexp.config import compose
 
     root = tmp_path_factory.mktemp("runner_store")
+    uri = f"sqlite:///{root / 'mlflow.db'}"
+    # an earlier in-process run (mlflow.set_tracking_uri) may have exported MLFLOW_TRACKING_URI:
+    # name the store explicitly
+    os.environ.pop("MLFLOW_TRACKING_URI", None)
     ids = {}
     for name, extra in (("A", ["seeds=2"]), ("B", ["seeds=2"]), ("none", ["prior=none", "seeds=1"]),
                         ("none_w2", ["prior=none", "prior.window=2", "seeds=1"])):
-        res = runner.run(compose([*SMALL, *extra, f"output_root={root}"]))
+        res = runner.run(compose([*SMALL, *extra, f"output_root={root}", f"tracking_uri={uri}"]))
         assert all(r.status == "FINISHED" for r in res)
-        client = MlflowClient(f"sqlite:///{root / 'mlflow.db'}")
+        client = MlflowClient(uri)
         ids[name] = client.get_run(res[0].run_id).data.tags["mlflow.parentRunId"]
         ids[name + "_seeds"] = [r.run_id for r in res]
     client.set_terminated(ids["B_seeds"][1], "FAILED")
-    return root, f"sqlite:///{root / 'mlflow.db'}", ids
+    os.environ.pop("MLFLOW_TRACKING_URI", None)
+    return root, uri, ids
 
 
 def _launch(client, exp_id, task, prior, samples, seeds, start, *, window=None, n_seeds=None,
