@@ -160,6 +160,17 @@ class RunLog:
             p.write_bytes(data)
             self.client.log_artifact(self.run_id, str(p), sub or None)
 
+    def pytorch_model(self, module, name: str, input_example) -> None:
+        """Log a torch module as an MLflow PyTorch model ``name`` of this run (pt2 format; the
+        input example fixes the batch size of the exported graph, so pass two rows for any)."""
+        import mlflow
+        import numpy as np
+
+        example = np.repeat(np.asarray(input_example, dtype=np.float64)[:1], 2, axis=0)
+        mlflow.set_tracking_uri(self.uri)
+        with mlflow.start_run(run_id=self.run_id):
+            mlflow.pytorch.log_model(module, name=name, input_example=example, pip_requirements=["torch"])
+
     def download(self, artifact_file: str) -> bytes | None:
         """The artifact's bytes, or None if it does not exist."""
         with tempfile.TemporaryDirectory() as tmp:
