@@ -90,7 +90,9 @@ def test_weight_two_equals_duplicate():
     np.testing.assert_allclose(a.mu, b.mu, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(a.sigma, b.sigma, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(a.pi, b.pi, rtol=1e-9)
-    np.testing.assert_allclose(a.ll_history, b.ll_history, rtol=1e-10)
+    n = min(len(a.ll_history), len(b.ll_history))  # tol=0 may stop one exact-F step apart
+    assert n >= 10
+    np.testing.assert_allclose(a.ll_history[:n], b.ll_history[:n], rtol=1e-10)
 
 
 def test_warm_start_needs_fewer_iterations():
@@ -234,10 +236,32 @@ def test_prior_generic_points_and_errors():
     assert prior.n_trajectories == 1 and prior.K == 2
 
 
-def test_outer_products_kernel_matches_numpy():
-    from gpsexp.dynamics.gmm import _outer_upper_into
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf"), "D", True])
+def test_prior_shrinkage_validated(bad):
+    with pytest.raises(ValueError, match=r"^shrinkage: must be null .* got "):
+        GMMPrior(shrinkage=bad)
 
-    Y = np.random.default_rng(17).normal(size=(9, 5))
-    iu0, iu1 = np.triu_indices(5)
-    expect = Y[:, iu0] * Y[:, iu1]
-    np.testing.assert_allclose(_outer_upper_into(Y, np.empty((9, 15))), expect, rtol=1e-15)
+
+@pytest.mark.parametrize("shrinkage, nu", [(None, 5.0), (0, 0.0), (2.5, 2.5)])
+def test_prior_shrinkage_option(shrinkage, nu):
+    # None -> D pseudo-points (D = 2 dX + dU = 5 here), a number -> that many; the GMM's clusters
+    # are then the closed-form M-step (scatter_k + nu S_data + c I) / (W_k + nu) of its own
+    # responsibilities at the final parameters.
+    rng = np.random.default_rng(18)
+    X, U = _rollouts(rng, 20, dX=2, dU=1)
+    prior = GMMPrior(min_samples_per_cluster=60, shrinkage=shrinkage, tol=1e-12,
+                     max_iterations=500, rng=np.random.default_rng(0))
+    prior.update(X, U)
+    g = prior.gmm
+    assert g.shrinkage == nu and g.converged
+    Y = prior.points.reshape(-1, 5)
+    r = g.responsibilities(Y)
+    S_data = np.cov(Y.T, bias=True)
+    c = g.regularization * len(Y) / g.K
+    for k in range(g.K):
+        W = r[:, k].sum()
+        m = r[:, k] @ Y / W
+        scatter = (Y - m).T @ ((Y - m) * r[:, k, None])
+        expect = (scatter + nu * S_data + c * np.eye(5)) / (W + nu)
+        np.testing.assert_allclose(g.mu[k], m, rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(g.sigma[k], expect, rtol=1e-4, atol=1e-6)

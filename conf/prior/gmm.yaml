@@ -4,3 +4,8 @@ max_clusters: 20
 min_samples_per_cluster: 40
 max_samples: 20        # trajectories kept (current and previous iterations)
 strength: 1.0
+# Covariance shrinkage of the GMM's clusters: nu pseudo-points towards the covariance of all
+# buffered points, Sigma_k = (scatter_k + nu S_data) / (W_k + nu). null = nu = D (the point
+# dimension 2 dX + dU; on the octopus, D = 119, a cluster of ~100 points is then more than
+# half the global covariance); 0 = none (the paper and the reference); or any number >= 0.
+shrinkage: null

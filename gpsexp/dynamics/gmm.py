@@ -34,10 +34,10 @@ from the old means; if K shrinks, the heaviest clusters are kept.
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
 from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.linalg.lapack import dpotri as _potri
+from scipy.linalg.lapack import dtrtri as _trtri
 
 from gpsexp.dynamics.regression import NIW
 from gpsexp.lingauss import as_finite_array
@@ -45,38 +45,10 @@ from gpsexp.lingauss import as_finite_array
 __all__ = ["GMM"]
 
 _LOG2PI = np.log(2.0 * np.pi)
-_FLUSH_LOG = -300.0  # responsibilities below exp(-300) are set to 0 (avoids subnormals)
-
-
-_BLOCK = 128  # points per block: the block's outer products (128 x D(D+1)/2) stay in cache
-
-
-@numba.njit(cache=True)
-def _outer_upper_nb(Y, out):  # pragma: no cover - compiled
-    b, D = Y.shape
-    for n in range(b):
-        pos = 0
-        for i in range(D):
-            yi = Y[n, i]
-            for j in range(i, D):
-                out[n, pos] = yi * Y[n, j]
-                pos += 1
-    return out
-
-
-def _outer_upper_into(Y: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """Upper-triangle outer products y_i y_j (i <= j) of the rows of Y (b, D) into out
-    (b, D(D+1)/2); compiled (~8x faster than D numpy calls per block)."""
-    return _outer_upper_nb(np.ascontiguousarray(Y), out)
-
-
-def _unpack_upper(V: np.ndarray, D: int) -> np.ndarray:
-    """Symmetric (K, D, D) matrices from their upper triangles V (K, D(D+1)/2)."""
-    iu0, iu1 = np.triu_indices(D)
-    M = np.empty((V.shape[0], D, D))
-    M[:, iu0, iu1] = V
-    M[:, iu1, iu0] = V
-    return M
+# Responsibilities below 1e-12 are set to 0: the M-step then skips those (point, cluster)
+# pairs (at D = 119 about 90% of them), and no subnormals arise.  A flushed pair changes a
+# cluster's statistics by at most 1e-12 of that point's contribution.
+_FLUSH_LOG = float(np.log(1e-12))
 
 
 def _standardize(Y: np.ndarray, w: np.ndarray):
@@ -141,6 +113,7 @@ class GMM:
         self.warm_started = False
         self.max_reseeds_per_cluster = 1
         self._prec = None  # (K, D, D) Sigma_k^-1
+        self._chol = None  # K inverse Cholesky factors c_k^-1 (Sigma_k = c_k^T c_k, c_k upper)
         self._logdet = None
         self._shift = None
 
@@ -172,12 +145,13 @@ class GMM:
         return self
 
     def _factor(self) -> None:
-        """Cholesky, precision and log-determinant of every cluster (LAPACK per cluster)."""
+        """Cholesky factor, precision and log-determinant of every cluster (LAPACK per cluster)."""
         K, D = self.mu.shape
         prec = np.empty((K, D, D))
         logdet = np.empty(K)
+        chol = []
         for k in range(K):
-            c, info = _potrf(self.sigma[k], lower=0, clean=1)
+            c, info = _potrf(self.sigma[k], lower=0, clean=1)  # Sigma_k = c^T c, c upper (Fortran)
             if info != 0:
                 raise ValueError(f"sigma: covariance of cluster {k} is not positive definite")
             logdet[k] = 2.0 * np.log(np.diagonal(c)).sum()
@@ -187,68 +161,81 @@ class GMM:
             # potrf(clean=1) zeroed the strict lower triangle and potri leaves it alone
             prec[k] = inv + inv.T
             prec[k].flat[:: D + 1] *= 0.5
+            cinv, info = _trtri(c, lower=0)
+            if info != 0:  # pragma: no cover
+                raise ValueError(f"sigma: covariance of cluster {k} is singular")
+            chol.append(np.ascontiguousarray(cinv))
         self._prec = prec
         self._logdet = logdet
+        self._chol = chol  # c_k^-1 (upper, C-ordered)
 
     def _require_fitted(self) -> None:
         if self.mu is None:
             raise ValueError("GMM: not fitted yet (call fit first)")
 
     # ------------------------------------------------------------------ densities
-    def _pass(self, Yc: np.ndarray, w=None, rw=None, stats=True, resp=False):
-        """One blocked sweep over shifted points Yc (P, D) (coordinates minus self._shift).
+    def _log_joint(self, Yc: np.ndarray) -> np.ndarray:
+        """log pi_k + log N(y; mu_k, Sigma_k) (P, K) at shifted points Yc (P, D).
 
-        E-step (unless ``rw`` (P, K) is given): log pi_k + log N(y; mu_k, Sigma_k) for all
-        clusters by one GEMM per block on the upper-triangle outer products,
-        maha = y^T L y - 2 y^T L mu + mu^T L mu (L the precision).  M-step statistics
-        (``stats``): W_k = sum rw, S1 = rw^T Y, S2 = rw^T YY, accumulated per block so no
-        (P, D^2) array is ever formed.  Returns (log p(y) (P,) or None, resp (P, K) or None,
-        (W_k, S1, S2) or None).
+        Per cluster one GEMM with the inverse Cholesky factor (Sigma_k = c_k^T c_k, c_k upper):
+        maha = |(y - mu_k)^T c_k^-1|^2, O(P D^2) per cluster and no (P, D^2) arrays (a GEMM
+        runs 5-10x faster than the triangular solve in OpenBLAS at these shapes).
         """
         P, D = Yc.shape
-        Du = D * (D + 1) // 2
-        buf = np.empty((min(_BLOCK, P), Du))
-        estep = rw is None
-        if estep:
-            K = self.K
-            iu0, iu1 = np.triu_indices(D)
-            prec = self._prec
-            lam_T = np.ascontiguousarray((prec[:, iu0, iu1] * np.where(iu0 == iu1, 1.0, 2.0)).T)
-            muc = self.mu - self._shift
-            lmu2_T = np.ascontiguousarray(-2.0 * np.einsum("kij,kj->ik", prec, muc))  # (D, K)
-            with np.errstate(divide="ignore"):
-                logpi = np.log(self.pi)
-            const = logpi - 0.5 * (D * _LOG2PI + self._logdet)
-            mql = np.einsum("ki,kij,kj->k", muc, prec, muc)
-            logp = np.empty(P)
-        else:
-            K = rw.shape[1]
-            logp = None
-        R = np.empty((P, K)) if resp else None
-        if stats:
-            Wk, S1, S2 = np.zeros(K), np.zeros((K, D)), np.zeros((K, Du))
-        for s0 in range(0, P, _BLOCK):
-            Yb = Yc[s0 : s0 + _BLOCK]
-            YYb = _outer_upper_into(Yb, buf[: Yb.shape[0]])
-            if estep:
-                maha = YYb @ lam_T
-                maha += Yb @ lmu2_T
-                maha += mql
-                np.maximum(maha, 0.0, out=maha)
-                maha *= -0.5
-                maha += const
-                lse, r = self._normalize(maha)
-                logp[s0 : s0 + Yb.shape[0]] = lse
-                if resp:
-                    R[s0 : s0 + Yb.shape[0]] = r
-                rwb = r if w is None else r * w[s0 : s0 + Yb.shape[0], None]
+        K = self.K
+        muc = self.mu - self._shift
+        with np.errstate(divide="ignore"):
+            logpi = np.log(self.pi)
+        const = logpi - 0.5 * (D * _LOG2PI + self._logdet)
+        logj = np.empty((P, K))
+        buf = np.empty((P, D))
+        for k in range(K):
+            np.subtract(Yc, muc[k], out=buf)
+            Z = buf @ self._chol[k]
+            logj[:, k] = np.einsum("ij,ij->i", Z, Z)
+        logj *= -0.5
+        logj += const
+        return logj
+
+    @staticmethod
+    def _cluster_stats(Yc: np.ndarray, rw: np.ndarray):
+        """M-step statistics of weighted responsibilities rw (P, K) at shifted points Yc:
+        W_k = sum_n rw_nk, means m_k (K, D) and scatters sum_n rw_nk (y_n - m_k)(y_n - m_k)^T
+        (K, D, D), each over the points with rw_nk > 0 only, centred at the cluster mean."""
+        P, D = Yc.shape
+        K = rw.shape[1]
+        Wk = rw.sum(axis=0)
+        means = np.zeros((K, D))
+        scatter = np.zeros((K, D, D))
+        for k in range(K):
+            r = rw[:, k]
+            idx = np.flatnonzero(r)
+            if idx.size == 0:
+                continue
+            if idx.size > 0.8 * P:
+                Yk, rk = Yc, r
             else:
-                rwb = rw[s0 : s0 + Yb.shape[0]]
-            if stats:
-                Wk += rwb.sum(axis=0)
-                S1 += rwb.T @ Yb
-                S2 += rwb.T @ YYb
-        return logp, R, ((Wk, S1, S2) if stats else None)
+                Yk, rk = Yc[idx], r[idx]
+            means[k] = (rk @ Yk) / Wk[k]
+            Dk = Yk - means[k]
+            scatter[k] = (Dk.T * rk) @ Dk
+        return Wk, means, scatter
+
+    def _pass(self, Yc: np.ndarray, w=None, rw=None, stats=True, resp=False):
+        """E-step and/or M-step statistics at shifted points Yc (P, D) (coordinates minus
+        self._shift).
+
+        E-step (unless ``rw`` (P, K) is given): log p(y) and responsibilities for the current
+        parameters (``_log_joint``).  M-step statistics (``stats``) of the responsibilities times
+        the data weights w (or of ``rw``): ``_cluster_stats``.  Returns (log p(y) (P,) or None,
+        resp (P, K) or None, (W_k, means, scatters) or None).
+        """
+        logp = R = None
+        if rw is None:
+            logp, R = self._normalize(self._log_joint(Yc))
+            rw = R if w is None else R * w[:, None]
+        st = self._cluster_stats(Yc, rw) if stats else None
+        return logp, (R if resp else None), st
 
     def _query(self, points):
         Y = self._check_query(points)
@@ -325,17 +312,14 @@ class GMM:
 
     # ------------------------------------------------------------------ EM
     def _m_step(self, stats, Psi: np.ndarray) -> None:
-        """Parameters from the statistics (W_k, S1, S2) of ``_pass``.
+        """Parameters from the statistics (W_k, means, scatters) of ``_pass``.
 
         Sigma_k = (scatter_k + Psi) / (W_k + nu), Psi = nu Sigma_data + c I.  A cluster with no
         weight (and nu = 0) keeps its previous parameters with pi_k = 0.
         """
-        Wk, S1, S2 = stats
-        K, D = S1.shape
+        Wk, muc, scatter = stats
+        K, D = muc.shape
         live = Wk > 0
-        Wk_safe = np.where(live, Wk, 1.0)
-        muc = S1 / Wk_safe[:, None]
-        scatter = _unpack_upper(S2, D) - Wk[:, None, None] * (muc[:, :, None] * muc[:, None, :])
         denom = Wk + self.shrinkage
         ok = denom > 0
         new_sigma = (scatter + Psi) / np.where(ok, denom, 1.0)[:, None, None]

@@ -24,7 +24,22 @@ from gpsexp.dynamics.gmm import GMM
 from gpsexp.dynamics.regression import NIW, check_window, windowed_moments
 from gpsexp.lingauss import as_finite_array
 
-__all__ = ["TrajectoryBuffer", "GMMPrior", "WindowPrior", "dynamics_points"]
+__all__ = ["TrajectoryBuffer", "GMMPrior", "WindowPrior", "check_shrinkage", "dynamics_points"]
+
+
+def check_shrinkage(shrinkage) -> float | None:
+    """The GMM covariance ``shrinkage`` as None (= D pseudo-points) or a float >= 0, else
+    ValueError."""
+    if shrinkage is None:
+        return None
+    ok = isinstance(shrinkage, (int, float, np.integer, np.floating)) and not isinstance(
+        shrinkage, (bool, np.bool_))
+    if not ok or not np.isfinite(shrinkage) or shrinkage < 0:
+        raise ValueError(
+            f"shrinkage: must be null (= D, the point dimension) or a finite number >= 0 "
+            f"(0 = none, as in the paper), got {shrinkage!r}"
+        )
+    return float(shrinkage)
 
 
 def dynamics_points(X: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -135,11 +150,10 @@ class GMMPrior(TrajectoryBuffer):
     strength: pseudo-count of the prior.  rng: np.random.Generator or seed for the GMM.
     Remaining keyword arguments configure the GMM (regularization, max_iterations, tol, init).
     shrinkage: pseudo-points pulling each cluster covariance towards the data covariance
-    (GMM docstring); None (default) = D, the point dimension.  Without it, clusters of
-    P/K ~ 40-100 points in D = 59 dimensions have nearly singular covariances and the prior
-    is poor (prediction MSE 10-100x worse in benchmarks/bench_dynamics.py).
-    tol: relative EM tolerance; 1e-4 (the reference's 1e-5 gives the same fit accuracy in
-    the benchmark at 1.5-3x the EM iterations).
+    (Sigma_k = (scatter_k + nu S_data + c I) / (W_k + nu), GMM docstring): None = D, the
+    point dimension (our earlier default); 0 = none (the paper and the reference); or a
+    number >= 0.  ``check_shrinkage`` validates it.
+    tol: relative EM tolerance on the per-point objective (GMM docstring).
     """
 
     def __init__(
@@ -167,13 +181,13 @@ class GMMPrior(TrajectoryBuffer):
         self.max_clusters = int(max_clusters)
         self.min_samples_per_cluster = int(min_samples_per_cluster)
         self.warm_start = bool(warm_start)
-        self.shrinkage = None if shrinkage is None else float(shrinkage)
+        self.shrinkage = check_shrinkage(shrinkage)
         self.gmm = GMM(
             rng,
             regularization=regularization,
             max_iterations=max_iterations,
             tol=tol,
-            shrinkage=0.0 if shrinkage is None else shrinkage,
+            shrinkage=0.0 if self.shrinkage is None else self.shrinkage,
             init=init,
         )
 

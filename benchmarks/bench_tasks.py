@@ -1,0 +1,354 @@
+"""Per-task speed and fit accuracy of ``algo=lqr`` with the GMM prior (5 samples), real rollouts.
+
+For each task (peg2d, peg3d, octopus, swimmer): the task's initial controller and ``--iters``
+LQR iterations (the real ``LQR.iterate`` code path; ``prior.update`` and ``dynamics.fit`` are
+timed by wrapping them).  Columns, medians over the iterations in ms: sampling (5 rollouts + the
+evaluation rollout), cost expansion, prior update (GMM EM), fit (prior evaluation + per-step
+fit), optimization (step adaptation + KL step), the whole iteration, the EM iterations (median),
+and the one-step prediction error of each iteration's fitted dynamics on ``--heldout`` held-out
+rollouts of the controller that produced the batch (relative: MSE / mean squared deviation of
+x_{t+1} - x_t from its per-step mean; mean over the iterations).
+
+Baseline "ref": a port of the public reference implementation's algorithm (cbfinn/gps
+``DynamicsPriorGMM`` + ``GMM`` + ``DynamicsLRPrior``, written from the description in
+/work/shared/research/gps_reference.md sections 4.1-4.3; random hard-assignment init, warm start
+only at equal K, up to 100 EM iterations, relative tolerance 1e-5, per-cluster Cholesky E-step
+and per-cluster M-step, per-time-step fit loop).  It is run on the first ``--ref-iters`` batches
+of the same run (the same real rollouts) and timed update + fit, as in gps_reference.md 8.
+
+Before/after: ``--rev REV`` runs the same benchmark with the ``gpsexp`` package of git revision
+REV (extracted with ``git archive`` to a temporary directory, run in a subprocess).
+
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_tasks.py [--tasks peg2d,...]
+        [--iters 6] [--rev 234de30] [--no-ref] [--prior-override shrinkage=0]
+"""
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TASKS = ("peg2d", "peg3d", "octopus", "swimmer")
+
+
+# ------------------------------------------------------------------ reference port (baseline)
+def _ref_classes():
+    import numpy as np
+    import scipy.linalg
+
+    class RefGMM:
+        """EM as described in gps_reference.md 4.3 (GMM(init_sequential=False, eigreg=False,
+        warmstart=True))."""
+
+        def __init__(self, rng):
+            self.rng = rng
+            self.sigma = None
+            self.N = 0
+            self.n_iterations = 0
+
+        def estep(self, data):
+            N, D = data.shape
+            K = self.sigma.shape[0]
+            logobs = -0.5 * np.ones((N, K)) * D * np.log(2 * np.pi)
+            for i in range(K):
+                mu, sigma = self.mu[i], self.sigma[i]
+                L = scipy.linalg.cholesky(sigma, lower=True)
+                logobs[:, i] -= np.sum(np.log(np.diag(L)))
+                diff = (data - mu).T
+                soln = scipy.linalg.solve_triangular(L, diff, lower=True)
+                logobs[:, i] -= 0.5 * np.sum(soln ** 2, axis=0)
+            return logobs + self.logmass.T
+
+        def update(self, data, K, max_iterations=100):
+            N, D = data.shape
+            if not (self.sigma is not None and K == self.sigma.shape[0]):
+                cidx = self.rng.integers(0, K, size=(1, N))
+                self.sigma = np.zeros((K, D, D))
+                self.mu = np.zeros((K, D))
+                self.logmass = np.log(1.0 / K) * np.ones((K, 1))
+                self.mass = (1.0 / K) * np.ones((K, 1))
+                self.N = N
+                for i in range(K):
+                    idx = np.where(cidx == i)[1]
+                    mu = np.mean(data[idx, :], axis=0)
+                    diff = (data[idx, :] - mu).T
+                    self.sigma[i] = (1.0 / K) * diff.dot(diff.T) + np.eye(D) * 2e-6
+                    self.mu[i] = mu
+            prevll = -float("inf")
+            self.n_iterations = 0
+            for _ in range(max_iterations):
+                logobs = self.estep(data)
+                ll = np.sum(scipy.special.logsumexp(logobs, axis=1))
+                self.n_iterations += 1
+                if ll < prevll or np.abs(ll - prevll) < 1e-5 * prevll:
+                    break
+                prevll = ll
+                logw = logobs - scipy.special.logsumexp(logobs, axis=1, keepdims=True)
+                logwn = logw - scipy.special.logsumexp(logw, axis=0, keepdims=True)
+                wn = np.exp(logwn)
+                self.logmass = scipy.special.logsumexp(logw, axis=0, keepdims=True).T
+                self.logmass -= scipy.special.logsumexp(self.logmass, axis=0, keepdims=True)
+                self.mass = np.exp(self.logmass)
+                wn[:, (self.mass < (1.0 / K) * 1e-4)[:, 0]] = 1.0 / N  # reboot (as described)
+                self.mu = np.sum(data[:, None, :] * wn[:, :, None], axis=0)
+                wdata = data[:, None, :] * wn[:, :, None]
+                for i in range(K):
+                    XX = wdata[:, i, :].T.dot(data)
+                    self.sigma[i] = XX - np.outer(self.mu[i], self.mu[i])
+                    self.sigma[i] = 0.5 * (self.sigma[i] + self.sigma[i].T) + 1e-6 * np.eye(D)
+
+        def inference(self, pts):
+            logwts = self.estep(pts)
+            logwts = logwts - scipy.special.logsumexp(logwts, axis=1, keepdims=True)
+            logwts = scipy.special.logsumexp(logwts, axis=0) - np.log(pts.shape[0])
+            wts = np.exp(logwts)
+            mu0 = np.sum(self.mu * wts[:, None], axis=0)
+            diff = self.mu - mu0
+            Phi = np.sum(self.sigma * wts[:, None, None], axis=0) + (diff.T * wts) @ diff
+            m = 1.0
+            n0 = (self.N - 2 - pts.shape[1]) / self.N
+            return mu0, Phi, m, n0
+
+    class RefPrior:
+        """DynamicsPriorGMM (gps_reference 4.2, mjc defaults: max_clusters 20,
+        min_samples_per_cluster 40, max_samples 20, strength 1)."""
+
+        def __init__(self, rng):
+            self.X = self.U = None
+            self.gmm = RefGMM(rng)
+
+        def update(self, X, U):
+            self.X = X if self.X is None else np.concatenate([self.X, X])
+            self.U = U if self.U is None else np.concatenate([self.U, U])
+            start = max(0, self.X.shape[0] - 20 + 1)
+            self.X, self.U = self.X[start:], self.U[start:]
+            N, T = self.X.shape[:2]
+            data = np.concatenate([self.X[:, :-1], self.U[:, :-1], self.X[:, 1:]], axis=2)
+            data = data.reshape(N * (T - 1), -1)
+            K = int(max(2, min(20, np.floor(float(N * (T - 1)) / 40))))
+            self.gmm.update(data, K, 100)
+
+        def eval(self, pts):
+            mu0, Phi, m, n0 = self.gmm.inference(pts)
+            return mu0, Phi * m, m, n0
+
+    def ref_fit(X, U, prior, sig_reg=1e-6):
+        """DynamicsLRPrior.fit (gps_reference 4.1), per-step loop."""
+        N, T, dX = X.shape
+        dU = U.shape[2]
+        a = dX + dU
+        Fm = np.zeros((T, dX, a))
+        fv = np.zeros((T, dX))
+        cov = np.zeros((T, dX, dX))
+        reg = np.zeros((a + dX, a + dX))
+        reg[:a, :a] = sig_reg * np.eye(a)
+        for t in range(T - 1):
+            Ys = np.c_[X[:, t], U[:, t], X[:, t + 1]]
+            mu0, Phi, mm, n0 = prior.eval(Ys)
+            mun = Ys.mean(axis=0)
+            diff = Ys - mun
+            emp = diff.T @ diff / N
+            emp = 0.5 * (emp + emp.T)
+            d0 = mun - mu0
+            sigma = (N * emp + Phi + (N * mm) / (N + mm) * np.outer(d0, d0)) / (N + n0)
+            sigma = 0.5 * (sigma + sigma.T) + reg
+            F = np.linalg.solve(sigma[:a, :a], sigma[:a, a:]).T
+            Fm[t], fv[t] = F, mun[a:] - F @ mun[:a]
+            c = sigma[a:, a:] - F @ sigma[:a, :a] @ F.T
+            cov[t] = 0.5 * (c + c.T)
+        return Fm, fv
+
+    return RefPrior, ref_fit
+
+
+# ------------------------------------------------------------------ measurement
+def rel_error(Fm, fv, X, U) -> float:
+    """One-step prediction MSE of x_{t+1} = Fm_t [x_t; u_t] + fv_t over held-out X (n, T, dX),
+    relative to the mean squared deviation of x_{t+1} - x_t from its per-step mean."""
+    import numpy as np
+
+    Z = np.concatenate([X[:, :-1], U[:, :-1]], axis=-1)
+    T1 = Z.shape[1]
+    pred = np.einsum("tij,ntj->nti", Fm[:T1], Z) + fv[:T1]
+    dx = X[:, 1:] - X[:, :-1]
+    base = ((dx - dx.mean(0)) ** 2).mean()
+    return float(((pred - X[:, 1:]) ** 2).mean() / base)
+
+
+def run_task(name: str, iters: int, heldout: int, ref_iters: int, prior_over: dict, seed=0,
+             keep_data: bool = False) -> dict:
+    import numpy as np
+    from omegaconf import OmegaConf
+
+    import gpsexp.dynamics as dynmod
+    from gpsexp.algos.lqr import LQR
+    from gpsexp.sampling import sample_controller, smooth_noise
+    from gpsexp.tasks import make_task
+
+    task = make_task(OmegaConf.to_container(OmegaConf.load(f"{ROOT}/conf/task/{name}.yaml"), resolve=True))
+    pcfg = OmegaConf.to_container(OmegaConf.load(f"{ROOT}/conf/prior/gmm.yaml"))
+    pcfg.update(prior_over)
+    acfg = OmegaConf.to_container(OmegaConf.load(f"{ROOT}/conf/algo/lqr.yaml"))
+    algo = LQR(task, acfg, pcfg, 5, np.random.default_rng(seed))
+    prior = algo.priors[0]
+    rec = {"update": [], "fit": [], "batches": []}
+    orig_update, orig_fit = prior.update, dynmod.fit
+
+    def timed_update(X, U):
+        t0 = time.perf_counter()
+        out = orig_update(X, U)
+        rec["update"].append(time.perf_counter() - t0)
+        rec["batches"].append((X.copy(), U.copy()))
+        return out
+
+    def timed_fit(*a, **kw):
+        t0 = time.perf_counter()
+        out = orig_fit(*a, **kw)
+        rec["fit"].append(time.perf_counter() - t0)
+        rec["dyn"] = out
+        return out
+
+    prior.update = timed_update
+    dynmod.fit = timed_fit
+    hrng = np.random.default_rng(1000 + seed)
+    cond = task.conditions[0]
+    rows = []
+    try:
+        for it in range(iters):
+            t0 = time.perf_counter()
+            log = algo.iterate()
+            wall = time.perf_counter() - t0
+            m = log.metrics
+            g = getattr(prior, "gmm", None)
+            ctrl = algo.prev[0].ctrl  # the controller that produced this batch
+            H = sample_controller(task, cond, ctrl, smooth_noise(hrng, heldout, task.T, task.dU))
+            dyn = rec["dyn"]
+            rows.append(dict(
+                sample=m["time_sample_s"], update=rec["update"][-1], fit=rec["fit"][-1],
+                cost=m["time_fit_s"] - rec["update"][-1] - rec["fit"][-1], opt=m["time_opt_s"],
+                iteration=wall, em=g.n_iterations if g is not None else 0,
+                K=g.K if g is not None else 0, err=rel_error(dyn.Fm, dyn.fv, H.X, H.U),
+                metric=m[task.metric_name], heldout=(H.X, H.U)))
+    finally:
+        dynmod.fit = orig_fit
+    out = {"task": name, "T": task.T, "dX": task.dX, "dU": task.dU, "rows": rows}
+    if ref_iters:
+        RefPrior, ref_fit = _ref_classes()
+        rp = RefPrior(np.random.default_rng(seed))
+        ref = []
+        for i, (X, U) in enumerate(rec["batches"][:ref_iters]):
+            t0 = time.perf_counter()
+            rp.update(X, U)
+            t1 = time.perf_counter()
+            Fm, fv = ref_fit(X, U, rp)
+            t2 = time.perf_counter()
+            Hx, Hu = rows[i]["heldout"]
+            ref.append(dict(update=t1 - t0, fit=t2 - t1, em=rp.gmm.n_iterations, K=rp.gmm.sigma.shape[0],
+                            err=rel_error(Fm, fv, Hx, Hu)))
+        out["ref"] = ref
+    if keep_data:
+        out["batches"] = rec["batches"]
+    else:
+        for r in rows:
+            del r["heldout"]
+    return out
+
+
+def _med(v):
+    import numpy as np
+
+    return float(np.median(v))
+
+
+def report(results: list[dict], label: str) -> None:
+    import numpy as np
+
+    print(f"\n## {label}")
+    print("| task | T, dX, dU | sample | cost exp. | prior update | fit | opt | iteration | EM its "
+          "| update+fit | ref update+fit (EM its) | speed-up vs ref | rel. 1-step err | ref err |")
+    print("|" + "---|" * 14)
+    for res in results:
+        R = res["rows"]
+        ms = lambda k: 1e3 * _med([r[k] for r in R])  # noqa: E731
+        uf = [r["update"] + r["fit"] for r in R]
+        line = (f"| {res['task']} | {res['T']}, {res['dX']}, {res['dU']} | {ms('sample'):.0f} | "
+                f"{ms('cost'):.0f} | {ms('update'):.0f} | {ms('fit'):.0f} | {ms('opt'):.0f} | "
+                f"{ms('iteration'):.0f} | {_med([r['em'] for r in R]):.0f} | ")
+        if "ref" in res:
+            n = len(res["ref"])
+            ours = sum(uf[:n])
+            theirs = sum(r["update"] + r["fit"] for r in res["ref"])
+            line += (f"{1e3 * ours:.0f} (first {n}) | {1e3 * theirs:.0f} "
+                     f"({','.join(str(r['em']) for r in res['ref'])}) | {theirs / ours:.1f}x | ")
+            line += (f"{np.mean([r['err'] for r in R[:n]]):.4f} (first {n}: all {np.mean([r['err'] for r in R]):.4f}) | "
+                     f"{np.mean([r['err'] for r in res['ref']]):.4f} |")
+        else:
+            line += f"{1e3 * _med(uf):.0f} | - | - | {np.mean([r['err'] for r in R]):.4f} | - |"
+        print(line)
+    print("ms: medians over the iterations (update+fit and ref: sums over the first batches); "
+          "err: mean over iterations")
+    for res in results:
+        R = res["rows"]
+        print(f"  {res['task']}: per iteration update ms {[round(1e3 * r['update']) for r in R]}, "
+              f"fit ms {[round(1e3 * r['fit']) for r in R]}, EM its {[r['em'] for r in R]}, K {[r['K'] for r in R]}, "
+              f"err {[round(r['err'], 4) for r in R]}, metric {[round(r['metric'], 3) for r in R]}")
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tasks", default=",".join(TASKS))
+    ap.add_argument("--iters", type=int, default=6)
+    ap.add_argument("--heldout", type=int, default=10)
+    ap.add_argument("--ref-iters", type=int, default=2, help="batches timed with the reference port")
+    ap.add_argument("--no-ref", action="store_true")
+    ap.add_argument("--rev", default=None, help="git revision whose gpsexp package to benchmark")
+    ap.add_argument("--prior-override", action="append", default=[], help="key=value (yaml value)")
+    ap.add_argument("--json", default=None, help="also write the raw results to this file")
+    ap.add_argument("--_child", action="store_true", help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.rev and not a._child:
+        with tempfile.TemporaryDirectory(prefix="bench-rev-") as tmp:
+            arch = subprocess.run(["git", "-C", ROOT, "archive", a.rev, "gpsexp"], check=True,
+                                  capture_output=True).stdout
+            subprocess.run(["tar", "-x", "-C", tmp], input=arch, check=True)
+            env = dict(os.environ, PYTHONPATH=tmp)
+            args = [x for x in (argv if argv is not None else sys.argv[1:])]
+            subprocess.run([sys.executable, os.path.abspath(__file__), *args, "--_child"], env=env,
+                           cwd=tmp, check=True)
+        return
+    if a._child:
+        sys.path.insert(0, os.environ["PYTHONPATH"])
+    else:
+        sys.path.insert(0, ROOT)
+    import yaml
+
+    import gpsexp
+
+    over = {}
+    for kv in a.prior_override:
+        k, _, v = kv.partition("=")
+        over[k] = yaml.safe_load(v)
+    print(f"gpsexp from {os.path.dirname(gpsexp.__file__)} (rev {a.rev or 'worktree'}); "
+          f"load average {os.getloadavg()[0]:.1f}; prior overrides {over}", flush=True)
+    results = []
+    for name in a.tasks.split(","):
+        t0 = time.perf_counter()
+        results.append(run_task(name, a.iters, a.heldout, 0 if a.no_ref else a.ref_iters, over))
+        print(f"  {name} done in {time.perf_counter() - t0:.0f} s", flush=True)
+    report(results, f"rev {a.rev or 'worktree'}, GMM prior {over or ''}, 5 samples, {a.iters} iterations")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(results, f)
+
+
+if __name__ == "__main__":
+    main()
