@@ -265,3 +265,59 @@ def test_prior_shrinkage_option(shrinkage, nu):
         expect = (scatter + nu * S_data + c * np.eye(5)) / (W + nu)
         np.testing.assert_allclose(g.mu[k], m, rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(g.sigma[k], expect, rtol=1e-4, atol=1e-6)
+
+
+def _dense_em(Y, mu, sigma, pi, iters, nu=0.0, reg=1e-6):
+    """Independent EM (the math of the GMM docstring, dense, via scipy densities): returns the
+    parameters after ``iters`` M-steps and the per-point log-likelihoods before each."""
+    P, D = Y.shape
+    K = len(pi)
+    S_data = np.cov(Y.T, bias=True)
+    Psi = nu * S_data + reg * P / K * np.eye(D)
+    lls = []
+    for _ in range(iters + 1):
+        comp = np.stack([pi[k] * multivariate_normal(mu[k], sigma[k]).pdf(Y) for k in range(K)], 1)
+        lls.append(np.log(comp.sum(1)).mean())
+        if len(lls) > iters:
+            break
+        r = comp / comp.sum(1, keepdims=True)
+        W = r.sum(0)
+        mu = (r.T @ Y) / W[:, None]
+        sigma = np.stack([((Y - mu[k]).T * r[:, k]) @ (Y - mu[k]) for k in range(K)])
+        sigma = (sigma + Psi) / (W + nu)[:, None, None]
+        pi = W / W.sum()
+    return mu, sigma, pi, np.array(lls)
+
+
+@pytest.mark.parametrize("nu", [0.0, 4.0])
+def test_em_equals_dense_reference(nu):
+    # overlapping clusters: every responsibility is far above the 1e-12 flush threshold
+    rng = np.random.default_rng(19)
+    Y, _, _ = _clusters(rng, n=(150, 120, 90), D=4, sep=1.0)
+    K = 3
+    mu0 = Y[rng.choice(len(Y), K, replace=False)]
+    sig0 = np.broadcast_to(np.cov(Y.T), (K, 4, 4)).copy()
+    pi0 = np.full(K, 1.0 / K)
+    g = GMM(tol=0.0, max_iterations=8, shrinkage=nu).set_params(mu0, sig0, pi0)
+    g.fit(Y, K, warm_start=True)
+    assert g.n_iterations == 8 and not g.reseed_iterations
+    mu, sigma, pi, lls = _dense_em(Y, mu0, sig0, pi0, 8, nu=nu)
+    np.testing.assert_allclose(g.mu, mu, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(g.sigma, sigma, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(g.pi, pi, rtol=1e-9)
+    np.testing.assert_allclose(g.ll_history, lls, rtol=1e-11)
+    _assert_monotone(g.objective_history)
+
+
+def test_high_dimensional_em_monotone_and_sparse_responsibilities():
+    # D = 40 with well separated clusters: most responsibilities are flushed to exactly 0, the
+    # sparse M-step must still give a monotone objective and finite, symmetric covariances.
+    rng = np.random.default_rng(20)
+    Y, _, _ = _clusters(rng, n=(120, 100, 90, 80), D=40, sep=1.2)
+    g = GMM(np.random.default_rng(0), tol=0.0, max_iterations=25).fit(Y, 6)
+    r = g.responsibilities(Y)
+    assert (r == 0).mean() > 0.3
+    assert not g.reseed_iterations
+    _assert_monotone(g.objective_history)
+    np.testing.assert_array_equal(g.sigma, np.swapaxes(g.sigma, 1, 2))
+    assert np.isfinite(g.sigma).all() and np.all(np.linalg.eigvalsh(g.sigma) > 0)

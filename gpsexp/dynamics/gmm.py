@@ -14,10 +14,12 @@ objective, so EM increases F monotonically.  ``ll_history`` holds the mean per-w
 log-likelihood sum_n w_n log p(y_n) / W after each M-step (index 0: the initialization),
 ``objective_history`` F / W.
 
-Speed: each EM iteration is one sweep over blocks of 128 points that computes the E-step for
-the current parameters and the M-step statistics together; all clusters' Mahalanobis terms
-and all clusters' second moments are single GEMMs against the block's upper-triangle outer
-products (shifted by the data mean), which never leave the cache.
+Speed: an EM iteration is one E-step and one M-step, both per cluster with BLAS-3 calls
+and O(P D^2) work per cluster (P points): the E-step multiplies the centred points by the
+inverse Cholesky factor (one GEMM; OpenBLAS's triangular solve is 5-10x slower at these
+shapes), the M-step forms each cluster's centred scatter from only the points whose
+responsibility is not flushed (< 1e-12 -> 0; at D = 119 about 90% of the pairs), so its cost
+falls with the overlap of the clusters.  No (P, D^2) arrays are formed.
 
 Stopping: |F_i - F_{i-1}| <= tol * max(1, |F_i|) on the per-weight objective (works for either
 sign), or ``max_iterations`` M-steps.  Clusters whose weight falls below
