@@ -9,3 +9,7 @@ strength: 1.0
 # dimension 2 dX + dU; on the octopus, D = 119, a cluster of ~100 points is then more than
 # half the global covariance); 0 = none (the paper and the reference); or any number >= 0.
 shrinkage: null
+# EM stops when the per-point objective changes by <= tol * max(1, |F|) (or after 100 EM
+# iterations). 1e-3 halves the EM iterations (octopus, swimmer) at a one-step prediction error
+# within ~1% of 1e-4 (octopus: +1.2% over 4 GMM seeds; peg2d/peg3d/swimmer: unchanged).
+tol: 1.0e-4
