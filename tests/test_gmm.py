@@ -90,7 +90,9 @@ def test_weight_two_equals_duplicate():
     np.testing.assert_allclose(a.mu, b.mu, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(a.sigma, b.sigma, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(a.pi, b.pi, rtol=1e-9)
-    np.testing.assert_allclose(a.ll_history, b.ll_history, rtol=1e-10)
+    n = min(len(a.ll_history), len(b.ll_history))  # tol=0 may stop one exact-F step apart
+    assert n >= 10
+    np.testing.assert_allclose(a.ll_history[:n], b.ll_history[:n], rtol=1e-10)
 
 
 def test_warm_start_needs_fewer_iterations():
@@ -234,10 +236,88 @@ def test_prior_generic_points_and_errors():
     assert prior.n_trajectories == 1 and prior.K == 2
 
 
-def test_outer_products_kernel_matches_numpy():
-    from gpsexp.dynamics.gmm import _outer_upper_into
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf"), "D", True])
+def test_prior_shrinkage_validated(bad):
+    with pytest.raises(ValueError, match=r"^shrinkage: must be null .* got "):
+        GMMPrior(shrinkage=bad)
 
-    Y = np.random.default_rng(17).normal(size=(9, 5))
-    iu0, iu1 = np.triu_indices(5)
-    expect = Y[:, iu0] * Y[:, iu1]
-    np.testing.assert_allclose(_outer_upper_into(Y, np.empty((9, 15))), expect, rtol=1e-15)
+
+@pytest.mark.parametrize("shrinkage, nu", [(None, 5.0), (0, 0.0), (2.5, 2.5)])
+def test_prior_shrinkage_option(shrinkage, nu):
+    # None -> D pseudo-points (D = 2 dX + dU = 5 here), a number -> that many; the GMM's clusters
+    # are then the closed-form M-step (scatter_k + nu S_data + c I) / (W_k + nu) of its own
+    # responsibilities at the final parameters.
+    rng = np.random.default_rng(18)
+    X, U = _rollouts(rng, 20, dX=2, dU=1)
+    prior = GMMPrior(min_samples_per_cluster=60, shrinkage=shrinkage, tol=1e-12,
+                     max_iterations=500, rng=np.random.default_rng(0))
+    prior.update(X, U)
+    g = prior.gmm
+    assert g.shrinkage == nu and g.converged
+    Y = prior.points.reshape(-1, 5)
+    r = g.responsibilities(Y)
+    S_data = np.cov(Y.T, bias=True)
+    c = g.regularization * len(Y) / g.K
+    for k in range(g.K):
+        W = r[:, k].sum()
+        m = r[:, k] @ Y / W
+        scatter = (Y - m).T @ ((Y - m) * r[:, k, None])
+        expect = (scatter + nu * S_data + c * np.eye(5)) / (W + nu)
+        np.testing.assert_allclose(g.mu[k], m, rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(g.sigma[k], expect, rtol=1e-4, atol=1e-6)
+
+
+def _dense_em(Y, mu, sigma, pi, iters, nu=0.0, reg=1e-6):
+    """Independent EM (the math of the GMM docstring, dense, via scipy densities): returns the
+    parameters after ``iters`` M-steps and the per-point log-likelihoods before each."""
+    P, D = Y.shape
+    K = len(pi)
+    S_data = np.cov(Y.T, bias=True)
+    Psi = nu * S_data + reg * P / K * np.eye(D)
+    lls = []
+    for _ in range(iters + 1):
+        comp = np.stack([pi[k] * multivariate_normal(mu[k], sigma[k]).pdf(Y) for k in range(K)], 1)
+        lls.append(np.log(comp.sum(1)).mean())
+        if len(lls) > iters:
+            break
+        r = comp / comp.sum(1, keepdims=True)
+        W = r.sum(0)
+        mu = (r.T @ Y) / W[:, None]
+        sigma = np.stack([((Y - mu[k]).T * r[:, k]) @ (Y - mu[k]) for k in range(K)])
+        sigma = (sigma + Psi) / (W + nu)[:, None, None]
+        pi = W / W.sum()
+    return mu, sigma, pi, np.array(lls)
+
+
+@pytest.mark.parametrize("nu", [0.0, 4.0])
+def test_em_equals_dense_reference(nu):
+    # overlapping clusters: every responsibility is far above the 1e-12 flush threshold
+    rng = np.random.default_rng(19)
+    Y, _, _ = _clusters(rng, n=(150, 120, 90), D=4, sep=1.0)
+    K = 3
+    mu0 = Y[rng.choice(len(Y), K, replace=False)]
+    sig0 = np.broadcast_to(np.cov(Y.T), (K, 4, 4)).copy()
+    pi0 = np.full(K, 1.0 / K)
+    g = GMM(tol=0.0, max_iterations=8, shrinkage=nu).set_params(mu0, sig0, pi0)
+    g.fit(Y, K, warm_start=True)
+    assert g.n_iterations == 8 and not g.reseed_iterations
+    mu, sigma, pi, lls = _dense_em(Y, mu0, sig0, pi0, 8, nu=nu)
+    np.testing.assert_allclose(g.mu, mu, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(g.sigma, sigma, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(g.pi, pi, rtol=1e-9)
+    np.testing.assert_allclose(g.ll_history, lls, rtol=1e-11)
+    _assert_monotone(g.objective_history)
+
+
+def test_high_dimensional_em_monotone_and_sparse_responsibilities():
+    # D = 40 with well separated clusters: most responsibilities are flushed to exactly 0, the
+    # sparse M-step must still give a monotone objective and finite, symmetric covariances.
+    rng = np.random.default_rng(20)
+    Y, _, _ = _clusters(rng, n=(120, 100, 90, 80), D=40, sep=1.2)
+    g = GMM(np.random.default_rng(0), tol=0.0, max_iterations=25).fit(Y, 6)
+    r = g.responsibilities(Y)
+    assert (r == 0).mean() > 0.3
+    assert not g.reseed_iterations
+    _assert_monotone(g.objective_history)
+    np.testing.assert_array_equal(g.sigma, np.swapaxes(g.sigma, 1, 2))
+    assert np.isfinite(g.sigma).all() and np.all(np.linalg.eigvalsh(g.sigma) > 0)
