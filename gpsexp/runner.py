@@ -160,6 +160,9 @@ def progress_line(tag: str, it: int, iterations: int, row: dict, metric: str) ->
         parts.append(f"{metric} {row[metric]:.4f}")
     if f"eval_{metric}" in row:
         parts.append(f"eval {row['eval_' + metric]:.4f}")
+    for key, short in ((f"policy_{metric}", "policy"), (f"test_{metric}", "test")):
+        if key in row:
+            parts.append(f"{short} {row[key]:.4f}")
     if "diag/eta" in row:
         parts.append(f"eta {row['diag/eta']:.3g}")
     if "time/iteration_s" in row:
