@@ -124,7 +124,7 @@ def sample_controller(task, cond, ctrl: LinearGaussianController, noise: np.ndar
     K = ctrl.K
     Xs, Us = [], []
     for xi in noise:
-        ff = ctrl.k + np.einsum("tij,tj->ti", ctrl.chol, xi)
+        ff = ctrl.k + np.einsum("tij,tj->ti", ctrl.chol, xi) if xi.any() else ctrl.k  # zeros: evaluation
         X, U = rollout(task, cond, lambda t, x: K[t] @ x + ff[t])
         Xs.append(X)
         Us.append(U)
