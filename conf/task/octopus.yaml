@@ -32,7 +32,7 @@ init:
   kd: 0.0
   var: 0.02
   u0: [0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.0]
-render: {width: 480, height: 360, camera: top}
+render: {width: 480, height: 360, camera: top, path_width: 0.015}  # 0.004 (default) is < 1 px from 4 m
 # Actions the dynamics fit and the cost see: commanded (what the controller outputs, before
 # MuJoCo's ctrlrange clamp) or applied (clamped); see gpsexp/sampling.py.
 actions: commanded
