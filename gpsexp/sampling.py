@@ -11,7 +11,9 @@ the algorithms fit the dynamics to and evaluate the cost on. ``U`` is chosen by 
 ``actions`` (conf/task/*.yaml): ``commanded`` (U = U_cmd: the fitted dynamics map what the
 controller outputs to x_{t+1}, clamp included, so the LQR's model and its controller speak about
 the same variable) or ``applied`` (U = clip(U_cmd): the fitted dynamics see the actions the plant
-really applied). Tasks without the option (simple test tasks) behave as ``commanded``.
+really applied; the default: measured better on the octopus, whose learned activations often sit
+at their limits, and on par on peg3d). Tasks without the option (simple test tasks) behave as
+``commanded``.
 """
 from __future__ import annotations
 

@@ -21,7 +21,7 @@ def _task(name: str, **over):
 
 @pytest.fixture(scope="module")
 def reach():
-    return _task("reach2d")
+    return _task("reach2d", actions="commanded")
 
 
 def _lag_correlation(xi: np.ndarray, k: int) -> float:

@@ -266,19 +266,7 @@ def test_target_moves_with_condition_edit():
     np.testing.assert_allclose(t.metric(X, t.test_conditions[0]), [np.hypot(2.0, 1.0)])
 
 
-def test_render_returns_image_or_warns(task):
-    cond = task.conditions[0]
-    x = np.zeros(task.dX)
-    path = np.array([[3.0, 0.0, 0.0], [2.0, 1.0, 0.0], [1.2, 1.2, 0.0]])
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        img = task.render(x, cond, path)
-    if img is None:
-        assert any(issubclass(w.category, RuntimeWarning) for w in caught)
-    else:
-        assert img.shape == (360, 480, 3) and img.dtype == np.uint8
-        assert img.std() > 5  # not a blank frame
-
+# rendering: tests/test_task_render.py (the path must show where it is)
 
 def test_unstable_simulation_is_reported():
     """A far too large physics timestep with stiff tendons must raise, not silently reset."""

@@ -278,16 +278,4 @@ def test_misaimed_insertion_is_blocked_at_surface(task, name):
 
 
 # -- rendering -------------------------------------------------------------------------------
-def test_render_returns_image_or_none_with_warning(task):
-    cond = task.conditions[0]
-    with warnings.catch_warnings(record=True) as rec:
-        warnings.simplefilter("always")
-        img = task.render(cond.x0, cond, path=np.array([[0.0, 0.0, 0.0], [0.5, 0.0, -0.2]]))
-    if img is None:
-        assert any(issubclass(w.category, RuntimeWarning) for w in rec)
-    else:
-        assert img.shape == (360, 480, 3) and img.dtype == np.uint8 and img.std() > 0
-    bad = make_task({**OmegaConf.to_container(load(task.name)), "render": {"camera": "no_such_camera"}})
-    with pytest.warns(RuntimeWarning, match="rendering unavailable"):
-        assert bad.render(cond.x0, cond) is None
-    task.close()
+# rendering: tests/test_task_render.py (the path must show where it is)

@@ -193,19 +193,7 @@ def test_rollouts_deterministic_under_seed(task):
     assert not np.allclose(X1, X3)
 
 
-def test_render_image_or_warning(task):
-    x = np.zeros(task.dX)
-    x[3], x[4] = 0.5, -0.5
-    path = np.stack([np.linspace(-1, 0, 10), np.zeros(10), np.zeros(10)], axis=1)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        img = task.render(x, task.conditions[0], path=path)
-    if img is None:
-        assert any("rendering unavailable" in str(w.message) for w in caught)
-    else:
-        assert img.shape == (360, 480, 3) and img.dtype == np.uint8
-        assert img.std() > 1.0  # not a blank frame
-
+# rendering: tests/test_task_render.py (the path must show where it is)
 
 if __name__ == "__main__":  # the grid search behind GAIT: python tests/test_task_swimmer.py (~15 s)
     import itertools

@@ -35,4 +35,4 @@ init:
 render: {width: 480, height: 360, camera: top, path_width: 0.015}  # 0.004 (default) is < 1 px from 4 m
 # Actions the dynamics fit and the cost see: commanded (what the controller outputs, before
 # MuJoCo's ctrlrange clamp) or applied (clamped); see gpsexp/sampling.py.
-actions: commanded
+actions: applied   # measured: octopus GMM/5 < 0.05 after 120-155 samples (commanded: 200-225), peg3d on par

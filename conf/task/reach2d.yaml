@@ -16,4 +16,4 @@ init: {kp: 2.0, kd: 0.5, var: 0.5}
 render: {camera: side, width: 320, height: 240}
 # Actions the dynamics fit and the cost see: commanded (what the controller outputs, before
 # MuJoCo's ctrlrange clamp) or applied (clamped); see gpsexp/sampling.py.
-actions: commanded
+actions: applied   # measured: octopus GMM/5 < 0.05 after 120-155 samples (commanded: 200-225), peg3d on par

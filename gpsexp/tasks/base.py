@@ -162,7 +162,7 @@ class MujocoTask:
                  point: dict | None = None, target_site: str | None = None,
                  conditions: list | None = None, test_conditions: list | None = None,
                  init: dict | None = None, obs_indices: list | None = None,
-                 render: dict | None = None, actions: str = "commanded", **unused):
+                 render: dict | None = None, actions: str = "applied", **unused):
         if unused:
             raise ValueError(f"task {name}: unknown task parameters {sorted(unused)}")
         self.name = name
