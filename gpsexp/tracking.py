@@ -5,12 +5,22 @@ Store: ``tracking_uri`` from the config, else ``$MLFLOW_TRACKING_URI``, else a S
 experiment and all runs are created in the launching process before any worker starts, so
 several workers writing one SQLite file never race on migrations or experiment creation.
 One parent run per launch, one nested child run per seed (tag ``mlflow.parentRunId``).
+
+Many writers: a SQLite store is switched to WAL journal mode (persistent in the file: readers
+never block the writer, writers queue), MLflow itself sets ``PRAGMA busy_timeout = 20000`` on
+every session (mlflow/store/db/utils.py), and a write that still fails with "database is locked"
+(SQLite gives up at once when a read transaction cannot be upgraded) is retried with exponential
+backoff by :class:`RunLog` (also through a tracking server whose own store is SQLite).
 """
 from __future__ import annotations
 
 import io
+import logging
 import os
+import random
+import sqlite3
 import tempfile
+import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -20,7 +30,17 @@ from omegaconf import DictConfig, OmegaConf
 os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
 
 __all__ = ["resolve_uri", "check_reachable", "init_store", "flatten", "RunLog", "StoreInitCallback",
-           "ui_command", "TrackingError"]
+           "ui_command", "TrackingError", "sqlite_path", "enable_wal", "is_locked", "retry_locked",
+           "EXPERIMENT_KIND_TAG", "EXPERIMENT_KIND"]
+
+# The MLflow 3 UI opens an experiment without this tag in its GenAI (tracing) view.
+EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
+EXPERIMENT_KIND = "custom_model_development"
+
+LOCK_RETRIES = 12          # attempts after the first for a write that finds the database locked
+LOCK_BACKOFF_S = 0.05      # first wait; doubles per attempt (with jitter), capped at LOCK_BACKOFF_MAX_S
+LOCK_BACKOFF_MAX_S = 4.0
+_LOCKED = "database is locked"
 
 
 class TrackingError(RuntimeError):
@@ -69,29 +89,59 @@ def check_reachable(uri: str, timeout: float = 5.0) -> None:
                             f"or a path")
 
 
+def sqlite_path(uri: str) -> Path | None:
+    """The database file of a ``sqlite:///path`` URI (None for other stores or in-memory)."""
+    if not uri.startswith("sqlite:///"):
+        return None
+    path = uri[len("sqlite:///"):].split("?", 1)[0]
+    return Path(path) if path and path != ":memory:" else None
+
+
+def enable_wal(path: str | os.PathLike, timeout: float = 30.0) -> str:
+    """Switch the SQLite file at path (created if missing) to WAL journal mode; returns the mode.
+
+    WAL is a property of the file: every later connection (each worker's engine) uses it."""
+    try:
+        con = sqlite3.connect(str(path), timeout=timeout)
+        try:
+            return str(con.execute("PRAGMA journal_mode=WAL").fetchone()[0]).lower()
+        finally:
+            con.close()
+    except sqlite3.Error as exc:
+        raise TrackingError(f"SQLite store {path}: cannot enable WAL journal mode ({exc})") from None
+
+
 def init_store(uri: str, experiment: str, output_root: str | os.PathLike) -> str:
-    """Create the schema (SQLite) and the experiment if needed; returns the experiment id."""
+    """Create the schema (SQLite, in WAL mode) and the experiment if needed; returns its id.
+
+    The experiment carries the tag ``mlflow.experimentKind = custom_model_development`` (added to
+    an existing experiment that lacks it), so the MLflow UI shows runs, not its GenAI view."""
     import mlflow
     from mlflow.tracking import MlflowClient
 
     check_reachable(uri)
+    path = sqlite_path(uri)
+    if path is not None:
+        enable_wal(path)
     mlflow.set_tracking_uri(uri)
     client = MlflowClient(uri)
     exp = client.get_experiment_by_name(experiment)
-    if exp is not None:
-        if exp.lifecycle_stage == "deleted":
-            client.restore_experiment(exp.experiment_id)
-        return exp.experiment_id
-    artifact_location = None
-    if uri.startswith("sqlite:"):
-        artifact_location = (Path(output_root).resolve() / "mlartifacts").as_uri()
-    try:
-        return client.create_experiment(experiment, artifact_location=artifact_location)
-    except Exception:  # created concurrently by another launcher: use it
-        exp = client.get_experiment_by_name(experiment)
-        if exp is None:
-            raise
-        return exp.experiment_id
+    if exp is None:
+        artifact_location = None
+        if uri.startswith("sqlite:"):
+            artifact_location = (Path(output_root).resolve() / "mlartifacts").as_uri()
+        try:
+            return client.create_experiment(experiment, artifact_location=artifact_location,
+                                            tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND})
+        except Exception:  # created concurrently by another launcher: use it
+            exp = client.get_experiment_by_name(experiment)
+            if exp is None:
+                raise
+    if exp.lifecycle_stage == "deleted":
+        client.restore_experiment(exp.experiment_id)
+    if EXPERIMENT_KIND_TAG not in exp.tags:
+        client.set_experiment_tag(exp.experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
+    return exp.experiment_id
 
 
 def flatten(cfg, prefix: str = "") -> dict:
@@ -113,44 +163,104 @@ def flatten(cfg, prefix: str = "") -> dict:
     return out
 
 
+def _one_line(exc: BaseException, limit: int = 400) -> str:
+    msg = " ".join(str(exc).split()) or "no message"
+    msg = msg if len(msg) <= limit else msg[: limit - 3] + "..."
+    return f"{type(exc).__name__}: {msg}"
+
+
+def is_locked(exc: BaseException) -> bool:
+    """True if exc (or an exception it was raised from) is SQLite's "database is locked"."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if _LOCKED in str(exc).lower():
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def retry_locked(fn, *args, retries: int | None = None, **kwargs):
+    """fn(*args, **kwargs), retried with exponential backoff (jittered) while it fails with
+    "database is locked"; any other exception, or the last attempt's, propagates."""
+    retries = LOCK_RETRIES if retries is None else retries
+    delay = LOCK_BACKOFF_S
+    for attempt in range(retries + 1):
+        try:
+            return fn(*args, **kwargs)
+        except Exception as exc:
+            if attempt >= retries or not is_locked(exc):
+                raise
+        time.sleep(delay * (0.5 + random.random()))
+        delay = min(2.0 * delay, LOCK_BACKOFF_MAX_S)
+
+
+class _DropLockedRecords(logging.Filter):
+    """MLflow logs a full traceback for every "database is locked" before it raises; RunLog retries
+    those writes (and raises if they keep failing), so the tracebacks are noise."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        try:
+            return _LOCKED not in record.getMessage().lower()
+        except Exception:  # pragma: no cover - a malformed record: keep it
+            return True
+
+
+def _quiet_lock_logging() -> None:
+    log = logging.getLogger("mlflow.store.db.utils")
+    if not any(isinstance(f, _DropLockedRecords) for f in log.filters):
+        log.addFilter(_DropLockedRecords())
+
+
 class RunLog:
-    """Thin wrapper over MlflowClient for one existing run (usable from any process)."""
+    """Thin wrapper over MlflowClient for one existing run (usable from any process).
 
-    def __init__(self, uri: str, run_id: str):
-        from mlflow.tracking import MlflowClient
+    Every store call is retried while it fails with "database is locked" (many writers on one
+    SQLite store); other errors propagate unchanged, except in :meth:`download` (TrackingError)."""
 
+    def __init__(self, uri: str, run_id: str, client=None):
+        if client is None:
+            from mlflow.tracking import MlflowClient
+
+            client = MlflowClient(uri)
         self.uri, self.run_id = uri, run_id
-        self.client = MlflowClient(uri)
+        self.client = client
+        _quiet_lock_logging()
+
+    def _call(self, fn, *args, **kwargs):
+        return retry_locked(fn, *args, **kwargs)
 
     def metrics(self, values: dict, step: int) -> None:
-        import time
-
         from mlflow.entities import Metric
 
-        ts = int(time.time() * 1000)
+        ts = int(time.time() * 1000)  # fixed before any retry: a repeated write is a duplicate, dropped
         ms = [Metric(k, float(v), ts, int(step)) for k, v in values.items() if v is not None]
-        self.client.log_batch(self.run_id, metrics=ms)
+        for i in range(0, len(ms), 1000):
+            self._call(self.client.log_batch, self.run_id, metrics=ms[i : i + 1000])
 
     def params(self, values: dict) -> None:
         from mlflow.entities import Param
 
-        existing = self.client.get_run(self.run_id).data.params
+        existing = self._call(self.client.get_run, self.run_id).data.params
         ps = [Param(k, v) for k, v in values.items() if k not in existing]
         for i in range(0, len(ps), 100):
-            self.client.log_batch(self.run_id, params=ps[i : i + 100])
+            self._call(self.client.log_batch, self.run_id, params=ps[i : i + 100])
 
     def tags(self, values: dict) -> None:
-        for k, v in values.items():
-            self.client.set_tag(self.run_id, k, str(v))
+        from mlflow.entities import RunTag
+
+        ts = [RunTag(k, str(v)) for k, v in values.items()]
+        for i in range(0, len(ts), 100):
+            self._call(self.client.log_batch, self.run_id, tags=ts[i : i + 100])
 
     def text(self, text: str, artifact_file: str) -> None:
-        self.client.log_text(self.run_id, text, artifact_file)
+        self._call(self.client.log_text, self.run_id, text, artifact_file)
 
     def file(self, path: str | os.PathLike, artifact_path: str | None = None) -> None:
-        self.client.log_artifact(self.run_id, str(path), artifact_path)
+        self._call(self.client.log_artifact, self.run_id, str(path), artifact_path)
 
     def image(self, image, artifact_file: str) -> None:
-        self.client.log_image(self.run_id, image, artifact_file=artifact_file)
+        self._call(self.client.log_image, self.run_id, image, artifact_file=artifact_file)
 
     def bytes(self, data: bytes, artifact_file: str) -> None:
         """Log raw bytes as an artifact at artifact_file (dir/name)."""
@@ -158,23 +268,46 @@ class RunLog:
         with tempfile.TemporaryDirectory() as tmp:
             p = Path(tmp) / name
             p.write_bytes(data)
-            self.client.log_artifact(self.run_id, str(p), sub or None)
+            self._call(self.client.log_artifact, self.run_id, str(p), sub or None)
+
+    def exists(self, artifact_file: str) -> bool:
+        """True if the run has a file artifact at artifact_file; TrackingError if the store
+        cannot tell (unreachable server, unknown run, unreadable store)."""
+        parent = artifact_file.rpartition("/")[0] or None
+        try:
+            listing = self._call(self.client.list_artifacts, self.run_id, parent)
+        except Exception as exc:
+            raise TrackingError(f"run {self.run_id}: cannot list artifacts under {parent or '/'!r} "
+                                f"({_one_line(exc)})") from exc
+        return any(a.path == artifact_file and not a.is_dir for a in listing)
 
     def download(self, artifact_file: str) -> bytes | None:
-        """The artifact's bytes, or None if it does not exist."""
+        """The artifact's bytes, or None if the run has no such artifact.
+
+        Anything else (server down, unknown run, permission, corrupt store) raises TrackingError
+        with one line naming the run, the artifact and the cause."""
         with tempfile.TemporaryDirectory() as tmp:
             try:
-                local = self.client.download_artifacts(self.run_id, artifact_file, tmp)
-            except Exception:
-                return None
-            p = Path(local)
-            return p.read_bytes() if p.is_file() else None
+                local = self._call(self.client.download_artifacts, self.run_id, artifact_file, tmp)
+                return Path(local).read_bytes()
+            except Exception as exc:
+                cause = exc
+        # Decide "missing" by listing, not by the error: MLflow reports an unknown run and a
+        # missing path with the same error code, and a dead server with anything.
+        try:
+            present = self.exists(artifact_file)
+        except TrackingError:
+            present = True  # the store cannot be read: report the download's own cause
+        if not present:
+            return None
+        raise TrackingError(f"run {self.run_id}: cannot download artifact {artifact_file!r} "
+                            f"({_one_line(cause)})") from cause
 
     def history(self, key: str) -> dict[int, float]:
-        return {m.step: m.value for m in self.client.get_metric_history(self.run_id, key)}
+        return {m.step: m.value for m in self._call(self.client.get_metric_history, self.run_id, key)}
 
     def status(self, status: str) -> None:
-        self.client.set_terminated(self.run_id, status)
+        self._call(self.client.set_terminated, self.run_id, status)
 
 
 def csv_text(rows: list[dict]) -> str:
