@@ -111,8 +111,77 @@ def enable_wal(path: str | os.PathLike, timeout: float = 30.0) -> str:
         raise TrackingError(f"SQLite store {path}: cannot enable WAL journal mode ({exc})") from None
 
 
+def _cache_dir() -> Path:
+    env = os.environ.get("GPSEXP_CACHE_DIR")
+    if env:
+        return Path(env)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gpsexp"
+
+
+def _schema_template() -> Path | None:
+    """An empty MLflow SQLite database at the schema head of the installed MLflow (tables, no
+    experiment), made once per MLflow version in the cache dir; None if it cannot be made.
+
+    Creating a store runs all of MLflow's migrations (about 3 s of CPU, every new output_root
+    and every test); copying this file instead takes milliseconds."""
+    import mlflow
+    from mlflow.store.db import utils as dbu
+
+    head = dbu._get_latest_schema_revision()
+    tpl = _cache_dir() / f"mlflow-{mlflow.__version__}-{head}-empty.db"
+    if tpl.is_file():
+        try:
+            con = sqlite3.connect(f"file:{tpl}?mode=ro", uri=True)
+            try:
+                version = con.execute("SELECT version_num FROM alembic_version").fetchone()[0]
+            finally:
+                con.close()
+            if version == head:
+                return tpl
+        except sqlite3.Error:
+            pass
+        tpl.unlink(missing_ok=True)  # damaged: make it again
+    tpl.parent.mkdir(parents=True, exist_ok=True)
+    tmp = tpl.with_name(f".{tpl.name}.{os.getpid()}.tmp")
+    tmp.unlink(missing_ok=True)
+    engine = dbu.create_sqlalchemy_engine(f"sqlite:///{tmp}")
+    try:
+        dbu._initialize_tables(engine)
+        ok = dbu._get_schema_version(engine) == head
+    finally:
+        engine.dispose()
+    if not ok:  # pragma: no cover - MLflow's own migrations did not reach its head
+        tmp.unlink(missing_ok=True)
+        return None
+    os.replace(tmp, tpl)
+    return tpl
+
+
+def _seed_sqlite_store(path: Path) -> bool:
+    """Create a new SQLite store at path as a copy of the schema template; False (MLflow then
+    creates the schema itself) if the template is unavailable or path appeared meanwhile."""
+    import shutil
+
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tpl = _schema_template()
+        if tpl is None:
+            return False
+        shutil.copyfile(tpl, tmp)
+        os.link(tmp, path)  # atomic: a concurrent launcher's store is never overwritten
+        return True
+    except Exception:
+        return False
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def init_store(uri: str, experiment: str, output_root: str | os.PathLike) -> str:
     """Create the schema (SQLite, in WAL mode) and the experiment if needed; returns its id.
+
+    A new SQLite store starts as a copy of an empty database at the current schema (made once
+    per MLflow version under ``$GPSEXP_CACHE_DIR``, default ``~/.cache/gpsexp``), instead of
+    running all of MLflow's migrations again.
 
     The experiment carries the tag ``mlflow.experimentKind = custom_model_development`` (added to
     an existing experiment that lacks it), so the MLflow UI shows runs, not its GenAI view."""
@@ -122,6 +191,8 @@ def init_store(uri: str, experiment: str, output_root: str | os.PathLike) -> str
     check_reachable(uri)
     path = sqlite_path(uri)
     if path is not None:
+        if not path.exists():
+            _seed_sqlite_store(path)
         enable_wal(path)
     mlflow.set_tracking_uri(uri)
     client = MlflowClient(uri)

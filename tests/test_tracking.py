@@ -169,6 +169,40 @@ def test_existing_non_wal_store_is_switched_to_wal(tmp_path):
     con.close()
 
 
+def test_new_stores_are_copies_of_an_empty_store_at_the_schema_head(tmp_path, monkeypatch):
+    """The first store made with a fresh cache runs MLflow's migrations into the template; later
+    stores are copies of it: at MLflow's schema head, independent, with their own experiments."""
+    from mlflow.store.db.utils import _get_latest_schema_revision
+
+    monkeypatch.setenv("GPSEXP_CACHE_DIR", str(tmp_path / "cache"))
+    uri_a, exp_a = _sqlite_store(tmp_path / "a")
+    (tpl,) = (tmp_path / "cache").glob("mlflow-*-empty.db")
+    head = _get_latest_schema_revision()
+    con = sqlite3.connect(tpl)
+    assert con.execute("SELECT version_num FROM alembic_version").fetchone()[0] == head
+    assert con.execute("SELECT count(*) FROM experiments").fetchone()[0] == 0
+    con.close()
+    uri_b, exp_b = _sqlite_store(tmp_path / "b")
+    MlflowClient(uri_a).create_run(exp_a)
+    tpl.write_bytes(b"not a database")  # a damaged template is rebuilt, never copied
+    uri_c, exp_c = _sqlite_store(tmp_path / "c")
+    for uri, n_runs in ((uri_a, 1), (uri_b, 0), (uri_c, 0)):
+        c = MlflowClient(uri)
+        names = sorted(e.name for e in c.search_experiments())
+        assert names == ["Default", "gpsexp"], names
+        exp = c.get_experiment_by_name("gpsexp")
+        assert exp.tags["mlflow.experimentKind"] == "custom_model_development"
+        assert len(c.search_runs([exp.experiment_id])) == n_runs
+        con = sqlite3.connect(tracking.sqlite_path(uri))
+        assert con.execute("SELECT version_num FROM alembic_version").fetchone()[0] == head
+        assert con.execute("PRAGMA journal_mode").fetchone()[0].lower() == "wal"
+        con.close()
+    assert MlflowClient(uri_b).get_experiment(exp_b).artifact_location == (tmp_path / "b" / "mlartifacts").as_uri()
+    con = sqlite3.connect(tpl)
+    assert con.execute("SELECT version_num FROM alembic_version").fetchone()[0] == head  # rebuilt
+    con.close()
+
+
 def test_experiment_kind_tag_on_new_and_existing_experiments(tmp_path):
     uri, exp_id = _sqlite_store(tmp_path)
     client = MlflowClient(uri)
@@ -311,8 +345,19 @@ def _check_every_point(client, run_ids):
 
 
 def test_many_processes_write_one_sqlite_store(tmp_path):
+    """8 writers at once while a reader (an `mlflow ui`, a report, a polling test) holds a read
+    transaction open all along: with a rollback journal the writers would wait for the reader
+    (busy timeout) and fail; in WAL mode readers never block the writer."""
     uri, exp_id = _sqlite_store(tmp_path)
-    run_ids = _run_writers(uri, exp_id)
+    reader = sqlite3.connect(tmp_path / "mlflow.db", isolation_level=None)
+    reader.execute("BEGIN")
+    assert reader.execute("SELECT count(*) FROM runs").fetchone()[0] == 0
+    try:
+        run_ids = _run_writers(uri, exp_id)
+        assert reader.execute("SELECT count(*) FROM metrics").fetchone()[0] == 0  # its snapshot
+    finally:
+        reader.execute("COMMIT")
+        reader.close()
     con = sqlite3.connect(tmp_path / "mlflow.db")  # count the rows themselves, not through MLflow
     rows = dict(con.execute("SELECT run_uuid, count(*) FROM metrics GROUP BY run_uuid").fetchall())
     distinct = con.execute("SELECT count(*) FROM (SELECT DISTINCT run_uuid, key, step FROM metrics)").fetchone()[0]
