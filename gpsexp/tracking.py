@@ -378,7 +378,12 @@ class RunLog:
         return {m.step: m.value for m in self._call(self.client.get_metric_history, self.run_id, key)}
 
     def status(self, status: str) -> None:
+        """End the run with status (FINISHED, FAILED, KILLED)."""
         self._call(self.client.set_terminated, self.run_id, status)
+
+    def running(self) -> None:
+        """Mark the run RUNNING again (resume)."""
+        self._call(self.client.update_run, self.run_id, status="RUNNING")
 
 
 def csv_text(rows: list[dict]) -> str:

@@ -66,3 +66,18 @@ def test_bad_prior_parameters_fail_before_any_run(overrides, expected, capsys, t
     err = capsys.readouterr().err.strip()
     assert err.startswith("gpsexp: error: task/algo/prior config: ") and re.search(expected, err), err
     assert not (tmp_path / "mlflow.db").exists()
+
+
+def test_each_override_combination_is_composed_once(monkeypatch, capsys, tmp_path):
+    """The pre-Hydra check composes every combination once (the URI check reuses those configs)."""
+    from gpsexp import config
+
+    calls = []
+    real = config.compose
+    monkeypatch.setattr(config, "compose", lambda overrides: calls.append(list(overrides)) or real(overrides))
+    with pytest.raises(SystemExit) as exc:  # stops at the unreachable URI, after composing
+        cli.main(["-m", "task=reach2d,peg2d", "prior=gmm,none", "tracking_uri=http://127.0.0.1:9",
+                  f"output_root={tmp_path}"])
+    assert exc.value.code == 2 and "is unreachable" in capsys.readouterr().err
+    assert sorted(c[0] + " " + c[1] for c in calls) == [
+        "task=peg2d prior=gmm", "task=peg2d prior=none", "task=reach2d prior=gmm", "task=reach2d prior=none"]
