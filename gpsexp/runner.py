@@ -386,7 +386,7 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log
             if rows:
                 log.info(f"[{tag}] resumed at iteration {len(rows) + 1} from {slot}"
                          f"{f' ({n} checkpointed iterations re-logged)' if n else ''}")
-            rlog.client.update_run(run_id, status="RUNNING")
+            rlog.running()
         if log_queue is not None:
             _warm_up()  # loads the kernels the launcher compiled: not inside iteration 1's timing
         _iterations(resolved, task, algo, rlog, rows, tag)
