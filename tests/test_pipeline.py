@@ -336,3 +336,37 @@ def test_figure1_sweep_grid_pairs_prior_and_samples(tmp_path):
     _, parents, children = _runs(f"sqlite:///{tmp_path / 'mlflow.db'}")
     assert sorted((r.data.tags["prior"], r.data.tags["samples"]) for r in parents) == [("gmm", "5"), ("none", "20")]
     assert len(children) == 2
+
+
+def test_gps_end_to_end_logs_policy_metrics_and_a_loadable_model(tmp_path):
+    """algo=gps through the CLI: policy metrics per step, the final policy as an MLflow PyTorch
+    model that runs on a batch of observations without gpsexp, checkpoints with the policy."""
+    import numpy as np
+
+    conds = ["task.conditions=[{qpos:[0.3,0.4]},{qpos:[-0.2,0.9]}]", "task.test_conditions=[{qpos:[0.05,0.65]}]"]
+    p = _gpsexp(["algo=gps", "seeds=1", "iterations=2", "render_every=0", *conds], tmp_path)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "policy" in p.stdout and "test" in p.stdout
+    c, parents, children = _runs(f"sqlite:///{tmp_path}/mlflow.db")
+    (child,) = children
+    for key in ("policy_target_distance", "test_target_distance", "policy_kl", "diag/lambda",
+                "time/policy_s", "test_target_distance/test0"):
+        assert [m.step for m in c.get_metric_history(child.info.run_id, key)] == [1, 2], key
+    arts = _artifacts(c, child.info.run_id)
+    assert "checkpoints/iter_0002.ckpt" in arts
+    (model,) = c.search_logged_models([child.info.experiment_id], filter_string=f"source_run_id = '{child.info.run_id}'")
+    assert model.name == "policy"
+    code = ("import sys, mlflow, torch, numpy as np; mlflow.set_tracking_uri(sys.argv[1]); "
+            "m = mlflow.pytorch.load_model(sys.argv[2]); "
+            "out = m(torch.zeros((2, 4), dtype=torch.float64)); print(tuple(out.shape))")
+    q = subprocess.run([sys.executable, "-c", code, f"sqlite:///{tmp_path}/mlflow.db",
+                        f"runs:/{child.info.run_id}/policy"], capture_output=True, text=True, env=_env(),
+                       timeout=600, cwd=tmp_path)
+    assert q.returncode == 0, q.stderr[-2000:]
+    assert q.stdout.strip().splitlines()[-1] == "(2, 2)"
+    from gpsexp.checkpoint import loads
+
+    ckpt = loads(c.download_artifacts(child.info.run_id, "checkpoints/iter_0002.ckpt", str(tmp_path)) and
+                 open(os.path.join(tmp_path, "checkpoints", "iter_0002.ckpt"), "rb").read())
+    assert ckpt["iteration"] == 2 and len(ckpt["ctrl"]) == 2 and "policy" in ckpt
+    assert np.all(np.isfinite(ckpt["lam"]))

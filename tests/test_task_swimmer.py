@@ -62,7 +62,7 @@ def rollout_controller(task, ctrl, rng, N):
 def test_dimensions_and_model(task):
     m = task.model
     assert (m.nq, m.nv, task.nq) == (5, 5, 5)
-    assert (task.dX, task.dU, task.dO, task.T) == (10, 2, 10, 400)
+    assert (task.dX, task.dU, task.dO, task.T) == (10, 2, 8, 400)  # the policy does not see x, y
     assert task.dt == pytest.approx(0.05) and task.frame_skip == 5
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)]
     assert names == ["rootx", "rooty", "rootz", "head_joint", "tail_joint"]

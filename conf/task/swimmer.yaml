@@ -18,7 +18,7 @@ test_conditions: []
 # variance var (N m)^2 per joint: joint angles wander by about 24 deg (std), it travels < 0.3 m.
 init: {kp: 30.0, kd: 10.0, var: 400.0, u0: 0.0, gravity_comp: false}
 point: {sites: [root]}  # drawn as the path in renders (no cost or metric uses it)
-obs_indices: null
+obs_indices: [2, 3, 4, 5, 6, 7, 8, 9]  # what a policy sees: heading, joint angles, all velocities (not the world x, y: a stationary policy must not depend on where it is)
 render: {width: 480, height: 360, camera: track, path_width: 0.015}
 # Actions the dynamics fit and the cost see: commanded (what the controller outputs, before
 # MuJoCo's ctrlrange clamp) or applied (clamped); see gpsexp/sampling.py.
