@@ -192,8 +192,9 @@ def test_sigkill_mid_iteration_and_resume_loses_and_duplicates_nothing(tmp_path,
 def test_ctrl_c_marks_runs_killed_and_prints_the_resume_command(tmp_path):
     """SIGINT to the process group (what Ctrl-C in a terminal sends) during a parallel launch:
     one line, no traceback, parent and unfinished seed runs KILLED, and the printed command
-    continues the launch into the same runs."""
-    iters = 8
+    continues the launch into the same runs. (Enough iterations that the seeds cannot finish
+    between the poll that sees step 2 and the signal: the kernels are warm, iterations are fast.)"""
+    iters = 60
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     args = [*SMOKE, f"output_root={tmp_path}", "seeds=2", f"iterations={iters}", "render_every=0"]
     proc = subprocess.Popen([sys.executable, "-m", "gpsexp.cli", *args], stdout=subprocess.PIPE,
@@ -366,7 +367,8 @@ def test_gps_end_to_end_logs_policy_metrics_and_a_loadable_model(tmp_path):
     assert q.stdout.strip().splitlines()[-1] == "(2, 2)"
     from gpsexp.checkpoint import loads
 
-    ckpt = loads(c.download_artifacts(child.info.run_id, "checkpoints/iter_0002.ckpt", str(tmp_path)) and
-                 open(os.path.join(tmp_path, "checkpoints", "iter_0002.ckpt"), "rb").read())
+    local = c.download_artifacts(child.info.run_id, "checkpoints/iter_0002.ckpt", str(tmp_path))
+    with open(local, "rb") as f:
+        ckpt = loads(f.read())
     assert ckpt["iteration"] == 2 and len(ckpt["ctrl"]) == 2 and "policy" in ckpt
     assert np.all(np.isfinite(ckpt["lam"]))
