@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
-import urllib.request
 
 import pytest
 from mlflow.tracking import MlflowClient
+
+from tests.mlflow_server import start_server, stop_server
 
 SMOKE = ["task=reach2d", "samples=3"]
 
@@ -278,39 +278,11 @@ def test_parallel_multirun_labels_lines_and_prints_one_summary(tmp_path):
         assert f.read_text().count("seed 0] iter") == 2
 
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def mlflow_server(tmp_path):
-    port = _free_port()
-    art = tmp_path / "server_artifacts"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mlflow", "server", "--backend-store-uri", f"sqlite:///{tmp_path / 'server.db'}",
-         "--default-artifact-root", str(art), "--host", "127.0.0.1", "--port", str(port), "--workers", "1"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True, env=_env())
-    uri = f"http://127.0.0.1:{port}"
-    t0 = time.time()
-    while True:
-        try:
-            with urllib.request.urlopen(uri + "/health", timeout=2) as r:
-                if r.status == 200:
-                    break
-        except OSError:
-            pass
-        if proc.poll() is not None or time.time() - t0 > 180:
-            os.killpg(proc.pid, signal.SIGKILL)
-            pytest.fail("mlflow server did not come up")
-        time.sleep(0.5)
+    uri, proc = start_server(tmp_path)
     yield uri
-    os.killpg(proc.pid, signal.SIGTERM)
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
+    stop_server(proc)
 
 
 def test_real_tracking_server(tmp_path, mlflow_server):

@@ -4,14 +4,10 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-import signal
-import socket
 import sqlite3
 import subprocess
 import sys
 import textwrap
-import time
-import urllib.request
 
 import pytest
 import sqlalchemy.exc
@@ -21,6 +17,7 @@ from mlflow.tracking import MlflowClient
 
 from gpsexp import tracking
 from gpsexp.tracking import RunLog, TrackingError
+from tests.mlflow_server import start_server, stop_server
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -40,49 +37,11 @@ def _sqlite_store(tmp_path, experiment="gpsexp"):
 
 # ---------------------------------------------------------------- a real tracking server
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _start_server(root):
-    port = _free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mlflow", "server", "--backend-store-uri", f"sqlite:///{root / 'server.db'}",
-         "--default-artifact-root", str(root / "server_artifacts"), "--host", "127.0.0.1",
-         "--port", str(port), "--workers", "1"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True, env=_env())
-    uri = f"http://127.0.0.1:{port}"
-    t0 = time.time()
-    while True:
-        try:
-            with urllib.request.urlopen(uri + "/health", timeout=2) as r:
-                if r.status == 200:
-                    return uri, proc
-        except OSError:
-            pass
-        if proc.poll() is not None or time.time() - t0 > 180:
-            _stop_server(proc)
-            pytest.fail("mlflow server did not come up")
-        time.sleep(0.5)
-
-
-def _stop_server(proc):
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    uri, proc = _start_server(tmp_path_factory.mktemp("server"))
+    uri, proc = start_server(tmp_path_factory.mktemp("server"))
     yield uri
-    _stop_server(proc)
+    stop_server(proc)
 
 
 # ---------------------------------------------------------------- RunLog.download
@@ -125,7 +84,7 @@ def test_download_from_corrupt_store_raises(tmp_path):
 
 
 def test_download_through_a_server_that_stops(tmp_path, monkeypatch):
-    uri, proc = _start_server(tmp_path)
+    uri, proc = start_server(tmp_path)
     try:
         client = MlflowClient(uri)
         exp_id = tracking.init_store(uri, "gpsexp", tmp_path)
@@ -135,7 +94,7 @@ def test_download_through_a_server_that_stops(tmp_path, monkeypatch):
         assert log.download("checkpoints/state.pkl") == b"ckpt"
         assert log.download("checkpoints/missing.pkl") is None
     finally:
-        _stop_server(proc)
+        stop_server(proc)
     monkeypatch.setenv("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")  # fail now, not after minutes of backoff
     monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "5")
     with pytest.raises(TrackingError) as exc:
