@@ -154,12 +154,14 @@ def _backward_arrays(dyn: LinearGaussianDynamics, Cm: np.ndarray, cv: np.ndarray
     return int(fail), K, k, cov, chol, Vxx, Vx
 
 
-def _solve_policy(dyn, Cm, cv, scale, Mp, vp, policy: PolicyTerm, mu, sigma):
-    """Backward and forward passes with the policy term, ``policy.passes`` times, each backward
-    pass using the state marginals of the previous pass (the first: mu, sigma) in the paper
-    form's M_t. Returns (fail_t, K, k, cov, chol, Vxx, Vx, mu_new, sigma_new)."""
+def _solve(dyn, Cm, cv, scale=1.0, Mp=_EMPTY3, vp=_EMPTY2, policy: PolicyTerm | None = None,
+           mu=None, sigma=None):
+    """Backward then forward pass; with the paper form of a policy term ``policy.passes`` times,
+    each backward pass using the state marginals of the previous pass (the first: mu, sigma) in
+    M_t. Returns (fail_t, K, k, cov, chol, Vxx, Vx, mu_new, sigma_new) (marginals None on failure)."""
     T, n = dyn.T, dyn.dX + dyn.dU
-    passes = policy.passes if policy.form == "paper" else 1
+    paper = policy is not None and policy.active and policy.form == "paper"
+    passes = policy.passes if paper else 1
     for _ in range(passes):
         fail, K, k, cov, chol, Vxx, Vx = _backward_arrays(dyn, Cm, cv, scale, Mp, vp, policy, mu, sigma)
         if fail >= 0:
@@ -194,10 +196,7 @@ def backward_with_value(dyn: LinearGaussianDynamics, cost: QuadraticCost,
     if policy is None or not policy.active:
         fail, K, k, cov, chol, Vxx, Vx = _backward_arrays(dyn, cost.Cm, cost.cv)
     else:
-        if policy.form == "paper" and (mu is None or sigma is None):
-            raise ValueError("policy term (paper form): give the state marginals mu, sigma to start from")
-        fail, K, k, cov, chol, Vxx, Vx, _, _ = _solve_policy(dyn, cost.Cm, cost.cv, 1.0, _EMPTY3, _EMPTY2,
-                                                             policy, mu, sigma)
+        fail, K, k, cov, chol, Vxx, Vx, _, _ = _solve(dyn, cost.Cm, cost.cv, policy=policy, mu=mu, sigma=sigma)
     if fail >= 0:
         raise NotPositiveDefinite(fail)
     return LinearGaussianController(K, k, cov, _chol=chol), Value(Vxx, Vx)

@@ -92,27 +92,15 @@ class _Problem:
         self.prev, self.dyn, self.cost = prev, dyn, cost
         self.M, self.v, _ = _neg_log_policy(prev)
         self.policy = policy if policy is not None and policy.active else None
-        if self.policy is not None:  # the paper form's passes start from prev's marginals
-            self.mu0, self.sigma0 = lqg.forward(dyn, prev)
+        # the paper form's passes start from prev's marginals
+        self.mu0, self.sigma0 = (None, None) if self.policy is None else lqg.forward(dyn, prev)
 
     def solve(self, nu: float):
         """(K, k, cov, chol, mu, sigma, kl) at eta = exp(nu), or the int t where Quu_t is not PD."""
-        d = self.dyn
-        if self.policy is None:
-            fail, K, k, cov, chol, _, _ = lqg._backward_arrays(
-                d, self.cost.Cm, self.cost.cv, np.exp(-nu), self.M, self.v)
-            if fail >= 0:
-                return fail
-            T, n = d.T, d.dX + d.dU
-            mu = np.empty((T, n))
-            sigma = np.empty((T, n, n))
-            lqg._forward_arrays(d, K, k, cov, mu, sigma)
-        else:
-            fail, K, k, cov, chol, _, _, mu, sigma = lqg._solve_policy(
-                d, self.cost.Cm, self.cost.cv, np.exp(-nu), self.M, self.v, self.policy,
-                self.mu0, self.sigma0)
-            if fail >= 0:
-                return fail
+        fail, K, k, cov, chol, _, _, mu, sigma = lqg._solve(
+            self.dyn, self.cost.Cm, self.cost.cv, np.exp(-nu), self.M, self.v, self.policy, self.mu0, self.sigma0)
+        if fail >= 0:
+            return fail
         kl = lqg._kl_steps(K, k, chol, self.prev.K, self.prev.k, self.prev.chol, mu, sigma).sum()
         return (K, k, cov, chol, mu, sigma, float(kl))
 
