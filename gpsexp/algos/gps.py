@@ -200,12 +200,11 @@ class GPS:
         train = {k: v for k, v in pevals.items() if k in labels}
         test = {k: v for k, v in pevals.items() if k not in labels}
         metrics = {name: s["metric"], "cost": s["cost"], f"eval_{name}": e["metric"], "eval_cost": e["cost"],
-                   f"policy_{name}": batch_summary("", train)["metric"],
-                   "policy_cost": batch_summary("", train)["cost"],
                    "policy_kl": float(np.mean(policy_kl))}
-        if test:
-            metrics[f"test_{name}"] = batch_summary("", test)["metric"]
-            metrics["test_cost"] = batch_summary("", test)["cost"]
+        for prefix, group in (("policy", train), ("test", test)):
+            if group:
+                g = batch_summary("", group)
+                metrics[f"{prefix}_{name}"], metrics[f"{prefix}_cost"] = g["metric"], g["cost"]
         for label, b in zip(labels, batches):
             metrics[f"{name}/{label}"] = float(np.mean(b.metric))
         for label, b in pevals.items():
