@@ -5,7 +5,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from gpsexp import lqg
-from gpsexp.algos.gps import GPS, action_roughness
+from gpsexp.algos.gps import GPS, MDGPS, action_roughness
 from gpsexp.algos.local import LocalTrajectory, LQR_DEFAULTS, spawn
 from gpsexp.config import compose
 from gpsexp.tasks import make_task
@@ -123,3 +123,76 @@ def test_action_roughness():
     U = np.zeros((2, 4, 1))
     U[:, :, 0] = [0.0, 1.0, 3.0, 3.0]
     assert action_roughness(U) == pytest.approx((1 + 4 + 0) / 3)
+
+
+# -- algo=mdgps (mirror descent GPS: the KL step anchored at the policy linearization) ----------
+def _setup_md(*extra, samples=5):
+    cfg = OmegaConf.to_container(compose(["task=reach2d", "algo=mdgps", "prior=gmm", *CONDS.split(), *extra]),
+                                 resolve=True)
+    return make_task(cfg["task"]), cfg["algo"], cfg["prior"], samples
+
+
+@pytest.fixture(scope="module")
+def md_run():
+    task, algo, prior, N = _setup_md()
+    alg = MDGPS(task, algo, prior, N, np.random.default_rng(0))
+    logs = [alg.iterate() for _ in range(6)]
+    return task, alg, logs
+
+
+def test_mdgps_policy_improves_and_logs_no_lambda(md_run):
+    task, alg, logs = md_run
+    first, last = logs[0].metrics, logs[-1].metrics
+    assert last["policy_cost"] < 0.8 * first["policy_cost"]
+    assert last["test_target_distance"] < first["test_target_distance"]
+    assert "diag/lambda" not in last and np.isfinite(last["policy_kl"])
+    assert all(log.samples == 2 * 5 for log in logs)
+
+
+def test_mdgps_step_is_anchored_at_the_policy_linearization(monkeypatch):
+    """The C-step bounds KL(p_i || pibar_i) by epsilon_i, pibar_i the policy's fit (not the old p_i)."""
+    from gpsexp.algos import local
+
+    task, algo, prior, N = _setup_md()
+    alg = MDGPS(task, algo, prior, N, np.random.default_rng(3))
+    alg.iterate()
+    lins, anchors = [], []
+    lin0, step0 = alg._linearize, local.trajopt.kl_step
+    monkeypatch.setattr(alg, "_linearize", lambda *a: lins.extend(lin0(*a)) or lins)
+    monkeypatch.setattr(local.trajopt, "kl_step", lambda prev, *a, **k: anchors.append(prev) or step0(prev, *a, **k))
+    old = [lt.ctrl for lt in alg.trajs]
+    alg.iterate()
+    assert len(anchors) == len(lins) == 2
+    for lt, lin, anchor, prev_ctrl in zip(alg.trajs, lins, anchors, old):
+        assert anchor is lin and anchor is not prev_ctrl
+        mu, sigma = lqg.forward(lt.prev.dyn, lt.ctrl)
+        kl = lqg.kl_divergence(lt.ctrl, lin, mu, sigma)
+        assert kl <= 1.1 * lt.epsilon
+        assert lqg.kl_divergence(lt.ctrl, prev_ctrl, mu, sigma) != pytest.approx(kl)
+
+
+def test_mdgps_checkpoint_round_trip_is_bit_exact():
+    from gpsexp.checkpoint import dumps, loads
+
+    task, algo, prior, N = _setup_md()
+    a = MDGPS(task, algo, prior, N, np.random.default_rng(2))
+    a.iterate()
+    a.iterate()
+    b = MDGPS(task, algo, prior, N, np.random.default_rng(99))
+    b.load_state_dict(loads(dumps(a.state_dict())))
+    la, lb = a.iterate(), b.iterate()
+    for k, v in la.metrics.items():
+        if not k.startswith("time/"):
+            assert lb.metrics[k] == v, k
+
+
+@pytest.mark.parametrize("override, match", [
+    ("+algo.alpha=10", "unknown option"),
+    ("algo.policy_prior=badmm", "policy_prior"),
+    ("algo.augment_iterations=-1", "augment_iterations"),
+])
+def test_mdgps_bad_input_is_one_line(override, match):
+    task, algo, prior, N = _setup_md(override)
+    with pytest.raises(ValueError, match=match) as exc:
+        MDGPS(task, algo, prior, N, np.random.default_rng(0))
+    assert "\n" not in str(exc.value)

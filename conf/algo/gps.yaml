@@ -26,6 +26,8 @@ augment_iterations: auto # previous iterations whose states are relabelled by th
                          # added to the policy's training set (Appendix A); auto: 3 with a prior or <= 10
                          # samples, else 0
 policy_prior: auto       # policy linearization prior: gmm (Appendix A) | none; auto: gmm when prior=gmm
+policy_prior_iterations: 20  # EM iterations (warm-started) of the policy prior per refit: a rough prior suffices,
+                             # and EM on all points of 20 trajectories dominated the iteration (benchmarks/bench_gps.py)
 dual_update: paper       # paper: step 6 after the trajectory update, KL(pi || new p_i) (Algorithm 1's order);
                          # before_update: after step 4, the new policy against the controller it was fitted to
                          # (the violation left by the policy step; the reference's BADMM order), then step 5

@@ -25,10 +25,10 @@ from gpsexp.algos.base import IterationLog, batch_summary
 from gpsexp.algos.local import (LQR_DEFAULTS, POLICY_INIT, POLICY_PRIOR, LocalTrajectory, spawn,
                                 step_metrics)
 
-__all__ = ["GPS", "GPS_DEFAULTS", "action_roughness"]
+__all__ = ["GPS", "MDGPS", "GPS_DEFAULTS", "MDGPS_DEFAULTS", "action_roughness"]
 
 GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "paper",
-                "augment_iterations": "auto", "policy_prior": "auto", "dual_update": "paper", "kl_inner_iterations": 30,
+                "augment_iterations": "auto", "policy_prior": "auto", "policy_prior_iterations": 20, "dual_update": "paper", "kl_inner_iterations": 30,
                 "kl_passes": 3}
 _POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations", "tolerance",
                 "batch_size", "history", "linearization_regularization"}
@@ -43,6 +43,22 @@ def action_roughness(U: np.ndarray) -> float:
     return float(np.mean(np.sum(np.diff(U, axis=1) ** 2, axis=-1)))
 
 
+MDGPS_DEFAULTS = {**LQR_DEFAULTS, "augment_iterations": "auto", "policy_prior": "auto", "policy_prior_iterations": 20}
+
+
+def _check_common(cfg: dict, task, name: str = "mdgps") -> None:
+    if cfg["policy_prior"] not in ("auto", "gmm", "none"):
+        raise ValueError(f"algo.policy_prior={cfg['policy_prior']!r} is not allowed; allowed: auto, gmm, none")
+    it = cfg["policy_prior_iterations"]
+    if isinstance(it, bool) or not isinstance(it, int) or it < 1:
+        raise ValueError(f"algo.policy_prior_iterations={it!r} is not allowed: use an integer >= 1")
+    aug = cfg["augment_iterations"]
+    if aug != "auto" and (isinstance(aug, bool) or not isinstance(aug, int) or aug < 0):
+        raise ValueError(f"algo.augment_iterations={aug!r} is not allowed: use auto or an integer >= 0")
+    if not task.conditions:
+        raise ValueError(f"algo={name}: task {task.name} has no training conditions to train the policy on")
+
+
 def _check_cfg(cfg: dict, task) -> None:
     alpha = cfg["alpha"]
     if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not np.isfinite(alpha) or alpha < 0:
@@ -54,13 +70,7 @@ def _check_cfg(cfg: dict, task) -> None:
         raise ValueError(f"algo.policy_kl={cfg['policy_kl']!r} is not allowed; allowed: paper, reference")
     if cfg["dual_update"] not in ("paper", "before_update"):
         raise ValueError(f"algo.dual_update={cfg['dual_update']!r} is not allowed; allowed: paper, before_update")
-    if cfg["policy_prior"] not in ("auto", "gmm", "none"):
-        raise ValueError(f"algo.policy_prior={cfg['policy_prior']!r} is not allowed; allowed: auto, gmm, none")
-    aug = cfg["augment_iterations"]
-    if aug != "auto" and (isinstance(aug, bool) or not isinstance(aug, int) or aug < 0):
-        raise ValueError(f"algo.augment_iterations={aug!r} is not allowed: use auto or an integer >= 0")
-    if not task.conditions:
-        raise ValueError(f"algo=gps: task {task.name} has no training conditions to train the policy on")
+    _check_common(cfg, task, "gps")
 
 
 class GPS:
@@ -74,6 +84,10 @@ class GPS:
     network and its LBFGS training).
     """
 
+    NAME = "gps"
+    DEFAULTS = GPS_DEFAULTS
+    _check = staticmethod(_check_cfg)
+
     def __init__(self, task, cfg: dict, prior_cfg: dict, samples: int, rng: np.random.Generator):
         import torch  # noqa: F401  (imported here: algo=lqr never loads torch)
 
@@ -85,8 +99,11 @@ class GPS:
         if bad:
             raise ValueError(f"algo.policy: unknown option(s) {bad}; allowed: {', '.join(sorted(_POLICY_KEYS - {'name'}))}")
         self.pcfg = {**_POLICY_DEFAULTS, **{k: v for k, v in pcfg.items() if k != "name"}}
-        self.cfg = {**GPS_DEFAULTS, **cfg}
-        _check_cfg(self.cfg, task)
+        bad = sorted(set(cfg) - set(self.DEFAULTS))
+        if bad:
+            raise ValueError(f"algo={self.NAME}: unknown option(s) {bad}; allowed: {', '.join(sorted(self.DEFAULTS))}, policy")
+        self.cfg = {**self.DEFAULTS, **cfg}
+        self._check(self.cfg, task)
         if isinstance(samples, bool) or int(samples) != samples or int(samples) < 1:
             raise ValueError(f"samples must be a positive integer, got {samples}")
         self.task, self.N, self.iteration = task, int(samples), 0
@@ -102,17 +119,21 @@ class GPS:
             pp = "gmm" if prior_cfg.get("name") == "gmm" else "none"
         gmm_keys = ("max_clusters", "min_samples_per_cluster", "max_samples", "strength")
         gmm_cfg = {k: prior_cfg[k] for k in gmm_keys if prior_cfg.get("name") == "gmm" and k in prior_cfg}
-        self.policy_priors = [PolicyPrior(rng=spawn(rng, POLICY_PRIOR, m), **gmm_cfg) if pp == "gmm" else None
-                              for m in range(M)]
+        # one GMM prior for the policy linearization, shared by the conditions (the policy is one
+        # function; its points [x, pi(x)] of all conditions' newest max_samples trajectories)
+        self.policy_prior = (PolicyPrior(rng=spawn(rng, POLICY_PRIOR), max_iterations=self.cfg["policy_prior_iterations"],
+                                         **gmm_cfg) if pp == "gmm" else None)
         seed = int(spawn(rng, POLICY_INIT).integers(2**62))
         self.policy = GaussianMLP(task.dO, task.dU, hidden=tuple(self.pcfg["hidden"]),
                                   activation=self.pcfg["activation"], init_std=self.pcfg["init_std"], seed=seed)
-        self.lam = np.full((M, task.T), float(self.cfg["lambda0"]))
+        # lambda_{i,t} (GPS: the dual variables; MDGPS: uniform policy-fit weights)
+        self.lam = np.full((M, task.T), float(self.cfg.get("lambda0", 1.0)))
         self.history: list[list[np.ndarray]] = [[] for _ in range(M)]  # states of previous iterations
 
     # -- Algorithm 1 ---------------------------------------------------------------------
-    def _train_policy(self, batches: list) -> dict:
-        """Step 4: the Appendix A objective on the samples (and relabelled earlier states)."""
+    def _train_policy(self, batches: list, first: bool | None = None) -> dict:
+        """Step 4: the Appendix A objective on the samples (and relabelled earlier states);
+        ``first`` (default: the first iteration) selects the policy's init_iterations budget."""
         from gpsexp.policy import train_policy
 
         task = self.task
@@ -128,22 +149,21 @@ class GPS:
         p = self.pcfg
         return train_policy(self.policy, np.concatenate(obs), np.concatenate(mu), np.concatenate(prec),
                             np.concatenate(wt), ent_reg=p["ent_reg"],
-                            iterations=p["init_iterations"] if self.iteration == 0 else p["iterations"],
+                            iterations=p["init_iterations"] if (self.iteration == 0 if first is None else first) else p["iterations"],
                             tolerance=p["tolerance"], batch_size=p["batch_size"], history=p["history"],
                             seed=self.iteration)
 
-    def _linearize(self, m: int, batch, npol):
-        """Step 5 (first half): the policy's linear-Gaussian fit around condition m's samples."""
+    def _linearize(self, batches: list, npol) -> list:
+        """Step 5 (first half): the policy's linear-Gaussian fit around each condition's samples,
+        with the shared GMM prior (updated once with all conditions' samples) if configured."""
         from gpsexp.policy import linearize_policy
 
-        obs = self.task.observe(batch.X)
-        pol_mu = npol.mean(obs)
         reg = self.pcfg["linearization_regularization"]
-        prior = self.policy_priors[m]
-        if prior is None:
-            return linearize_policy(batch.X, pol_mu, npol.cov, prior=None, regularization=reg)
-        prior.update(batch.X, obs, npol)
-        return prior.fit(batch.X, pol_mu, npol.cov, regularization=reg)
+        obs = [self.task.observe(b.X) for b in batches]
+        if self.policy_prior is not None:
+            self.policy_prior.update(np.concatenate([b.X for b in batches]), np.concatenate(obs), npol)
+        return [linearize_policy(b.X, npol.mean(o), npol.cov, prior=self.policy_prior, regularization=reg)
+                for b, o in zip(batches, obs)]
 
     def _evaluate_policy(self, npol) -> dict:
         from gpsexp.sampling import sample_policy
@@ -166,7 +186,7 @@ class GPS:
         info = self._train_policy(batches)
         npol = self.policy.numpy_policy()
         t3 = time.perf_counter()
-        lins = [self._linearize(m, b, npol) for m, b in enumerate(batches)]
+        lins = self._linearize(batches, npol)
         t4 = time.perf_counter()
         results, policy_kl = [], []
         before = cfg["dual_update"] == "before_update"
@@ -235,7 +255,7 @@ class GPS:
     def state_dict(self) -> dict:
         return {"iteration": self.iteration, "trajs": [lt.state_dict() for lt in self.trajs],
                 "lam": self.lam.copy(), "policy": self.policy.to_arrays(),
-                "policy_priors": [None if p is None else p.state_dict() for p in self.policy_priors],
+                "policy_prior": None if self.policy_prior is None else self.policy_prior.state_dict(),
                 "history": [list(h) for h in self.history]}
 
     def load_state_dict(self, state: dict) -> None:
@@ -244,7 +264,67 @@ class GPS:
             lt.load_state_dict(d)
         self.lam = np.array(state["lam"], dtype=np.float64)
         self.policy.load_arrays(state["policy"])
-        for p, d in zip(self.policy_priors, state["policy_priors"]):
-            if p is not None and d is not None:
-                p.load_state_dict(d)
+        if self.policy_prior is not None and state["policy_prior"] is not None:
+            self.policy_prior.load_state_dict(state["policy_prior"])
         self.history = [[np.array(x, dtype=np.float64) for x in h] for h in state["history"]]
+
+
+class MDGPS(GPS):
+    """``algo=mdgps``: mirror descent guided policy search (Montgomery & Levine 2016; the
+    reference's ALG_MDGPS, gps_reference 5.4), beyond the paper: the same policy, samples,
+    dynamics fit, policy linearization and evaluation as ``GPS``, but no dual variables. Per
+    iteration and condition:
+
+      C-step: p_i <- argmin E[l] s.t. KL(p_i || pibar_i) <= epsilon_i, with pibar_i the policy's
+              linear-Gaussian fit around condition i's samples (the KL step of Sec. 3.1 anchored
+              at the policy instead of the previous controller);
+      S-step: the policy fitted to the new p_i at the samples (Appendix A's objective, uniform
+              weights; previous iterations' states relabelled as in ``GPS``).
+
+    epsilon_i adapts by Sec. 3.1's rule with the policy linearizations as the anchors: predicted
+    improvement J(pibar_prev) - J(p_prev) under the previous model, actual J(pibar_prev) - J(pibar)
+    with J(pibar) under the new model. At the first iteration the policy is fitted to the initial
+    controllers before it is linearized. ``diag/lambda`` is not logged; ``policy_kl`` is
+    KL(pi || p_i) after the C-step, per step, averaged.
+    """
+
+    NAME = "mdgps"
+    DEFAULTS = MDGPS_DEFAULTS
+    _check = staticmethod(_check_common)
+
+    def iterate(self) -> IterationLog:
+        times = dict.fromkeys(("time/sample_s", "time/fit_s", "time/policy_s", "time/policy_fit_s",
+                               "time/opt_s", "time/eval_s"), 0.0)
+        t0 = time.perf_counter()
+        batches = [lt.sample(self.N) for lt in self.trajs]
+        evals = {lt.cond.label: lt.evaluate() for lt in self.trajs}
+        t1 = time.perf_counter()
+        models = [lt.fit(b) for lt, b in zip(self.trajs, batches)]
+        t2 = time.perf_counter()
+        info = None
+        if self.iteration == 0:  # the policy first imitates the initial controllers
+            info = self._train_policy(batches, first=True)
+        npol = self.policy.numpy_policy()
+        t3 = time.perf_counter()
+        lins = self._linearize(batches, npol)
+        t4 = time.perf_counter()
+        diags = [lt.adapt(dyn, cost, current=lin) for lt, (dyn, cost), lin in zip(self.trajs, models, lins)]
+        results, policy_kl = [], []
+        for lt, (dyn, cost), lin in zip(self.trajs, models, lins):
+            res = lt.update(dyn, cost, anchor=lin)
+            results.append(res)
+            policy_kl.append(lqg.PolicyTerm(lin, np.ones(self.task.T)).kl(res.ctrl, res.mu, res.sigma))
+        t5 = time.perf_counter()
+        info = self._train_policy(batches, first=False)  # S-step: fit the policy to the new p_i
+        npol = self.policy.numpy_policy()
+        t6 = time.perf_counter()
+        pevals = self._evaluate_policy(npol)
+        t7 = time.perf_counter()
+        for m, b in enumerate(batches):
+            self.history[m] = ([b.X] + self.history[m])[: self.augment]
+        times.update({"time/sample_s": t1 - t0, "time/fit_s": t2 - t1, "time/policy_s": (t3 - t2) + (t6 - t5),
+                      "time/policy_fit_s": t4 - t3, "time/opt_s": t5 - t4, "time/eval_s": t7 - t6})
+        log = self._log(batches, evals, pevals, results, diags, policy_kl, info, times)
+        for k in ("diag/lambda", "diag/lambda_max"):
+            log.metrics.pop(k, None)
+        return log

@@ -149,19 +149,23 @@ class LocalTrajectory:
                            window=self.fit_window)
         return dyn, cost
 
-    def adapt(self, dyn: LinearGaussianDynamics, cost: QuadraticCost) -> dict | None:
+    def adapt(self, dyn: LinearGaussianDynamics, cost: QuadraticCost,
+              current: LinearGaussianController | None = None) -> dict | None:
         """Adapt step_mult from the previous step's predicted vs actual improvement (Sec. 3.1).
 
-        J_prev: the previous controller under its model; J_pred: the new (current) controller
-        under that same model, as the KL step predicted; J_act: the current controller under the
-        newly fitted model. With a policy term all three include it (the previous step's lambda
-        and policy linearization). Returns the three values (None at the first iteration).
+        J_prev: the previous step's anchor (the controller it was constrained to) under its model;
+        J_pred: the controller that step produced, under that same model, as the KL step
+        predicted; J_act: ``current`` (default: the current controller, i.e. what the step
+        produced) under the newly fitted model. With a policy term all three include it (the
+        previous step's lambda and policy linearization). MDGPS passes the policy linearizations
+        as anchor and current (the reference's Laplace step rule). Returns the three values (None
+        at the first iteration).
         """
         prev = self.prev
         if prev is None:
             return None
         J_prev = trajectory_objective(prev.ctrl, prev.dyn, prev.cost, prev.policy)
-        J_act = trajectory_objective(self.ctrl, dyn, cost, prev.policy)
+        J_act = trajectory_objective(self.ctrl if current is None else current, dyn, cost, prev.policy)
         self.step_mult = trajopt.adapt_step(J_prev, prev.J_pred, J_act, self.step_mult,
                                             min_mult=self.cfg["min_step_mult"],
                                             max_mult=self.cfg["max_step_mult"])
@@ -172,13 +176,17 @@ class LocalTrajectory:
         return self.cfg["kl_step"] * self.step_mult * self.task.T
 
     def update(self, dyn: LinearGaussianDynamics, cost: QuadraticCost,
-               policy: lqg.PolicyTerm | None = None) -> trajopt.StepResult:
-        """The KL-constrained step (Sec. 3.1; with the policy term of Appendix A if given)."""
+               policy: lqg.PolicyTerm | None = None,
+               anchor: LinearGaussianController | None = None) -> trajopt.StepResult:
+        """The KL-constrained step (Sec. 3.1; with the policy term of Appendix A if given):
+        KL(p || anchor) <= epsilon, anchor = the current controller unless given (MDGPS: the
+        policy linearization)."""
         cfg = self.cfg
-        res = trajopt.kl_step(self.ctrl, dyn, cost, self.epsilon, self.eta, eta_min=cfg["eta_min"],
+        anchor = self.ctrl if anchor is None else anchor
+        res = trajopt.kl_step(anchor, dyn, cost, self.epsilon, self.eta, eta_min=cfg["eta_min"],
                               eta_max=cfg["eta_max"], policy=policy)
         J_pred = trajectory_objective(res.ctrl, dyn, cost, policy, marginals=(res.mu, res.sigma))
-        self.prev = _Model(self.ctrl, dyn, cost, J_pred, policy)
+        self.prev = _Model(anchor, dyn, cost, J_pred, policy)
         self.ctrl, self.eta = res.ctrl, res.eta
         return res
 
