@@ -1,4 +1,4 @@
-"""One GPS iteration (Algorithm 1) on peg2d_holes next to one algo=lqr iteration on the same 4 conditions.
+"""One GPS iteration (Algorithm 1) and one MDGPS iteration on peg2d_holes next to one algo=lqr iteration on the same 4 conditions.
 
 4 conditions x 5 samples, T = 800, GMM prior; warm-up iterations first (numba compile, GMM cold
 start), then the median over the measured iterations of each phase: sampling, dynamics fit (prior
@@ -49,15 +49,15 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=6)
     ap.add_argument("--warmup", type=int, default=2)
     args = ap.parse_args()
-    lqr = measure("lqr", args.iterations, args.warmup)
-    gps = measure("gps", args.iterations, args.warmup)
+    algos = ("lqr", "gps", "mdgps")
+    res = {a: measure(a, args.iterations, args.warmup) for a in algos}
     print(f"peg2d_holes, 4 conditions x 5 samples, T = 800, GMM prior; median of {args.iterations} iterations "
           f"after {args.warmup} warm-up (s)")
-    print(f"{'phase':<22}{'lqr':>10}{'gps':>10}")
+    print(f"{'phase':<22}" + "".join(f"{a:>10}" for a in algos))
     for k in PHASES + ["total"]:
-        print(f"{k:<22}{lqr[k]:>10.3f}{gps[k]:>10.3f}")
-    print(f"GPS / LQR iteration: {gps['total'] / lqr['total']:.2f}x")
-
+        print(f"{k:<22}" + "".join(f"{res[a][k]:>10.3f}" for a in algos))
+    for a in algos[1:]:
+        print(f"{a} / lqr iteration: {res[a]['total'] / res['lqr']['total']:.2f}x")
 
 if __name__ == "__main__":
     main()
