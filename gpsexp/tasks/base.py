@@ -45,7 +45,8 @@ from gpsexp.tasks.costs import CostTerms, build_term  # noqa: E402
 
 ASSETS = Path(__file__).resolve().parent / "assets"
 
-__all__ = ["Task", "Condition", "Physics", "MujocoTask", "SimulationError", "ASSETS", "ACTIONS"]
+__all__ = ["Task", "Condition", "Physics", "MujocoTask", "SimulationError", "ASSETS", "ACTIONS", "DATA",
+           "load_controller_file", "resolve_data_file"]
 
 
 class SimulationError(RuntimeError):
@@ -130,7 +131,10 @@ class Physics:
 
 _EDIT_FIELDS = {"body_pos": ("body", "body_pos"), "site_pos": ("site", "site_pos"),
                 "geom_pos": ("geom", "geom_pos")}
-_METRICS = ("min_distance", "final_distance", "displacement")
+_METRICS = ("min_distance", "final_distance", "displacement", "upright_displacement")
+DATA = Path(__file__).resolve().parents[1] / "data"  # shipped demonstrations (init: {from: ...})
+_FALL_DEFAULTS = {"height_index": None, "height_offset": 0.0, "min_height": None, "tilt_index": None,
+                  "max_tilt": None, "fallen_value": 0.0}
 ACTIONS = ("commanded", "applied")
 
 
@@ -143,14 +147,23 @@ class MujocoTask:
             (starting with '<').
         T: time steps per rollout; dt: control period in seconds (a multiple of the model timestep).
         cost: list of cost term specs (``tasks.costs.build_term``).
-        metric: {"type": min_distance|final_distance|displacement, "index": state index
-            (displacement only), "name": the logged metric name}.
+        metric: {"type": min_distance|final_distance|displacement|upright_displacement,
+            "index": state index (displacements), "name": the logged metric name}; for
+            upright_displacement also "fall": {"height_index", "height_offset", "min_height",
+            "tilt_index", "max_tilt", "fallen_value"}: a rollout has fallen when at some step
+            x[height_index] + height_offset < min_height or |x[tilt_index]| > max_tilt (either
+            check may be left out); its metric is then fallen_value instead of its displacement
+            (see ``fallen`` and ``metric_extras``).
         point: {"sites": [site names]}: the end effector, the mean of these sites.
         target_site: site whose world position (per condition) is the cost target p*.
         conditions, test_conditions: lists of {"qpos": [...], "qvel": [...], "body_pos": {...},
             "site_pos": {...}, "geom_pos": {...}} (all keys optional).
         init: initial controller {"kp", "kd", "var", "u0", "gravity_comp"}: a PD controller that
-            holds the initial pose, with covariance var * I.
+            holds the initial pose, with covariance var * I; or {"from": file, "var": optional}:
+            a saved linear-Gaussian controller (a demonstration .npz with K, k, cov, or a gpsexp
+            checkpoint whose "ctrl" lists one per condition, e.g. an algo=ilqg artifact), the
+            file looked up as given, then in ``gpsexp/data``; var, if given, replaces its
+            covariance by var * I (see ``load_controller``).
         obs_indices: state indices the policy may observe (None: the whole state).
         render: {"width", "height", "camera", "path_width"} for ``render``.
         actions: which actions samples report for the dynamics fit and the cost: "commanded"
@@ -189,16 +202,25 @@ class MujocoTask:
         if self._metric.get("type") not in _METRICS:
             raise ValueError(f"task {name}: unknown metric type {self._metric.get('type')!r}; allowed: {list(_METRICS)}")
         self.metric_name = self._metric.get("name", "target_distance")
-        # displacement is to be maximized, distances minimized (used for "best" in summaries)
-        self.metric_goal = "max" if self._metric["type"] == "displacement" else "min"
+        displacement = self._metric["type"] in ("displacement", "upright_displacement")
+        # displacements are to be maximized, distances minimized (used for "best" in summaries)
+        self.metric_goal = "max" if displacement else "min"
+        self._fall = _check_fall(name, self._metric) if self._metric["type"] == "upright_displacement" else None
         self.point_sites = [self._id("site", s) for s in (point or {}).get("sites", [])]
         self.target_site = None if target_site is None else self._id("site", target_site)
-        needs_kin = any(t.needs_kinematics for t in self.cost_terms) or self._metric["type"] != "displacement"
+        needs_kin = any(t.needs_kinematics for t in self.cost_terms) or not displacement
         if needs_kin and (not self.point_sites or self.target_site is None):
             raise ValueError(f"task {name}: a point cost or distance metric needs point.sites and target_site")
         self.obs_indices = None if obs_indices is None else np.asarray(obs_indices, dtype=int)
         self.dO = self.dX if self.obs_indices is None else len(self.obs_indices)
-        self.init_cfg = {"kp": 0.0, "kd": 0.0, "var": 1.0, "u0": 0.0, "gravity_comp": False, **(init or {})}
+        init = dict(init or {})
+        if "from" in init:
+            bad = set(init) - {"from", "var"}
+            if bad:
+                raise ValueError(f"task {name}: init.from takes only 'var' besides, got {sorted(bad)}")
+            self.init_cfg = init
+        else:
+            self.init_cfg = {"kp": 0.0, "kd": 0.0, "var": 1.0, "u0": 0.0, "gravity_comp": False, **init}
         if actions not in ACTIONS:
             raise ValueError(f"task {name}: actions must be one of {list(ACTIONS)}, got {actions!r}")
         self.actions = actions
@@ -316,8 +338,8 @@ class MujocoTask:
         actuators' ctrlrange (unlimited actuators pass through)."""
         return np.clip(U, self.action_low, self.action_high)
 
-    def linearize(self, cond: Condition, x: np.ndarray, u: np.ndarray, eps: float = 1e-6
-                  ) -> tuple[np.ndarray, np.ndarray]:
+    def linearize(self, cond: Condition, x: np.ndarray, u: np.ndarray, eps: float = 1e-6,
+                  centered: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Jacobians fx (dX, dX), fu (dX, dU) of one control step x' = f(x, u) of ``cond``.
 
         The step starts as ``set_state(cond, x); step(u)`` does (fresh simulator state). Each of
@@ -331,6 +353,7 @@ class MujocoTask:
         one physics step, so the result stays a local derivative when the control step is long
         (10 substeps on the octopus). tests/test_task_linearize.py checks it against a
         finite difference of the whole step and against perturbed rollouts.
+        ``centered=False``: forward differences (half the cost; the demonstration planner uses it).
         u is the commanded action: MuJoCo differences the control inside its ctrlrange only, so
         an action beyond its limit has a zero column (one-sided at the limit). The rollout data
         of ``cond`` is not touched (the scratch data is used).
@@ -349,7 +372,7 @@ class MujocoTask:
         Ai = np.zeros((self.dX, self.dX))
         Bi = np.zeros((self.dX, self.dU))
         for _ in range(self.frame_skip):
-            mujoco.mjd_transitionFD(m, d, eps, True, Ai, Bi, None, None)
+            mujoco.mjd_transitionFD(m, d, eps, bool(centered), Ai, Bi, None, None)
             A = Ai @ A
             B = Ai @ B + Bi
             mujoco.mj_step(m, d)
@@ -434,11 +457,41 @@ class MujocoTask:
         """The figure's y-axis per sample (N,): min/final tip-target distance or displacement."""
         return self._metric_from(X, cond, None)
 
+    def fallen(self, X: np.ndarray) -> np.ndarray:
+        """(N,) bool: the rollouts X (N, T, dX) that fell (metric ``fall`` thresholds; all False
+        for tasks without them)."""
+        X = np.asarray(X, dtype=np.float64)
+        out = np.zeros(X.shape[0], dtype=bool)
+        f = self._fall
+        if f is None:
+            return out
+        if f["min_height"] is not None:
+            out |= np.any(X[:, :, f["height_index"]] + f["height_offset"] < f["min_height"], axis=1)
+        if f["max_tilt"] is not None:
+            out |= np.any(np.abs(X[:, :, f["tilt_index"]]) > f["max_tilt"], axis=1)
+        return out
+
+    def metric_extras(self, X: np.ndarray, cond: Condition) -> dict:
+        """Summaries beside the per-sample metric, for logging: with fall thresholds
+        {"fall_fraction": fraction of rollouts that fell, "<metric>_upright": mean displacement
+        of those that did not (nan if all fell)}; {} otherwise."""
+        if self._fall is None:
+            return {}
+        X = np.asarray(X, dtype=np.float64)
+        fell = self.fallen(X)
+        i = int(self._metric["index"])
+        d = X[:, -1, i] - X[:, 0, i]
+        return {"fall_fraction": float(fell.mean()),
+                f"{self.metric_name}_upright": float(d[~fell].mean()) if (~fell).any() else float("nan")}
+
     def _metric_from(self, X: np.ndarray, cond: Condition, kin: dict | None) -> np.ndarray:
         kind = self._metric["type"]
-        if kind == "displacement":
+        if kind in ("displacement", "upright_displacement"):
             i = int(self._metric["index"])
-            return X[:, -1, i] - X[:, 0, i]
+            d = X[:, -1, i] - X[:, 0, i]
+            if kind == "upright_displacement":
+                d = np.where(self.fallen(X), self._fall["fallen_value"], d)
+            return d
         P = (kin or self.kinematics(X, cond, jacobian=False))["point"]
         dist = np.linalg.norm(P - cond.target, axis=-1)
         return dist.min(axis=1) if kind == "min_distance" else dist[:, -1]
@@ -454,6 +507,8 @@ class MujocoTask:
         u_a = (u0_a + g_a - kp (q_j - q0_j) - kd qd_j) / gear_a for joint actuators (g_a: gravity
         compensation at x0 when enabled); actuators on tendons get u0 only.
         """
+        if "from" in self.init_cfg:
+            return self.load_controller(self.init_cfg["from"], cond, self.init_cfg.get("var"))
         phys = self.physics(cond)
         m, nq, dU = phys.model, self.nq, self.dU
         kp, kd = float(self.init_cfg["kp"]), float(self.init_cfg["kd"])
@@ -480,6 +535,21 @@ class MujocoTask:
         T = self.T
         return LinearGaussianController(np.repeat(K[None], T, 0), np.repeat(k[None], T, 0),
                                         np.repeat(var * np.eye(dU)[None], T, 0))
+
+    def load_controller(self, path, cond: Condition, var: float | None = None) -> LinearGaussianController:
+        """The controller of ``cond`` saved in ``path`` (see ``init`` in the class docstring).
+
+        A demonstration .npz holds K (T, dU, dX), k (T, dU), cov (T, dU, dU); a gpsexp checkpoint
+        (``gpsexp.checkpoint``) holds {"ctrl": [controller state dicts, one per condition]}.
+        ValueError (one line, naming the file) when it is missing, unreadable or of the wrong shape.
+        """
+        ctrl = load_controller_file(path, cond.index, (self.T, self.dU, self.dX))
+        if var is not None:
+            var = float(var)
+            if not var > 0:
+                raise ValueError(f"task {self.name}: init.var must be > 0, got {var}")
+            ctrl = LinearGaussianController(ctrl.K, ctrl.k, np.repeat(var * np.eye(self.dU)[None], self.T, 0))
+        return ctrl
 
     # -- rendering -----------------------------------------------------------------------
     def render(self, x: np.ndarray, cond: Condition, path: np.ndarray | None = None) -> np.ndarray | None:
@@ -534,6 +604,78 @@ def _add_path(scene, path: np.ndarray, width: float = 0.004, max_segments: int =
         mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.zeros(9), PATH_RGBA)
         mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, width, a, b)
         scene.ngeom += 1
+
+
+def _check_fall(name: str, metric: dict) -> dict:
+    fall = {**_FALL_DEFAULTS, **dict(metric.get("fall") or {})}
+    bad = set(fall) - set(_FALL_DEFAULTS)
+    if bad:
+        raise ValueError(f"task {name}: metric.fall: unknown keys {sorted(bad)}; allowed: {', '.join(_FALL_DEFAULTS)}")
+    for lim, idx in (("min_height", "height_index"), ("max_tilt", "tilt_index")):
+        if (fall[lim] is None) != (fall[idx] is None):
+            raise ValueError(f"task {name}: metric.fall: {lim} and {idx} go together")
+    if fall["max_tilt"] is not None and not float(fall["max_tilt"]) > 0:
+        raise ValueError(f"task {name}: metric.fall.max_tilt must be > 0, got {fall['max_tilt']}")
+    for k in ("height_offset", "min_height", "max_tilt", "fallen_value"):
+        if fall[k] is not None:
+            fall[k] = float(fall[k])
+    for k in ("height_index", "tilt_index"):
+        if fall[k] is not None:
+            fall[k] = int(fall[k])
+    if "index" not in metric:
+        raise ValueError(f"task {name}: metric upright_displacement needs the state index of the position")
+    return fall
+
+
+def resolve_data_file(path) -> Path:
+    """``path`` as given (absolute or relative to the working directory), else in ``gpsexp/data``."""
+    p = Path(str(path))
+    if p.is_file():
+        return p
+    q = DATA / p
+    if not p.is_absolute() and q.is_file():
+        return q
+    raise ValueError(f"controller file {str(path)!r} not found (looked in the working directory and {DATA})")
+
+
+def load_controller_file(path, index: int = 0, shape: tuple | None = None) -> LinearGaussianController:
+    """A linear-Gaussian controller from a demonstration .npz (K, k, cov) or from a gpsexp
+    checkpoint {"ctrl": [...]} (entry ``index``); ``shape`` = (T, dU, dX) is checked.
+    ValueError with one line naming the file on any problem."""
+    from gpsexp import checkpoint  # local: the checkpoint format is not needed by plain tasks
+
+    p = resolve_data_file(path)
+    try:
+        blob = p.read_bytes()
+        try:
+            tree = checkpoint.loads(blob)
+        except checkpoint.CheckpointError:
+            tree = None
+        if isinstance(tree, dict) and "ctrl" in tree:
+            ctrls = tree["ctrl"]
+            if not isinstance(ctrls, list) or index >= len(ctrls):
+                raise ValueError(f"it holds {len(ctrls) if isinstance(ctrls, list) else 0} controllers, "
+                                 f"condition {index} needs one")
+            d = ctrls[index]
+        else:
+            import io
+
+            with np.load(io.BytesIO(blob), allow_pickle=False) as z:
+                missing = [k for k in ("K", "k", "cov") if k not in z.files]
+                if missing:
+                    raise ValueError(f"missing arrays {missing} (a demonstration needs K, k, cov)")
+                d = {k: z[k] for k in ("K", "k", "cov")}
+        ctrl = LinearGaussianController.from_state_dict(d)
+    except ValueError as exc:
+        msg = " ".join(str(exc).split())
+        raise ValueError(f"controller file {str(p)!r}: {msg}") from None
+    except Exception as exc:  # zip/npy errors of a corrupted file
+        raise ValueError(f"controller file {str(p)!r} is not a controller (.npz or checkpoint): "
+                         f"{type(exc).__name__}: {' '.join(str(exc).split())}") from None
+    if shape is not None and (ctrl.T, ctrl.dU, ctrl.dX) != tuple(shape):
+        raise ValueError(f"controller file {str(p)!r}: (T, dU, dX) = {(ctrl.T, ctrl.dU, ctrl.dX)}, "
+                         f"the task needs {tuple(shape)}")
+    return ctrl
 
 
 def _load_model(model: str) -> mujoco.MjModel:

@@ -1,0 +1,37 @@
+# Planar bipedal walker, paper Appendix B "Walking" (model: gpsexp/tasks/assets/walker.xml, a copy of
+# dm_control's suite walker, Apache 2.0; the changes are listed in the file).
+# Torso and two three-link legs: 9 DoF (rootz, rootx, rooty = pitch, then right hip/knee/ankle,
+# left hip/knee/ankle), state x = (qpos, qvel), 18 dims; u = 6 motor commands in [-1, 1]
+# (gears 100 / 50 / 20 N m). Torso height p_z = 1.3 + x[0]; forward velocity v_x = x[10].
+# 5 s at 100 Hz: T = 500, dt = 0.01 = 4 physics steps of 0.0025 s.
+name: walker
+model: walker.xml
+T: 500
+dt: 0.01
+cost:
+  # 1/2 wu |u|^2 + 1/2 wv (v_x - 2.1)^2 + 1/2 wh (p_z - p_z*)^2, wu = 1e-4, wv = wh = 1.
+  # p_z* = 1.3 m, the standing torso height of this model (it stands at 1.2998 m on its straight
+  # legs, 0.2 mm of contact penetration): x[0] = p_z - 1.3, so the target is x[0] = 0. (The paper's
+  # 1.1 m is for its own model.)
+  - {type: action, wu: 1.0e-4}
+  - {type: state_target, index: 10, target: 2.1, weight: 1.0}
+  - {type: state_target, index: 0, target: 0.0, weight: 1.0}
+# distance travelled (rootx displacement) by rollouts that did not fall; a fallen rollout counts
+# fallen_value (0 m) in the per-sample metric, and task.metric_extras gives the fall fraction and
+# the mean distance of the upright rollouts alone. Fall: torso below min_height or |pitch| > max_tilt
+# at any step.
+metric:
+  type: upright_displacement
+  index: 1
+  name: distance_travelled
+  fall: {height_index: 0, height_offset: 1.3, min_height: 0.9, tilt_index: 2, max_tilt: 1.0, fallen_value: 0.0}
+conditions:
+  - {qpos: [0, 0, 0, 0, 0, 0, 0, 0, 0], qvel: [0, 0, 0, 0, 0, 0, 0, 0, 0]}
+test_conditions: []
+# Initial controller: the demonstration (gpsexp/data/walker_demo.npz, made by `gpsexp-demo task=walker`):
+# the gait's time-varying linear feedback; var replaces its covariance by var * I for exploration.
+init: {kp: 100.0, kd: 10.0, var: 0.01, u0: 0.0, gravity_comp: true}
+point: {sites: [torso_site]}   # drawn as the path in renders (no cost or metric uses it)
+obs_indices: [0, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17]  # a policy sees all but the world x
+render: {width: 480, height: 360, camera: side, path_width: 0.01}
+actions: applied
