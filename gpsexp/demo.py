@@ -37,7 +37,8 @@ DEFAULTS = {"task": "walker", "out": None, "horizon": 50, "replan": 2, "iters": 
 
 
 def _rollout_from(task, cond, x0, U, K=None, Xref=None, ff=None):
-    """Plan rollout from state x0 with u_i = ff_i + K_i (x - Xref_i) (open loop if K is None).
+    """Plan rollout from state x0 with u_i = ff_i + K_i (x - Xref_i) (open loop if K is None),
+    clipped to the actuator ranges (so the plan stays where the derivatives are informative).
     Returns (X (H, dX), U (H, dU)) or None if the simulation became unstable."""
     from gpsexp.tasks.base import SimulationError
 
@@ -49,7 +50,7 @@ def _rollout_from(task, cond, x0, U, K=None, Xref=None, ff=None):
     try:
         for i in range(H):
             X[i] = x
-            Uo[i] = ff[i] if K is None else ff[i] + K[i] @ (x - Xref[i])
+            Uo[i] = np.clip(ff[i] if K is None else ff[i] + K[i] @ (x - Xref[i]), task.action_low, task.action_high)
             if i < H - 1:
                 x = task.step(Uo[i])
     except SimulationError:
@@ -143,7 +144,7 @@ def mpc_gait(task, cond, horizon: int, replan: int, iters: int, mu: float = 1e-3
             X_out[t] = x
             K_out[t] = Kp[i]
             k_out[t] = Up[i] - Kp[i] @ Xp[i]
-            U_out[t] = K_out[t] @ x + k_out[t]
+            U_out[t] = np.clip(K_out[t] @ x + k_out[t], plant.action_low, plant.action_high)
             real.ctrl[:] = U_out[t]
             mujoco.mj_step(phys.model, real, nstep=plant.frame_skip)
             x = np.concatenate([real.qpos, real.qvel])

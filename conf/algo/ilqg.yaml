@@ -15,3 +15,4 @@ tol: 1.0e-7              # stop on relative improvement below tol
 tol_grad: 1.0e-4         # stop when the feed-forward step max |k_t| / (|u_t| + 1), averaged over t, is below it
 max_retries: 20          # backward pass + line search attempts per iteration (mu rising)
 output_var: 1.0e-4       # covariance output_var * I of the output controller (the artifact)
+clip_actions: true       # forward passes clip u to the actuator ranges (the nominal stays feasible)

@@ -17,9 +17,11 @@ Tassa, Erez & Todorov (2012) style, one condition at a time:
    iLQG stops when the relative improvement falls below ``tol`` (or the feed-forward step below
    ``tol_grad``, or mu exceeds ``mu_max``). Later iterations then log the converged values.
 
-The objective is the task's cost on the commanded actions (for actions inside the actuator
-ranges it equals the logged cost, which ``sample_controller`` computes on the actions the task
-reports). The output controller is N(K_t x + ū_t - K_t x̄_t, output_var I): the gains of the last
+The objective is the task's cost on the nominal actions. With ``clip_actions`` (default) the
+forward passes clip the actions to the actuator ranges, so the nominal stays feasible, its
+derivatives informative (MuJoCo differences a control one-sided at its limit; beyond it the
+column of fu would be zero) and the objective equals the logged cost; without it the commanded
+actions may leave the ranges and the objective is the cost on them. The output controller is N(K_t x + ū_t - K_t x̄_t, output_var I): the gains of the last
 backward pass around the nominal it produced, whose mean rollout reproduces that nominal
 exactly. It is the per-iteration checkpoint artifact (``snapshot``: {"ctrl": [...]}, the same
 shape as algo=lqr's), which ``init: {from: <file>}`` in a task config can load.
@@ -61,6 +63,7 @@ ILQG_DEFAULTS = {
     "tol_grad": 1e-4,      # stop when max_t |k_t| / (|ū_t| + 1) is below tol_grad
     "max_retries": 20,     # backward pass + line search attempts per iteration (mu rising)
     "output_var": 1e-4,    # covariance output_var * I of the output controller
+    "clip_actions": True,  # forward passes clip u to the actuator ranges (the nominal stays feasible)
 }
 _REGS = ("control", "state")
 
@@ -90,6 +93,8 @@ def _check_cfg(cfg: dict) -> dict:
         v = c[key]
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"algo.{key}={v!r} is not allowed: it must be a positive integer")
+    if not isinstance(c["clip_actions"], bool):
+        raise ValueError(f"algo.clip_actions={c['clip_actions']!r} is not allowed: use true or false")
     if c["regularization"] not in _REGS:
         raise ValueError(f"algo.regularization={c['regularization']!r} is not allowed; allowed: {', '.join(_REGS)}")
     return c
@@ -209,7 +214,9 @@ class _Condition:
         Xb, Ub = self.X, self.U
         ff = Ub + alpha * k
         try:
-            X, U = rollout(self.task, self.cond, lambda t, x: ff[t] + K[t] @ (x - Xb[t]))
+            clip = self.task.applied_actions if self.cfg["clip_actions"] and hasattr(self.task, "applied_actions") \
+                else (lambda u: u)
+            X, U = rollout(self.task, self.cond, lambda t, x: clip(ff[t] + K[t] @ (x - Xb[t])))
         except Exception as exc:  # SimulationError: a diverging step is a rejected step
             if type(exc).__name__ != "SimulationError":
                 raise

@@ -660,6 +660,8 @@ def load_controller_file(path, index: int = 0, shape: tuple | None = None) -> Li
         else:
             import io
 
+            if not blob.startswith(b"PK"):
+                raise ValueError("not a controller (.npz or checkpoint): not a zip archive")
             with np.load(io.BytesIO(blob), allow_pickle=False) as z:
                 missing = [k for k in ("K", "k", "cov") if k not in z.files]
                 if missing:
