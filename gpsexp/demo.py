@@ -16,7 +16,9 @@ command makes one without outside data, reproducibly (deterministic simulation, 
    U (T, dU) (the nominal), the command, the git commit and the settings (``info``, JSON).
 
 Usage: ``gpsexp-demo task=walker [out=gpsexp/data/walker_demo.npz] [horizon=..] [replan=..] ...``
-(``key=value`` for the keys of ``DEFAULTS``). A task config names the file as its initial
+(``key=value`` for the keys of ``DEFAULTS``, ``plan.<key>=value`` for edits of the planner's
+cost); the defaults of a task are the ``demo:`` section of its config (``conf/task/walker.yaml``),
+including ``init``, the controller the planner starts from. A task config names the file as its initial
 controller with ``init: {from: walker_demo.npz}``.
 """
 from __future__ import annotations
@@ -221,12 +223,22 @@ def save_demo(path, ctrl, X, U, info: dict) -> None:
     np.savez_compressed(path, K=ctrl.K, k=ctrl.k, cov=ctrl.cov, X=X, U=U, info=np.array(json.dumps(info)))
 
 
-def parse_args(argv: list[str]) -> dict:
+def parse_args(argv: list[str], base: dict | None = None) -> dict:
     """{key: value} of DEFAULTS updated by key=value arguments; ``plan.<path>=value`` arguments
     (e.g. ``plan.cost.1.target=1.0``) are collected under "plan": edits of the task config the
     planner optimizes (its cost), never of the plant or of the cost reported and saved."""
     cfg = dict(DEFAULTS)
     cfg["plan"] = {}
+    for key, val in (base or {}).items():  # the task config's demo section
+        if key == "plan":
+            cfg["plan"].update({str(k): float(v) for k, v in dict(val).items()})
+        elif key == "init":
+            cfg["init"] = dict(val)
+        elif key in DEFAULTS and key not in ("task", "out"):
+            cfg[key] = type(DEFAULTS[key])(val)
+        else:
+            raise ValueError(f"gpsexp-demo: task config demo.{key}: unknown; allowed: plan, init, "
+                             f"{', '.join(k for k in DEFAULTS if k not in ('task', 'out'))}")
     for a in argv:
         key, sep, val = a.partition("=")
         if sep and key.startswith("plan.") and len(key) > 5:
@@ -261,14 +273,16 @@ def main(argv: list[str] | None = None) -> int:
 
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        cfg = parse_args(argv)
-        path = Path(conf_dir()) / "task" / f"{cfg['task']}.yaml"
+        name = parse_args(argv)["task"]
+        path = Path(conf_dir()) / "task" / f"{name}.yaml"
         if not path.is_file():
-            raise ValueError(f"gpsexp-demo: unknown task {cfg['task']!r}")
+            raise ValueError(f"gpsexp-demo: unknown task {name!r}")
         tcfg = OmegaConf.to_container(OmegaConf.load(path))
-        if "from" in (tcfg.get("init") or {}):
-            tcfg["init"] = tcfg.get("demo_init") or {"kp": 100.0, "kd": 10.0, "var": 0.01, "gravity_comp": True}
-        tcfg.pop("demo_init", None)
+        cfg = parse_args(argv, tcfg.get("demo"))
+        if "init" in cfg:  # the planner's start: not the demonstration it is about to make
+            tcfg["init"] = cfg["init"]
+        elif "from" in (tcfg.get("init") or {}):
+            raise ValueError(f"gpsexp-demo: task {name} starts from a file; give demo.init in its config")
         task = make_task(tcfg)
         pcfg = OmegaConf.create(tcfg)
         for key, val in cfg["plan"].items():

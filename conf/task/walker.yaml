@@ -28,9 +28,25 @@ metric:
 conditions:
   - {qpos: [0, 0, 0, 0, 0, 0, 0, 0, 0], qvel: [0, 0, 0, 0, 0, 0, 0, 0, 0]}
 test_conditions: []
-# Initial controller: the demonstration (gpsexp/data/walker_demo.npz, made by `gpsexp-demo task=walker`):
-# the gait's time-varying linear feedback; var replaces its covariance by var * I for exploration.
-init: {kp: 100.0, kd: 10.0, var: 0.01, u0: 0.0, gravity_comp: true}
+# Initial controller: the demonstration (gpsexp/data/walker_demo.npz, made by `gpsexp-demo task=walker`
+# with the settings below): the gait's time-varying linear feedback and its covariance; add
+# `var: v` to replace the covariance by v * I (more exploration).
+init: {from: walker_demo.npz}
+# gpsexp-demo task=walker: receding-horizon iLQG on the true model (gpsexp/demo.py). The planner's
+# cost is the task's with these edits (plan.<path> in this config): control weight 0.1 (not 1e-4:
+# with 1e-4 the plans bang the actuators and fall), target speed 1.0 m/s (not 2.1), height weight
+# 10, plus 1/2 w_pitch pitch^2. The saved demonstration and its reported cost use the task's cost.
+demo:
+  horizon: 35          # planning horizon, control steps (0.35 s)
+  replan: 2            # replan every 2 control steps
+  iters: 2             # iLQG iterations per replan (init_iters at the first)
+  init_iters: 10
+  w_pitch: 3.0
+  pitch_index: 2
+  plan_substeps: 1     # the planner simulates 1 physics step of 0.01 s per control step (the plant: 4 of 0.0025)
+  var: 1.0e-3          # covariance var * I of the saved controller
+  plan: {cost.0.wu: 0.1, cost.1.target: 1.0, cost.2.weight: 10.0}
+  init: {kp: 100.0, kd: 10.0, var: 0.01, u0: 0.0, gravity_comp: true}   # where the planner starts: PD hold of the standing pose
 point: {sites: [torso_site]}   # drawn as the path in renders (no cost or metric uses it)
 obs_indices: [0, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17]  # a policy sees all but the world x
 render: {width: 480, height: 360, camera: side, path_width: 0.01}

@@ -166,6 +166,7 @@ class MujocoTask:
             covariance by var * I (see ``load_controller``).
         obs_indices: state indices the policy may observe (None: the whole state).
         render: {"width", "height", "camera", "path_width"} for ``render``.
+        demo: settings of ``gpsexp-demo`` for this task (read by :mod:`gpsexp.demo`, unused here).
         actions: which actions samples report for the dynamics fit and the cost: "commanded"
             (what the controller output) or "applied" (clamped to the actuators' ctrlrange by
             MuJoCo); see ``gpsexp.sampling``.
@@ -175,10 +176,11 @@ class MujocoTask:
                  point: dict | None = None, target_site: str | None = None,
                  conditions: list | None = None, test_conditions: list | None = None,
                  init: dict | None = None, obs_indices: list | None = None,
-                 render: dict | None = None, actions: str = "applied", **unused):
+                 render: dict | None = None, actions: str = "applied", demo: dict | None = None, **unused):
         if unused:
             raise ValueError(f"task {name}: unknown task parameters {sorted(unused)}")
         self.name = name
+        self.demo_cfg = dict(demo or {})
         if int(T) < 2:
             raise ValueError(f"task {name}: T must be an integer >= 2, got {T}")
         self.T = int(T)
