@@ -272,6 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     from gpsexp.tasks.base import DATA
 
     argv = sys.argv[1:] if argv is None else list(argv)
+    commit = _git_commit()  # the code that runs (read before anything can change the checkout)
     try:
         name = parse_args(argv)["task"]
         path = Path(conf_dir()) / "task" / f"{name}.yaml"
@@ -304,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ctrl, X, U, info = make_demo(task, cond, cfg, progress, plan=plan_task)
     fell = bool(task.fallen(X[None])[0])
-    info.update(command="gpsexp-demo " + " ".join(argv), commit=_git_commit(), settings=cfg,
+    info.update(command="gpsexp-demo " + " ".join(argv), commit=commit, settings=cfg,
                 distance=float(X[-1, 1] - X[0, 1]), fell=fell,
                 cost=float(task.cost(X[None], U[None], cond).sum()))
     save_demo(out, ctrl, X, U, info)

@@ -179,8 +179,31 @@ def test_cost_decreases_monotonically_on_reach2d(reach2d):
 @pytest.mark.parametrize("key,value,match", [
     ("mu_factor", 1.0, "mu_factor"), ("alpha_min", 0.0, "alpha_min"), ("line_search_steps", 0, "line_search_steps"),
     ("regularization", "both", "regularization"), ("output_var", -1.0, "output_var"), ("bogus", 1, "bogus"),
+    ("init_noise", -1.0, "init_noise"), ("clip_actions", "yes", "clip_actions"),
 ])
 def test_bad_config_one_line(key, value, match):
     with pytest.raises(ValueError, match=match) as exc:
         make(LQTask(T=5), **{key: value})
     assert "\n" not in str(exc.value)
+
+
+def test_output_controller_initializes_other_algorithms(reach2d, tmp_path):
+    """The checkpoint artifact (snapshot) is a controller file that init: {from: ...} loads."""
+    from gpsexp import checkpoint
+
+    algo = ILQG(reach2d, {}, {"name": "none"}, 5, np.random.default_rng(0))
+    for _ in range(3):
+        algo.iterate()
+    path = tmp_path / "iter_0003.ckpt"
+    path.write_bytes(checkpoint.dumps({"iteration": 3, **algo.snapshot()}))
+    cfg = OmegaConf.to_container(OmegaConf.load(CONF / "task" / "reach2d.yaml"))
+    task = make_task({**cfg, "init": {"from": str(path)}})
+    ctrl = task.init_controller(task.conditions[0])
+    want = algo.controllers()[0]
+    np.testing.assert_array_equal(ctrl.K, want.K)
+    np.testing.assert_array_equal(ctrl.k, want.k)
+    # its mean rollout is iLQG's nominal trajectory
+    from gpsexp.sampling import sample_controller
+
+    batch = sample_controller(task, task.conditions[0], ctrl, np.zeros((1, task.T, task.dU)))
+    np.testing.assert_allclose(batch.X[0], algo.conds[0].X, atol=1e-12)

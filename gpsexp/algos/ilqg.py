@@ -44,11 +44,13 @@ import scipy.linalg
 
 from gpsexp.algos.base import IterationLog, batch_summary
 from gpsexp.lingauss import LinearGaussianController, QuadraticCost
-from gpsexp.sampling import rollout, sample_controller
+from gpsexp.algos.local import spawn
+from gpsexp.sampling import rollout, sample_controller, smooth_noise
 
 __all__ = ["ILQG", "ILQG_DEFAULTS", "backward_pass", "derivatives_from_cost", "BackwardResult"]
 
 log = logging.getLogger(__name__)
+INIT_NOISE = 10  # key of the initial-perturbation random stream (see algos.local.spawn)
 
 ILQG_DEFAULTS = {
     "mu_init": 1.0,        # initial regularization (Tassa: lambda = 1)
@@ -64,6 +66,7 @@ ILQG_DEFAULTS = {
     "max_retries": 20,     # backward pass + line search attempts per iteration (mu rising)
     "output_var": 1e-4,    # covariance output_var * I of the output controller
     "clip_actions": True,  # forward passes clip u to the actuator ranges (the nominal stays feasible)
+    "init_noise": 0.0,     # std of a smoothed random perturbation of the initial feed-forward (seeded)
 }
 _REGS = ("control", "state")
 
@@ -89,6 +92,7 @@ def _check_cfg(cfg: dict) -> dict:
     num("tol", lambda v: v >= 0, "a number >= 0")
     num("tol_grad", lambda v: v >= 0, "a number >= 0")
     num("output_var", lambda v: v > 0, "a positive number")
+    num("init_noise", lambda v: v >= 0, "a number >= 0")
     for key in ("line_search_steps", "max_retries"):
         v = c[key]
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -175,11 +179,14 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, mu: float = 0.0, regularization
 class _Condition:
     """The iLQG state of one condition: nominal (X, U), gains K, objective J, mu schedule."""
 
-    def __init__(self, task, cond, cfg: dict):
+    def __init__(self, task, cond, cfg: dict, rng: np.random.Generator | None = None):
         self.task, self.cond, self.cfg = task, cond, cfg
         ctrl = task.init_controller(cond)
         self.K = np.array(ctrl.K, dtype=np.float64)
-        X, U = rollout(task, cond, lambda t, x: ctrl.K[t] @ x + ctrl.k[t])
+        ff = ctrl.k
+        if cfg["init_noise"] > 0:  # leave a saddle of the cost (e.g. the straight swimmer at rest)
+            ff = ff + cfg["init_noise"] * smooth_noise(rng, 1, task.T, task.dU, 2.0)[0]
+        X, U = rollout(task, cond, lambda t, x: ctrl.K[t] @ x + ff[t])
         self.X, self.U = X, U
         self.J = self.objective(X, U)
         if not np.isfinite(self.J):
@@ -312,7 +319,7 @@ class ILQG:
         if prior != "none":
             log.info(f"algo=ilqg uses the true model: prior={prior} is ignored")
         self.iteration = 0
-        self.conds = [_Condition(task, c, self.cfg) for c in task.conditions]
+        self.conds = [_Condition(task, c, self.cfg, spawn(rng, INIT_NOISE, m)) for m, c in enumerate(task.conditions)]
 
     def iterate(self) -> IterationLog:
         task = self.task
