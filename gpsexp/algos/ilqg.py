@@ -30,7 +30,8 @@ An iteration uses no sampled rollouts (it logs samples = 0); its metrics are tho
 noise-free rollout of the output controller (``<metric>`` = ``eval_<metric>``, ``cost`` =
 ``eval_cost``), with ``diag/J`` (the objective), ``diag/lambda`` (mu), ``diag/alpha``,
 ``diag/predicted_improvement``, ``diag/actual_improvement``, ``diag/backward_passes``,
-``diag/converged`` and ``time/fit_s`` (derivatives), ``time/opt_s`` (backward passes and line
+``diag/converged``, the task's ``metric_extras`` under ``diag/`` (the walker's
+``diag/fall_fraction``, ``diag/distance_travelled_upright``) and ``time/fit_s`` (derivatives), ``time/opt_s`` (backward passes and line
 search), ``time/sample_s`` (the evaluation rollout). The dynamics prior config is irrelevant
 (the model is known): any prior is accepted and ignored.
 """
@@ -339,6 +340,11 @@ class ILQG:
                    "diag/actual_improvement": mean("actual"), "diag/backward_passes": mean("passes"),
                    "diag/converged": float(np.mean([c.converged or c.failed for c in self.conds])),
                    **times}
+        if hasattr(task, "metric_extras"):  # e.g. the walker's fall fraction (diag/: see the report)
+            extras = [task.metric_extras(b.X, c.cond) for c, b in zip(self.conds, evals.values())]
+            for key in extras[0] if extras else ():
+                metrics[f"diag/{key}"] = float(np.nanmean([e[key] for e in extras])) \
+                    if not all(np.isnan(e[key]) for e in extras) else float("nan")
         if len(self.conds) > 1:
             for label, b in evals.items():
                 metrics[f"{name}/{label}"] = float(np.mean(b.metric))
