@@ -30,7 +30,10 @@ conditions:
 test_conditions: []
 # Initial controller: the demonstration (gpsexp/data/walker_demo.npz, made by `gpsexp-demo task=walker`
 # with the settings below): the gait's time-varying linear feedback and its covariance; add
-# `var: v` to replace the covariance by v * I (more exploration).
+# `var: v` to replace the covariance by v * I. Measured (10 rollouts each, smoothed noise): the
+# noise-free rollout walks 4.86 m without falling, but the time-varying feedback is fragile:
+# with var 1e-5 / 1e-4 / 1e-3 (the file's), 8 / 8 / 10 of 10 noisy rollouts fall (mostly after
+# 2-3 s). Contact timing shifts under noise and a time-indexed linear law does not follow it.
 init: {from: walker_demo.npz}
 # gpsexp-demo task=walker: receding-horizon iLQG on the true model (gpsexp/demo.py). The planner's
 # cost is the task's with these edits (plan.<path> in this config): control weight 0.1 (not 1e-4:
