@@ -1,0 +1,56 @@
+# Planar bipedal walker, paper Appendix B "Walking" (model: gpsexp/tasks/assets/walker.xml, a copy of
+# dm_control's suite walker, Apache 2.0; the changes are listed in the file).
+# Torso and two three-link legs: 9 DoF (rootz, rootx, rooty = pitch, then right hip/knee/ankle,
+# left hip/knee/ankle), state x = (qpos, qvel), 18 dims; u = 6 motor commands in [-1, 1]
+# (gears 100 / 50 / 20 N m). Torso height p_z = 1.3 + x[0]; forward velocity v_x = x[10].
+# 5 s at 100 Hz: T = 500, dt = 0.01 = 4 physics steps of 0.0025 s.
+name: walker
+model: walker.xml
+T: 500
+dt: 0.01
+cost:
+  # 1/2 wu |u|^2 + 1/2 wv (v_x - 2.1)^2 + 1/2 wh (p_z - p_z*)^2, wu = 1e-4, wv = wh = 1.
+  # p_z* = 1.3 m, the standing torso height of this model (it stands at 1.2998 m on its straight
+  # legs, 0.2 mm of contact penetration): x[0] = p_z - 1.3, so the target is x[0] = 0. (The paper's
+  # 1.1 m is for its own model.)
+  - {type: action, wu: 1.0e-4}
+  - {type: state_target, index: 10, target: 2.1, weight: 1.0}
+  - {type: state_target, index: 0, target: 0.0, weight: 1.0}
+# distance travelled (rootx displacement) by rollouts that did not fall; a fallen rollout counts
+# fallen_value (0 m) in the per-sample metric, and task.metric_extras gives the fall fraction and
+# the mean distance of the upright rollouts alone. Fall: torso below min_height or |pitch| > max_tilt
+# at any step.
+metric:
+  type: upright_displacement
+  index: 1
+  name: distance_travelled
+  fall: {height_index: 0, height_offset: 1.3, min_height: 0.9, tilt_index: 2, max_tilt: 1.0, fallen_value: 0.0}
+conditions:
+  - {qpos: [0, 0, 0, 0, 0, 0, 0, 0, 0], qvel: [0, 0, 0, 0, 0, 0, 0, 0, 0]}
+test_conditions: []
+# Initial controller: the demonstration (gpsexp/data/walker_demo.npz, made by `gpsexp-demo task=walker`
+# with the settings below): the gait's time-varying linear feedback and its covariance; add
+# `var: v` to replace the covariance by v * I. Measured (10 rollouts each, smoothed noise): the
+# noise-free rollout walks 4.86 m without falling, but the time-varying feedback is fragile:
+# with var 1e-5 / 1e-4 / 1e-3 (the file's), 8 / 8 / 10 of 10 noisy rollouts fall (mostly after
+# 2-3 s). Contact timing shifts under noise and a time-indexed linear law does not follow it.
+init: {from: walker_demo.npz}
+# gpsexp-demo task=walker: receding-horizon iLQG on the true model (gpsexp/demo.py). The planner's
+# cost is the task's with these edits (plan.<path> in this config): control weight 0.1 (not 1e-4:
+# with 1e-4 the plans bang the actuators and fall), target speed 1.0 m/s (not 2.1), height weight
+# 10, plus 1/2 w_pitch pitch^2. The saved demonstration and its reported cost use the task's cost.
+demo:
+  horizon: 35          # planning horizon, control steps (0.35 s)
+  replan: 2            # replan every 2 control steps
+  iters: 2             # iLQG iterations per replan (init_iters at the first)
+  init_iters: 10
+  w_pitch: 3.0
+  pitch_index: 2
+  plan_substeps: 1     # the planner simulates 1 physics step of 0.01 s per control step (the plant: 4 of 0.0025)
+  var: 1.0e-3          # covariance var * I of the saved controller
+  plan: {cost.0.wu: 0.1, cost.1.target: 1.0, cost.2.weight: 10.0}
+  init: {kp: 100.0, kd: 10.0, var: 0.01, u0: 0.0, gravity_comp: true}   # where the planner starts: PD hold of the standing pose
+point: {sites: [torso_site]}   # drawn as the path in renders (no cost or metric uses it)
+obs_indices: [0, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17]  # a policy sees all but the world x
+render: {width: 480, height: 360, camera: side, path_width: 0.01}
+actions: applied
