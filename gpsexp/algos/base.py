@@ -13,7 +13,7 @@ import numpy as np
 
 from gpsexp.sampling import SampleBatch
 
-__all__ = ["IterationLog", "Algorithm", "rng_state", "set_rng_state", "batch_summary"]
+__all__ = ["IterationLog", "Algorithm", "rng_state", "set_rng_state", "batch_summary", "extras_summary"]
 
 
 @dataclass
@@ -52,3 +52,17 @@ def batch_summary(prefix: str, batches: dict[str, SampleBatch]) -> dict:
         f"{prefix}metric": float(np.mean(np.concatenate([b.metric for b in batches.values()]))),
         f"{prefix}cost": float(np.mean(np.concatenate([b.cost.sum(axis=1) for b in batches.values()]))),
     }
+
+
+def extras_summary(task, batches: dict[str, SampleBatch], conds: dict, prefix: str = "") -> dict:
+    """The task's ``metric_extras`` (e.g. the walker's ``fall_fraction`` and
+    ``distance_travelled_upright``), averaged over the conditions' batches (nan-aware), keys
+    prefixed by ``prefix``; {} for tasks without extras. conds: {label: Condition}."""
+    if not hasattr(task, "metric_extras"):
+        return {}
+    extras = [task.metric_extras(b.X, conds[label]) for label, b in batches.items()]
+    out = {}
+    for key in extras[0] if extras else ():
+        vals = np.array([e[key] for e in extras], dtype=np.float64)
+        out[prefix + key] = float(np.nanmean(vals)) if not np.isnan(vals).all() else float("nan")
+    return out

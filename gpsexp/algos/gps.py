@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from gpsexp import lqg
-from gpsexp.algos.base import IterationLog, batch_summary
+from gpsexp.algos.base import IterationLog, batch_summary, extras_summary
 from gpsexp.algos.local import (LQR_DEFAULTS, POLICY_INIT, POLICY_PRIOR, LocalTrajectory, spawn,
                                 step_metrics)
 
@@ -225,6 +225,10 @@ class GPS:
             if group:
                 g = batch_summary("", group)
                 metrics[f"{prefix}_{name}"], metrics[f"{prefix}_cost"] = g["metric"], g["cost"]
+        conds = {c.label: c for c in list(task.conditions) + list(task.test_conditions)}
+        metrics.update(extras_summary(task, dict(zip(labels, batches)), conds))  # e.g. the walker's fall_fraction
+        metrics.update(extras_summary(task, train, conds, prefix="policy_"))
+        metrics.update(extras_summary(task, test, conds, prefix="test_"))
         for label, b in zip(labels, batches):
             metrics[f"{name}/{label}"] = float(np.mean(b.metric))
         for label, b in pevals.items():

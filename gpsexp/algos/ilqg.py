@@ -30,8 +30,8 @@ An iteration uses no sampled rollouts (it logs samples = 0); its metrics are tho
 noise-free rollout of the output controller (``<metric>`` = ``eval_<metric>``, ``cost`` =
 ``eval_cost``), with ``diag/J`` (the objective), ``diag/lambda`` (mu), ``diag/alpha``,
 ``diag/predicted_improvement``, ``diag/actual_improvement``, ``diag/backward_passes``,
-``diag/converged``, the task's ``metric_extras`` under ``diag/`` (the walker's
-``diag/fall_fraction``, ``diag/distance_travelled_upright``) and ``time/fit_s`` (derivatives), ``time/opt_s`` (backward passes and line
+``diag/converged``, the task's ``metric_extras`` at the top level (the walker's
+``fall_fraction``, ``distance_travelled_upright``) and ``time/fit_s`` (derivatives), ``time/opt_s`` (backward passes and line
 search), ``time/sample_s`` (the evaluation rollout). The dynamics prior config is irrelevant
 (the model is known): any prior is accepted and ignored.
 """
@@ -43,7 +43,7 @@ import time
 import numpy as np
 import scipy.linalg
 
-from gpsexp.algos.base import IterationLog, batch_summary
+from gpsexp.algos.base import IterationLog, batch_summary, extras_summary
 from gpsexp.lingauss import LinearGaussianController, QuadraticCost
 from gpsexp.algos.local import spawn
 from gpsexp.sampling import rollout, sample_controller, smooth_noise
@@ -340,11 +340,7 @@ class ILQG:
                    "diag/actual_improvement": mean("actual"), "diag/backward_passes": mean("passes"),
                    "diag/converged": float(np.mean([c.converged or c.failed for c in self.conds])),
                    **times}
-        if hasattr(task, "metric_extras"):  # e.g. the walker's fall fraction (diag/: see the report)
-            extras = [task.metric_extras(b.X, c.cond) for c, b in zip(self.conds, evals.values())]
-            for key in extras[0] if extras else ():
-                metrics[f"diag/{key}"] = float(np.nanmean([e[key] for e in extras])) \
-                    if not all(np.isnan(e[key]) for e in extras) else float("nan")
+        metrics.update(extras_summary(task, evals, {c.cond.label: c.cond for c in self.conds}))  # e.g. fall_fraction
         if len(self.conds) > 1:
             for label, b in evals.items():
                 metrics[f"{name}/{label}"] = float(np.mean(b.metric))

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from gpsexp.algos.base import IterationLog, batch_summary
+from gpsexp.algos.base import IterationLog, batch_summary, extras_summary
 from gpsexp.algos.local import LQR_DEFAULTS, LocalTrajectory, make_dynamics_prior, step_metrics
 
 __all__ = ["LQR", "make_dynamics_prior"]
@@ -58,6 +58,9 @@ class LQR:
         s, e = batch_summary("", batches), batch_summary("", evals)
         metrics = {name: s["metric"], "cost": s["cost"], f"eval_{name}": e["metric"], "eval_cost": e["cost"],
                    **step_metrics(self.trajs, results, diags), **times}
+        conds = {lt.cond.label: lt.cond for lt in self.trajs}
+        metrics.update(extras_summary(task, batches, conds))  # e.g. the walker's fall_fraction
+        metrics.update(extras_summary(task, evals, conds, prefix="eval_"))
         log = IterationLog(self.iteration, self.N * len(task.conditions), metrics, evals)
         self.iteration += 1
         return log
