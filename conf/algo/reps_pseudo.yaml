@@ -1,0 +1,20 @@
+# "REPS (20 + 500)" (Section 5.1, after [16] Lioutikov et al. 2014): REPS (conf/algo/reps.yaml)
+# on the real rollouts plus pseudo-rollouts of the controller through time-varying linear-Gaussian
+# dynamics fitted to them with dynamics.fit and the configured prior (prior=gmm|none|window, as
+# algo=lqr). Pseudo-rollouts never count as samples. Run with samples=20 for the paper's "20 + 500".
+name: reps_pseudo
+_target_: gpsexp.algos.reps.REPSPseudo
+epsilon: 0.5            # as algo=reps
+eta_min: 1.0e-8
+eta_max: 1.0e16
+pseudo_samples: 500     # the paper's 500 pseudo-samples per iteration
+regularization: 1.0e-6  # added to the [x, u] block of the dynamics fit, as algo=lqr
+policy: lingauss        # only lingauss: the pseudo-rollouts run linear-Gaussian controllers
+noise_sigma: 0.0        # temporal smoothing of the exploration noise (steps; algo=lqr uses 2): white noise,
+                        # since the per-step refit regresses u_t on x_t and smoothed noise is correlated with
+                        # x_t (it drove the earlier steps): on the LQ test problem sigma 2 makes the refit read
+                        # that correlation as feedback and the cost diverges (tests/test_algo_baselines.py)
+noise_renormalize: true
+ridge: 1.0e-6           # regression ridge on the change of K_t, relative to each state dim's weighted
+                        # variance (ours: the update keeps the old gain where the samples carry no information)
+cov_floor: 1.0e-8       # added to the refit action covariance (ours: keeps it positive definite)

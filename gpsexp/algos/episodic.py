@@ -1,0 +1,387 @@
+"""Episodic policy search from weighted rollouts: the shared core of the Figure 1/2 baselines.
+
+REPS, RWR and CEM (Section 5.1) all (1) run N rollouts of the current policy with exploration
+noise, (2) give every rollout a weight from its total cost, (3) refit the policy by weighted
+maximum likelihood. "With Gaussian trajectories, CEM and RWR only differ in the weights": this
+module holds the weightings' common pieces and the two refits,
+
+* ``weighted_controller_fit``: the time-varying linear-Gaussian controller per time step by
+  weighted linear regression of u_t on x_t (Figure 1);
+* ``fit_policy_weighted``: the neural-network policy (``GaussianMLP``) by weighted maximum
+  likelihood of the actions it took (Figure 2),
+
+and ``Episodic``, the algorithm shell (sampling, evaluation, metrics, checkpoints) that the
+concrete algorithms (``reps.REPS``, ``reps.REPSPseudo``, ``weighted.RWR``, ``weighted.CEM``) give a
+weighting. The returns of a condition are R_n = -sum_t l(x_t, u_t) (total cost of rollout n).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from gpsexp.algos.base import IterationLog, batch_summary
+from gpsexp.algos.local import POLICY_INIT, spawn
+from gpsexp.lingauss import LinearGaussianController
+from gpsexp.sampling import sample_controller, sample_policy, smooth_noise
+
+__all__ = ["effective_sample_size", "sample_kl", "weighted_controller_fit", "fit_policy_weighted",
+           "Episodic", "EPISODIC_DEFAULTS", "check_number"]
+
+# Keys of the random streams spawned from the seed (gpsexp.algos.local.spawn); distinct from
+# local.py's 0..3 so a baseline and algo=lqr with the same seed do not share noise by accident.
+EPISODIC_NOISE, PSEUDO_NOISE = 10, 11
+
+EPISODIC_DEFAULTS = {"policy": "lingauss", "noise_sigma": 0.0, "noise_renormalize": True,
+                     "ridge": 1e-6, "cov_floor": 1e-8, "network": None, "fit_iterations": 50,
+                     "min_std": 1e-4}
+_NETWORK_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations",
+                 "tolerance", "batch_size", "history", "linearization_regularization"}
+
+
+# ----------------------------------------------------------------------------- weights
+def effective_sample_size(w: np.ndarray) -> float:
+    """(sum w)^2 / sum w^2 of weights w (N,) >= 0: N for equal weights, 1 for a single one."""
+    w = np.asarray(w, dtype=np.float64)
+    return float(w.sum() ** 2 / np.sum(w**2))
+
+
+def sample_kl(w: np.ndarray) -> float:
+    """KL(q || p) of the reweighted sample distribution q_n = w_n / sum w against the sampling
+    distribution p_n = 1/N (the quantity the REPS bound constrains), w (N,) >= 0."""
+    w = np.asarray(w, dtype=np.float64)
+    q = w / w.sum()
+    nz = q > 0
+    return float(np.sum(q[nz] * np.log(q[nz] * len(q))))
+
+
+def check_number(name: str, v, lo: float | None = None, hi: float | None = None, lo_open=True,
+                 hi_open=False, what: str = "") -> float:
+    """v as a float in the interval (lo, hi) (open/closed as given), else a one-line ValueError."""
+    ok = not isinstance(v, bool) and isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(v)
+    if ok and lo is not None:
+        ok = v > lo if lo_open else v >= lo
+    if ok and hi is not None:
+        ok = v < hi if hi_open else v <= hi
+    if not ok:
+        lb = "-inf" if lo is None else f"{lo:g}"
+        ub = "inf" if hi is None else f"{hi:g}"
+        iv = f"{'(' if lo_open or lo is None else '['}{lb}, {ub}{')' if hi_open or hi is None else ']'}"
+        raise ValueError(f"algo.{name}={v!r} is not allowed: {what or 'it'} must be a number in {iv}")
+    return float(v)
+
+
+# ----------------------------------------------------------------------------- controller refit
+def weighted_controller_fit(X: np.ndarray, U: np.ndarray, w: np.ndarray, prev: LinearGaussianController,
+                            ridge: float = 1e-6, cov_floor: float = 1e-8) -> LinearGaussianController:
+    """Weighted ML refit of a time-varying linear-Gaussian controller, per time step.
+
+    X (N, T, dX) states, U (N, T, dU) the actions the controller commanded, w (N,) >= 0 rollout
+    weights, prev the controller that produced them. For each t, with q = w / sum w:
+    (K_t, k_t) = argmin sum_n q_n |u_nt - K x_nt - k|^2 (weighted linear regression of u_t on
+    x_t) and C_t = sum_n q_n r_nt r_nt^T + cov_floor I with the residuals r_nt.
+
+    Where the weighted states do not span the state space (fewer effective samples than dX + 1,
+    or a deterministic x_0), the regression is solved for the change K - prev.K_t with
+    minimum norm (lstsq), so the gain keeps prev's value in the directions the data do not see;
+    ``ridge`` adds ridge * Var_q(x_j) to the normal equations of that change (relative to each
+    state dimension's weighted variance; 0 = plain least squares).
+    """
+    X = np.asarray(X, dtype=np.float64)
+    U = np.asarray(U, dtype=np.float64)
+    w = np.asarray(w, dtype=np.float64)
+    N, T, dX = X.shape
+    dU = U.shape[-1]
+    if U.shape != (N, T, dU) or w.shape != (N,):
+        raise ValueError(f"weighted_controller_fit: X {X.shape}, U {U.shape}, w {w.shape} do not agree")
+    if (w < 0).any() or not np.isfinite(w).all() or not w.sum() > 0:
+        raise ValueError("weighted_controller_fit: weights must be finite, >= 0, with a positive sum")
+    if prev.K.shape != (T, dU, dX):
+        raise ValueError(f"weighted_controller_fit: prev.K has shape {prev.K.shape}, expected {(T, dU, dX)}")
+    q = w / w.sum()
+    sq = np.sqrt(q)[:, None]
+    K = np.empty((T, dU, dX))
+    k = np.empty((T, dU))
+    cov = np.empty((T, dU, dU))
+    for t in range(T):
+        x, u = X[:, t], U[:, t]
+        xbar = q @ x
+        xc = x - xbar
+        r = u - x @ prev.K[t].T  # the action minus prev's feedback: regress the change of K on x
+        rc = r - q @ r
+        A, b = sq * xc, sq * rc
+        if ridge > 0:
+            var = q @ xc**2
+            A = np.vstack([A, np.diag(np.sqrt(ridge * var))])
+            b = np.vstack([b, np.zeros((dX, dU))])
+        dK = np.linalg.lstsq(A, b, rcond=None)[0].T  # (dU, dX), minimum norm
+        K[t] = prev.K[t] + dK
+        k[t] = q @ u - K[t] @ xbar
+        res = u - x @ K[t].T - k[t]
+        C = (q[:, None] * res).T @ res
+        cov[t] = 0.5 * (C + C.T) + cov_floor * np.eye(dU)
+    return LinearGaussianController(K, k, cov)
+
+
+# ----------------------------------------------------------------------------- network refit
+def fit_policy_weighted(policy, obs: np.ndarray, U: np.ndarray, w: np.ndarray, iterations: int = 50,
+                        tolerance: float = 1e-7, history: int = 10, min_std: float = 1e-4) -> dict:
+    """Weighted maximum likelihood refit of a ``GaussianMLP`` (in place), warm-started.
+
+    obs (P, dO) observations, U (P, dU) the actions the policy (or the controller that
+    generated the data) took there, w (P,) >= 0 point weights (a rollout's weight on each of its
+    steps). Maximizes sum_i w_i log N(u_i | mu(o_i), diag(sigma^2)): LBFGS on the mean with the
+    current sigma (the weighted squared error in sigma^-2 units), then the closed form
+    sigma_j^2 = sum_i w_i (u_ij - mu_j(o_i))^2 / sum_i w_i (floored at min_std). The observation
+    normalization is set from the data at the first fit. Returns {loss_before, loss_after,
+    iterations} of the mean objective (weighted mean of 1/2 |u - mu|^2_{sigma^-2}).
+    """
+    import torch
+
+    obs = np.asarray(obs, dtype=np.float64)
+    U = np.asarray(U, dtype=np.float64)
+    w = np.asarray(w, dtype=np.float64)
+    if obs.ndim != 2 or U.ndim != 2 or w.shape != (obs.shape[0],) or U.shape[0] != obs.shape[0]:
+        raise ValueError(f"fit_policy_weighted: obs {obs.shape}, U {U.shape}, w {w.shape} do not agree")
+    if (w < 0).any() or not w.sum() > 0:
+        raise ValueError("fit_policy_weighted: weights must be >= 0 with a positive sum")
+    keep = w > 0
+    obs, U, q = obs[keep], U[keep], w[keep] / w[keep].sum()
+    if not policy.is_normalized:
+        policy.set_normalization(obs)
+    o_t, u_t, q_t = torch.from_numpy(obs), torch.from_numpy(U), torch.from_numpy(q)
+    h = policy.normalize(o_t).detach()
+    params = [p for name, p in policy.named_parameters() if name != "log_std"]
+    with torch.no_grad():
+        prec = torch.exp(-2.0 * policy.log_std)
+
+    def loss_fn():
+        d = u_t - policy.forward_normalized(h)
+        return 0.5 * (q_t * (d * d * prec).sum(-1)).sum()
+
+    with torch.no_grad():
+        before = float(loss_fn())
+    opt = torch.optim.LBFGS(params, lr=1.0, max_iter=int(iterations), tolerance_grad=tolerance,
+                            tolerance_change=tolerance, history_size=int(history),
+                            line_search_fn="strong_wolfe")
+
+    def closure():
+        opt.zero_grad()
+        loss = loss_fn()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    n_iter = int(opt.state[opt._params[0]].get("n_iter", 0)) if opt._params else 0
+    with torch.no_grad():
+        after = float(loss_fn())
+        d = u_t - policy.forward_normalized(h)
+        var = (q_t[:, None] * d * d).sum(0)
+        policy.log_std.copy_(0.5 * torch.log(torch.clamp(var, min=min_std**2)))
+    return {"loss_before": before, "loss_after": after, "iterations": n_iter}
+
+
+# ----------------------------------------------------------------------------- the algorithm shell
+class Episodic:
+    """Sample, weight, refit: the loop shared by REPS, REPS (20 + 500), RWR and CEM.
+
+    policy="lingauss" (Figure 1): one time-varying linear-Gaussian controller per training
+    condition, starting at ``task.init_controller`` (as algo=lqr), sampled with smoothed noise
+    (``noise_sigma`` steps), refit by ``weighted_controller_fit``; the noise-free rollout of each
+    controller's mean is the evaluation (eval_<metric>, not counted).
+    policy="nn" (Figure 2): the ``GaussianMLP`` of algo=gps (architecture from ``network``, the
+    conf/policy group), one network for all training conditions. Iteration 1 samples the initial
+    controllers (the paper: "initialized with samples from this controller") and fits the net to
+    them by weighted ML; later iterations sample the net with its own noise (std exp(log_std)
+    times smoothed unit noise). The net is evaluated noise-free on the train (policy_<metric>)
+    and test (test_<metric>) conditions. Only real rollouts count as samples.
+
+    Subclasses implement ``weights(batch, m) -> (w (N,), diag dict)`` and may override
+    ``training_data(batch, m)`` (REPS (20 + 500) adds pseudo-rollouts there).
+    """
+
+    name = "episodic"
+    defaults: dict = {}
+
+    def __init__(self, task, cfg: dict, prior_cfg: dict, samples: int, rng: np.random.Generator):
+        cfg = {k: v for k, v in dict(cfg).items() if k not in ("name", "_target_")}
+        allowed = set(EPISODIC_DEFAULTS) | set(self.defaults)
+        bad = sorted(set(cfg) - allowed)
+        if bad:
+            raise ValueError(f"algo={self.name}: unknown option(s) {bad}; allowed: {', '.join(sorted(allowed))}")
+        self.cfg = {**EPISODIC_DEFAULTS, **self.defaults, **cfg}
+        if isinstance(samples, bool) or int(samples) != samples or int(samples) < 1:
+            raise ValueError(f"samples must be a positive integer, got {samples}")
+        c = self.cfg
+        if c["policy"] not in ("lingauss", "nn"):
+            raise ValueError(f"algo.policy={c['policy']!r} is not allowed; allowed: lingauss, nn")
+        check_number("noise_sigma", c["noise_sigma"], 0.0, lo_open=False, what="the noise smoothing (steps)")
+        check_number("ridge", c["ridge"], 0.0, lo_open=False, what="the regression ridge")
+        check_number("cov_floor", c["cov_floor"], 0.0, lo_open=False, what="the covariance floor")
+        check_number("min_std", c["min_std"], 0.0, what="the policy std floor")
+        fi = c["fit_iterations"]
+        if isinstance(fi, bool) or not isinstance(fi, int) or fi < 1:
+            raise ValueError(f"algo.fit_iterations={fi!r} is not allowed: it must be an integer >= 1")
+        if not task.conditions:
+            raise ValueError(f"algo={self.name}: task {task.name} has no training conditions")
+        self.check_cfg(self.cfg)
+        self.task, self.N, self.iteration = task, int(samples), 0
+        self.prior_cfg = dict(prior_cfg or {})
+        M = len(task.conditions)
+        self.ctrls = [task.init_controller(c) for c in task.conditions]
+        self.noise_rngs = [spawn(rng, EPISODIC_NOISE, m) for m in range(M)]
+        self.policy = None
+        if c["policy"] == "nn":
+            self._make_policy(rng)
+        self.setup(rng)
+
+    # -- hooks ------------------------------------------------------------------------------
+    def check_cfg(self, cfg: dict) -> None:
+        """Validate the subclass's own options (one-line ValueError)."""
+
+    def setup(self, rng: np.random.Generator) -> None:
+        """Subclass state built after the common one (e.g. the dynamics prior)."""
+
+    def weights(self, R: np.ndarray, m: int) -> tuple[np.ndarray, dict]:
+        """Rollout weights w (N,) >= 0 from the returns R (N,) = -total cost, and diagnostics."""
+        raise NotImplementedError
+
+    def training_data(self, batch, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+        """(X, U_cmd, R) the refit uses for condition m, and diagnostics: the real rollouts."""
+        return batch.X, batch.U_cmd, -batch.cost.sum(axis=1), {}
+
+    # -- network -----------------------------------------------------------------------------
+    def _make_policy(self, rng) -> None:
+        from gpsexp.policy import GaussianMLP
+
+        net = dict(self.cfg["network"] or {})
+        bad = sorted(set(net) - _NETWORK_KEYS)
+        if bad:
+            raise ValueError(f"algo.network: unknown option(s) {bad}; allowed: hidden, activation, init_std")
+        seed = int(spawn(rng, POLICY_INIT).integers(2**62))
+        t = self.task
+        self.policy = GaussianMLP(t.dO, t.dU, hidden=tuple(net.get("hidden", (40,))),
+                                  activation=net.get("activation", "softplus"),
+                                  init_std=net.get("init_std", 1.0), seed=seed)
+        self.fit_tolerance = float(net.get("tolerance", 1e-7))
+        self.init_fit_iterations = int(net.get("init_iterations", 100))
+        self.fit_history = int(net.get("history", 10))
+
+    # -- one iteration -----------------------------------------------------------------------
+    def _noise(self, m: int) -> np.ndarray:
+        c, t = self.cfg, self.task
+        return smooth_noise(self.noise_rngs[m], self.N, t.T, t.dU, c["noise_sigma"], c["noise_renormalize"])
+
+    def _sample(self, m: int, npol):
+        cond = self.task.conditions[m]
+        if npol is None:
+            return sample_controller(self.task, cond, self.ctrls[m], self._noise(m))
+        return sample_policy(self.task, cond, npol, self._noise(m))
+
+    def iterate(self) -> IterationLog:
+        task, c = self.task, self.cfg
+        nn = self.policy is not None
+        npol = self.policy.numpy_policy() if nn and self.iteration > 0 else None
+        times = {"time/sample_s": 0.0, "time/fit_s": 0.0, "time/opt_s": 0.0}
+        batches, evals, diags, fit_data = {}, {}, [], []
+        for m, cond in enumerate(task.conditions):
+            t0 = time.perf_counter()
+            batches[cond.label] = batch = self._sample(m, npol)
+            if not nn:
+                zeros = np.zeros((1, task.T, task.dU))
+                evals[cond.label] = sample_controller(task, cond, self.ctrls[m], zeros)
+            t1 = time.perf_counter()
+            X, U, R, d_data = self.training_data(batch, m)
+            t2 = time.perf_counter()
+            w, d = self.weights(R, m)
+            d = {**d_data, **d, "ess": effective_sample_size(w), "sample_kl": sample_kl(w)}
+            if not nn:
+                self.ctrls[m] = weighted_controller_fit(X, U, w, self.ctrls[m], c["ridge"], c["cov_floor"])
+            else:
+                fit_data.append((task.observe(X).reshape(-1, task.dO), U.reshape(-1, task.dU),
+                                 np.repeat(w / w.sum(), task.T)))
+            t3 = time.perf_counter()
+            diags.append(d)
+            times["time/sample_s"] += t1 - t0
+            times["time/fit_s"] += t2 - t1
+            times["time/opt_s"] += t3 - t2
+        metrics = {}
+        if nn:
+            t0 = time.perf_counter()
+            obs, U, w = (np.concatenate(a) for a in zip(*fit_data))
+            its = max(c["fit_iterations"], self.init_fit_iterations) if self.iteration == 0 else c["fit_iterations"]
+            info = fit_policy_weighted(self.policy, obs, U, w, iterations=its,
+                                       tolerance=self.fit_tolerance, history=self.fit_history,
+                                       min_std=c["min_std"])
+            t1 = time.perf_counter()
+            npol = self.policy.numpy_policy()
+            zeros = np.zeros((1, task.T, task.dU))
+            evals = {cd.label: sample_policy(task, cd, npol, zeros)
+                     for cd in list(task.conditions) + list(task.test_conditions)}
+            times["time/policy_fit_s"] = t1 - t0
+            times["time/eval_s"] = time.perf_counter() - t1
+            metrics.update({"diag/policy_loss": info["loss_after"], "diag/policy_lbfgs_iterations": info["iterations"],
+                            "diag/policy_std": float(np.mean(npol.std))})
+        return self._log(batches, evals, diags, metrics, times)
+
+    def _log(self, batches, evals, diags, extra, times) -> IterationLog:
+        task = self.task
+        name = task.metric_name
+        s = batch_summary("", batches)
+        metrics = {name: s["metric"], "cost": s["cost"]}
+        labels = [c.label for c in task.conditions]
+        if self.policy is None:
+            e = batch_summary("", evals)
+            metrics.update({f"eval_{name}": e["metric"], "eval_cost": e["cost"]})
+        else:
+            for prefix, group in (("policy", {k: v for k, v in evals.items() if k in labels}),
+                                  ("test", {k: v for k, v in evals.items() if k not in labels})):
+                if group:
+                    g = batch_summary("", group)
+                    metrics[f"{prefix}_{name}"], metrics[f"{prefix}_cost"] = g["metric"], g["cost"]
+                    for label, b in group.items():
+                        metrics[f"{prefix}_{name}/{label}"] = float(b.metric[0])
+        for label, b in batches.items():
+            metrics[f"{name}/{label}"] = float(np.mean(b.metric))
+        for key in diags[0]:
+            metrics[f"diag/{key}"] = float(np.mean([d[key] for d in diags]))
+        if self.policy is None:
+            metrics["diag/controller_std"] = float(np.mean([np.sqrt(np.diagonal(c.cov, axis1=1, axis2=2)).mean()
+                                                            for c in self.ctrls]))
+        metrics.update(extra)
+        metrics.update(times)
+        log = IterationLog(self.iteration, self.N * len(task.conditions), metrics, evals)
+        self.iteration += 1
+        return log
+
+    # -- artifacts and checkpoints -------------------------------------------------------------
+    def models(self) -> dict:
+        """The network (policy=nn) as an MLflow model at the end of a run."""
+        return {} if self.policy is None else {"policy": (self.policy, np.zeros((2, self.task.dO)))}
+
+    def snapshot(self) -> dict:
+        if self.policy is None:
+            return {"ctrl": [c.state_dict() for c in self.ctrls]}
+        return {"policy": self.policy.to_arrays(), "policy_config": self.policy.config()}
+
+    def extra_state(self) -> dict:
+        return {}
+
+    def load_extra_state(self, d: dict) -> None:
+        pass
+
+    def state_dict(self) -> dict:
+        return {"iteration": self.iteration, "ctrls": [c.state_dict() for c in self.ctrls],
+                "noise_rngs": [r.bit_generator.state for r in self.noise_rngs],
+                "policy": None if self.policy is None else self.policy.to_arrays(),
+                "extra": self.extra_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.iteration = int(state["iteration"])
+        self.ctrls = [LinearGaussianController.from_state_dict(d) for d in state["ctrls"]]
+        for r, s in zip(self.noise_rngs, state["noise_rngs"]):
+            r.bit_generator.state = s
+        if self.policy is not None and state["policy"] is not None:
+            self.policy.load_arrays(state["policy"])
+        self.load_extra_state(state.get("extra") or {})
