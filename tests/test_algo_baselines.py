@@ -328,38 +328,38 @@ def test_bad_config_is_one_line(cls, cfg, needle):
 
 
 # ----------------------------------------------------------------------------- end to end through the CLI
-def _cli(args, tmp_path):
-    env = dict(os.environ)
-    env.pop("MLFLOW_TRACKING_URI", None)
-    return subprocess.run([sys.executable, "-m", "gpsexp.cli", "task=reach2d", "samples=4", "seeds=1",
-                           "iterations=2", "render_every=0", f"output_root={tmp_path}", *args],
-                          capture_output=True, text=True, env=env, timeout=600)
+_DIAG = {"reps": ["diag/kl", "diag/eta", "diag/epsilon", "diag/ess", "diag/dual_iterations"],
+         "reps_pseudo": ["diag/kl", "diag/eta", "diag/ess", "diag/pseudo_samples", "diag/pseudo_cost"],
+         "rwr": ["diag/ess", "diag/beta"], "cem": ["diag/ess", "diag/elites"]}
 
 
-@pytest.mark.parametrize("args,keys", [
-    (["algo=reps"], ["diag/kl", "diag/eta", "diag/epsilon", "diag/ess"]),
-    (["algo=reps_pseudo", "prior=none", "algo.pseudo_samples=30"], ["diag/kl", "diag/pseudo_samples"]),
-    (["algo=rwr"], ["diag/ess"]),
-    (["algo=cem"], ["diag/ess", "diag/elites"]),
-    (["algo=rwr", "algo.policy=nn"], ["policy_target_distance", "time/policy_fit_s"]),
-    (["algo=cem", "algo.policy=nn"], ["policy_target_distance", "diag/policy_std"]),
-], ids=lambda a: "-".join(x.split("=")[-1] for x in a) if isinstance(a, list) and "=" in a[0] else None)
-def test_cli_runs_two_iterations_and_logs_the_metrics(args, keys, tmp_path):
+@pytest.mark.parametrize("policy", ["lingauss", "nn"])
+def test_cli_runs_two_iterations_and_logs_the_metrics(policy, tmp_path):
+    """One multirun over the algorithms (one process: the start-up is paid once) on reach2d, 2
+    iterations: every seed run FINISHED with the common metrics and its own diagnostics. (In a
+    multirun over algo the option needs ``++``: Hydra first composes the sweep with the default
+    algo=lqr, which has no ``policy`` key.)"""
     from mlflow.tracking import MlflowClient
 
-    p = _cli(args, tmp_path)
+    algos = ["reps", "reps_pseudo", "rwr", "cem"] if policy == "lingauss" else ["rwr", "cem"]
+    env = dict(os.environ)
+    env.pop("MLFLOW_TRACKING_URI", None)
+    p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "-m", "task=reach2d", f"algo={','.join(algos)}",
+                        *(["++algo.policy=nn"] if policy == "nn" else []), "prior=none", "samples=4", "seeds=1", "iterations=2",
+                        "render_every=0", f"output_root={tmp_path}"],
+                       capture_output=True, text=True, env=env, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
     c = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
     exp = c.get_experiment_by_name("gpsexp")
-    runs = [r for r in c.search_runs([exp.experiment_id]) if r.data.tags.get("gpsexp.role") == "seed"]
-    assert len(runs) == 1 and runs[0].info.status == "FINISHED"
-    run = runs[0]
-    assert run.data.tags["algo"] == args[0].split("=")[1]
+    runs = {r.data.tags["algo"]: r for r in c.search_runs([exp.experiment_id]) if r.data.tags.get("gpsexp.role") == "seed"}
+    assert sorted(runs) == sorted(algos)
     base = ["samples", "target_distance", "cost", "time/iteration_s", "time/sample_s", "target_distance/train0"]
-    if "algo.policy=nn" not in args:
-        base += ["eval_target_distance", "eval_cost"]
-    for key in base + keys:
-        hist = c.get_metric_history(run.info.run_id, key)
-        assert [m.step for m in hist] == [1, 2], key
-        assert all(np.isfinite(m.value) for m in hist), key
-    assert [m.value for m in c.get_metric_history(run.info.run_id, "samples")] == [4, 8]
+    base += ["eval_target_distance", "eval_cost"] if policy == "lingauss" else \
+        ["policy_target_distance", "policy_target_distance/train0", "time/policy_fit_s", "diag/policy_std"]
+    for algo, run in runs.items():
+        assert run.info.status == "FINISHED"
+        for key in base + _DIAG[algo]:
+            hist = c.get_metric_history(run.info.run_id, key)
+            assert [m.step for m in hist] == [1, 2], (algo, key)
+            assert all(np.isfinite(m.value) for m in hist), (algo, key)
+        assert [m.value for m in c.get_metric_history(run.info.run_id, "samples")] == [4, 8], algo
