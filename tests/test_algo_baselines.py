@@ -330,7 +330,7 @@ def test_bad_config_is_one_line(cls, cfg, needle):
 # ----------------------------------------------------------------------------- end to end through the CLI
 _DIAG = {"reps": ["diag/kl", "diag/eta", "diag/epsilon", "diag/ess", "diag/dual_iterations"],
          "reps_pseudo": ["diag/kl", "diag/eta", "diag/ess", "diag/pseudo_samples", "diag/pseudo_cost"],
-         "rwr": ["diag/ess", "diag/beta"], "cem": ["diag/ess", "diag/elites"]}
+         "rwr": ["diag/ess", "diag/beta"], "cem": ["diag/ess", "diag/elites"], "rwr_nn": ["diag/ess", "diag/beta"]}
 
 
 @pytest.mark.parametrize("policy", ["lingauss", "nn"])
@@ -341,7 +341,8 @@ def test_cli_runs_two_iterations_and_logs_the_metrics(policy, tmp_path):
     algo=lqr, which has no ``policy`` key.)"""
     from mlflow.tracking import MlflowClient
 
-    algos = ["reps", "reps_pseudo", "rwr", "cem"] if policy == "lingauss" else ["rwr", "cem"]
+    # nn: conf/algo/rwr_nn.yaml (its own algo tag), and cem with the option policy=nn
+    algos = ["reps", "reps_pseudo", "rwr", "cem"] if policy == "lingauss" else ["rwr_nn", "cem"]
     env = dict(os.environ)
     env.pop("MLFLOW_TRACKING_URI", None)
     p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "-m", "task=reach2d", f"algo={','.join(algos)}",
