@@ -279,6 +279,24 @@ def test_each_method_improves_the_expected_cost_toward_the_optimum(cls):
     assert mean[-1] > J_star - 1e-9
 
 
+def test_smoothed_noise_misleads_the_per_step_regression():
+    """Why the baselines default to white noise (noise_sigma 0, conf/algo/*.yaml): temporally
+    smoothed noise is correlated with x_t (it drove the earlier steps), the regression of u_t on
+    x_t reads that as feedback, and on the LQ problem the expected cost grows instead of falling."""
+    task = LinearTask()
+    J0 = task.J(task.init_controller(None))
+    final = {}
+    for sigma in (0.0, 2.0):
+        J = []
+        for seed in range(3):
+            alg = REPS(task, {"noise_sigma": sigma}, NONE, 30, np.random.default_rng(seed))
+            for _ in range(8):
+                alg.iterate()
+            J.append(task.J(alg.ctrls[0]))
+        final[sigma] = np.mean(J)
+    assert final[0.0] < J0 < final[2.0], (J0, final)
+
+
 def test_state_dict_round_trip_continues_identically():
     task = LinearTask()
     a = REPSPseudo(task, {"pseudo_samples": 50}, NONE, 8, np.random.default_rng(1))

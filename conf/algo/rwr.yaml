@@ -13,7 +13,7 @@ policy: lingauss        # lingauss: linear-Gaussian controllers (Figure 1) | nn:
 noise_sigma: 0.0        # temporal smoothing of the exploration noise (steps; algo=lqr uses 2): white noise,
                         # since the per-step refit regresses u_t on x_t and smoothed noise is correlated with
                         # x_t (it drove the earlier steps): on the LQ test problem sigma 2 makes the refit read
-                        # that correlation as feedback and the cost diverges (tests/test_algo_baselines.py)
+                        # that correlation as feedback and the cost grows (test_smoothed_noise_misleads_the_per_step_regression)
 noise_renormalize: true
 ridge: 1.0e-6           # regression ridge on the change of K_t, relative to each state dim's weighted
                         # variance (ours: the update keeps the old gain where the samples carry no information)
