@@ -203,6 +203,42 @@ def test_weighted_regression_exact_on_noise_free_data_and_keeps_unseen_gains():
     assert np.all(fit.cov < 1e-6)
 
 
+def test_dof_corrected_covariance_is_unbiased():
+    """Equal weights, N = 10 samples, p = dX + 1 = 4 coefficients: the plain ML residual variance
+    has mean (1 - p/N) sigma^2 (the classical result), the corrected one sigma^2 (Monte Carlo over
+    2000 data sets)."""
+    true = _known_controller(T=1, dX=3, dU=1, seed=11)
+    rng = np.random.default_rng(12)
+    prev = _known_controller(T=1, dX=3, dU=1, seed=13)
+    plain, corrected = [], []
+    for _ in range(2000):
+        X = rng.normal(size=(10, 1, 3))
+        U = np.einsum("tux,ntx->ntu", true.K, X) + true.k + np.sqrt(true.cov[0, 0, 0]) * rng.standard_normal((10, 1, 1))
+        plain.append(weighted_controller_fit(X, U, np.ones(10), prev, ridge=0.0, cov_floor=0.0).cov[0, 0, 0])
+        corrected.append(weighted_controller_fit(X, U, np.ones(10), prev, ridge=0.0, cov_floor=0.0,
+                                                 dof_correction=True).cov[0, 0, 0])
+    s2 = true.cov[0, 0, 0]
+    se = np.std(plain) / np.sqrt(len(plain))
+    assert np.mean(plain) == pytest.approx(0.6 * s2, abs=4 * se)
+    assert np.mean(corrected) == pytest.approx(s2, abs=4 * se / 0.6)
+
+
+def test_few_effective_samples_keep_the_gains():
+    """ESS below gain_ess (dX + 1): K stays prev's, k and C are the weighted mean and covariance
+    of the offsets u - K x (with the 1 - 1/ESS correction)."""
+    rng = np.random.default_rng(14)
+    prev = _known_controller(T=2, dX=3, dU=2, seed=15)
+    X = rng.normal(size=(5, 2, 3))
+    U = rng.normal(size=(5, 2, 2))
+    w = np.array([1.0, 1.0, 1.0, 1.0, 0.0])  # ESS 4 < 2 * 4
+    fit = weighted_controller_fit(X, U, w, prev, cov_floor=0.0, gain_ess=2.0, dof_correction=True)
+    np.testing.assert_array_equal(fit.K, prev.K)
+    off = U[:4] - np.einsum("tux,ntx->ntu", prev.K, X[:4])
+    np.testing.assert_allclose(fit.k, off.mean(0), atol=1e-12)
+    for t in range(2):
+        np.testing.assert_allclose(fit.cov[t], np.cov(off[:, t].T), atol=1e-12)  # /(N-1) = ML / (1 - 1/4)
+
+
 def test_weighted_network_fit_recovers_a_linear_gaussian_policy():
     """A linear GaussianMLP (hidden=()) fitted by weighted ML to u = W o + b + s e recovers the
     mean map and the std."""
@@ -337,6 +373,8 @@ def test_nn_policy_variant_runs_and_counts_real_rollouts():
     (REPSPseudo, {"policy": "nn"}, "algo.policy='nn'"),
     (REPSPseudo, {"pseudo_samples": -3}, "algo.pseudo_samples=-3"),
     (REPS, {"kl_step": 0.2}, "kl_step"),
+    (RWR, {"gain_ess": -1.0}, "algo.gain_ess=-1.0"),
+    (CEM, {"dof_correction": "yes"}, "algo.dof_correction='yes'"),
 ])
 def test_bad_config_is_one_line(cls, cfg, needle):
     with pytest.raises(ValueError) as e:

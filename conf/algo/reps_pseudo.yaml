@@ -18,3 +18,8 @@ noise_renormalize: true
 ridge: 1.0e-6           # regression ridge on the change of K_t, relative to each state dim's weighted
                         # variance (ours: the update keeps the old gain where the samples carry no information)
 cov_floor: 1.0e-8       # added to the refit action covariance (ours: keeps it positive definite)
+gain_ess: 2.0           # refit the gains K_t only when the weights' ESS >= gain_ess * (dX + 1), else keep K_t
+                        # and refit k_t, C_t (ours: with fewer samples the regression interpolates them and
+                        # the covariance collapses to the floor in one iteration, e.g. CEM's 4 elites on peg2d)
+dof_correction: true    # C_t / (1 - p / ESS), p the coefficients per action dim (ours: the usual residual
+                        # degrees-of-freedom correction; false is the plain weighted ML covariance)

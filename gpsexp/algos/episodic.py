@@ -34,7 +34,7 @@ __all__ = ["effective_sample_size", "sample_kl", "weighted_controller_fit", "fit
 EPISODIC_NOISE, PSEUDO_NOISE = 10, 11
 
 EPISODIC_DEFAULTS = {"policy": "lingauss", "noise_sigma": 0.0, "noise_renormalize": True,
-                     "ridge": 1e-6, "cov_floor": 1e-8, "network": None, "fit_iterations": 50,
+                     "ridge": 1e-6, "cov_floor": 1e-8, "gain_ess": 2.0, "dof_correction": True, "network": None, "fit_iterations": 50,
                      "min_std": 1e-4}
 _NETWORK_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations",
                  "tolerance", "batch_size", "history", "linearization_regularization"}
@@ -74,7 +74,8 @@ def check_number(name: str, v, lo: float | None = None, hi: float | None = None,
 
 # ----------------------------------------------------------------------------- controller refit
 def weighted_controller_fit(X: np.ndarray, U: np.ndarray, w: np.ndarray, prev: LinearGaussianController,
-                            ridge: float = 1e-6, cov_floor: float = 1e-8) -> LinearGaussianController:
+                            ridge: float = 1e-6, cov_floor: float = 1e-8, gain_ess: float = 0.0,
+                            dof_correction: bool = False) -> LinearGaussianController:
     """Weighted ML refit of a time-varying linear-Gaussian controller, per time step.
 
     X (N, T, dX) states, U (N, T, dU) the actions the controller commanded, w (N,) >= 0 rollout
@@ -87,6 +88,12 @@ def weighted_controller_fit(X: np.ndarray, U: np.ndarray, w: np.ndarray, prev: L
     minimum norm (lstsq), so the gain keeps prev's value in the directions the data do not see;
     ``ridge`` adds ridge * Var_q(x_j) to the normal equations of that change (relative to each
     state dimension's weighted variance; 0 = plain least squares).
+
+    Few effective samples (our additions, off by default): with ESS = (sum w)^2 / sum w^2 below
+    ``gain_ess`` * (dX + 1) the gains are kept (K_t = prev.K_t) and only k_t, C_t are refit (the
+    regression would interpolate the samples and leave no residual); ``dof_correction`` divides
+    C_t by 1 - p / ESS (p = dX + 1 coefficients per action dim, or 1 with the gains kept), the
+    usual degrees-of-freedom correction of a residual covariance, with ESS in place of N.
     """
     X = np.asarray(X, dtype=np.float64)
     U = np.asarray(U, dtype=np.float64)
@@ -100,26 +107,30 @@ def weighted_controller_fit(X: np.ndarray, U: np.ndarray, w: np.ndarray, prev: L
     if prev.K.shape != (T, dU, dX):
         raise ValueError(f"weighted_controller_fit: prev.K has shape {prev.K.shape}, expected {(T, dU, dX)}")
     q = w / w.sum()
+    ess = 1.0 / np.sum(q**2)
+    fit_gains = ess >= gain_ess * (dX + 1)
+    p = dX + 1 if fit_gains else 1
+    scale = 1.0 / max(1.0 - p / ess, 1e-3) if dof_correction and ess > 1 + 1e-9 else 1.0
     sq = np.sqrt(q)[:, None]
-    K = np.empty((T, dU, dX))
+    K = prev.K.copy()
     k = np.empty((T, dU))
     cov = np.empty((T, dU, dU))
     for t in range(T):
         x, u = X[:, t], U[:, t]
         xbar = q @ x
-        xc = x - xbar
-        r = u - x @ prev.K[t].T  # the action minus prev's feedback: regress the change of K on x
-        rc = r - q @ r
-        A, b = sq * xc, sq * rc
-        if ridge > 0:
-            var = q @ xc**2
-            A = np.vstack([A, np.diag(np.sqrt(ridge * var))])
-            b = np.vstack([b, np.zeros((dX, dU))])
-        dK = np.linalg.lstsq(A, b, rcond=None)[0].T  # (dU, dX), minimum norm
-        K[t] = prev.K[t] + dK
+        if fit_gains:
+            xc = x - xbar
+            r = u - x @ prev.K[t].T  # the action minus prev's feedback: regress the change of K on x
+            rc = r - q @ r
+            A, b = sq * xc, sq * rc
+            if ridge > 0:
+                var = q @ xc**2
+                A = np.vstack([A, np.diag(np.sqrt(ridge * var))])
+                b = np.vstack([b, np.zeros((dX, dU))])
+            K[t] = prev.K[t] + np.linalg.lstsq(A, b, rcond=None)[0].T  # (dU, dX), minimum norm change
         k[t] = q @ u - K[t] @ xbar
         res = u - x @ K[t].T - k[t]
-        C = (q[:, None] * res).T @ res
+        C = scale * ((q[:, None] * res).T @ res)
         cov[t] = 0.5 * (C + C.T) + cov_floor * np.eye(dU)
     return LinearGaussianController(K, k, cov)
 
@@ -220,6 +231,9 @@ class Episodic:
         check_number("ridge", c["ridge"], 0.0, lo_open=False, what="the regression ridge")
         check_number("cov_floor", c["cov_floor"], 0.0, lo_open=False, what="the covariance floor")
         check_number("min_std", c["min_std"], 0.0, what="the policy std floor")
+        check_number("gain_ess", c["gain_ess"], 0.0, lo_open=False, what="the ESS factor for refitting gains")
+        if not isinstance(c["dof_correction"], bool):
+            raise ValueError(f"algo.dof_correction={c['dof_correction']!r} is not allowed: use true or false")
         fi = c["fit_iterations"]
         if isinstance(fi, bool) or not isinstance(fi, int) or fi < 1:
             raise ValueError(f"algo.fit_iterations={fi!r} is not allowed: it must be an integer >= 1")
@@ -297,7 +311,8 @@ class Episodic:
             w, d = self.weights(R, m)
             d = {**d_data, **d, "ess": effective_sample_size(w), "sample_kl": sample_kl(w)}
             if not nn:
-                self.ctrls[m] = weighted_controller_fit(X, U, w, self.ctrls[m], c["ridge"], c["cov_floor"])
+                self.ctrls[m] = weighted_controller_fit(X, U, w, self.ctrls[m], c["ridge"], c["cov_floor"],
+                                                        c["gain_ess"], c["dof_correction"])
             else:
                 fit_data.append((task.observe(X).reshape(-1, task.dO), U.reshape(-1, task.dU),
                                  np.repeat(w / w.sum(), task.T)))
