@@ -43,7 +43,7 @@ __all__ = ["PILCO", "PILCO_DEFAULTS", "saturating_target", "trajectory_cost", "o
 GP_SUBSET = 20  # key of the GP-subset random stream (spawn(rng, GP_SUBSET, m)); local.py uses 0..3
 
 PILCO_DEFAULTS = {"gp_points": 200, "gp_maxiter": 100, "policy_maxiter": 50, "controller": "time_varying",
-                  "cost_width": 0.25, "joint_weight": 0.1, "ik_iterations": 200, "process_noise": True,
+                  "cost_width": 0.5, "joint_weight": 0.1, "ik_iterations": 200, "process_noise": True,
                   "noise_sigma": 2.0, "noise_renormalize": True, "max_state_dim": 20, "checkpoint_steps": True}
 CONTROLLERS = ("time_varying", "time_invariant")
 
@@ -218,17 +218,23 @@ def optimize_controller(gp: gplib.GP, x0, ctrl: LinearGaussianController, target
         K = th[: dU * dX].reshape(dU, dX)
         return K.expand(T, dU, dX), th[dU * dX:].expand(T, dU)
 
+    values = []
+
     def fun(theta):
         th = torch.tensor(theta, dtype=gplib.DTYPE, requires_grad=True)
         J = trajectory_cost(gp, x0t, *unpack(th), cov, tgt, Wt, noise, checkpoint_steps)[0]
         if not torch.isfinite(J):
+            values.append(1e6)
             return 1e6, np.zeros_like(theta)
         J.backward()
-        return float(J.detach()), th.grad.numpy().copy()
+        values.append(float(J.detach()))
+        return values[-1], th.grad.numpy().copy()
 
-    with torch.no_grad():
-        J0 = float(trajectory_cost(gp, x0t, *unpack(torch.tensor(theta0)), cov, tgt, Wt, noise, False)[0])
-    res = minimize(fun, theta0, jac=True, method="L-BFGS-B", options={"maxiter": int(maxiter)})
+    # gtol/ftol 0: the iteration budget decides (the mean saturating cost is O(1) with small
+    # gradients, below scipy's default tolerances long before the optimum)
+    res = minimize(fun, theta0, jac=True, method="L-BFGS-B",
+                   options={"maxiter": int(maxiter), "gtol": 0.0, "ftol": 0.0})
+    J0 = values[0] if values else float("inf")  # L-BFGS-B evaluates theta0 first
     theta = res.x if res.fun <= J0 else theta0  # never return a worse point than the start
     K, k = unpack(torch.tensor(theta))
     new = LinearGaussianController(K.numpy().copy(), k.numpy().copy(), ctrl.cov.copy())
