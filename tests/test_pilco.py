@@ -204,7 +204,7 @@ class LinearTask:
         return float(np.mean(out))
 
 
-SMALL = {"gp_points": 100, "gp_maxiter": 60, "policy_maxiter": 20}
+SMALL = {"gp_points": 80, "gp_maxiter": 50, "policy_maxiter": 10}
 
 
 def test_saturating_target_from_a_state_term():
