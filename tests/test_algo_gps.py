@@ -196,3 +196,30 @@ def test_mdgps_bad_input_is_one_line(override, match):
     with pytest.raises(ValueError, match=match) as exc:
         MDGPS(task, algo, prior, N, np.random.default_rng(0))
     assert "\n" not in str(exc.value)
+
+
+def test_mdgps_falls_back_to_the_controller_anchor_when_no_pd_step_exists(monkeypatch, caplog):
+    from gpsexp.algos import local
+
+    task, algo, prior, N = _setup_md()
+    alg = MDGPS(task, algo, prior, N, np.random.default_rng(4))
+    alg.iterate()
+    step0 = local.trajopt.kl_step
+    own = {id(lt.ctrl) for lt in alg.trajs}
+    anchors = []
+
+    def kl_step(prev, *a, **k):  # the anchored step of condition 0 has no PD solution
+        anchors.append(prev)
+        if len(anchors) == 1:
+            assert id(prev) not in own
+            raise lqg.NotPositiveDefinite(7, "even at eta_max = 1e+16")
+        return step0(prev, *a, **k)
+
+    monkeypatch.setattr(local.trajopt, "kl_step", kl_step)
+    old = [lt.ctrl for lt in alg.trajs]
+    with caplog.at_level("WARNING", logger="gpsexp"):
+        m = alg.iterate().metrics
+    assert m["diag/anchor_fallbacks"] == 1.0
+    assert anchors[1] is old[0]  # retried, anchored at condition 0's own controller
+    assert id(anchors[2]) not in own  # condition 1 keeps the policy anchor
+    assert "train0" in caplog.text and "current controller" in caplog.text

@@ -16,6 +16,7 @@ controller p_i per training condition. Per iteration k:
 """
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
@@ -24,6 +25,8 @@ from gpsexp import lqg
 from gpsexp.algos.base import IterationLog, batch_summary, extras_summary
 from gpsexp.algos.local import (LQR_DEFAULTS, POLICY_INIT, POLICY_PRIOR, LocalTrajectory, spawn,
                                 step_metrics)
+
+log = logging.getLogger("gpsexp")
 
 __all__ = ["GPS", "MDGPS", "GPS_DEFAULTS", "MDGPS_DEFAULTS", "action_roughness"]
 
@@ -289,7 +292,10 @@ class MDGPS(GPS):
     improvement J(pibar_prev) - J(p_prev) under the previous model, actual J(pibar_prev) - J(pibar)
     with J(pibar) under the new model. At the first iteration the policy is fitted to the initial
     controllers before it is linearized. ``diag/lambda`` is not logged; ``policy_kl`` is
-    KL(pi || p_i) after the C-step, per step, averaged.
+    KL(pi || p_i) after the C-step, per step, averaged. If the anchored step has no positive-definite
+    solution even at eta_max (the fitted anchor can be ill-conditioned where the previous controller,
+    which a KL step produced, never is), that condition's step is anchored at its current controller
+    for this iteration, with a warning and ``diag/anchor_fallbacks`` counting it.
     """
 
     NAME = "mdgps"
@@ -313,9 +319,15 @@ class MDGPS(GPS):
         lins = self._linearize(batches, npol)
         t4 = time.perf_counter()
         diags = [lt.adapt(dyn, cost, current=lin) for lt, (dyn, cost), lin in zip(self.trajs, models, lins)]
-        results, policy_kl = [], []
+        results, policy_kl, fallbacks = [], [], 0
         for lt, (dyn, cost), lin in zip(self.trajs, models, lins):
-            res = lt.update(dyn, cost, anchor=lin)
+            try:
+                res = lt.update(dyn, cost, anchor=lin)
+            except lqg.NotPositiveDefinite as exc:  # no PD step around the fitted anchor even at eta_max:
+                log.warning("mdgps: condition %s: %s; this iteration's step is anchored at the current "
+                            "controller instead (diag/anchor_fallbacks)", lt.cond.label, exc)
+                res = lt.update(dyn, cost)
+                fallbacks += 1
             results.append(res)
             policy_kl.append(lqg.PolicyTerm(lin, np.ones(self.task.T)).kl(res.ctrl, res.mu, res.sigma))
         t5 = time.perf_counter()
@@ -328,7 +340,8 @@ class MDGPS(GPS):
             self.history[m] = ([b.X] + self.history[m])[: self.augment]
         times.update({"time/sample_s": t1 - t0, "time/fit_s": t2 - t1, "time/policy_s": (t3 - t2) + (t6 - t5),
                       "time/policy_fit_s": t4 - t3, "time/opt_s": t5 - t4, "time/eval_s": t7 - t6})
-        log = self._log(batches, evals, pevals, results, diags, policy_kl, info, times)
+        out = self._log(batches, evals, pevals, results, diags, policy_kl, info, times)
         for k in ("diag/lambda", "diag/lambda_max"):
-            log.metrics.pop(k, None)
-        return log
+            out.metrics.pop(k, None)
+        out.metrics["diag/anchor_fallbacks"] = float(fallbacks)
+        return out
