@@ -197,8 +197,12 @@ def test_ctrl_c_marks_runs_killed_and_prints_the_resume_command(tmp_path):
     iters = 60
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     args = [*SMOKE, f"output_root={tmp_path}", "seeds=2", f"iterations={iters}", "render_every=0"]
+    # preexec: SIGINT back to its default disposition. A launcher that starts the tests as a background
+    # job of a non-interactive shell hands them SIGINT ignored, and Python then installs no
+    # KeyboardInterrupt handler (the CLI would run to the end, as nohup intends); a terminal does not.
     proc = subprocess.Popen([sys.executable, "-m", "gpsexp.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, env=_env(), start_new_session=True)
+                            stderr=subprocess.PIPE, env=_env(), start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         _wait_for_steps(uri, 2, proc, tmp_path / "mlartifacts")
         os.killpg(proc.pid, signal.SIGINT)
