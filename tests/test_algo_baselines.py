@@ -21,71 +21,11 @@ from gpsexp import lqg
 from gpsexp.algos.episodic import effective_sample_size, fit_policy_weighted, sample_kl, weighted_controller_fit
 from gpsexp.algos.reps import REPS, REPSPseudo, pseudo_rollouts, reps_dual, reps_weights
 from gpsexp.algos.weighted import CEM, RWR, cem_weights, rwr_weights
-from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
-from gpsexp.tasks.base import Condition
+from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics
+from tests.lq_task import LinearTask
 
 
-# ----------------------------------------------------------------------------- a known LQ problem
-class LinearTask:
-    """x_{t+1} = A x_t + B u_t exactly (noise-free), x_0 = 0, cost 1/2 |x - x*|^2 + 1/2 r u^2.
-
-    ``J(ctrl)`` is the exact expected total cost of a linear-Gaussian controller (lqg.forward on
-    the true model); ``J_star`` the optimum over all controllers: the LQR gains with covariance -> 0.
-    """
-
-    metric_name = "target_distance"
-    name = "lq"
-
-    def __init__(self, T=20, r=1e-2):
-        dt = 0.1
-        self.A = np.array([[1.0, dt], [0.0, 0.9]])
-        self.B = np.array([[0.0], [dt]])
-        self.T, self.dX, self.dU, self.dO, self.r = T, 2, 1, 2, r
-        self.target = np.array([1.0, 0.0])
-        self.conditions = [Condition(0, False, np.zeros(2), None)]
-        self.test_conditions = []
-
-    def reset(self, cond):
-        self.x = cond.x0.copy()
-        return self.x.copy()
-
-    def step(self, u):
-        self.x = self.A @ self.x + self.B @ np.atleast_1d(u)
-        return self.x.copy()
-
-    def cost(self, X, U, cond):
-        return 0.5 * ((X - self.target) ** 2).sum(-1) + 0.5 * self.r * (U**2).sum(-1)
-
-    def metric(self, X, cond):
-        return np.abs(X[:, :, 0] - self.target[0]).min(axis=1)
-
-    def observe(self, X):
-        return X
-
-    def init_controller(self, cond):
-        K = np.repeat(np.array([[-1.0, -0.5]])[None], self.T, 0)
-        return LinearGaussianController(K, np.zeros((self.T, 1)), np.full((self.T, 1, 1), 1.0))
-
-    def true_model(self):
-        T = self.T
-        Fm = np.repeat(np.hstack([self.A, self.B])[None], T - 1, 0)
-        dyn = LinearGaussianDynamics(Fm, np.zeros((T - 1, 2)), np.zeros((T - 1, 2, 2)), np.zeros(2), np.zeros((2, 2)))
-        H = np.diag([1.0, 1.0, self.r])
-        cv = np.concatenate([-self.target, [0.0]])
-        cost = QuadraticCost(np.repeat(H[None], T, 0), np.repeat(cv[None], T, 0),
-                             np.full(T, 0.5 * self.target @ self.target))
-        return dyn, cost
-
-    def J(self, ctrl) -> float:
-        dyn, cost = self.true_model()
-        mu, sigma = lqg.forward(dyn, ctrl)
-        return float(lqg.expected_cost(cost, mu, sigma).sum())
-
-    def J_star(self) -> float:
-        opt = lqg.backward(*self.true_model())
-        return self.J(LinearGaussianController(opt.K, opt.k, np.full_like(opt.cov, 1e-12)))
-
-
+# ----------------------------------------------------------------------------- a known LQ problem: tests/lq_task.py
 NONE = {"name": "none"}
 
 

@@ -56,14 +56,16 @@ def test_lambda_is_incremented_by_alpha_times_the_policy_kl():
         np.testing.assert_allclose(alg.lam[m], before[m] + 3.0 * kl, rtol=1e-9, atol=1e-12)
 
 
-def test_checkpoint_round_trip_is_bit_exact():
+@pytest.mark.parametrize("variant", ["gps", "mdgps"])
+def test_checkpoint_round_trip_is_bit_exact(variant):
     from gpsexp.checkpoint import dumps, loads
 
-    task, algo, prior, N = _setup()
-    a = GPS(task, algo, prior, N, np.random.default_rng(2))
+    cls, setup = (GPS, _setup) if variant == "gps" else (MDGPS, _setup_md)
+    task, algo, prior, N = setup()
+    a = cls(task, algo, prior, N, np.random.default_rng(2))
     a.iterate()
     a.iterate()
-    b = GPS(task, algo, prior, N, np.random.default_rng(99))
+    b = cls(task, algo, prior, N, np.random.default_rng(99))
     b.load_state_dict(loads(dumps(a.state_dict())))
     la, lb = a.iterate(), b.iterate()
     for k, v in la.metrics.items():
@@ -169,21 +171,6 @@ def test_mdgps_step_is_anchored_at_the_policy_linearization(monkeypatch):
         kl = lqg.kl_divergence(lt.ctrl, lin, mu, sigma)
         assert kl <= 1.1 * lt.epsilon
         assert lqg.kl_divergence(lt.ctrl, prev_ctrl, mu, sigma) != pytest.approx(kl)
-
-
-def test_mdgps_checkpoint_round_trip_is_bit_exact():
-    from gpsexp.checkpoint import dumps, loads
-
-    task, algo, prior, N = _setup_md()
-    a = MDGPS(task, algo, prior, N, np.random.default_rng(2))
-    a.iterate()
-    a.iterate()
-    b = MDGPS(task, algo, prior, N, np.random.default_rng(99))
-    b.load_state_dict(loads(dumps(a.state_dict())))
-    la, lb = a.iterate(), b.iterate()
-    for k, v in la.metrics.items():
-        if not k.startswith("time/"):
-            assert lb.metrics[k] == v, k
 
 
 @pytest.mark.parametrize("override, match", [

@@ -10,9 +10,8 @@ from omegaconf import OmegaConf
 
 from gpsexp import trajopt
 from gpsexp.algos.lqr import LQR
-from gpsexp.lingauss import LinearGaussianController, QuadraticCost
 from gpsexp.tasks import make_task
-from gpsexp.tasks.base import Condition
+from tests import lq_task
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 ALGO = {k: v for k, v in OmegaConf.to_container(OmegaConf.load(CONF / "algo" / "lqr.yaml")).items()}
@@ -68,51 +67,11 @@ def test_state_dict_round_trip_continues_identically(reach):
 
 
 # ----------------------------------------------------------------------------- step adaptation
-class LinearTask:
-    """Stub task: x_{t+1} = A x_t + B u_t (exactly linear, noise-free), cost 1/2 |x - x*|^2 + 1/2 r u^2.
-
-    A fitted linear model is exact here, so the predicted improvement of an LQR step equals the
-    actual one; ``B`` can be changed between iterations to make the last model wrong.
-    """
-
-    metric_name = "target_distance"
-
-    def __init__(self, T=30, r=1e-2):
-        dt = 0.1
-        self.A = np.array([[1.0, dt], [0.0, 0.9]])
-        self.B = np.array([[0.0], [dt]])
-        self.T, self.dX, self.dU, self.dO, self.r = T, 2, 1, 2, r
-        self.target = np.array([1.0, 0.0])
-        self.conditions = [Condition(0, False, np.zeros(2), None)]
-        self.test_conditions = []
-
-    def reset(self, cond):
-        self.x = cond.x0.copy()
-        return self.x.copy()
-
-    def step(self, u):
-        self.x = self.A @ self.x + self.B @ np.atleast_1d(u)
-        return self.x.copy()
-
-    def cost(self, X, U, cond):
-        return 0.5 * ((X - self.target) ** 2).sum(-1) + 0.5 * self.r * (U**2).sum(-1)
-
-    def cost_expansion(self, X, U, cond):
-        N, T = X.shape[:2]
-        Z = np.concatenate([X, U], axis=-1)
-        lz = np.concatenate([X - self.target, self.r * U], axis=-1)
-        H = np.diag([1.0, 1.0, self.r])
-        return QuadraticCost.from_expansion(Z, self.cost(X, U, cond), lz, np.broadcast_to(H, (N, T, 3, 3)))
-
-    def metric(self, X, cond):
-        return np.abs(X[:, :, 0] - self.target[0]).min(axis=1)
-
-    def observe(self, X):
-        return X
-
-    def init_controller(self, cond):
-        K = np.repeat(np.array([[-1.0, -0.5]])[None], self.T, 0)
-        return LinearGaussianController(K, np.zeros((self.T, 1)), np.full((self.T, 1, 1), 0.3))
+def LinearTask():
+    """tests/lq_task.py's exactly linear task (a fitted linear model is exact, so the predicted
+    improvement of an LQR step equals the actual one; ``B`` can be changed between iterations
+    to make the last model wrong), over 30 steps with initial variance 0.3."""
+    return lq_task.LinearTask(T=30, init_var=0.3)
 
 
 def _algo(task, **kw):

@@ -13,7 +13,8 @@ import numpy as np
 
 from gpsexp.sampling import SampleBatch
 
-__all__ = ["IterationLog", "Algorithm", "rng_state", "set_rng_state", "batch_summary", "extras_summary"]
+__all__ = ["IterationLog", "Algorithm", "rng_state", "set_rng_state", "batch_summary", "extras_summary",
+           "sample_metrics", "policy_metrics"]
 
 
 @dataclass
@@ -65,4 +66,28 @@ def extras_summary(task, batches: dict[str, SampleBatch], conds: dict, prefix: s
     for key in extras[0] if extras else ():
         vals = np.array([e[key] for e in extras], dtype=np.float64)
         out[prefix + key] = float(np.nanmean(vals)) if not np.isnan(vals).all() else float("nan")
+    return out
+
+
+def sample_metrics(name: str, batches: dict[str, SampleBatch], evals: dict[str, SampleBatch]) -> dict:
+    """The top-level curves every algorithm logs: ``<name>`` and ``cost`` (means over the training
+    samples of all conditions) and ``eval_<name>``, ``eval_cost`` (the noise-free evaluation
+    rollouts); name = task.metric_name."""
+    s, e = batch_summary("", batches), batch_summary("", evals)
+    return {name: s["metric"], "cost": s["cost"], f"eval_{name}": e["metric"], "eval_cost": e["cost"]}
+
+
+def policy_metrics(name: str, evals: dict[str, SampleBatch], train_labels) -> dict:
+    """A policy's noise-free evaluation rollouts (one per condition label): ``policy_<name>``,
+    ``policy_cost`` over the training conditions, ``test_<name>``, ``test_cost`` over the others
+    (each only if there are some), and per condition ``policy_<name>/<label>`` / ``test_<name>/<label>``."""
+    train_labels = set(train_labels)
+    out = {}
+    for prefix, group in (("policy", {k: v for k, v in evals.items() if k in train_labels}),
+                          ("test", {k: v for k, v in evals.items() if k not in train_labels})):
+        if group:
+            g = batch_summary("", group)
+            out[f"{prefix}_{name}"], out[f"{prefix}_cost"] = g["metric"], g["cost"]
+            for label, b in group.items():
+                out[f"{prefix}_{name}/{label}"] = float(b.metric[0])
     return out

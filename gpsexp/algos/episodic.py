@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from gpsexp.algos.base import IterationLog, batch_summary
+from gpsexp.algos.base import IterationLog, batch_summary, policy_metrics, sample_metrics
 from gpsexp.algos.local import POLICY_INIT, spawn
 from gpsexp.lingauss import LinearGaussianController
 from gpsexp.sampling import sample_controller, sample_policy, smooth_noise
@@ -142,13 +142,17 @@ def fit_policy_weighted(policy, obs: np.ndarray, U: np.ndarray, w: np.ndarray, i
 
     obs (P, dO) observations, U (P, dU) the actions the policy (or the controller that
     generated the data) took there, w (P,) >= 0 point weights (a rollout's weight on each of its
-    steps). Maximizes sum_i w_i log N(u_i | mu(o_i), diag(sigma^2)): LBFGS on the mean with the
-    current sigma (the weighted squared error in sigma^-2 units), then the closed form
+    steps). Maximizes sum_i w_i log N(u_i | mu(o_i), diag(sigma^2)): the mean by
+    ``gpsexp.policy.train_policy`` with targets u_i and the current precision sigma^-2 (its
+    objective is then the weighted squared error in sigma^-2 units plus a sigma-only constant, and
+    its closed-form std leaves sigma as it is), then the closed form
     sigma_j^2 = sum_i w_i (u_ij - mu_j(o_i))^2 / sum_i w_i (floored at min_std). The observation
     normalization is set from the data at the first fit. Returns {loss_before, loss_after,
-    iterations} of the mean objective (weighted mean of 1/2 |u - mu|^2_{sigma^-2}).
+    iterations} of train_policy's objective.
     """
     import torch
+
+    from gpsexp.policy import train_policy
 
     obs = np.asarray(obs, dtype=np.float64)
     U = np.asarray(U, dtype=np.float64)
@@ -159,38 +163,14 @@ def fit_policy_weighted(policy, obs: np.ndarray, U: np.ndarray, w: np.ndarray, i
         raise ValueError("fit_policy_weighted: weights must be >= 0 with a positive sum")
     keep = w > 0
     obs, U, q = obs[keep], U[keep], w[keep] / w[keep].sum()
-    if not policy.is_normalized:
-        policy.set_normalization(obs)
-    o_t, u_t, q_t = torch.from_numpy(obs), torch.from_numpy(U), torch.from_numpy(q)
-    h = policy.normalize(o_t).detach()
-    params = [p for name, p in policy.named_parameters() if name != "log_std"]
+    prec = np.diag(np.exp(-2.0 * policy.log_std.detach().numpy()))
+    info = train_policy(policy, obs, U, np.broadcast_to(prec, (len(q),) + prec.shape), q,
+                        iterations=int(iterations), tolerance=tolerance, history=int(history))
+    d = U - policy.numpy_policy().mean(obs)
+    var = np.maximum(q @ (d * d), min_std**2)
     with torch.no_grad():
-        prec = torch.exp(-2.0 * policy.log_std)
-
-    def loss_fn():
-        d = u_t - policy.forward_normalized(h)
-        return 0.5 * (q_t * (d * d * prec).sum(-1)).sum()
-
-    with torch.no_grad():
-        before = float(loss_fn())
-    opt = torch.optim.LBFGS(params, lr=1.0, max_iter=int(iterations), tolerance_grad=tolerance,
-                            tolerance_change=tolerance, history_size=int(history),
-                            line_search_fn="strong_wolfe")
-
-    def closure():
-        opt.zero_grad()
-        loss = loss_fn()
-        loss.backward()
-        return loss
-
-    opt.step(closure)
-    n_iter = int(opt.state[opt._params[0]].get("n_iter", 0)) if opt._params else 0
-    with torch.no_grad():
-        after = float(loss_fn())
-        d = u_t - policy.forward_normalized(h)
-        var = (q_t[:, None] * d * d).sum(0)
-        policy.log_std.copy_(0.5 * torch.log(torch.clamp(var, min=min_std**2)))
-    return {"loss_before": before, "loss_after": after, "iterations": n_iter}
+        policy.log_std.copy_(torch.from_numpy(0.5 * np.log(var)))
+    return {"loss_before": info["loss_before"], "loss_after": info["loss_after"], "iterations": info["iterations"]}
 
 
 # ----------------------------------------------------------------------------- the algorithm shell
@@ -343,20 +323,12 @@ class Episodic:
     def _log(self, batches, evals, diags, extra, times) -> IterationLog:
         task = self.task
         name = task.metric_name
-        s = batch_summary("", batches)
-        metrics = {name: s["metric"], "cost": s["cost"]}
         labels = [c.label for c in task.conditions]
         if self.policy is None:
-            e = batch_summary("", evals)
-            metrics.update({f"eval_{name}": e["metric"], "eval_cost": e["cost"]})
+            metrics = sample_metrics(name, batches, evals)
         else:
-            for prefix, group in (("policy", {k: v for k, v in evals.items() if k in labels}),
-                                  ("test", {k: v for k, v in evals.items() if k not in labels})):
-                if group:
-                    g = batch_summary("", group)
-                    metrics[f"{prefix}_{name}"], metrics[f"{prefix}_cost"] = g["metric"], g["cost"]
-                    for label, b in group.items():
-                        metrics[f"{prefix}_{name}/{label}"] = float(b.metric[0])
+            s = batch_summary("", batches)
+            metrics = {name: s["metric"], "cost": s["cost"], **policy_metrics(name, evals, labels)}
         for label, b in batches.items():
             metrics[f"{name}/{label}"] = float(np.mean(b.metric))
         for key in diags[0]:

@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from gpsexp import lqg
-from gpsexp.algos.base import IterationLog, batch_summary, extras_summary
+from gpsexp.algos.base import IterationLog, extras_summary, policy_metrics, sample_metrics
 from gpsexp.algos.local import (LQR_DEFAULTS, POLICY_INIT, POLICY_PRIOR, LocalTrajectory, spawn,
                                 step_metrics)
 
@@ -175,22 +175,36 @@ class GPS:
         zeros = np.zeros((1, task.T, task.dU))
         return {c.label: sample_policy(task, c, npol, zeros) for c in list(task.conditions) + list(task.test_conditions)}
 
-    def iterate(self) -> IterationLog:
-        task, cfg = self.task, self.cfg
-        times = dict.fromkeys(("time/sample_s", "time/fit_s", "time/policy_s", "time/policy_fit_s",
-                               "time/opt_s", "time/eval_s"), 0.0)
+    def _sample_and_fit(self):
+        """Steps 2-3: N rollouts and one noise-free evaluation of every controller, then each
+        condition's cost expansion and dynamics fit. Returns (batches, evals, models, times)."""
         t0 = time.perf_counter()
         batches = [lt.sample(self.N) for lt in self.trajs]
         evals = {lt.cond.label: lt.evaluate() for lt in self.trajs}
         t1 = time.perf_counter()
         models = [lt.fit(b) for lt, b in zip(self.trajs, batches)]
-        diags = [lt.adapt(dyn, cost) for lt, (dyn, cost) in zip(self.trajs, models)]
+        return batches, evals, models, {"time/sample_s": t1 - t0, "time/fit_s": time.perf_counter() - t1}
+
+    def _evaluate_and_log(self, npol, batches, evals, results, diags, policy_kl, info, times) -> IterationLog:
+        """The policy's noise-free rollouts on every train and test condition, the states kept for
+        relabelling in later iterations, and the iteration's log."""
+        t0 = time.perf_counter()
+        pevals = self._evaluate_policy(npol)
+        times["time/eval_s"] = time.perf_counter() - t0
+        for m, b in enumerate(batches):  # the states that later iterations relabel
+            self.history[m] = ([b.X] + self.history[m])[: self.augment]
+        return self._log(batches, evals, pevals, results, diags, policy_kl, info, times)
+
+    def iterate(self) -> IterationLog:
+        cfg = self.cfg
+        batches, evals, models, times = self._sample_and_fit()
         t2 = time.perf_counter()
         info = self._train_policy(batches)
         npol = self.policy.numpy_policy()
         t3 = time.perf_counter()
         lins = self._linearize(batches, npol)
         t4 = time.perf_counter()
+        diags = [lt.adapt(dyn, cost) for lt, (dyn, cost) in zip(self.trajs, models)]
         results, policy_kl = [], []
         before = cfg["dual_update"] == "before_update"
         for m, (lt, (dyn, cost), lin) in enumerate(zip(self.trajs, models, lins)):
@@ -205,37 +219,24 @@ class GPS:
                 self.lam[m] += cfg["alpha"] * kl_t
             results.append(res)
             policy_kl.append(kl_t)
-        t5 = time.perf_counter()
-        pevals = self._evaluate_policy(npol)
-        t6 = time.perf_counter()
-        for m, b in enumerate(batches):  # the states that later iterations relabel
-            self.history[m] = ([b.X] + self.history[m])[: self.augment]
-        times.update({"time/sample_s": t1 - t0, "time/fit_s": t2 - t1, "time/policy_s": t3 - t2,
-                      "time/policy_fit_s": t4 - t3, "time/opt_s": t5 - t4, "time/eval_s": t6 - t5})
-        return self._log(batches, evals, pevals, results, diags, policy_kl, info, times)
+        times.update({"time/policy_s": t3 - t2, "time/policy_fit_s": t4 - t3, "time/opt_s": time.perf_counter() - t4})
+        return self._evaluate_and_log(npol, batches, evals, results, diags, policy_kl, info, times)
 
     def _log(self, batches, evals, pevals, results, diags, policy_kl, info, times) -> IterationLog:
         task = self.task
         name = task.metric_name
         labels = [lt.cond.label for lt in self.trajs]
-        s = batch_summary("", dict(zip(labels, batches)))
-        e = batch_summary("", evals)
+        samples = dict(zip(labels, batches))
         train = {k: v for k, v in pevals.items() if k in labels}
         test = {k: v for k, v in pevals.items() if k not in labels}
-        metrics = {name: s["metric"], "cost": s["cost"], f"eval_{name}": e["metric"], "eval_cost": e["cost"],
+        metrics = {**sample_metrics(name, samples, evals), **policy_metrics(name, pevals, labels),
                    "policy_kl": float(np.mean(policy_kl))}
-        for prefix, group in (("policy", train), ("test", test)):
-            if group:
-                g = batch_summary("", group)
-                metrics[f"{prefix}_{name}"], metrics[f"{prefix}_cost"] = g["metric"], g["cost"]
         conds = {c.label: c for c in list(task.conditions) + list(task.test_conditions)}
-        metrics.update(extras_summary(task, dict(zip(labels, batches)), conds))  # e.g. the walker's fall_fraction
+        metrics.update(extras_summary(task, samples, conds))  # e.g. the walker's fall_fraction
         metrics.update(extras_summary(task, train, conds, prefix="policy_"))
         metrics.update(extras_summary(task, test, conds, prefix="test_"))
-        for label, b in zip(labels, batches):
+        for label, b in samples.items():
             metrics[f"{name}/{label}"] = float(np.mean(b.metric))
-        for label, b in pevals.items():
-            metrics[f"{'policy' if label in labels else 'test'}_{name}/{label}"] = float(b.metric[0])
         metrics.update(step_metrics(self.trajs, results, diags))
         metrics.update({"diag/lambda": float(self.lam.mean()), "diag/lambda_max": float(self.lam.max()),
                         "diag/policy_loss": info["loss_after"], "diag/policy_lbfgs_iterations": info["iterations"],
@@ -303,17 +304,10 @@ class MDGPS(GPS):
     _check = staticmethod(_check_common)
 
     def iterate(self) -> IterationLog:
-        times = dict.fromkeys(("time/sample_s", "time/fit_s", "time/policy_s", "time/policy_fit_s",
-                               "time/opt_s", "time/eval_s"), 0.0)
-        t0 = time.perf_counter()
-        batches = [lt.sample(self.N) for lt in self.trajs]
-        evals = {lt.cond.label: lt.evaluate() for lt in self.trajs}
-        t1 = time.perf_counter()
-        models = [lt.fit(b) for lt, b in zip(self.trajs, batches)]
+        batches, evals, models, times = self._sample_and_fit()
         t2 = time.perf_counter()
-        info = None
         if self.iteration == 0:  # the policy first imitates the initial controllers
-            info = self._train_policy(batches, first=True)
+            self._train_policy(batches, first=True)
         npol = self.policy.numpy_policy()
         t3 = time.perf_counter()
         lins = self._linearize(batches, npol)
@@ -333,14 +327,9 @@ class MDGPS(GPS):
         t5 = time.perf_counter()
         info = self._train_policy(batches, first=False)  # S-step: fit the policy to the new p_i
         npol = self.policy.numpy_policy()
-        t6 = time.perf_counter()
-        pevals = self._evaluate_policy(npol)
-        t7 = time.perf_counter()
-        for m, b in enumerate(batches):
-            self.history[m] = ([b.X] + self.history[m])[: self.augment]
-        times.update({"time/sample_s": t1 - t0, "time/fit_s": t2 - t1, "time/policy_s": (t3 - t2) + (t6 - t5),
-                      "time/policy_fit_s": t4 - t3, "time/opt_s": t5 - t4, "time/eval_s": t7 - t6})
-        out = self._log(batches, evals, pevals, results, diags, policy_kl, info, times)
+        times.update({"time/policy_s": (t3 - t2) + (time.perf_counter() - t5), "time/policy_fit_s": t4 - t3,
+                      "time/opt_s": t5 - t4})
+        out = self._evaluate_and_log(npol, batches, evals, results, diags, policy_kl, info, times)
         for k in ("diag/lambda", "diag/lambda_max"):
             out.metrics.pop(k, None)
         out.metrics["diag/anchor_fallbacks"] = float(fallbacks)

@@ -43,7 +43,7 @@ import time
 import numpy as np
 import scipy.linalg
 
-from gpsexp.algos.base import IterationLog, batch_summary, extras_summary
+from gpsexp.algos.base import IterationLog, extras_summary, sample_metrics
 from gpsexp.lingauss import LinearGaussianController, QuadraticCost
 from gpsexp.algos.local import spawn
 from gpsexp.sampling import rollout, sample_controller, smooth_noise
@@ -331,9 +331,8 @@ class ILQG:
         evals = {c.cond.label: sample_controller(task, c.cond, c.controller(), zeros) for c in self.conds}
         times["time/sample_s"] += time.perf_counter() - t0
         name = task.metric_name
-        e = batch_summary("", evals)
         mean = lambda key: float(np.mean([d[key] for d in diags]))  # noqa: E731
-        metrics = {name: e["metric"], "cost": e["cost"], f"eval_{name}": e["metric"], "eval_cost": e["cost"],
+        metrics = {**sample_metrics(name, evals, evals),  # no samples: the curves are the evaluation's
                    "diag/J": float(np.mean([c.J for c in self.conds])),
                    "diag/lambda": float(np.mean([c.mu for c in self.conds])),
                    "diag/alpha": mean("alpha"), "diag/predicted_improvement": mean("predicted"),

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from gpsexp.algos.base import IterationLog, batch_summary, extras_summary
+from gpsexp.algos.base import IterationLog, extras_summary, sample_metrics
 from gpsexp.algos.local import LQR_DEFAULTS, LocalTrajectory, make_dynamics_prior, step_metrics
 
 __all__ = ["LQR", "make_dynamics_prior"]
@@ -55,9 +55,7 @@ class LQR:
             times["time/fit_s"] += t2 - t1
             times["time/opt_s"] += t3 - t2
         name = task.metric_name
-        s, e = batch_summary("", batches), batch_summary("", evals)
-        metrics = {name: s["metric"], "cost": s["cost"], f"eval_{name}": e["metric"], "eval_cost": e["cost"],
-                   **step_metrics(self.trajs, results, diags), **times}
+        metrics = {**sample_metrics(name, batches, evals), **step_metrics(self.trajs, results, diags), **times}
         conds = {lt.cond.label: lt.cond for lt in self.trajs}
         metrics.update(extras_summary(task, batches, conds))  # e.g. the walker's fall_fraction
         metrics.update(extras_summary(task, evals, conds, prefix="eval_"))

@@ -32,7 +32,7 @@ from scipy.optimize import minimize
 from torch.utils.checkpoint import checkpoint
 
 from gpsexp import gp as gplib
-from gpsexp.algos.base import IterationLog, batch_summary
+from gpsexp.algos.base import IterationLog, sample_metrics
 from gpsexp.algos.local import NOISE, spawn
 from gpsexp.lingauss import LinearGaussianController
 from gpsexp.sampling import sample_controller, smooth_noise
@@ -316,8 +316,7 @@ class PILCO:
                           "gp_nlml": nlml / (len(idx) * task.dX), "lbfgs_iterations": res.nit,
                           "lbfgs_evaluations": res.nfev})
         name = task.metric_name
-        s, e = batch_summary("", batches), batch_summary("", evals)
-        metrics = {name: s["metric"], "cost": s["cost"], f"eval_{name}": e["metric"], "eval_cost": e["cost"]}
+        metrics = sample_metrics(name, batches, evals)
         for key in diags[0]:
             metrics[f"diag/{key}"] = float(np.mean([d[key] for d in diags]))
         metrics["diag/predicted_improvement"] = metrics["diag/J_prev"] - metrics["diag/J_pred"]

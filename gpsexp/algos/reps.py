@@ -27,7 +27,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from gpsexp import dynamics
-from gpsexp.algos.episodic import EPISODIC_DEFAULTS, PSEUDO_NOISE, Episodic, check_number, sample_kl
+from gpsexp.algos.episodic import PSEUDO_NOISE, Episodic, check_number, sample_kl
 from gpsexp.algos.local import make_dynamics_prior, spawn
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics
 from gpsexp.sampling import smooth_noise
