@@ -10,6 +10,7 @@ samples: 5          # real rollouts per iteration and condition
 seeds: 3            # independent runs, launched in parallel (joblib processes)
 seed: 0             # first seed; seeds are seed, seed+1, ...
 iterations: 20      # algorithm iterations per seed
+max_samples: null   # also stop a seed once its cumulative samples (the `samples` metric) reach this; null: never
 experiment: gpsexp  # MLflow experiment name
 tracking_uri: null  # null: $MLFLOW_TRACKING_URI, else sqlite:///<output_root>/mlflow.db
 output_root: outputs

@@ -26,14 +26,22 @@ _CONF = str(conf_dir())
 
 @hydra.main(config_path=_CONF, config_name="config", version_base="1.3")
 def _hydra_main(cfg: DictConfig) -> None:
-    from gpsexp.runner import run
+    from gpsexp import runner
 
+    # In a multirun one job's refusal or failed seed must not stop the other jobs: it is printed
+    # (and in the runs), the multirun summary lists it, and the exit code is 1 at the end.
+    multirun = runner._in_multirun()
     try:
-        results = run(cfg)
+        results = runner.run(cfg)
     except (ConfigError, TrackingError) as exc:
+        if multirun and isinstance(exc, ConfigError):
+            label = runner._job_label()
+            print(f"gpsexp: error: [{label}] {exc}" if label else f"gpsexp: error: {exc}", file=sys.stderr)
+            runner.write_job_error(str(exc))
+            return
         print(f"gpsexp: error: {exc}", file=sys.stderr)
         sys.exit(2)
-    if any(r.status != "FINISHED" for r in results):
+    if any(r.status != "FINISHED" for r in results) and not multirun:
         sys.exit(1)
 
 
@@ -62,6 +70,10 @@ def main(argv: list[str] | None = None) -> None:
             sys.exit(2)
     sys.argv = [sys.argv[0]] + argv
     _hydra_main()
+    from gpsexp import runner
+
+    if runner.MULTIRUN_FAILED:
+        sys.exit(1)
 
 
 if __name__ == "__main__":

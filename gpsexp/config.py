@@ -46,8 +46,9 @@ def validate(cfg: DictConfig) -> None:
         _positive_int(cfg, key)
     for key in ("seed", "render_every", "checkpoint_every"):
         _nonneg_int(cfg, key)
-    if cfg.get("n_jobs") is not None:
-        _positive_int(cfg, "n_jobs")
+    for key in ("n_jobs", "max_samples"):
+        if cfg.get(key) is not None:
+            _positive_int(cfg, key)
     for group in GROUPS:
         if not isinstance(cfg.get(group), DictConfig):
             raise ConfigError(f"{group}: missing config group; allowed: {', '.join(group_options(group))}")

@@ -63,10 +63,11 @@ STATE_SLOTS = ("checkpoints/state_a.ckpt", "checkpoints/state_b.ckpt")  # odd / 
 RESULT_FILE = "gpsexp_result.json"  # one-line JSON result in a Hydra job directory
 SWEEP_FILE = "gpsexp_sweep.json"    # the swept keys of a multirun, in its sweep directory
 _STATE_FORMAT = "gpsexp-run-state"
-_HASH_EXCLUDE = ("resume", "n_jobs", "iterations", "tags", "render_every", "checkpoint_every")
+_HASH_EXCLUDE = ("resume", "n_jobs", "iterations", "max_samples", "tags", "render_every", "checkpoint_every")
 _RUN_CONTROL = _HASH_EXCLUDE + ("output_root", "tracking_uri", "experiment")
 _QUIET_LOGGERS = ("OpenGL", "absl")  # third-party INFO lines (OpenGL_accelerate, MUJOCO_GL) at import
 _TERMINAL = ("FINISHED", "FAILED", "KILLED")
+MULTIRUN_FAILED = False  # set by MultirunSummary when a job of the multirun did not finish (exit code 1)
 
 
 @dataclass
@@ -228,10 +229,24 @@ def resume_command(overrides: list[str] | None = None, config_dir: str | None = 
     return " ".join(head + keep + ["resume=true"])
 
 
+def _in_multirun() -> bool:
+    hc = _hydra_cfg()
+    try:
+        from hydra.types import RunMode
+
+        return hc is not None and hc.mode == RunMode.MULTIRUN
+    except Exception:
+        return False
+
+
 def _resume_hint(parent_id: str) -> str:
     hc = _hydra_cfg()
     if hc is None:
         return f"continue with the same config and resume={parent_id}"
+    if _in_multirun():  # the whole sweep: finished jobs are skipped, this one resumes
+        prog = "gpsexp" if os.path.basename(sys.argv[0] or "") == "gpsexp" else "python -m gpsexp.cli"
+        args = [shlex.quote(a) for a in sys.argv[1:] if _override_key(a) != "resume"]
+        return "continue the sweep with: " + " ".join([prog] + args + ["resume=true"])
     config_dir = None
     try:
         for src in hc.runtime.config_sources:
@@ -332,8 +347,12 @@ def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, t
     render_every = int(resolved.get("render_every", 0))
     ckpt_every = int(resolved.get("checkpoint_every", 1))
     iterations = int(resolved["iterations"])
+    max_samples = resolved.get("max_samples")
     metric = task.metric_name
     for it in range(len(rows) + 1, iterations + 1):
+        if max_samples is not None and rows and int(rows[-1]["samples"]) >= int(max_samples):
+            log.info(f"[{tag}] stopped after iteration {it - 1}: {rows[-1]['samples']} samples >= max_samples={max_samples}")
+            break
         t0 = time.perf_counter()
         ilog = algo.iterate()
         total = (int(rows[-1]["samples"]) if rows else 0) + int(ilog.samples)
@@ -342,11 +361,12 @@ def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, t
         state = algo.state_dict()
         rlog.bytes(_state_bytes(state, rows), STATE_SLOTS[(it - 1) % 2])
         rlog.metrics(row, step=it)
-        if ckpt_every and (it % ckpt_every == 0 or it == iterations):
+        last = it == iterations or (max_samples is not None and total >= int(max_samples))
+        if ckpt_every and (it % ckpt_every == 0 or last):
             ckpt = {"iteration": it, **(algo.snapshot() if hasattr(algo, "snapshot") else {"algo": state})}
             rlog.bytes(checkpoint.dumps(ckpt), f"checkpoints/iter_{it:04d}.ckpt")
         rlog.text(tracking.csv_text([{"iteration": i, **r} for i, r in enumerate(rows, 1)]), "curves.csv")
-        if render_every and (it % render_every == 0 or it == iterations):
+        if render_every and (it % render_every == 0 or last):
             _render(task, rlog, ilog, it)
         log.info(progress_line(tag, it, iterations, row, metric))
 
@@ -405,7 +425,9 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log
 
 # -- the launch (runs in the launching process) ----------------------------------------------
 def _find_resumable(client, exp_id: str, resume, chash: str):
-    """The parent run to resume: by id, or the latest unfinished parent with this config."""
+    """The parent run to resume: by id, or the latest parent with this config (None: there is none).
+    A FINISHED one is not run again (the caller skips it): a sweep started again with resume=true
+    skips its finished jobs and resumes the interrupted one."""
     if isinstance(resume, str) and resume.lower() not in ("true", "latest"):
         try:
             run = client.get_run(resume)
@@ -416,11 +438,8 @@ def _find_resumable(client, exp_id: str, resume, chash: str):
         return run
     runs = client.search_runs([exp_id], filter_string=f"tags.`gpsexp.config_hash` = '{chash}' and "
                               f"tags.`gpsexp.role` = 'parent'", order_by=["attributes.start_time DESC"],
-                              max_results=20)
-    for r in runs:
-        if r.info.status != "FINISHED":
-            return r
-    return None
+                              max_results=1)
+    return runs[0] if runs else None
 
 
 def _children(client, exp_id: str, parent_id: str) -> dict:
@@ -496,14 +515,15 @@ def _launch(args: list[tuple], n_jobs: int, label: str = "") -> list[SeedResult]
         manager.shutdown()
 
 
-def _interrupted(launch: _Launch) -> None:
-    """Ctrl-C: parent and every unfinished seed run KILLED, one line with the resume command."""
+def _interrupted(launch: _Launch, what: str = "interrupted") -> None:
+    """Ctrl-C / SIGTERM: parent and every unfinished seed run KILLED, one line with the resume command."""
     try:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut this short
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C or SIGTERM must not cut this short
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     except ValueError:  # not the main thread
         pass
     if launch.parent_id is None:
-        log.warning("interrupted before any run was created")
+        log.warning(f"{what} before any run was created")
         return
     client, killed = launch.client, []
     for s, rid in sorted(launch.children.items()):
@@ -517,7 +537,7 @@ def _interrupted(launch: _Launch) -> None:
         client.set_terminated(launch.parent_id, "KILLED")
     except Exception:
         pass
-    log.warning(f"interrupted: parent run {launch.parent_id} and seed runs {killed or 'none'} marked KILLED; "
+    log.warning(f"{what}: parent run {launch.parent_id} and seed runs {killed or 'none'} marked KILLED; "
                 f"{_resume_hint(launch.parent_id)}")
 
 
@@ -593,6 +613,19 @@ def _write_job_result(resolved: dict, results: list[SeedResult], metric: str, pa
         log.warning(f"could not write {RESULT_FILE}: {exc}")
 
 
+def write_job_error(message: str) -> None:
+    """Inside a Hydra multirun job that was refused before any run existed (a bad config for this
+    combination, e.g. PILCO on the octopus): the error as the job's result, for MultirunSummary."""
+    hc = _hydra_cfg()
+    if hc is None:
+        return
+    res = {"label": _job_label() or " ".join(hc.overrides.task), "status": "REFUSED", "error": message}
+    try:
+        (Path(hc.runtime.output_dir) / RESULT_FILE).write_text(json.dumps(res) + "\n")
+    except OSError as exc:
+        log.warning(f"could not write {RESULT_FILE}: {exc}")
+
+
 def _build_check(resolved: dict):
     """Build task and algorithm once: a bad task/algo/prior config fails before any run exists."""
     try:
@@ -616,6 +649,7 @@ class _Launch:
     parent_id: str | None = None
     children: dict = field(default_factory=dict)  # seed -> child run id
     existed: set = field(default_factory=set)     # seeds whose child run existed before (resume)
+    skipped: bool = False                         # resume found this config FINISHED: nothing runs
 
 
 def _open(cfg: DictConfig, launch: _Launch) -> None:
@@ -633,7 +667,14 @@ def _open(cfg: DictConfig, launch: _Launch) -> None:
     resume = resolved.get("resume", False) not in (False, None, "false")
     parent = _find_resumable(client, exp_id, resolved["resume"], config_hash(resolved)) if resume else None
     if resume and parent is None:
-        log.info("resume: no unfinished run of this config found; starting a new one")
+        log.info("resume: no earlier run of this config found; starting a new one")
+    if parent is not None and parent.info.status == "FINISHED":
+        launch.parent_id = parent.info.run_id
+        launch.children.update(_children(client, exp_id, parent.info.run_id))
+        launch.skipped = True
+        log.info(f"resume: parent run {parent.info.run_id} of this config has finished; nothing to do "
+                 f"(without resume=true a new launch starts)")
+        return
     _open_runs(client, launch.uri, exp_id, resolved, launch.seeds, parent, launch)
 
 
@@ -652,14 +693,44 @@ def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list
     return results
 
 
+def _finished_earlier(launch: _Launch) -> list[SeedResult]:
+    """A launch that finished before (resume=true): its seeds' results, read back from MLflow."""
+    curves = {s: _curve(launch.client, rid) for s, rid in launch.children.items()}
+    results = [SeedResult(s, rid, launch.client.get_run(rid).info.status,
+                          [curves[s][k] for k in sorted(curves[s])]) for s, rid in sorted(launch.children.items())]
+    metric = launch.task.metric_name
+    status = "FINISHED" if all(r.status == "FINISHED" for r in results) else "FAILED"
+    _write_job_result(launch.resolved, results, metric, launch.parent_id, status)
+    return results
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill``, a cluster scheduler's pre-emption or time limit), handled like Ctrl-C."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated()
+
+
+def _on_sigterm() -> None:
+    """SIGTERM -> Terminated in this (main) thread; elsewhere the default is kept."""
+    try:
+        signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:  # not the main thread
+        pass
+
+
 def run(cfg: DictConfig) -> list[SeedResult]:
     """Run all seeds of one experiment config; returns one SeedResult per seed.
-    Ctrl-C: runs marked KILLED, one line with the resume command, SystemExit(130)."""
+    Ctrl-C or SIGTERM: runs marked KILLED, one line with the resume command, SystemExit(130 / 143)."""
     _ensure_console()
+    _on_sigterm()
     launch = _Launch(resolved={})
     try:
         _open(cfg, launch)
         resolved, client = launch.resolved, launch.client
+        if launch.skipped:
+            return _finished_earlier(launch)
         todo = [s for s in launch.seeds if client.get_run(launch.children[s]).info.status != "FINISHED"]
         parallel_multirun = _in_parallel_multirun()
         n_jobs = 1 if parallel_multirun else min(len(todo) or 1, os.cpu_count() or 1, resolved.get("n_jobs") or 10**6)
@@ -670,9 +741,9 @@ def run(cfg: DictConfig) -> list[SeedResult]:
         args = [(resolved, s, launch.children[s], launch.uri, s in launch.existed) for s in todo]
         results = _launch(args, n_jobs, _job_label() if parallel_multirun else "")
         return _finish(launch, results, todo)
-    except KeyboardInterrupt:
-        _interrupted(launch)
-        raise SystemExit(130) from None
+    except KeyboardInterrupt as exc:
+        _interrupted(launch, "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted")
+        raise SystemExit(143 if isinstance(exc, Terminated) else 130) from None
 
 
 def _print_summary(results: list[SeedResult], metric: str, goal: str, uri: str, parent_id: str) -> None:
@@ -698,6 +769,9 @@ def summary_table(results: list[dict | None], labels: list[str]) -> str:
     for label, r in zip(labels, results):
         if r is None:
             out.append(f"{label:<28} (no result: the job failed or was interrupted)")
+            continue
+        if r.get("status") == "REFUSED":
+            out.append(f"{r.get('label') or label:<28} REFUSED: {r.get('error', '')}")
             continue
         m = r["final_mean"]
         final = "-" if m is None or (isinstance(m, float) and math.isnan(m)) else \
@@ -745,6 +819,8 @@ class MultirunSummary(_Callback):
                 labels.append(d.name)
         if not jobs:
             return
+        global MULTIRUN_FAILED
+        MULTIRUN_FAILED = any(r is None or r.get("status") != "FINISHED" for r in results)
         table = summary_table(results, labels)
         print(f"\nmultirun summary ({len(jobs)} jobs, {sweep_dir}):\n{table}", flush=True)
         try:

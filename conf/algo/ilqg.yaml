@@ -16,4 +16,6 @@ tol_grad: 1.0e-4         # stop when the feed-forward step max |k_t| / (|u_t| + 
 max_retries: 20          # backward pass + line search attempts per iteration (mu rising)
 output_var: 1.0e-4       # covariance output_var * I of the output controller (the artifact)
 clip_actions: true       # forward passes clip u to the actuator ranges (the nominal stays feasible)
-init_noise: 0.0          # std of a smoothed random perturbation of the initial feed-forward (seeded; swimmer: leave the straight-at-rest saddle)
+# std of a smoothed random perturbation of the initial feed-forward (seeded); a task may set its own
+# default (task.algo_defaults.ilqg.init_noise: the swimmer's 1.0 leaves the straight-at-rest saddle)
+init_noise: ${oc.select:task.algo_defaults.ilqg.init_noise,0.0}

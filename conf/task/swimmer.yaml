@@ -23,3 +23,6 @@ render: {width: 480, height: 360, camera: track, path_width: 0.015}
 # Actions the dynamics fit and the cost see: commanded (what the controller outputs, before
 # MuJoCo's ctrlrange clamp) or applied (clamped); see gpsexp/sampling.py.
 actions: applied   # measured: octopus GMM/5 < 0.05 after 120-155 samples (commanded: 200-225), peg3d on par
+# algo=ilqg: the straight swimmer at rest is a saddle of the cost where plain iLQG never moves;
+# perturb its initial nominal (measured: 3.30 m after 59 iterations with 1.0, 0 m with 0).
+algo_defaults: {ilqg: {init_noise: 1.0}}

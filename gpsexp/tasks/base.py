@@ -167,6 +167,9 @@ class MujocoTask:
         obs_indices: state indices the policy may observe (None: the whole state).
         render: {"width", "height", "camera", "path_width"} for ``render``.
         demo: settings of ``gpsexp-demo`` for this task (read by :mod:`gpsexp.demo`, unused here).
+        algo_defaults: {algo name: {key: value}}: this task's defaults for an algorithm's keys,
+            read by that algorithm's config through an interpolation (e.g. ``conf/algo/ilqg.yaml``
+            ``init_noise: ${oc.select:task.algo_defaults.ilqg.init_noise,0.0}``); unused here.
         actions: which actions samples report for the dynamics fit and the cost: "commanded"
             (what the controller output) or "applied" (clamped to the actuators' ctrlrange by
             MuJoCo); see ``gpsexp.sampling``.
@@ -176,7 +179,8 @@ class MujocoTask:
                  point: dict | None = None, target_site: str | None = None,
                  conditions: list | None = None, test_conditions: list | None = None,
                  init: dict | None = None, obs_indices: list | None = None,
-                 render: dict | None = None, actions: str = "applied", demo: dict | None = None, **unused):
+                 render: dict | None = None, actions: str = "applied", demo: dict | None = None,
+                 algo_defaults: dict | None = None, **unused):
         if unused:
             raise ValueError(f"task {name}: unknown task parameters {sorted(unused)}")
         self.name = name
