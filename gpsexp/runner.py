@@ -489,6 +489,13 @@ def _warm_up() -> None:
         log.warning(f"warm-up skipped: {_one_line(exc)}")
 
 
+def _ignore_interrupts() -> None:
+    """In the log-queue manager process: SIGINT and SIGTERM (sent to the whole process group) are
+    left to the launching process, which stops the workers and then the manager."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
 def _launch(args: list[tuple], n_jobs: int, label: str = "") -> list[SeedResult]:
     """Run the seeds: in this process (n_jobs 1) or in loky workers whose log records come back
     through a queue to this process's handlers (console, Hydra's gpsexp.log)."""
@@ -501,7 +508,7 @@ def _launch(args: list[tuple], n_jobs: int, label: str = "") -> list[SeedResult]
     from joblib import Parallel, delayed
 
     manager = SyncManager(ctx=multiprocessing.get_context("fork"))
-    manager.start(signal.signal, (signal.SIGINT, signal.SIG_IGN))  # Ctrl-C is the launcher's business
+    manager.start(_ignore_interrupts)  # Ctrl-C and SIGTERM are the launcher's business
     try:
         queue = manager.Queue()
         listener = logging.handlers.QueueListener(queue, _ToLogger())

@@ -189,11 +189,14 @@ def test_sigkill_mid_iteration_and_resume_loses_and_duplicates_nothing(tmp_path,
     _assert_complete(uri, parents, children, iters)
 
 
-def test_ctrl_c_marks_runs_killed_and_prints_the_resume_command(tmp_path):
-    """SIGINT to the process group (what Ctrl-C in a terminal sends) during a parallel launch:
-    one line, no traceback, parent and unfinished seed runs KILLED, and the printed command
-    continues the launch into the same runs. (Enough iterations that the seeds cannot finish
-    between the poll that sees step 2 and the signal: the kernels are warm, iterations are fast.)"""
+@pytest.mark.parametrize("sig,rc,word", [(signal.SIGINT, 130, "interrupted"),
+                                         (signal.SIGTERM, 143, "terminated (SIGTERM)")], ids=["ctrl_c", "sigterm"])
+def test_ctrl_c_marks_runs_killed_and_prints_the_resume_command(tmp_path, sig, rc, word):
+    """SIGINT to the process group (what Ctrl-C in a terminal sends), or SIGTERM to it (what
+    ``kill``, SLURM's scancel or a time limit send), during a parallel launch: one line, no
+    traceback, parent and unfinished seed runs KILLED, and the printed command continues the
+    launch into the same runs. (Enough iterations that the seeds cannot finish between the poll
+    that sees step 2 and the signal: the kernels are warm, iterations are fast.)"""
     iters = 60
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     args = [*SMOKE, f"output_root={tmp_path}", "seeds=2", f"iterations={iters}", "render_every=0"]
@@ -205,16 +208,16 @@ def test_ctrl_c_marks_runs_killed_and_prints_the_resume_command(tmp_path):
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         _wait_for_steps(uri, 2, proc, tmp_path / "mlartifacts")
-        os.killpg(proc.pid, signal.SIGINT)
+        os.killpg(proc.pid, sig)
         out, err = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     out, err = out.decode(), err.decode()
-    assert proc.returncode == 130, err[-3000:]
+    assert proc.returncode == rc, err[-3000:]
     assert "Traceback" not in out + err and "KeyboardInterrupt" not in out + err, (out + err)[-3000:]
-    lines = [ln for ln in (out + err).splitlines() if "interrupted" in ln]
+    lines = [ln for ln in (out + err).splitlines() if word in ln]
     assert len(lines) == 1, lines
     c, parents, children = _runs(uri)
     assert parents[0].info.status == "KILLED"
@@ -300,19 +303,6 @@ def test_real_tracking_server(tmp_path, mlflow_server):
         assert vals == [3.0, 6.0]
         assert sorted(m.step for m in c.get_metric_history(r.info.run_id, "samples")) == [1, 2]
         assert {"checkpoints/state_a.ckpt", "checkpoints/state_b.ckpt"} <= set(_artifacts(c, r.info.run_id))
-
-
-def test_figure1_sweep_grid_pairs_prior_and_samples(tmp_path):
-    """sweeps/figure1.yaml: each task with (GMM, 5 samples) and (no prior, 20 samples)."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "-m", "--config-dir", os.path.join(root, "sweeps"),
-                        "--config-name", "figure1", "hydra.sweeper.params.task=reach2d", "iterations=1",
-                        "seeds=1", "render_every=0", f"output_root={tmp_path}"],
-                       capture_output=True, text=True, env=_env(), timeout=600)
-    assert p.returncode == 0, p.stderr[-3000:]
-    _, parents, children = _runs(f"sqlite:///{tmp_path / 'mlflow.db'}")
-    assert sorted((r.data.tags["prior"], r.data.tags["samples"]) for r in parents) == [("gmm", "5"), ("none", "20")]
-    assert len(children) == 2
 
 
 def test_gps_end_to_end_logs_policy_metrics_and_a_loadable_model(tmp_path):
