@@ -26,6 +26,11 @@ FIG1 = {"gmm5": ("lqr", "gmm", 5), "none20": ("lqr", "none", 20), "reps20": ("re
         "rwr20": ("rwr", "none", 20), "rwr100": ("rwr", "none", 100), "cem20": ("cem", "none", 20),
         "cem100": ("cem", "none", 100), "pilco5": ("pilco", "none", 5), "ilqg": ("ilqg", "none", 1)}
 
+FIG2 = {"gps_gmm5": ("gps", "gmm", 5), "gps_none20": ("gps", "none", 20), "mdgps_gmm5": ("mdgps", "gmm", 5),
+        "mdgps_none20": ("mdgps", "none", 20), "rwr_nn20": ("rwr_nn", "none", 20),
+        "rwr_nn100": ("rwr_nn", "none", 100), "cem_nn20": ("cem_nn", "none", 20),
+        "cem_nn100": ("cem_nn", "none", 100)}
+
 
 def _env(**extra):
     env = dict(os.environ)
@@ -67,20 +72,24 @@ def _sweep_jobs(name: str) -> list[dict]:
     return jobs
 
 
-@pytest.mark.parametrize("name,presets,seeds", [("figure1", set(FIG1), 3),
-                                                ("figure1_budget", set(FIG1) - {"pilco5"}, 2)])
-def test_figure1_sweeps_are_the_papers_grid(name, presets, seeds):
-    """Every task x method of Figure 1, each method with its algo, prior and sample count; the
-    budget variant drops PILCO and has fewer seeds; iLQG runs one seed."""
+@pytest.mark.parametrize("name,presets,seeds", [
+    ("figure1", set(FIG1), 3), ("figure1_budget", set(FIG1) - {"pilco5"}, 2),
+    ("figure2", set(FIG2), 3), ("figure2_budget", set(FIG2) - {"gps_none20", "mdgps_none20"}, 2)])
+def test_figure_sweeps_are_the_papers_grids(name, presets, seeds):
+    """Every task x method of Figures 1 and 2, each method with its algo, prior and sample count;
+    the budget variants drop the slowest methods and have fewer seeds; iLQG runs one seed."""
+    figure = name[len("figure")]
+    methods, tasks = (FIG1, ("peg2d", "peg3d", "octopus", "swimmer")) if figure == "1" else \
+        (FIG2, ("peg2d_holes", "peg3d_holes", "swimmer", "walker"))
     jobs = _sweep_jobs(name)
     seen = {}
     for j in jobs:
         preset = next(o.split("=", 1)[1] for o in j["overrides"] if o.startswith("+preset="))
         seen.setdefault(j["task"]["name"], set()).add(preset)
-        assert (j["algo"]["name"], j["prior"]["name"], j["samples"]) == FIG1[preset], preset
+        assert (j["algo"]["name"], j["prior"]["name"], j["samples"]) == methods[preset], preset
         assert j["seeds"] == (1 if preset == "ilqg" else seeds)
-        assert j["tags"]["figure"] == "1" and j["tags"]["sweep"] == name
-    assert seen == {t: presets for t in ("peg2d", "peg3d", "octopus", "swimmer")}
+        assert j["tags"]["figure"] == figure and j["tags"]["sweep"] == name
+    assert seen == {t: presets for t in tasks}
 
 
 def test_presets_compose_with_the_package_config():
@@ -92,7 +101,7 @@ def test_presets_compose_with_the_package_config():
             cfg = compose(config_name="config", overrides=[f"+preset={n}"])
             assert cfg.samples >= 1 and cfg.algo.name and cfg.prior.name in ("gmm", "none", "window"), n
     GlobalHydra.instance().clear()
-    assert {"gmm5", "none20", *FIG1} <= set(names)
+    assert {"gmm5", "none20", *FIG1, *FIG2} <= set(names)
 
 
 def test_max_samples_stops_each_seed_at_the_sample_budget(tmp_path):
