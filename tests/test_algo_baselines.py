@@ -22,6 +22,7 @@ from gpsexp.algos.episodic import effective_sample_size, fit_policy_weighted, sa
 from gpsexp.algos.reps import REPS, REPSPseudo, pseudo_rollouts, reps_dual, reps_weights
 from gpsexp.algos.weighted import CEM, RWR, cem_weights, rwr_weights
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics
+from gpsexp.tasks.base import Condition
 from tests.lq_task import LinearTask
 
 
@@ -300,6 +301,47 @@ def test_nn_policy_variant_runs_and_counts_real_rollouts():
     b = CEM(task, {"policy": "nn", "network": {"hidden": [8]}}, NONE, 6, np.random.default_rng(5))
     b.load_state_dict(state)
     assert b.iterate().metrics["cost"] == alg.iterate().metrics["cost"]
+
+
+class _FallingTask(LinearTask):
+    """LinearTask with a test condition (x_0 = (0.3, 0)) and walker-like metric_extras: a rollout
+    'falls' when x_0 ever exceeds 0.6; <metric>_upright is the mean final x_0 of the others."""
+
+    def __init__(self):
+        super().__init__()
+        self.test_conditions = [Condition(0, True, np.array([0.3, 0.0]), None)]
+
+    def metric_extras(self, X, cond):
+        fell = X[:, :, 0].max(axis=1) > 0.6
+        return {"fall_fraction": float(fell.mean()),
+                "target_distance_upright": float(X[~fell, -1, 0].mean()) if (~fell).any() else float("nan")}
+
+
+@pytest.mark.parametrize("cls", [RWR, CEM])
+def test_nn_policy_logs_the_task_extras_like_gps(cls):
+    """Figure 2 draws every method on the same quantities: policy=nn logs the task's metric_extras
+    (the walker's fall fraction and upright distance) of the policy's noise-free train rollouts
+    (policy_*), of its test rollouts (test_*) and of the samples (no prefix), as algo=gps does."""
+    task = _FallingTask()
+    alg = cls(task, {"policy": "nn", "network": {"hidden": [8]}}, NONE, 6, np.random.default_rng(0))
+    for _ in range(2):
+        log = alg.iterate()
+    m, ev = log.metrics, log.eval
+    assert sorted(ev) == ["test0", "train0"]
+    for prefix, label in (("policy_", "train0"), ("test_", "test0")):
+        X = ev[label].X  # the noise-free rollout (one) of the network on that condition
+        fell = X[0, :, 0].max() > 0.6
+        assert m[f"{prefix}fall_fraction"] == float(fell)
+        if fell:
+            assert np.isnan(m[f"{prefix}target_distance_upright"])
+        else:
+            assert m[f"{prefix}target_distance_upright"] == pytest.approx(X[0, -1, 0])
+        assert m[f"{prefix}target_distance"] == pytest.approx(ev[label].metric[0])
+    assert 0.0 <= m["fall_fraction"] <= 1.0 and "eval_fall_fraction" not in m
+    # the linear-Gaussian variant logs the samples' extras only (no policy rollouts)
+    lin = cls(task, {}, NONE, 6, np.random.default_rng(0)).iterate().metrics
+    assert "fall_fraction" in lin and not any(k.startswith(("policy_", "test_")) for k in lin)
+    assert "fall_fraction" not in alg.__class__(LinearTask(), {}, NONE, 6, np.random.default_rng(0)).iterate().metrics
 
 
 # ----------------------------------------------------------------------------- bad input

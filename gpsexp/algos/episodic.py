@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from gpsexp.algos.base import IterationLog, batch_summary, policy_metrics, sample_metrics
+from gpsexp.algos.base import IterationLog, batch_summary, extras_summary, policy_metrics, sample_metrics
 from gpsexp.algos.local import POLICY_INIT, spawn
 from gpsexp.lingauss import LinearGaussianController
 from gpsexp.sampling import sample_controller, sample_policy, smooth_noise
@@ -331,6 +331,15 @@ class Episodic:
             metrics = {name: s["metric"], "cost": s["cost"], **policy_metrics(name, evals, labels)}
         for label, b in batches.items():
             metrics[f"{name}/{label}"] = float(np.mean(b.metric))
+        # the task's metric_extras (the walker's fall_fraction, <metric>_upright) as algo=gps logs
+        # them: of the samples, and (policy=nn) of the policy's noise-free train / test rollouts
+        conds = {c.label: c for c in list(task.conditions) + list(task.test_conditions)}
+        metrics.update(extras_summary(task, batches, conds))
+        if self.policy is not None:
+            for prefix, group in (("policy_", {k: v for k, v in evals.items() if k in labels}),
+                                  ("test_", {k: v for k, v in evals.items() if k not in labels})):
+                if group:
+                    metrics.update(extras_summary(task, group, conds, prefix=prefix))
         for key in diags[0]:
             metrics[f"diag/{key}"] = float(np.mean([d[key] for d in diags]))
         if self.policy is None:
