@@ -1,12 +1,49 @@
-"""Curves and tables from MLflow runs (the data behind Figures 1 and 2).
+"""Figures 1 and 2 of the paper, per-task curves and tables from MLflow runs.
 
-    gpsexp-report [--experiment gpsexp] [--task peg2d ...] [--run PARENT_ID ...] [--out outputs/figures]
-                  [--tracking-uri URI | --output-root outputs] [--yscale auto|log|linear]
-                  [--threshold [TASK:]METRIC=VALUE ...]
+    gpsexp-report [--figure 1|2|tasks|all ...] [--experiment gpsexp] [--task peg2d ...]
+                  [--run PARENT_ID ...] [--out outputs/figures] [--tracking-uri URI | --output-root outputs]
+                  [--yscale auto|log|linear] [--threshold [TASK:]METRIC=VALUE ...] [--no-log]
 
-Per task, the task metric against cumulative samples, one curve per configuration (task, algo,
-prior, prior window, samples per iteration); test-condition curves dashed where they exist.
-Writes ``<task>.png`` and ``summary.csv`` into ``--out``.
+Writes into ``--out`` (``--figure all``, the default, writes all of these):
+
+* ``--figure 1``: ``figure1.png``/``.pdf``, four panels as in the paper's Figure 1 (2D insertion
+  peg2d, 3D insertion peg3d, octopus arm octopus, swimming swimmer): the samples' task metric
+  (``target_distance`` / ``distance_travelled``) against cumulative samples, one line per method
+  configuration, iLQG (true model) as a black horizontal line at its final value, the peg length
+  0.5 dotted on the peg panels (above it no insertion is possible), and under each panel a strip
+  of our method's renders (algo=lqr, GMM launch first, its first used seed,
+  ``renders/<first label>/iter_XXXX.png`` at up to STRIP_IMAGES iterations; a note when the run
+  logged none). Table ``figure1_table.csv`` (one row per curve, column ``panel``) and
+  ``figure1_table.md`` (one table per panel).
+* ``--figure 2``: ``figure2.png``/``.pdf``, panels 2D insertion peg2d_holes, 3D insertion
+  peg3d_holes, swimming swimmer, walking walker: the noise-free network policy on the training
+  conditions (``policy_<metric>``, solid) and the test conditions (``test_<metric>``, dashed), the
+  same quantity for GPS/MDGPS (base.policy_metrics) and the rwr_nn/cem_nn baselines (episodic). On
+  the walker the metric is its ``distance_travelled`` (type upright_displacement: a rollout that
+  fell counts 0 m); the table adds the final ``policy_fall_fraction``. Tables
+  ``figure2_table.csv`` / ``.md`` with the test columns prefixed ``test_``.
+* ``--figure tasks``: per task ``<task>.png`` (every configuration; test-condition curves dashed)
+  and ``summary.csv`` (one row per curve).
+
+Unless ``--no-log``, the files are then logged as artifacts of one new run in the experiment, run
+name ``report``, tag ``gpsexp.role=report``, the arguments as params. Report runs are never
+launches (launches are built from seed runs only).
+
+Which runs go into which figure (``in_figure``): a launch is in Figure N when its task is one of
+the figure's panels and, if its runs carry the tag ``figure`` (a sweep sets it with
+``+tags.figure=1``; the runner copies ``tags:`` to every run), N is in that comma list ("1", "2",
+"1,2"; any other value, e.g. "none", keeps it out of both figures); without the tag, when its
+method is one of the figure's: Figure 1 lqr, reps, reps_pseudo, rwr, cem, pilco, ilqg; Figure 2
+gps, mdgps, rwr_nn, cem_nn, reps_nn. The method is the ``algo`` tag, except algo=reps|rwr|cem
+with ``algo.policy=nn``, which is ``<algo>_nn``. So GPS runs on a Figure 1 task (e.g. peg2d) are in
+neither figure, and swimmer runs go to Figure 1 or 2 by method. A Figure 2 launch that logs no
+``policy_<metric>``/``test_<metric>`` is left out with a note.
+
+A *configuration* is (task, method, prior, prior window, samples per iteration, pseudo-samples,
+tag ``variant``); the prior and window count only for methods that use the dynamics prior
+(PRIOR_ALGOS: lqr, gps, mdgps, reps_pseudo), and iLQG draws no samples. Legends name method,
+prior (only those methods) and samples, e.g. "ours (lqr), GMM, 5 samples (3 seeds)", "REPS (20 +
+500), GMM (3 seeds)", "RWR, 20 samples (3 seeds)", "iLQG (true model), 3 seeds".
 
 Which runs a curve uses (the rules, in order):
 
@@ -18,24 +55,27 @@ Which runs a curve uses (the rules, in order):
    steps that every used seed logged (``samples`` and the metric); a value a seed lacks at such a
    step is left out of the mean (NaN-aware).
 3. When a configuration was launched several times, the launch drawn is the one with the most used
-   seeds, then the most aligned iterations, then the latest start; ``--run PARENT_ID``
-   (repeatable) draws that launch for its configuration instead. The parent run id of each curve is
-   printed and written to ``summary.csv`` (``parent_run``).
+   seeds, then the most aligned iterations, then the latest start (among the launches in the
+   figure, for Figures 1 and 2); ``--run PARENT_ID`` (repeatable) draws that launch for its
+   configuration instead. The parent run id of each curve is printed and written to the tables
+   (``parent_run``).
 4. Line: arithmetic mean over the used seeds; band: min-max over the used seeds (written in the
    figure). The y axis is logarithmic when the metric is minimized towards 0 (a distance to a
    target) and the mean curves span more than ``LOG_DECADES`` decades; distances travelled stay
    linear; ``--yscale`` forces either.
 
-The summary table per curve: final metric mean and std over seeds (population std, ddof=0, as the
-parent runs' ``*_std``), best mean, samples at which the mean curve first reaches the success
-threshold (``THRESHOLDS``; per seed: how many reach it and the range of their samples), wall time
-per iteration (``time/iteration_s``; older runs logged ``time_iteration_s``: either is read) and
-its sampling / fitting / optimization parts, the parent run, seeds used and total, and how many
-launches of the configuration exist.
+The tables per curve: final metric mean and std over seeds (each seed's value at the last aligned
+step; population std, ddof=0, as the parent runs' ``*_std``), samples at which the mean curve first
+reaches the success threshold (``THRESHOLDS``; per seed: how many reach it), on peg panels the
+samples at which the mean curve first gets below the peg length 0.5, and the wall time per
+iteration (``time/iteration_s``; older runs logged ``time_iteration_s``: either is read).
+``summary.csv`` also has the best mean, the range of the seeds' samples to the threshold, the
+sampling / fitting / optimization times and how many launches of the configuration exist.
 
-The store is only read: a SQLite file that does not exist, a directory that is no MLflow store, an
-unreachable server or an unknown experiment give one line ``gpsexp-report: error: ...`` and exit
-code 2, and no file is created.
+The store is read, and written only for the report run at the end: a SQLite file that does not
+exist, a directory that is no MLflow store, an unreachable server, an unknown experiment, task or
+``--run`` id, or a requested figure without runs give one line ``gpsexp-report: error: ...`` and
+exit code 2, and no file or run is created.
 """
 from __future__ import annotations
 
@@ -78,6 +118,54 @@ _TIMES = {
 }
 
 BAND_NOTE = "line: mean over seeds; band: min-max over seeds"
+
+# Methods that use the dynamics prior (the prior group): ours (lqr; gps and mdgps for their
+# controllers) and REPS (20 + 500) for the dynamics its pseudo-rollouts run through. reps, rwr,
+# cem (and their _nn network variants), pilco (GP dynamics) and ilqg (true model) ignore it: their
+# legends, tables and configurations carry no prior.
+PRIOR_ALGOS = frozenset({"lqr", "gps", "mdgps", "reps_pseudo"})
+
+# legend names (the paper's) and the order methods are listed in
+METHOD_NAMES = {"lqr": "ours (lqr)", "gps": "ours (GPS)", "mdgps": "ours (MDGPS)", "reps": "REPS",
+                "reps_pseudo": "REPS", "rwr": "RWR", "cem": "CEM", "pilco": "PILCO",
+                "ilqg": "iLQG (true model)", "rwr_nn": "RWR", "cem_nn": "CEM", "reps_nn": "REPS"}
+_METHOD_ORDER = ("lqr", "gps", "mdgps", "reps", "reps_pseudo", "rwr", "cem", "pilco", "reps_nn", "rwr_nn",
+                 "cem_nn", "ilqg")
+
+
+@dataclass(frozen=True)
+class PaperFigure:
+    """One of the paper's figures: panels ((task, title), ...) and the methods drawn by default;
+    policy: draw the noise-free policy on the training (solid, ``policy_<metric>``) and test
+    (dashed, ``test_<metric>``) conditions instead of the samples' ``<metric>``."""
+
+    number: str
+    title: str
+    panels: tuple
+    methods: frozenset
+    policy: bool
+
+    @property
+    def tasks(self) -> tuple:
+        return tuple(t for t, _ in self.panels)
+
+
+FIGURES = {
+    "1": PaperFigure("1", "Figure 1: learning linear-Gaussian controllers",
+                     (("peg2d", "2D insertion"), ("peg3d", "3D insertion"), ("octopus", "octopus arm"),
+                      ("swimmer", "swimming")),
+                     frozenset({"lqr", "reps", "reps_pseudo", "rwr", "cem", "pilco", "ilqg"}), policy=False),
+    "2": PaperFigure("2", "Figure 2: neural network policies",
+                     (("peg2d_holes", "2D insertion"), ("peg3d_holes", "3D insertion"), ("swimmer", "swimming"),
+                      ("walker", "walking")),
+                     frozenset({"gps", "mdgps", "reps_nn", "rwr_nn", "cem_nn"}), policy=True),
+}
+
+PEG_LENGTH = 0.5  # Section 5.1: "the peg is 0.5 units long": a target_distance above it is no insertion
+PEG_TASKS = ("peg2d", "peg3d", "peg2d_holes", "peg3d_holes")
+STRIP_IMAGES = 5  # renders per Figure 1 panel strip (evenly spaced over the logged iterations)
+_YLABELS = {"peg": "distance peg end - slot bottom", "octopus": "distance to target",
+            "swimmer": "distance travelled (m)", "walker": "distance travelled upright (m; fall = 0)"}
 
 
 class ReportError(RuntimeError):
@@ -198,10 +286,26 @@ class Launch:
     start_time: int
     seed_runs: list = field(default_factory=list)
     hist: dict = field(default_factory=dict)
+    method: str = ""  # algo, or <algo>_nn for algo=reps|rwr|cem with algo.policy=nn (see method_of)
+    pseudo: int | None = None  # algo=reps_pseudo: algo.pseudo_samples
+    figure_tag: str | None = None  # the run tag `figure` (e.g. "1", "2", "1,2", "none"), if set
+    variant: str | None = None  # the run tag `variant`, if set: its own configuration and legend suffix
+
+    def __post_init__(self):
+        self.method = self.method or self.algo
+
+    @property
+    def uses_prior(self) -> bool:
+        """Does the method use the dynamics prior (prior group)? Only PRIOR_ALGOS do."""
+        return self.method in PRIOR_ALGOS
 
     @property
     def config(self) -> tuple:
-        return (self.task, self.algo, self.prior, self.window, self.samples)
+        """(task, method, prior, window, samples, pseudo, variant); the prior and window are blank
+        for methods that ignore the prior, the samples 0 for iLQG (it draws none)."""
+        p = self.uses_prior
+        return (self.task, self.method, self.prior if p else "", self.window if p else None,
+                0 if self.method == "ilqg" else self.samples, self.pseudo, self.variant or "")
 
     @property
     def finished(self) -> list:
@@ -226,10 +330,26 @@ def _history(client, run_id: str, key: str) -> dict[int, float]:
     return out
 
 
+def _curve_keys(metric: str) -> list[str]:
+    """The per-step keys a Curve holds (besides the timings): samples, the metric of the samples,
+    the noise-free policy's on the train / test conditions (Figure 2) and the fall fractions."""
+    return ["samples", metric, f"policy_{metric}", f"test_{metric}",
+            "fall_fraction", "policy_fall_fraction", "test_fall_fraction"]
+
+
 def _keys_to_load(run, metric: str) -> list[str]:
     have = set(run.data.metrics)
-    wanted = ["samples", metric, f"test_{metric}"] + [k for names in _TIMES.values() for k in names]
+    wanted = _curve_keys(metric) + [k for names in _TIMES.values() for k in names]
     return [k for k in wanted if k in have]
+
+
+def method_of(algo: str, params: dict) -> str:
+    """The method a seed run ran: its algo tag, except algo=reps|rwr|cem with ``algo.policy=nn``
+    (the network of Figure 2 under the Figure 1 config name), which is ``<algo>_nn`` as
+    conf/algo/rwr_nn.yaml and cem_nn.yaml name it."""
+    if algo in ("reps", "rwr", "cem") and params.get("algo.policy") == "nn":
+        return f"{algo}_nn"
+    return algo
 
 
 def load_launches(client, exp_id: str, tasks: list[str] | None = None) -> list[Launch]:
@@ -257,8 +377,12 @@ def load_launches(client, exp_id: str, tasks: list[str] | None = None) -> list[L
         prior = t.get("prior", "?")
         window = _int(params.get("prior.window")) if prior in ("none", "window") else None
         total = max(_int(pparams.get("seeds"), 0) or _int(params.get("seeds"), 0) or 0, len(rs))
-        la = Launch(pid, t.get("task", "?"), t.get("algo", "?"), prior, window, _int(t.get("samples"), 0),
-                    metric, goal, total, int(start or 0), rs)
+        algo = t.get("algo", "?")
+        method = method_of(algo, params)
+        la = Launch(pid, t.get("task", "?"), algo, prior, window, _int(t.get("samples"), 0),
+                    metric, goal, total, int(start or 0), rs, method=method,
+                    pseudo=_int(params.get("algo.pseudo_samples"), 500) if method == "reps_pseudo" else None,
+                    figure_tag=t.get("figure"), variant=t.get("variant") or None)
         for r in la.finished:
             la.hist[r.info.run_id] = {k: _history(client, r.info.run_id, k) for k in ("samples", metric)
                                       if k in r.data.metrics}
@@ -313,23 +437,39 @@ class Curve:
         return np.nanmean(self.values["samples"], axis=0)
 
     def label(self, with_algo: bool = False) -> str:
+        """The per-task figure's legend: "GMM, 5 samples (3 seeds)" (with_algo: "lqr: ..."); methods
+        that ignore the prior: "rwr: 20 samples (3 seeds)"."""
         la = self.launch
-        return curve_label(la.algo if with_algo else None, la.prior, la.window, la.samples,
-                           self.seeds_used, la.seeds_total)
+        if not la.uses_prior:
+            return f"{la.method}: {self.samples_per_iter} samples ({seeds_text(self.seeds_used, la.seeds_total)})" \
+                + (f" [{la.variant}]" if la.variant else "")
+        return curve_label(la.method if with_algo else None, la.prior, la.window, la.samples,
+                           self.seeds_used, la.seeds_total) + (f" [{la.variant}]" if la.variant else "")
+
+    @property
+    def samples_per_iter(self) -> int:
+        return 0 if self.launch.method == "ilqg" else self.launch.samples
 
 
 def curve_label(algo: str | None, prior: str, window: int | None, samples: int, used: int, total: int) -> str:
     """E.g. "GMM, 5 samples (3 seeds)", "no prior, window 2, 20 samples (2/3 seeds)"."""
+    return f"{algo + ': ' if algo else ''}{prior_text(prior, window)}, {samples} samples ({seeds_text(used, total)})"
+
+
+def prior_text(prior: str, window: int | None) -> str:
+    """"GMM", "no prior", "no prior, window 2", "window prior, window 3", "prior <name>"."""
     if prior == "gmm":
-        p = "GMM"
-    elif prior == "none":
-        p = "no prior" if not window else f"no prior, window {window}"
-    elif prior == "window":
-        p = "window prior" if window is None else f"window prior, window {window}"
-    else:
-        p = f"prior {prior}"
-    seeds = f"{used} seed{'s' if used != 1 else ''}" if used == total else f"{used}/{total} seeds"
-    return f"{algo + ': ' if algo else ''}{p}, {samples} samples ({seeds})"
+        return "GMM"
+    if prior == "none":
+        return "no prior" if not window else f"no prior, window {window}"
+    if prior == "window":
+        return "window prior" if window is None else f"window prior, window {window}"
+    return f"prior {prior}"
+
+
+def seeds_text(used: int, total: int) -> str:
+    """"3 seeds", "1 seed", "2/3 seeds"."""
+    return f"{used} seed{'s' if used != 1 else ''}" if used == total else f"{used}/{total} seeds"
 
 
 def _load_curve(client, la: Launch, n_launches: int) -> Curve:
@@ -345,18 +485,15 @@ def _load_curve(client, la: Launch, n_launches: int) -> Curve:
         for new, names in _TIMES.items():
             h[new] = next((h[n] for n in names if h.get(n)), {})
         hists.append(h)
-    keys = ["samples", la.metric, f"test_{la.metric}", *_TIMES]
+    keys = [*_curve_keys(la.metric), *_TIMES]
     steps, vals = align(hists, keys, base=("samples", la.metric))
     vals = {k: v for k, v in vals.items() if np.isfinite(v).any() or k in ("samples", la.metric)}
     return Curve(la, n_launches, steps, vals)
 
 
-def collect(uri: str, experiment: str, tasks: list[str] | None = None, runs: list[str] | None = None,
-            log=print) -> dict[str, list[Curve]]:
-    """{task: [Curve per configuration]} from the store (read only); see the module rules.
-
-    runs: parent run ids to draw for their configurations (else the rule of choose_launch).
-    ReportError when the store, the experiment, a --run id or any usable run is missing."""
+def open_launches(uri: str, experiment: str, tasks: list[str] | None = None):
+    """(client, experiment, [Launch]) of the store (read only); ReportError when the store, the
+    experiment, a task or any seed run is missing."""
     check_store(uri)
     client, exp = _client_and_experiment(uri, experiment)
     launches = load_launches(client, exp.experiment_id, tasks)
@@ -369,9 +506,13 @@ def collect(uri: str, experiment: str, tasks: list[str] | None = None, runs: lis
             raise ReportError(f"no seed runs in experiment {experiment!r} at {uri}")
         raise ReportError(f"no runs of task {', '.join(map(repr, unknown))} in experiment {experiment!r} "
                           f"at {uri}; tasks there: {', '.join(there)}")
-    by_config: dict = defaultdict(list)
-    for la in launches:
-        by_config[la.config].append(la)
+    return client, exp, launches
+
+
+def forced_launches(launches: list[Launch], runs: list[str] | None, where: str = "",
+                    tasks: list[str] | None = None) -> dict:
+    """{config: Launch} of the --run parent ids; ReportError for an unknown id, a seed run id, a
+    launch without finished seeds or two launches of one configuration."""
     by_id = {la.parent_run: la for la in launches}
     forced: dict = {}
     for rid in runs or []:
@@ -380,41 +521,67 @@ def collect(uri: str, experiment: str, tasks: list[str] | None = None, runs: lis
             seed = next((x for x in launches for r in x.seed_runs if r.info.run_id == rid), None)
             if seed is not None:
                 raise ReportError(f"--run {rid} is a seed run; give its parent run id {seed.parent_run}")
-            raise ReportError(f"--run {rid}: no launch with that parent run id in experiment {experiment!r} "
-                              f"at {uri}{' among tasks ' + ', '.join(tasks) if tasks else ''}")
+            raise ReportError(f"--run {rid}: no launch with that parent run id{where}"
+                              f"{' among tasks ' + ', '.join(tasks) if tasks else ''}")
         if not la.used:
             raise ReportError(f"--run {rid}: none of its {la.seeds_total} seed runs finished")
         if la.config in forced:
             raise ReportError(f"--run {rid} and --run {forced[la.config].parent_run} are launches of one "
                               f"configuration; give one")
         forced[la.config] = la
+    return forced
+
+
+def curves_of(client, launches: list[Launch], forced: dict | None = None, log=print,
+              prefix: str = "") -> dict[str, list[Curve]]:
+    """{task: [Curve per configuration]} of these launches: per configuration the forced launch
+    (if it is among them) or the one of choose_launch; {} when none is usable."""
+    forced = forced or {}
+    by_config: dict = defaultdict(list)
+    for la in launches:
+        by_config[la.config].append(la)
     out: dict = defaultdict(list)
     for cfg, group in sorted(by_config.items(), key=lambda kv: tuple(map(str, kv[0]))):
         usable = [la for la in group if la.used]
         if not usable:
-            log(f"skipped {cfg[0]} {_config_text(cfg)}: none of its {len(group)} launch(es) has a finished "
-                f"seed run")
+            log(f"{prefix}skipped {cfg[0]} {_config_text(cfg)}: none of its {len(group)} launch(es) has a "
+                f"finished seed run")
             continue
-        la = forced.get(cfg) or choose_launch(usable)
+        la = forced[cfg] if cfg in forced and forced[cfg] in group else choose_launch(usable)
         curve = _load_curve(client, la, len(group))
         if len(curve.steps) == 0:
-            log(f"skipped {cfg[0]} {_config_text(cfg)}: its finished seeds share no logged step")
+            log(f"{prefix}skipped {cfg[0]} {_config_text(cfg)}: its finished seeds share no logged step")
             continue
         out[la.task].append(curve)
-        how = ("chosen with --run" if cfg in forced else
+        how = ("chosen with --run" if cfg in forced and forced[cfg] is la else
                "the only launch" if len(group) == 1 else
                f"of {len(group)} launches: most finished seeds, then most iterations, then latest "
                f"(choose another with --run)")
-        log(f"{la.task}: {curve.label(True)}  parent run {la.parent_run}  ({how})")
-    if not out:
-        raise ReportError(f"no finished seed runs in experiment {experiment!r} at {uri}"
-                          f"{' for tasks ' + ', '.join(tasks) if tasks else ''}")
+        log(f"{prefix}{la.task}: {curve.label(True)}  parent run {la.parent_run}  ({how})")
     return dict(out)
 
 
+def collect(uri: str, experiment: str, tasks: list[str] | None = None, runs: list[str] | None = None,
+            log=print) -> dict[str, list[Curve]]:
+    """{task: [Curve per configuration]} from the store (read only); see the module rules.
+
+    runs: parent run ids to draw for their configurations (else the rule of choose_launch).
+    ReportError when the store, the experiment, a --run id or any usable run is missing."""
+    client, exp, launches = open_launches(uri, experiment, tasks)
+    forced = forced_launches(launches, runs, f" in experiment {experiment!r} at {uri}", tasks)
+    out = curves_of(client, launches, forced, log)
+    if not out:
+        raise ReportError(f"no finished seed runs in experiment {experiment!r} at {uri}"
+                          f"{' for tasks ' + ', '.join(tasks) if tasks else ''}")
+    return out
+
+
 def _config_text(cfg: tuple) -> str:
-    task, algo, prior, window, samples = cfg
-    return f"{algo}: " + curve_label(None, prior, window, samples, 0, 0).rsplit(" (", 1)[0]
+    task, method, prior, window, samples, pseudo, variant = cfg
+    if not prior:
+        return f"{method}: {samples} samples" + (f" [{variant}]" if variant else "")
+    return (f"{method}: " + curve_label(None, prior, window, samples, 0, 0).rsplit(" (", 1)[0]
+            + (f" [{variant}]" if variant else ""))
 
 
 # -- figure ---------------------------------------------------------------------------------------
@@ -470,6 +637,247 @@ def figure(task: str, curves: list[Curve], yscale: str = "auto"):
     return fig
 
 
+# -- the paper's figures ----------------------------------------------------------------------
+def in_figure(la: Launch, fig: PaperFigure) -> bool:
+    """Does the launch belong in the paper figure? Its task must be one of the figure's panels;
+    then a run tag ``figure`` decides when set (a comma list of figure numbers: "1", "2", "1,2";
+    anything else, e.g. "none", keeps the run out of both figures), else the method must be one
+    of the figure's (FIGURES[...].methods)."""
+    if la.task not in fig.tasks:
+        return False
+    if la.figure_tag is not None:
+        return fig.number in {x.strip() for x in str(la.figure_tag).split(",")}
+    return la.method in fig.methods
+
+
+def drawable(fig: PaperFigure, data: dict[str, list[Curve]], log=print) -> dict[str, list[Curve]]:
+    """The curves of data that log what the figure draws (panel_keys); a note for each other."""
+    out = {}
+    for task, curves in data.items():
+        keep = []
+        for c in curves:
+            keys = [k for k, _ in panel_keys(fig, c.launch.metric)]
+            if any(k in c.values and np.isfinite(c.values[k]).any() for k in keys):
+                keep.append(c)
+            else:
+                log(f"Figure {fig.number}, {task}: skipped {paper_label(c)} (parent run {c.launch.parent_run}): "
+                    f"it logged none of {', '.join(keys)}")
+        if keep:
+            out[task] = keep
+    return out
+
+
+def figure_data(uri: str, experiment: str, number: str, tasks: list[str] | None = None,
+                runs: list[str] | None = None, log=print):
+    """(client, {task: [Curve]}) of paper figure `number` from the store (read only): the launches
+    in_figure, per configuration the chosen one (or the --run one), those that log what the
+    figure draws; {} when none."""
+    client, exp, launches = open_launches(uri, experiment, tasks)
+    forced = forced_launches(launches, runs, f" in experiment {experiment!r} at {uri}", tasks)
+    fig = FIGURES[number]
+    data = curves_of(client, [la for la in launches if in_figure(la, fig)], forced, log, prefix=f"Figure {number}, ")
+    return client, drawable(fig, data, log)
+
+
+def _order(c: Curve) -> tuple:
+    la = c.launch
+    m = _METHOD_ORDER.index(la.method) if la.method in _METHOD_ORDER else len(_METHOD_ORDER)
+    return (m, la.method, la.prior != "gmm", la.prior, la.window or 0, la.samples, la.variant or "")
+
+
+def paper_label(c: Curve) -> str:
+    """The paper figures' legend: "ours (lqr), GMM, 5 samples (3 seeds)", "ours (GPS), no prior,
+    20 samples (3 seeds)", "REPS, 100 samples (2/3 seeds)", "REPS (20 + 500), GMM (3 seeds)",
+    "PILCO, 5 samples (1 seed)", "iLQG (true model), 3 seeds"; the prior only for PRIOR_ALGOS,
+    the run tag ``variant`` in brackets."""
+    la = c.launch
+    seeds = seeds_text(c.seeds_used, la.seeds_total)
+    if la.method == "reps_pseudo":
+        parts = [f"REPS ({la.samples} + {la.pseudo})"]
+    else:
+        parts = [METHOD_NAMES.get(la.method, la.method)]
+    if la.uses_prior:
+        parts.append(prior_text(la.prior, la.window))
+    if la.method not in ("ilqg", "reps_pseudo"):
+        parts.append(f"{la.samples} samples")
+    text = ", ".join(parts) + (f" [{la.variant}]" if la.variant else "")
+    return f"{text}, {seeds}" if la.method == "ilqg" else f"{text} ({seeds})"
+
+
+def _key(c: Curve) -> str:
+    """A configuration's legend text without the seed count (one color per key in a figure)."""
+    return paper_label(c).rsplit(" (", 1)[0] if c.launch.method != "ilqg" else "ilqg"
+
+
+def _final(v: np.ndarray) -> np.ndarray:
+    """Each seed's value at the last aligned step, (seeds,) (NaN where a seed did not log it)."""
+    return v[:, -1] if v.size else np.zeros(0)
+
+
+def panel_keys(fig: PaperFigure, metric: str) -> list[tuple[str, str]]:
+    """[(metric key, linestyle)] a panel draws per curve: Figure 1 the samples' <metric>; Figure 2
+    the noise-free policy on the training (solid) and test (dashed) conditions."""
+    return [(f"policy_{metric}", "-"), (f"test_{metric}", "--")] if fig.policy else [(metric, "-")]
+
+
+def _ylabel(task: str, metric: str) -> str:
+    if task in PEG_TASKS:
+        return _YLABELS["peg"]
+    return _YLABELS.get(task, metric.replace("_", " "))
+
+
+def ours_for_strip(curves: list[Curve]) -> Curve | None:
+    """The curve whose renders the strip shows: algo=lqr, GMM first, then the fewest samples."""
+    ours = [c for c in curves if c.launch.method == "lqr"]
+    return min(ours, key=lambda c: (c.launch.prior != "gmm", c.launch.samples, c.launch.parent_run)) if ours else None
+
+
+def fetch_renders(client, curve: Curve, dst: Path, n: int = STRIP_IMAGES) -> tuple[str, list]:
+    """The first used seed run's ``renders/<label>/iter_XXXX.png`` artifacts (the first condition
+    label), at up to n iterations evenly spaced over those logged (the first and the last
+    included). Returns (description, [(iteration, image array (H, W, 3|4))]); [] when the run
+    logged no renders (the description then says so)."""
+    from matplotlib.image import imread
+
+    la = curve.launch
+    rid = la.used[0]
+    seed = next((r.data.tags.get("seed", "?") for r in la.seed_runs if r.info.run_id == rid), "?")
+    try:
+        dirs = sorted(f.path for f in client.list_artifacts(rid, "renders") if f.is_dir)
+    except Exception:
+        dirs = []
+    files = []
+    for d in dirs[:1]:
+        for f in client.list_artifacts(rid, d):
+            name = f.path.rsplit("/", 1)[-1]
+            if name.startswith("iter_") and name.endswith(".png") and _int(name[5:-4]) is not None:
+                files.append((int(name[5:-4]), f.path))
+    if not files:
+        return f"no renders logged by seed {seed} (run {rid[:8]}; render_every=0?)", []
+    files.sort()
+    pick = np.unique(np.round(np.linspace(0, len(files) - 1, min(n, len(files)))).astype(int))
+    images = []
+    for i in pick:
+        it, path = files[i]
+        local = client.download_artifacts(rid, path, str(dst))
+        images.append((it, imread(local)))
+    label = dirs[0].rsplit("/", 1)[-1]
+    return f"last time step, {paper_label(curve).rsplit(' (', 1)[0]}, seed {seed}, {label}", images
+
+
+def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "auto",
+                 strips: dict | None = None):
+    """The paper figure (matplotlib Figure, not saved): a 2 x 2 grid of panels, each with its
+    legend below it and, with ``strips`` ({task: (description, [(iteration, image)])}), a strip of
+    renders under that. ``fig_out.panel_axes`` maps task -> the panel's Axes.
+
+    Per curve: mean over seeds (line) and min-max band, against cumulative samples; iLQG (Figure 1)
+    a black horizontal line at its final value (mean over seeds); peg panels a dotted line at the
+    peg length 0.5 (above it no insertion); Figure 2 solid = training, dashed = test conditions."""
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    with_strip = strips is not None
+    out = Figure(figsize=(13, 13.5 if with_strip else 10.5), layout="constrained")
+    note = BAND_NOTE
+    if fig.policy:
+        note += "; solid: training conditions, dashed: test conditions (noise-free policy)"
+    else:
+        note += "; black: iLQG on the true model (final value, mean over seeds)"
+    out.suptitle(f"{fig.title}\n{note}", fontsize=11)
+    colors: dict = {}
+    palette = [f"C{i}" for i in range(10)] + ["#8c564b", "#17becf", "#bcbd22", "#7f7f7f"]
+    for c in sorted((c for cs in data.values() for c in cs), key=_order):
+        k = _key(c)
+        if k not in colors and k != "ilqg":
+            colors[k] = palette[len(colors) % len(palette)]
+    out.panel_axes = {}
+    subs = out.subfigures(2, 2, hspace=0.03, wspace=0.03)
+    for sub, (task, title) in zip(np.ravel(subs), fig.panels):
+        ratios = [3.0, 1.15] + ([1.25] if with_strip else [])
+        gs = sub.add_gridspec(len(ratios), 1, height_ratios=ratios)
+        ax = sub.add_subplot(gs[0])
+        out.panel_axes[task] = ax
+        handles = _draw_panel(ax, task, title, data.get(task, []), fig, colors, yscale)
+        lax = sub.add_subplot(gs[1])
+        lax.axis("off")
+        if fig.policy and handles:
+            handles += [Line2D([], [], color="0.3", ls="-", label="training conditions"),
+                        Line2D([], [], color="0.3", ls="--", label="test conditions")]
+        if handles:
+            lax.legend(handles=handles, loc="upper center", ncol=2, fontsize=7.5, frameon=False)
+        if with_strip:
+            _draw_strip(sub, gs[2], strips.get(task))
+    return out
+
+
+def _draw_panel(ax, task: str, title: str, curves: list[Curve], fig: PaperFigure, colors: dict,
+                yscale: str) -> list:
+    """Draw one panel; returns the legend handles."""
+    ax.set_title(f"{title} ({task})", fontsize=11)
+    ax.set_xlabel("samples (rollouts)")
+    if not curves:
+        ax.text(0.5, 0.5, "no runs", ha="center", va="center", transform=ax.transAxes, color="0.4")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        return []
+    metric, goal = curves[0].launch.metric, curves[0].launch.goal
+    ax.set_ylabel(_ylabel(task, metric) + ("\n(noise-free policy)" if fig.policy else ""))
+    handles, means = [], []
+    for c in sorted(curves, key=_order):
+        la = c.launch
+        if la.method == "ilqg" and not fig.policy:
+            final = float(np.nanmean(_final(c.values[metric])))
+            handles.append(ax.axhline(final, color="k", lw=1.8, label=paper_label(c), gid="ilqg", zorder=3))
+            means.append(np.array([final]))
+            continue
+        color, x, first = colors[_key(c)], c.samples, True
+        for key, style in panel_keys(fig, metric):
+            v = c.values.get(key)
+            if v is None or not np.isfinite(v).any():
+                continue
+            ok = np.isfinite(v).any(axis=0)
+            m = np.nanmean(v[:, ok], axis=0)
+            line, = ax.plot(x[ok], m, style, color=color, lw=1.6, label=paper_label(c) if first else "_nolegend_",
+                            gid=f"{la.parent_run}:{key}")
+            ax.fill_between(x[ok], np.nanmin(v[:, ok], axis=0), np.nanmax(v[:, ok], axis=0), color=color,
+                            alpha=0.15, linewidth=0)
+            means.append(m)
+            if first:
+                handles.append(line)
+            first = False
+    log = use_log_scale(means, goal, yscale)
+    if log:
+        ax.set_yscale("log")
+    elif metric == "target_distance" and all(np.nanmin(m) >= 0 for m in means):
+        ax.set_ylim(bottom=0)
+    if task in PEG_TASKS:
+        handles.append(ax.axhline(PEG_LENGTH, color="0.35", ls=":", lw=1.3, gid="peg_length",
+                                  label=f"peg length {PEG_LENGTH:g}: no insertion above"))
+    ax.grid(alpha=0.3, which="both" if log else "major")
+    return handles
+
+
+def _draw_strip(sub, spec, strip) -> None:
+    """The renders under a panel: one image per iteration, titled "iter k"; a note when none."""
+    desc, images = strip if strip else ("no renders: no run of our method (algo=lqr) in this panel", [])
+    if not images:
+        ax = sub.add_subplot(spec)
+        ax.axis("off")
+        ax.text(0.5, 0.5, desc, ha="center", va="center", fontsize=8, color="0.4", transform=ax.transAxes)
+        return
+    gs = spec.subgridspec(1, len(images), wspace=0.04)
+    for i, (it, img) in enumerate(images):
+        ax = sub.add_subplot(gs[0, i])
+        ax.imshow(img)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(f"iter {it}", fontsize=8)
+        if i == 0:
+            ax.set_ylabel(desc.replace(", seed", "\nseed", 1), fontsize=6)
+
+
+
 # -- summary ----------------------------------------------------------------------------------
 def _g(x) -> float | str:
     return "" if x is None or not np.isfinite(x) else float(f"{x:.4g}")
@@ -502,10 +910,11 @@ def summary_rows(data: dict[str, list[Curve]], thresholds: dict | None = None) -
             final = v[:, -1]
             best = np.max(m) if la.goal == "max" else np.min(m)
             thr = threshold_for(task, la.metric, la.goal, thresholds)
-            row = {"task": task, "algo": la.algo, "prior": la.prior, "samples_per_iter": la.samples,
+            row = {"task": task, "algo": la.method, "prior": la.prior if la.uses_prior else "",
+                   "samples_per_iter": 0 if la.method == "ilqg" else la.samples,
                    "seeds": c.seeds_used, "iterations": len(c.steps), "total_samples": int(round(x[-1])),
                    "metric": la.metric, "seeds_total": la.seeds_total,
-                   "prior_window": "" if la.window is None else la.window,
+                   "prior_window": "" if la.window is None or not la.uses_prior else la.window,
                    "final_mean": _g(np.nanmean(final)), "final_std": _g(np.nanstd(final)),
                    "best_mean": _g(best), "goal": la.goal, "threshold": "" if thr is None else thr,
                    "samples_to_threshold": "", "seeds_reaching": "", "samples_to_threshold_range": ""}
@@ -525,6 +934,130 @@ def summary_rows(data: dict[str, list[Curve]], thresholds: dict | None = None) -
     return rows
 
 
+def _first_below(x: np.ndarray, v: np.ndarray, bound: float):
+    """Samples x at the first step where v < bound (strictly), or None."""
+    hit = np.isfinite(v) & (v < bound)
+    return float(x[np.argmax(hit)]) if hit.any() else None
+
+
+def _pm(mean, std) -> str:
+    return "" if not np.isfinite(mean) else f"{mean:.4g} ± {std:.2g}"
+
+
+def figure_rows(fig: PaperFigure, data: dict[str, list[Curve]], thresholds: dict | None = None) -> list[dict]:
+    """The table of a paper figure: one row per drawn curve, panel by panel. Per drawn quantity
+    (Figure 1: ``<metric>``; Figure 2: ``policy_<metric>`` and, prefixed ``test_``,
+    ``test_<metric>``): the final value's mean and std over seeds (each seed's value at the last
+    aligned step; population std, ddof=0), the samples at which the mean curve first reaches the
+    success threshold and how many seeds do, and on peg panels the samples at which the mean curve
+    first gets below the peg length 0.5; the fall fraction where logged (walker), the wall time per
+    iteration (mean over seeds and iterations) and the parent run. iLQG draws no samples: its
+    sample columns are empty."""
+    rows = []
+    for task, title in fig.panels:
+        for c in sorted(data.get(task, []), key=_order):
+            la, x = c.launch, c.samples
+            thr = threshold_for(task, la.metric, la.goal, thresholds)
+            keys = panel_keys(fig, la.metric)
+            row = {"figure": fig.number, "panel": title, "task": task, "method": la.method, "label": paper_label(c),
+                   "prior": la.prior if la.uses_prior else "", "samples_per_iter": c.samples_per_iter,
+                   "seeds": c.seeds_used, "seeds_total": la.seeds_total, "iterations": len(c.steps),
+                   "total_samples": int(round(x[-1])), "metric": keys[0][0], "goal": la.goal,
+                   "threshold": "" if thr is None else thr}
+            for prefix, (key, _) in zip(("", "test_"), keys):
+                v = c.values.get(key)
+                cols = dict.fromkeys(("final_mean", "final_std", "final", "samples_to_threshold", "seeds_reaching")
+                                     + (("samples_below_0.5",) if task in PEG_TASKS else ()), "")
+                if v is not None and np.isfinite(v).any():
+                    f = _final(v)
+                    mean, std = (np.nanmean(f), np.nanstd(f)) if np.isfinite(f).any() else (np.nan, np.nan)
+                    cols.update(final_mean=_g(mean), final_std=_g(std), final=_pm(mean, std))
+                    if la.method != "ilqg":
+                        with np.errstate(all="ignore"):
+                            m = np.nanmean(v, axis=0)
+                        if thr is not None:
+                            reach = _first_reach(x, m, la.goal, thr)
+                            got = sum(_first_reach(x, sv, la.goal, thr) is not None for sv in v)
+                            cols.update(samples_to_threshold="" if reach is None else int(round(reach)),
+                                        seeds_reaching=f"{got}/{c.seeds_used}")
+                        if task in PEG_TASKS:
+                            below = _first_below(x, m, PEG_LENGTH)
+                            cols["samples_below_0.5"] = "" if below is None else int(round(below))
+                row.update({prefix + k: val for k, val in cols.items()})
+            fall = "policy_fall_fraction" if fig.policy else "fall_fraction"
+            fv = c.values.get(fall)
+            row["fall_fraction"] = _g(np.nanmean(_final(fv))) if fv is not None and np.isfinite(_final(fv)).any() else ""
+            t = c.values.get("time_iteration_s")
+            row["time_iteration_s"] = _g(np.nanmean(t)) if t is not None and np.isfinite(t).any() else ""
+            row["parent_run"] = la.parent_run
+            rows.append(row)
+    keys = list(dict.fromkeys(k for r in rows for k in r))  # one header for all panels
+    return [{k: r.get(k, "") for k in keys} for r in rows]
+
+
+def figure_markdown(fig: PaperFigure, rows: list[dict]) -> str:
+    """The figure's table as Markdown, one table per panel."""
+    lines = [f"# {fig.title}", "", "Final value: mean ± std over seeds at the last iteration; samples: cumulative "
+             "rollouts at which the mean curve first reaches the threshold (seeds reaching it); "
+             "s / iteration: wall time per iteration.", ""]
+    for task, title in fig.panels:
+        rs = [r for r in rows if r["task"] == task]
+        lines.append(f"## {title} ({task})")
+        lines.append("")
+        if not rs:
+            lines += ["no runs", ""]
+            continue
+        r0 = rs[0]
+        op = "<=" if r0["goal"] == "min" else ">="
+        thr = f"{r0['metric'].removeprefix('policy_')} {op} {r0['threshold']}" if r0["threshold"] != "" else "threshold"
+        cols = [("method", lambda r: r["label"]), ("iterations", lambda r: r["iterations"]),
+                ("samples", lambda r: r["total_samples"] if r["method"] != "ilqg" else "0 (true model)")]
+        test = fig.policy
+        cols.append(("final, train" if test else "final", lambda r: r["final"] or "–"))
+        if test:
+            cols.append(("final, test", lambda r: r.get("test_final") or "–"))
+
+        def reach(r, p=""):
+            if r["method"] == "ilqg":
+                return "–"
+            v = r.get(p + "samples_to_threshold", "")
+            return f"{v if v != '' else 'not reached'} ({r.get(p + 'seeds_reaching', '')} seeds)"
+        cols.append((f"samples to {thr}" + (", train" if test else ""), reach))
+        if test:
+            cols.append((f"samples to {thr}, test", lambda r: reach(r, "test_")))
+        if task in PEG_TASKS:
+            cols.append(("samples to < 0.5" + (", train" if test else ""),
+                         lambda r: "–" if r["method"] == "ilqg" else (r.get("samples_below_0.5") or "not reached")))
+        if any(r.get("fall_fraction") != "" for r in rs):
+            cols.append(("fall fraction (final)", lambda r: r.get("fall_fraction", "")))
+        cols.append(("s / iteration", lambda r: r["time_iteration_s"]))
+        lines.append("| " + " | ".join(h for h, _ in cols) + " |")
+        lines.append("|" + "|".join("---" for _ in cols) + "|")
+        for r in rs:
+            lines.append("| " + " | ".join(str(f(r)) for _, f in cols) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def log_report_run(client, exp_id: str, params: dict, files: list[Path]) -> str:
+    """One MLflow run in the experiment (tag ``gpsexp.role=report``, never a launch: launches are
+    seed runs) with the report's arguments as params and the files as artifacts; its id."""
+    from mlflow.entities import Param
+
+    run = client.create_run(exp_id, run_name="report", tags={"gpsexp.role": "report"})
+    rid = run.info.run_id
+    try:
+        client.log_batch(rid, params=[Param(k, str(v)[:6000]) for k, v in params.items()])
+        for f in files:
+            client.log_artifact(rid, str(f))
+    except Exception:
+        client.set_terminated(rid, "FAILED")
+        raise
+    client.set_terminated(rid, "FINISHED")
+    return rid
+
+
+
 # -- command line -----------------------------------------------------------------------------
 def _threshold_arg(text: str) -> tuple[str, float]:
     key, eq, val = text.partition("=")
@@ -537,11 +1070,22 @@ def _threshold_arg(text: str) -> tuple[str, float]:
                                          f"e.g. target_distance=0.05 or octopus:target_distance=0.05") from None
 
 
+def _figures_arg(values: list[str] | None) -> list[str]:
+    """--figure values -> ordered subset of ["1", "2", "tasks"]."""
+    chosen = set()
+    for v in values or ["all"]:
+        chosen |= {"1", "2", "tasks"} if v == "all" else {v}
+    return [f for f in ("1", "2", "tasks") if f in chosen]
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="gpsexp-report", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="\n\n".join(__doc__.split("\n\n")[2:]))
     p.add_argument("--experiment", default="gpsexp")
+    p.add_argument("--figure", action="append", choices=("1", "2", "tasks", "all"),
+                   help="what to draw (repeatable): 1, 2 (the paper's figures with their tables), tasks "
+                        "(one figure per task and summary.csv), all (default)")
     p.add_argument("--task", action="append", help="only these tasks (repeatable)")
     p.add_argument("--run", action="append", metavar="PARENT_ID",
                    help="draw this launch (parent run id) for its configuration (repeatable)")
@@ -555,29 +1099,96 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--threshold", action="append", type=_threshold_arg, default=[], metavar="[TASK:]METRIC=VALUE",
                    help="success threshold override (repeatable); defaults: " +
                         ", ".join(f"{k} {'<=' if g == 'min' else '>='} {t}" for k, (g, t) in THRESHOLDS.items()))
+    p.add_argument("--no-log", action="store_true",
+                   help="do not log the report as a run (tag gpsexp.role=report) in the experiment")
     a = p.parse_args(argv)
     # --tracking-uri, else an explicit --output-root (wins over $MLFLOW_TRACKING_URI), else
     # $MLFLOW_TRACKING_URI, else outputs/mlflow.db
     uri = a.tracking_uri or (tracking.resolve_uri(None, "outputs") if a.output_root is None else
                              f"sqlite:///{Path(a.output_root).resolve() / 'mlflow.db'}")
+    what = _figures_arg(a.figure)
+    thresholds = dict(a.threshold)
     try:
-        data = collect(uri, a.experiment, a.task, a.run)
+        client, exp, launches = open_launches(uri, a.experiment, a.task)
+        forced = forced_launches(launches, a.run, f" in experiment {a.experiment!r} at {uri}", a.task)
+        data = curves_of(client, launches, forced) if "tasks" in what else {}
+        figs = {}
+        for n in (f for f in what if f in FIGURES):
+            fig = FIGURES[n]
+            mine = [la for la in launches if in_figure(la, fig)]
+            figs[n] = drawable(fig, curves_of(client, mine, forced, prefix=f"Figure {n}, "))
+            if not figs[n]:
+                msg = (f"no finished runs for Figure {n} in experiment {a.experiment!r} at {uri}: it draws tasks "
+                       f"{', '.join(fig.tasks)} with algo {', '.join(sorted(fig.methods))} (or runs tagged "
+                       f"figure={n})")
+                if len(what) == 1:
+                    raise ReportError(msg)
+                print(f"{msg}; skipped")
+                del figs[n]
+        if not data and not figs:
+            raise ReportError(f"no finished seed runs {'in the figures ' if 'tasks' not in what else ''}in "
+                              f"experiment {a.experiment!r} at {uri}{' for tasks ' + ', '.join(a.task) if a.task else ''}")
     except ReportError as exc:
         print(f"gpsexp-report: error: {exc}", file=sys.stderr)
         sys.exit(2)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    for task, curves in sorted(data.items()):
-        fig = figure(task, curves, a.yscale)
-        fig.savefig(out / f"{task}.png", dpi=120)
-        print(f"wrote {out / f'{task}.png'}")
-    rows = summary_rows(data, dict(a.threshold))
-    (out / "summary.csv").write_text(tracking.csv_text(rows))
-    keys = list(rows[0]) if rows else []
-    print(" | ".join(keys))
-    for r in rows:
-        print(" | ".join(str(r.get(k, "")) for k in keys))
-    print(f"wrote {out / 'summary.csv'}")
+    written: list[Path] = []
+
+    def wrote(path: Path) -> None:
+        written.append(path)
+        print(f"wrote {path}")
+
+    for n, fdata in figs.items():
+        fig = FIGURES[n]
+        strips = None
+        if not fig.policy:  # Figure 1: the renders of our method under each panel
+            import tempfile
+
+            strips = {}
+            with tempfile.TemporaryDirectory() as tmp:
+                for task in fig.tasks:
+                    ours = ours_for_strip(fdata.get(task, []))
+                    if ours is None:
+                        continue
+                    strips[task] = fetch_renders(client, ours, Path(tmp) / task)
+                    if not strips[task][1]:
+                        print(f"Figure {n}, {task}: {strips[task][0]}; no strip")
+        f = paper_figure(fig, fdata, a.yscale, strips)
+        for ext in ("png", "pdf"):
+            f.savefig(out / f"figure{n}.{ext}", dpi=130)
+            wrote(out / f"figure{n}.{ext}")
+        rows = figure_rows(fig, fdata, thresholds)
+        (out / f"figure{n}_table.csv").write_text(tracking.csv_text(rows))
+        wrote(out / f"figure{n}_table.csv")
+        md = figure_markdown(fig, rows)
+        (out / f"figure{n}_table.md").write_text(md)
+        wrote(out / f"figure{n}_table.md")
+        print(md)
+    if "tasks" in what and data:
+        for task, curves in sorted(data.items()):
+            fig = figure(task, curves, a.yscale)
+            fig.savefig(out / f"{task}.png", dpi=120)
+            wrote(out / f"{task}.png")
+        rows = summary_rows(data, thresholds)
+        (out / "summary.csv").write_text(tracking.csv_text(rows))
+        keys = list(rows[0]) if rows else []
+        print(" | ".join(keys))
+        for r in rows:
+            print(" | ".join(str(r.get(k, "")) for k in keys))
+        wrote(out / "summary.csv")
+    if not a.no_log:
+        params = {"experiment": a.experiment, "tracking_uri": uri, "figure": ",".join(what),
+                  "task": ",".join(a.task or []) or "all", "run": ",".join(a.run or []), "yscale": a.yscale,
+                  "threshold": ",".join(f"{k}={v:g}" for k, v in a.threshold), "out": str(out.resolve())}
+        try:
+            rid = log_report_run(client, exp.experiment_id, params, written)
+        except Exception as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            print(f"gpsexp-report: error: the files are written, but logging the report run failed: {first}",
+                  file=sys.stderr)
+            sys.exit(2)
+        print(f"logged report run {rid} in experiment {a.experiment!r} (tag gpsexp.role=report)")
 
 
 if __name__ == "__main__":

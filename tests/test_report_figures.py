@@ -1,0 +1,338 @@
+"""gpsexp-report --figure 1|2: the paper's Figures 1 and 2, their tables, the render strips and the
+report run.
+
+The store is made here with MlflowClient: launches shaped like the runner's (parent + seed runs,
+tags task/algo/prior/samples, flattened params, per-step metrics, renders/<label>/iter_XXXX.png
+artifacts) whose metric values are known, so the drawn lines, bands, tables and strips are checked
+against numbers computed independently here (numpy on the known seed values). The runner's own
+runs are exercised in tests/test_report.py (its real-run store now also gets a report run)."""
+from __future__ import annotations
+
+import csv
+import io
+
+import numpy as np
+import pytest
+from mlflow.entities import Metric, Param
+from mlflow.tracking import MlflowClient
+
+from gpsexp import report
+
+STEPS = 6
+
+
+@pytest.fixture(autouse=True)
+def _no_env_store(monkeypatch):
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+
+
+def _png(value: int) -> bytes:
+    """A 6 x 8 RGB PNG whose red channel is `value` everywhere (green 0, blue 255)."""
+    from PIL import Image
+
+    a = np.zeros((6, 8, 3), np.uint8)
+    a[..., 0], a[..., 2] = value, 255
+    buf = io.BytesIO()
+    Image.fromarray(a).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def _launch(client, exp_id, tmp, task, algo, prior, samples, seeds, *, start=1000, params=None, tags=None,
+            metric="target_distance", renders=None, conditions=1):
+    """A launch: seeds = [{key: [values per step 1..n]}, ...] (all FINISHED); `samples` is the tag
+    (per condition), the cumulative `samples` metric is samples * conditions * step (0 for ilqg);
+    renders = {iteration: red value} logged on seed 0 under renders/train0/."""
+    t = {"task": task, "algo": algo, "prior": prior, "samples": str(samples), **(tags or {})}
+    ps = {"seeds": str(len(seeds)), "task.metric.name": metric, "algo.name": algo, "prior.name": prior,
+          "task.metric.type": "min_distance" if metric == "target_distance" else "displacement", **(params or {})}
+    parent = client.create_run(exp_id, start_time=start, tags={**t, "gpsexp.role": "parent"})
+    pid = parent.info.run_id
+    client.log_batch(pid, params=[Param(k, v) for k, v in ps.items()])
+    ids = []
+    for seed, hist in enumerate(seeds):
+        r = client.create_run(exp_id, start_time=start + 1 + seed, tags={
+            **t, "seed": str(seed), "gpsexp.role": "seed", "mlflow.parentRunId": pid})
+        rid = r.info.run_id
+        n = len(next(iter(hist.values())))
+        per = 0 if algo == "ilqg" else samples * conditions
+        ms = [Metric("samples", per * s, 0, s) for s in range(1, n + 1)]
+        ms += [Metric("time/iteration_s", 2.0 + seed, 0, s) for s in range(1, n + 1)]
+        ms += [Metric(k, float(v), 0, s) for k, vs in hist.items() for s, v in enumerate(vs, 1) if v is not None]
+        client.log_batch(rid, metrics=ms, params=[Param(k, v) for k, v in {**ps, "seed": str(seed)}.items()])
+        if renders and seed == 0:
+            for it, val in renders.items():
+                d = tmp / f"{rid}_{it}"
+                d.mkdir()
+                (d / f"iter_{it:04d}.png").write_bytes(_png(val))
+                client.log_artifact(rid, str(d / f"iter_{it:04d}.png"), "renders/train0")
+        client.set_terminated(rid, "FINISHED")
+        ids.append(rid)
+    client.set_terminated(pid, "FINISHED")
+    return pid
+
+
+def _decay(a, r, n=STEPS):
+    return [a * r**s for s in range(n)]
+
+
+# known values: peg2d, ours with the GMM (3 seeds), REPS (100), iLQG (2 seeds); peg2d_holes GPS
+OURS = [_decay(0.6, 0.3), _decay(0.7, 0.35), _decay(0.65, 0.25)]
+REPS = [[0.9, 0.8, 0.7, 0.6, 0.5, 0.45], [0.85, 0.7, 0.55, 0.45, 0.44, 0.43]]
+ILQG = [[0.3, 0.1, 0.08], [0.4, 0.2, 0.06]]
+GPS_TRAIN = [_decay(0.5, 0.4), _decay(0.55, 0.45)]
+GPS_TEST = [_decay(0.6, 0.6), _decay(0.5, 0.7)]
+
+
+@pytest.fixture(scope="module")
+def paper(tmp_path_factory):
+    """Experiment 'paper': the Figure 1 and Figure 2 grids (partly), and traps: a GPS run on peg2d
+    (a Figure 1 task), an lqr launch tagged figure=none, an lqr launch tagged figure=2, a REPS
+    launch under another (unused) prior, algo=cem with algo.policy=nn. Experiment 'fig1only'."""
+    tmp = tmp_path_factory.mktemp("paper")
+    uri = f"sqlite:///{tmp / 'mlflow.db'}"
+    c = MlflowClient(uri)
+    e = c.create_experiment("paper", artifact_location=(tmp / "art").as_uri())
+    td, dt = "target_distance", "distance_travelled"
+    ids = {}
+    L = lambda *a, **k: _launch(c, e, tmp, *a, **k)  # noqa: E731
+    # Figure 1, peg2d
+    ids["ours"] = L("peg2d", "lqr", "gmm", 5, [{td: v} for v in OURS], params={"prior.window": "0"},
+                    renders={i: 20 * i for i in range(1, 8)})
+    ids["ours20"] = L("peg2d", "lqr", "none", 20, [{td: _decay(0.7, 0.6)}] * 2, params={"prior.window": "0"})
+    ids["reps"] = L("peg2d", "reps", "gmm", 100, [{td: v} for v in REPS], start=3000)
+    ids["reps_other_prior"] = L("peg2d", "reps", "none", 100, [{td: REPS[0][:3]}], start=2000)
+    ids["reps_pseudo"] = L("peg2d", "reps_pseudo", "gmm", 20, [{td: _decay(0.8, 0.8)}],
+                           params={"algo.pseudo_samples": "500"})
+    ids["rwr"] = L("peg2d", "rwr", "gmm", 20, [{td: _decay(0.9, 0.95)}])
+    ids["cem"] = L("peg2d", "cem", "none", 100, [{td: _decay(0.9, 0.9)}])
+    ids["pilco"] = L("peg2d", "pilco", "gmm", 5, [{td: _decay(0.8, 0.7)}])
+    ids["ilqg"] = L("peg2d", "ilqg", "gmm", 5, [{td: v} for v in ILQG])
+    ids["gps_on_peg2d"] = L("peg2d", "gps", "gmm", 5, [{td: _decay(0.5, 0.5), f"policy_{td}": _decay(0.5, 0.5)}])
+    ids["untagged_out"] = L("peg2d", "lqr", "gmm", 7, [{td: _decay(0.5, 0.5)}], tags={"figure": "none"})
+    ids["peg3d"] = L("peg3d", "lqr", "gmm", 5, [{td: _decay(0.5, 0.4)}])
+    ids["swim"] = L("swimmer", "lqr", "gmm", 5, [{dt: [0.1 * s**1.5 for s in range(STEPS)]}] * 2, metric=dt)
+    ids["swim_fig2"] = L("swimmer", "lqr", "none", 20, [{dt: [0.1] * STEPS}], metric=dt, tags={"figure": "2"})
+    # Figure 2
+    ids["gps"] = L("peg2d_holes", "gps", "gmm", 5, [
+        {td: _decay(0.4, 0.5), f"policy_{td}": a, f"test_{td}": b} for a, b in zip(GPS_TRAIN, GPS_TEST)],
+        conditions=4)
+    ids["mdgps"] = L("peg2d_holes", "mdgps", "none", 20, [
+        {td: _decay(0.5, 0.6), f"policy_{td}": _decay(0.5, 0.6), f"test_{td}": _decay(0.6, 0.8)}], conditions=4)
+    ids["rwr_nn"] = L("peg2d_holes", "rwr_nn", "gmm", 20, [
+        {td: [0.7] * STEPS, f"policy_{td}": [0.65] * STEPS, f"test_{td}": [0.75] * STEPS}], conditions=4,
+        params={"algo.policy": "nn"})
+    ids["swim_gps"] = L("swimmer", "gps", "gmm", 5, [{dt: [0.5 * s for s in range(STEPS)],
+                                                      f"policy_{dt}": [0.4 * s for s in range(STEPS)]}], metric=dt)
+    ids["walk_gps"] = L("walker", "gps", "gmm", 5, [{dt: [3.0] * STEPS, f"policy_{dt}": [3.0, 3.5, 4.0, 4.2, 4.5, 4.8],
+                                                     "policy_fall_fraction": [1, 0, 0, 0, 0, 0]}] * 2, metric=dt)
+    ids["walk_cem"] = L("walker", "cem", "gmm", 40, [{dt: [1.0] * STEPS, f"policy_{dt}": [0.0, 0.5, 1.0, 0.0, 0.5, 1.0],
+                                                      "policy_fall_fraction": [1, 1, 0, 1, 1, 0]}], metric=dt,
+                        params={"algo.policy": "nn"})
+    e2 = c.create_experiment("fig1only", artifact_location=(tmp / "art2").as_uri())
+    _launch(c, e2, tmp, "peg2d", "lqr", "gmm", 5, [{td: OURS[0]}])
+    return uri, ids, tmp
+
+
+def _quiet(*_):
+    pass
+
+
+def _fig(uri, n, **kw):
+    client, data = report.figure_data(uri, "paper", n, log=_quiet, **kw)
+    return data
+
+
+def _legend(ax):
+    """The legend texts of a panel (drawn in the axes below the panel)."""
+    sub = ax.get_figure(root=False)
+    leg = [a.get_legend() for a in sub.axes if a.get_legend() is not None]
+    return [t.get_text() for t in leg[0].get_texts()] if leg else []
+
+
+def _line(ax, gid):
+    ls = [ln for ln in ax.get_lines() if ln.get_gid() == gid]
+    assert len(ls) == 1, (gid, [ln.get_gid() for ln in ax.get_lines()])
+    return ls[0]
+
+
+def _read_csv(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+# -- which runs go into which figure ------------------------------------------------------------
+def test_figure_membership_rule(paper):
+    uri, ids, _ = paper
+    client, exp, launches = report.open_launches(uri, "paper")
+    by_id = {la.parent_run: la for la in launches}
+    f1, f2 = report.FIGURES["1"], report.FIGURES["2"]
+    inside = {name: (report.in_figure(by_id[pid], f1), report.in_figure(by_id[pid], f2)) for name, pid in ids.items()}
+    assert inside["ours"] == inside["reps"] == inside["ilqg"] == inside["swim"] == (True, False)
+    assert inside["gps"] == inside["swim_gps"] == inside["walk_gps"] == inside["rwr_nn"] == (False, True)
+    assert inside["gps_on_peg2d"] == (False, False)  # GPS on a Figure 1 task: in neither figure
+    assert inside["untagged_out"] == (False, False)  # tag figure=none
+    assert inside["swim_fig2"] == (False, True)  # the tag wins over the method
+    # algo=cem with algo.policy=nn is the network method cem_nn
+    assert by_id[ids["walk_cem"]].method == "cem_nn" and by_id[ids["cem"]].method == "cem"
+    # the prior is part of a configuration only for methods that use it: the two REPS launches
+    # (priors gmm and none) are one configuration
+    assert by_id[ids["reps"]].config == by_id[ids["reps_other_prior"]].config
+    assert by_id[ids["ours"]].config != by_id[ids["ours20"]].config
+
+
+# -- Figure 1 -------------------------------------------------------------------------------------
+def test_figure1_lines_labels_and_ilqg(paper):
+    uri, ids, _ = paper
+    data = _fig(uri, "1")
+    assert sorted(data) == ["peg2d", "peg3d", "swimmer"]
+    fig = report.paper_figure(report.FIGURES["1"], data)
+    ax = fig.panel_axes["peg2d"]
+    assert ax.get_title() == "2D insertion (peg2d)"
+    assert _legend(ax) == ["ours (lqr), GMM, 5 samples (3 seeds)", "ours (lqr), no prior, 20 samples (2 seeds)",
+                           "REPS, 100 samples (2 seeds)", "REPS (20 + 500), GMM (1 seed)", "RWR, 20 samples (1 seed)",
+                           "CEM, 100 samples (1 seed)", "PILCO, 5 samples (1 seed)", "iLQG (true model), 2 seeds",
+                           "peg length 0.5: no insertion above"]
+    # ours: the mean over the 3 seeds against 5, 10, ... samples; the band spans the seeds' extremes
+    ours = _line(ax, f"{ids['ours']}:target_distance")
+    np.testing.assert_allclose(ours.get_xdata(), 5 * np.arange(1, STEPS + 1))
+    np.testing.assert_allclose(ours.get_ydata(), np.mean(OURS, axis=0))
+    assert ours.get_linestyle() == "-"
+    # REPS: of its two launches (priors gmm/none: one configuration) the one with more seeds
+    np.testing.assert_allclose(_line(ax, f"{ids['reps']}:target_distance").get_ydata(), np.mean(REPS, axis=0))
+    # iLQG: black horizontal line at the mean over seeds of the final values
+    il = _line(ax, "ilqg")
+    assert np.allclose(il.get_ydata(), np.mean([v[-1] for v in ILQG])) and il.get_color() == "k"
+    assert np.allclose(_line(ax, "peg_length").get_ydata(), 0.5)
+    assert ax.get_yscale() == "log"  # ours spans 0.65 .. 0.0016: > 1.5 decades
+    assert "line: mean over seeds; band: min-max over seeds" in fig.get_suptitle()
+    # one color per configuration across panels; none for the gps run or the figure=none launch
+    gids = {ln.get_gid() for a in fig.panel_axes.values() for ln in a.get_lines()}
+    assert not any(g and (ids["gps_on_peg2d"] in g or ids["untagged_out"] in g) for g in gids)
+    sw = fig.panel_axes["swimmer"]
+    assert sw.get_yscale() == "linear" and "peg_length" not in {ln.get_gid() for ln in sw.get_lines()}
+    assert [t.get_text() for t in fig.panel_axes["octopus"].texts] == ["no runs"]
+
+
+def test_figure1_render_strips(paper, tmp_path):
+    uri, ids, _ = paper
+    client, data = report.figure_data(uri, "paper", "1", log=_quiet)
+    ours = report.ours_for_strip(data["peg2d"])
+    assert ours.launch.parent_run == ids["ours"]  # the GMM launch of algo=lqr
+    desc, images = report.fetch_renders(client, ours, tmp_path)
+    # 7 renders logged (iterations 1..7, red = 20 i): 5 evenly spaced, first and last included
+    assert [it for it, _ in images] == [1, 3, 4, 5, 7]
+    for it, img in images:
+        assert np.allclose(img[..., 0], 20 * it / 255, atol=1e-6) and np.allclose(img[..., 2], 1.0)
+    assert "seed 0" in desc and "train0" in desc
+    strips = {"peg2d": (desc, images),
+              "swimmer": report.fetch_renders(client, report.ours_for_strip(data["swimmer"]), tmp_path)}
+    assert strips["swimmer"][1] == [] and "no renders logged by seed 0" in strips["swimmer"][0]
+    fig = report.paper_figure(report.FIGURES["1"], data, strips=strips)
+    imgs = [a for a in fig.axes if a.images]
+    assert [a.get_title() for a in imgs] == ["iter 1", "iter 3", "iter 4", "iter 5", "iter 7"]
+    np.testing.assert_allclose(imgs[2].images[0].get_array()[..., 0], 80 / 255, atol=1e-6)
+    notes = [t.get_text() for a in fig.axes for t in a.texts]
+    assert any("no renders logged by seed 0" in t for t in notes)
+
+
+# -- Figure 2 -------------------------------------------------------------------------------------
+def test_figure2_train_solid_test_dashed(paper):
+    uri, ids, _ = paper
+    log = []
+    _, data = report.figure_data(uri, "paper", "2", log=log.append)
+    # the lqr launch tagged figure=2 logs no policy metric: left out, with a note
+    assert any("skipped ours (lqr), no prior, 20 samples" in m and ids["swim_fig2"] in m for m in log)
+    fig = report.paper_figure(report.FIGURES["2"], data)
+    ax = fig.panel_axes["peg2d_holes"]
+    assert ax.get_title() == "2D insertion (peg2d_holes)"
+    train = _line(ax, f"{ids['gps']}:policy_target_distance")
+    test = _line(ax, f"{ids['gps']}:test_target_distance")
+    assert (train.get_linestyle(), test.get_linestyle()) == ("-", "--") and train.get_color() == test.get_color()
+    np.testing.assert_allclose(train.get_ydata(), np.mean(GPS_TRAIN, axis=0))
+    np.testing.assert_allclose(test.get_ydata(), np.mean(GPS_TEST, axis=0))
+    np.testing.assert_allclose(train.get_xdata(), 20 * np.arange(1, STEPS + 1))  # 4 conditions x 5 samples
+    assert _legend(ax) == ["ours (GPS), GMM, 5 samples (2 seeds)", "ours (MDGPS), no prior, 20 samples (1 seed)",
+                           "RWR, 20 samples (1 seed)", "peg length 0.5: no insertion above",
+                           "training conditions", "test conditions"]
+    assert "solid: training conditions, dashed: test conditions" in fig.get_suptitle()
+    sw = fig.panel_axes["swimmer"]  # no test conditions: solid only
+    assert [ln.get_linestyle() for ln in sw.get_lines()] == ["-"]
+    walk = fig.panel_axes["walker"]
+    assert _legend(walk)[:2] == ["ours (GPS), GMM, 5 samples (2 seeds)", "CEM, 40 samples (1 seed)"]
+    np.testing.assert_allclose(_line(walk, f"{ids['walk_gps']}:policy_distance_travelled").get_ydata(),
+                               [3.0, 3.5, 4.0, 4.2, 4.5, 4.8])
+    assert [t.get_text() for t in fig.panel_axes["peg3d_holes"].texts] == ["no runs"]
+
+
+# -- tables, files and the report run --------------------------------------------------------
+def test_tables_files_and_report_run(paper, tmp_path, capsys):
+    uri, ids, _ = paper
+    out = tmp_path / "fig"
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name("paper").experiment_id
+    n_launches = len(report.open_launches(uri, "paper")[2])
+    report.main(["--tracking-uri", uri, "--experiment", "paper", "--out", str(out)])
+    printed = capsys.readouterr().out
+    for f in ("figure1.png", "figure1.pdf", "figure1_table.csv", "figure1_table.md", "figure2.png", "figure2.pdf",
+              "figure2_table.csv", "figure2_table.md", "peg2d.png", "summary.csv"):
+        assert (out / f).stat().st_size > 100, f
+    rows = {(r["task"], r["label"]): r for r in _read_csv(out / "figure1_table.csv")}
+    o = rows[("peg2d", "ours (lqr), GMM, 5 samples (3 seeds)")]
+    finals = [v[-1] for v in OURS]
+    assert float(o["final_mean"]) == pytest.approx(np.mean(finals), rel=1e-3)
+    assert float(o["final_std"]) == pytest.approx(np.std(finals), rel=1e-3)
+    # the mean curve first <= 0.01 and first < 0.5, in samples (5 per iteration)
+    m = np.mean(OURS, axis=0)
+    assert int(o["samples_to_threshold"]) == 5 * (1 + int(np.argmax(m <= 0.01)))
+    assert int(o["samples_below_0.5"]) == 5 * (1 + int(np.argmax(m < 0.5)))
+    assert o["seeds_reaching"] == f"{sum(np.any(np.array(v) <= 0.01) for v in OURS)}/3"
+    assert float(o["time_iteration_s"]) == pytest.approx(np.mean([2.0, 3.0, 4.0]))  # per seed 2 + seed
+    r = rows[("peg2d", "REPS, 100 samples (2 seeds)")]
+    assert r["prior"] == "" and r["samples_to_threshold"] == "" and r["seeds_reaching"] == "0/2"
+    assert int(r["samples_below_0.5"]) == 100 * (1 + int(np.argmax(np.mean(REPS, 0) < 0.5)))
+    il = rows[("peg2d", "iLQG (true model), 2 seeds")]
+    assert float(il["final_mean"]) == pytest.approx(0.07) and float(il["final_std"]) == pytest.approx(0.01)
+    assert il["samples_to_threshold"] == "" and il["samples_per_iter"] == "0"
+    md = (out / "figure1_table.md").read_text()
+    assert "## 2D insertion (peg2d)" in md and "## octopus arm (octopus)" in md and "| 0.07 ± 0.01 |" in md
+    rows2 = {(r["task"], r["method"]): r for r in _read_csv(out / "figure2_table.csv")}
+    g = rows2[("peg2d_holes", "gps")]
+    assert float(g["final_mean"]) == pytest.approx(np.mean([v[-1] for v in GPS_TRAIN]), rel=1e-3)
+    assert float(g["test_final_mean"]) == pytest.approx(np.mean([v[-1] for v in GPS_TEST]), rel=1e-3)
+    assert float(g["test_final_std"]) == pytest.approx(np.std([v[-1] for v in GPS_TEST]), rel=1e-3)
+    assert g["metric"] == "policy_target_distance"
+    assert rows2[("walker", "gps")]["fall_fraction"] == "0.0" and rows2[("walker", "cem_nn")]["fall_fraction"] == "0.0"
+    # distance travelled >= 1 m (THRESHOLDS): the GPS walker at once, CEM's mean curve at step 3 (40 samples)
+    assert rows2[("walker", "gps")]["samples_to_threshold"] == "5"
+    assert rows2[("walker", "cem_nn")]["samples_to_threshold"] == "120"
+    assert "## walking (walker)" in (out / "figure2_table.md").read_text()
+    # the report run: tag, params, artifacts; not a launch
+    reps = client.search_runs([exp], filter_string="tags.`gpsexp.role` = 'report'")
+    assert len(reps) == 1 and f"logged report run {reps[0].info.run_id}" in printed
+    run = reps[0]
+    assert run.info.status == "FINISHED" and run.data.params["figure"] == "1,2,tasks"
+    assert run.data.params["experiment"] == "paper" and run.data.params["tracking_uri"] == uri
+    arts = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert {"figure1.png", "figure1.pdf", "figure1_table.csv", "figure1_table.md", "figure2.png",
+            "figure2_table.md", "summary.csv", "peg2d.png"} <= arts
+    assert len(report.open_launches(uri, "paper")[2]) == n_launches
+    # --no-log: no second report run; --figure 1 writes only Figure 1's files
+    out2 = tmp_path / "fig2"
+    report.main(["--tracking-uri", uri, "--experiment", "paper", "--out", str(out2), "--figure", "1", "--no-log"])
+    assert sorted(p.name for p in out2.iterdir()) == ["figure1.pdf", "figure1.png", "figure1_table.csv",
+                                                      "figure1_table.md"]
+    assert len(client.search_runs([exp], filter_string="tags.`gpsexp.role` = 'report'")) == 1
+
+
+def test_figure_without_runs_is_one_line_and_creates_nothing(paper, tmp_path, capsys, monkeypatch):
+    uri, _, _ = paper
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        report.main(["--tracking-uri", uri, "--experiment", "fig1only", "--figure", "2", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1
+    assert err[0].startswith("gpsexp-report: error: no finished runs for Figure 2") and "figure=2" in err[0]
+    assert list(tmp_path.iterdir()) == []
+    c = MlflowClient(uri)
+    assert not c.search_runs([c.get_experiment_by_name("fig1only").experiment_id],
+                             filter_string="tags.`gpsexp.role` = 'report'")
