@@ -794,7 +794,7 @@ def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "
     out.panel_axes = {}
     subs = out.subfigures(2, 2, hspace=0.03, wspace=0.03)
     for sub, (task, title) in zip(np.ravel(subs), fig.panels):
-        ratios = [3.0, 1.15] + ([1.25] if with_strip else [])
+        ratios = [3.0, 1.15] + ([0.12, 1.2] if with_strip else [])
         gs = sub.add_gridspec(len(ratios), 1, height_ratios=ratios)
         ax = sub.add_subplot(gs[0])
         out.panel_axes[task] = ax
@@ -802,12 +802,13 @@ def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "
         lax = sub.add_subplot(gs[1])
         lax.axis("off")
         if fig.policy and handles:
-            handles += [Line2D([], [], color="0.3", ls="-", label="training conditions"),
-                        Line2D([], [], color="0.3", ls="--", label="test conditions")]
+            handles.append(Line2D([], [], color="0.3", ls="-", label="training conditions"))
+            if any(ln.get_linestyle() == "--" for ln in ax.get_lines()):
+                handles.append(Line2D([], [], color="0.3", ls="--", label="test conditions"))
         if handles:
             lax.legend(handles=handles, loc="upper center", ncol=2, fontsize=7.5, frameon=False)
         if with_strip:
-            _draw_strip(sub, gs[2], strips.get(task))
+            _draw_strip(sub, gs[2], gs[3], strips.get(task))
     return out
 
 
@@ -858,9 +859,13 @@ def _draw_panel(ax, task: str, title: str, curves: list[Curve], fig: PaperFigure
     return handles
 
 
-def _draw_strip(sub, spec, strip) -> None:
-    """The renders under a panel: one image per iteration, titled "iter k"; a note when none."""
+def _draw_strip(sub, head, spec, strip) -> None:
+    """The renders under a panel: a line saying whose (in `head`), one image per iteration titled
+    "iter k" (in `spec`); a note when there are none."""
     desc, images = strip if strip else ("no renders: no run of our method (algo=lqr) in this panel", [])
+    hax = sub.add_subplot(head)
+    hax.axis("off")
+    hax.text(0.5, 0.5, desc if images else "", ha="center", va="center", fontsize=8, transform=hax.transAxes)
     if not images:
         ax = sub.add_subplot(spec)
         ax.axis("off")
@@ -873,8 +878,6 @@ def _draw_strip(sub, spec, strip) -> None:
         ax.set_xticks([])
         ax.set_yticks([])
         ax.set_title(f"iter {it}", fontsize=8)
-        if i == 0:
-            ax.set_ylabel(desc.replace(", seed", "\nseed", 1), fontsize=6)
 
 
 
@@ -1012,21 +1015,21 @@ def figure_markdown(fig: PaperFigure, rows: list[dict]) -> str:
         thr = f"{r0['metric'].removeprefix('policy_')} {op} {r0['threshold']}" if r0["threshold"] != "" else "threshold"
         cols = [("method", lambda r: r["label"]), ("iterations", lambda r: r["iterations"]),
                 ("samples", lambda r: r["total_samples"] if r["method"] != "ilqg" else "0 (true model)")]
-        test = fig.policy
-        cols.append(("final, train" if test else "final", lambda r: r["final"] or "–"))
+        test = fig.policy and any(r.get("test_final") for r in rs)  # test conditions exist
+        cols.append(("final, train" if fig.policy else "final", lambda r: r["final"] or "–"))
         if test:
             cols.append(("final, test", lambda r: r.get("test_final") or "–"))
 
         def reach(r, p=""):
-            if r["method"] == "ilqg":
+            if r["method"] == "ilqg" or r.get(p + "seeds_reaching", "") == "":
                 return "–"
             v = r.get(p + "samples_to_threshold", "")
             return f"{v if v != '' else 'not reached'} ({r.get(p + 'seeds_reaching', '')} seeds)"
-        cols.append((f"samples to {thr}" + (", train" if test else ""), reach))
+        cols.append((f"samples to {thr}" + (", train" if fig.policy else ""), reach))
         if test:
             cols.append((f"samples to {thr}, test", lambda r: reach(r, "test_")))
         if task in PEG_TASKS:
-            cols.append(("samples to < 0.5" + (", train" if test else ""),
+            cols.append(("samples to < 0.5" + (", train" if fig.policy else ""),
                          lambda r: "–" if r["method"] == "ilqg" else (r.get("samples_below_0.5") or "not reached")))
         if any(r.get("fall_fraction") != "" for r in rs):
             cols.append(("fall fraction (final)", lambda r: r.get("fall_fraction", "")))
@@ -1068,6 +1071,14 @@ def _threshold_arg(text: str) -> tuple[str, float]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"bad --threshold {text!r}; expected [task:]metric=value, "
                                          f"e.g. target_distance=0.05 or octopus:target_distance=0.05") from None
+
+
+def _without_userinfo(uri: str) -> str:
+    """The URI without a user:password@ part (never logged as a param)."""
+    u = urllib.parse.urlsplit(uri)
+    if "@" not in u.netloc:
+        return uri
+    return urllib.parse.urlunsplit(u._replace(netloc=u.netloc.rsplit("@", 1)[1]))
 
 
 def _figures_arg(values: list[str] | None) -> list[str]:
@@ -1178,7 +1189,7 @@ def main(argv: list[str] | None = None) -> None:
             print(" | ".join(str(r.get(k, "")) for k in keys))
         wrote(out / "summary.csv")
     if not a.no_log:
-        params = {"experiment": a.experiment, "tracking_uri": uri, "figure": ",".join(what),
+        params = {"experiment": a.experiment, "tracking_uri": _without_userinfo(uri), "figure": ",".join(what),
                   "task": ",".join(a.task or []) or "all", "run": ",".join(a.run or []), "yscale": a.yscale,
                   "threshold": ",".join(f"{k}={v:g}" for k, v in a.threshold), "out": str(out.resolve())}
         try:

@@ -157,6 +157,15 @@ def test_report_of_real_runs(runner_store, tmp_path, capsys):
     assert g["threshold"] == "0.01" and g["seeds_reaching"].endswith("/2")
     none = {r["prior_window"]: r for r in rows if r["prior"] == "none"}
     assert none["0"]["parent_run"] == ids["none"] and none["2"]["parent_run"] == ids["none_w2"]
+    # reach2d is a panel of neither paper figure: both skipped with a note, not an error
+    assert "no finished runs for Figure 1" in printed and "no finished runs for Figure 2" in printed
+    assert not (out / "figure1.png").exists()
+    # the report run: tag gpsexp.role=report, the files as artifacts, and never a launch
+    exp = c.get_experiment_by_name("gpsexp").experiment_id
+    runs = c.search_runs([exp], filter_string="tags.`gpsexp.role` = 'report'")
+    assert len(runs) == 1 and runs[0].info.status == "FINISHED"
+    assert {a.path for a in c.list_artifacts(runs[0].info.run_id)} == {"reach2d.png", "summary.csv"}
+    assert runs[0].data.params["out"] == str(out.resolve()) and runs[0].data.params["figure"] == "1,2,tasks"
 
     # legends from the figure object
     data = report.collect(uri, "gpsexp", log=lambda *_: None)

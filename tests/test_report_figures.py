@@ -336,3 +336,13 @@ def test_figure_without_runs_is_one_line_and_creates_nothing(paper, tmp_path, ca
     c = MlflowClient(uri)
     assert not c.search_runs([c.get_experiment_by_name("fig1only").experiment_id],
                              filter_string="tags.`gpsexp.role` = 'report'")
+
+
+def test_method_and_uri_helpers():
+    assert report.method_of("rwr", {"algo.policy": "nn"}) == "rwr_nn"
+    assert report.method_of("cem", {"algo.policy": "lingauss"}) == "cem"
+    assert report.method_of("gps", {"algo.policy.hidden": "[40]"}) == "gps"  # gps's policy is its network config
+    assert report.method_of("rwr_nn", {"algo.policy": "nn"}) == "rwr_nn"
+    assert report._without_userinfo("http://user:secret@host:5000/mlflow") == "http://host:5000/mlflow"
+    assert report._without_userinfo("sqlite:////tmp/x.db") == "sqlite:////tmp/x.db"
+    assert report._figures_arg(None) == ["1", "2", "tasks"] and report._figures_arg(["2", "1"]) == ["1", "2"]
