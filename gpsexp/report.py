@@ -94,7 +94,9 @@ from gpsexp import tracking
 
 __all__ = ["ReportError", "THRESHOLDS", "LOG_DECADES", "Launch", "Curve", "check_store", "load_launches",
            "choose_launch", "align", "collect", "curve_label", "use_log_scale", "figure", "summary_rows",
-           "main"]
+           "main", "PRIOR_ALGOS", "FIGURES", "PaperFigure", "PEG_LENGTH", "method_of", "open_launches",
+           "forced_launches", "curves_of", "in_figure", "figure_data", "paper_label", "paper_figure",
+           "ours_for_strip", "fetch_renders", "figure_rows", "figure_markdown", "log_report_run"]
 
 _METRICS = ("target_distance", "distance_travelled")
 
