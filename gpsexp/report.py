@@ -292,6 +292,7 @@ class Launch:
     pseudo: int | None = None  # algo=reps_pseudo: algo.pseudo_samples
     figure_tag: str | None = None  # the run tag `figure` (e.g. "1", "2", "1,2", "none"), if set
     variant: str | None = None  # the run tag `variant`, if set: its own configuration and legend suffix
+    sweep: str | None = None  # the run tag `sweep` (sweeps/*.yaml set it, e.g. figure1_budget), if set
 
     def __post_init__(self):
         self.method = self.method or self.algo
@@ -384,7 +385,8 @@ def load_launches(client, exp_id: str, tasks: list[str] | None = None) -> list[L
         la = Launch(pid, t.get("task", "?"), algo, prior, window, _int(t.get("samples"), 0),
                     metric, goal, total, int(start or 0), rs, method=method,
                     pseudo=_int(params.get("algo.pseudo_samples"), 500) if method == "reps_pseudo" else None,
-                    figure_tag=t.get("figure"), variant=t.get("variant") or None)
+                    figure_tag=t.get("figure"), variant=t.get("variant") or None,
+                    sweep=t.get("sweep") or None)
         for r in la.finished:
             la.hist[r.info.run_id] = {k: _history(client, r.info.run_id, k) for k in ("samples", metric)
                                       if k in r.data.metrics}
@@ -786,7 +788,9 @@ def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "
         note += "; solid: training conditions, dashed: test conditions (noise-free policy)"
     else:
         note += "; black: iLQG on the true model (final value, mean over seeds)"
-    out.suptitle(f"{fig.title}\n{note}", fontsize=11)
+    sweeps = sorted({c.launch.sweep for cs in data.values() for c in cs if c.launch.sweep})
+    title = fig.title + (f" (sweep: {', '.join(sweeps)}{'; fewer seeds and iterations than the paper' if any(w.endswith('_budget') for w in sweeps) else ''})" if sweeps else "")
+    out.suptitle(f"{title}\n{note}", fontsize=11)
     colors: dict = {}
     palette = [f"C{i}" for i in range(10)] + ["#8c564b", "#17becf", "#bcbd22", "#7f7f7f"]
     for c in sorted((c for cs in data.values() for c in cs), key=_order):

@@ -205,6 +205,12 @@ def test_figure1_lines_labels_and_ilqg(paper):
     assert np.allclose(_line(ax, "peg_length").get_ydata(), 0.5)
     assert ax.get_yscale() == "log"  # ours spans 0.65 .. 0.0016: > 1.5 decades
     assert "line: mean over seeds; band: min-max over seeds" in fig.get_suptitle()
+    assert "sweep:" not in fig.get_suptitle()  # these launches carry no sweep tag
+    # a budget sweep's launches: the title names the sweep and says it is cut down
+    data["peg2d"][0].launch.sweep = "figure1_budget"
+    title = report.paper_figure(report.FIGURES["1"], data).get_suptitle()
+    assert "(sweep: figure1_budget; fewer seeds and iterations than the paper)" in title
+    data["peg2d"][0].launch.sweep = None
     # one color per configuration across panels; none for the gps run or the figure=none launch
     gids = {ln.get_gid() for a in fig.panel_axes.values() for ln in a.get_lines()}
     assert not any(g and (ids["gps_on_peg2d"] in g or ids["untagged_out"] in g) for g in gids)
