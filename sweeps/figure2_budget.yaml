@@ -1,6 +1,8 @@
-# Figure 2 (budget): the grid of figure2.yaml cut to about an hour on 2 cores: 2 seeds, at most
-# 8 iterations and 2000 rollouts per seed, our method with the GMM prior only (algo=gps and
-# algo=mdgps). The report's title says "budget" (tag sweep=figure2_budget).
+# Figure 2 (budget): the grid of figure2.yaml cut down for 2 cores: 2 seeds, at most 30 iterations
+# and 600 rollouts (all conditions) per seed, our method with the GMM prior only (algo=gps and
+# algo=mdgps). On the 4-hole tasks that is 30 iterations of ours (20 rollouts each), 8 of the
+# 20-sample and 2 of the 100-sample baselines (80 / 400 rollouts each). The report's title names
+# the sweep (tag sweep=figure2_budget).
 #   gpsexp -m --config-dir sweeps --config-name figure2_budget
 #   gpsexp-report --figure 2
 defaults:
@@ -8,8 +10,8 @@ defaults:
   - _self_
 
 seeds: 2
-iterations: 8
-max_samples: 2000
+iterations: 30
+max_samples: 600
 render_every: 5
 tags: {figure: "2", sweep: figure2_budget}
 
