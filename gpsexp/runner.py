@@ -181,15 +181,21 @@ def _hydra_cfg():
 
 
 def _in_parallel_multirun() -> bool:
-    """True inside a Hydra multirun job whose launcher runs jobs in parallel (e.g. joblib):
-    then the seeds run serially, one level of parallelism (nested pools would run serially anyway)."""
+    """True inside a Hydra multirun job whose launcher runs jobs in parallel (joblib, submitit,
+    ray) with one CPU per job: then the seeds run serially, one level of parallelism (nested pools
+    would run serially anyway). A job given several CPUs of its own (submitit ``cpus_per_task``,
+    e.g. a SLURM allocation; ray ``ray.remote.num_cpus``) runs its seeds in parallel."""
     hc = _hydra_cfg()
     try:
         from hydra.types import RunMode
 
         if hc is None or hc.mode != RunMode.MULTIRUN:
             return False
-        return "BasicLauncher" not in str(hc.launcher.get("_target_", ""))
+        launcher = hc.launcher
+        if "BasicLauncher" in str(launcher.get("_target_", "")):
+            return False
+        cpus = launcher.get("cpus_per_task") or ((launcher.get("ray") or {}).get("remote") or {}).get("num_cpus")
+        return not (cpus and float(cpus) > 1)
     except Exception:
         return False
 
