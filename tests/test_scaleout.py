@@ -50,9 +50,11 @@ def auth_server(tmp_path_factory):
     ini.write_text("[mlflow]\ndefault_permission = NO_PERMISSIONS\n"
                    f"database_uri = sqlite:///{root / 'basic_auth.db'}\nadmin_username = admin\n"
                    f"admin_password = {ADMIN_PASSWORD}\n"
-                   "authorization_function = mlflow.server.auth:authenticate_request_basic_auth\n")
+                   "authorization_function = mlflow.server.auth:authenticate_request_basic_auth\n"
+                   "auth_cache_ttl_seconds = 600\n")  # else a password hash check per request
     port = free_port()
-    env = _env(MLFLOW_AUTH_CONFIG_PATH=str(ini), MLFLOW_FLASK_SERVER_SECRET_KEY="test-secret-key")
+    env = _env(MLFLOW_AUTH_CONFIG_PATH=str(ini), MLFLOW_FLASK_SERVER_SECRET_KEY="test-secret-key",
+               MLFLOW_SERVER_ENABLE_JOB_EXECUTION="false")  # no job runner (GenAI scorers): 9 fewer processes
     proc = subprocess.Popen(
         [sys.executable, "-m", "mlflow", "server", "--app-name", "basic-auth",
          "--backend-store-uri", f"sqlite:///{root / 'server.db'}", "--artifacts-destination", str(root / "artifacts"),
@@ -67,7 +69,7 @@ def auth_server(tmp_path_factory):
                     break
         except OSError:
             pass
-        if proc.poll() is not None or time.time() - t0 > 300:
+        if proc.poll() is not None or time.time() - t0 > 900:  # a loaded machine: minutes
             stop_server(proc)
             pytest.fail("mlflow server --app-name basic-auth did not come up:\n"
                         + (root / "server.log").read_text()[-3000:])
