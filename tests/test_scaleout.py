@@ -5,10 +5,12 @@ nested seed runs FINISHED, every metric at steps 1..K). A run without or with wr
 refused before it does any work. And the serial/parallel-seeds rule of the runner per launcher."""
 from __future__ import annotations
 
+import csv
 import importlib.util
 import os
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.request
 
@@ -123,8 +125,19 @@ def _check_complete(client, experiment):
         assert sorted(int(c.data.tags["seed"]) for c in mine) == list(range(SEEDS))
         for c in mine:
             assert c.info.status == "FINISHED"
-            assert {"samples", "target_distance", "cost", "time/iteration_s"} <= set(c.data.metrics)
-            for key in c.data.metrics:
+            # the seed's own record of what it logged (curves.csv, rewritten every iteration)
+            with tempfile.TemporaryDirectory() as tmp:
+                with open(client.download_artifacts(c.info.run_id, "curves.csv", tmp)) as f:
+                    rows = list(csv.DictReader(f))
+            assert [int(r["iteration"]) for r in rows] == steps
+            keys = set(rows[0]) - {"iteration"}
+            assert {"samples", "target_distance", "cost", "time/iteration_s"} <= keys
+            assert set(c.data.metrics) == keys
+            for key in keys:  # every value at its step (diag/J_prev, say, exists from step 2 on)
+                want = {int(r["iteration"]): float(r[key]) for r in rows if r[key] != ""}
+                got = {m.step: m.value for m in client.get_metric_history(c.info.run_id, key)}
+                assert got == pytest.approx(want, rel=1e-12), key
+            for key in ("samples", "target_distance", "cost", "time/iteration_s"):
                 assert sorted(m.step for m in client.get_metric_history(c.info.run_id, key)) == steps, key
             samples = sorted(client.get_metric_history(c.info.run_id, "samples"), key=lambda m: m.step)
             assert [m.value for m in samples] == [3.0 * i for i in steps]
