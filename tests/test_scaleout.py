@@ -97,8 +97,8 @@ def _client(uri, monkeypatch):
     return MlflowClient(uri)
 
 
-def _sweep(uri, tmp_path, experiment, launcher_args):
-    env = _env(MLFLOW_TRACKING_URI=uri, MLFLOW_TRACKING_USERNAME=USER, MLFLOW_TRACKING_PASSWORD=PASSWORD)
+def _sweep(uri, tmp_path, experiment, launcher_args, **extra_env):
+    env = _env(MLFLOW_TRACKING_URI=uri, MLFLOW_TRACKING_USERNAME=USER, MLFLOW_TRACKING_PASSWORD=PASSWORD, **extra_env)
     p = subprocess.run([sys.executable, "-m", "gpsexp.cli", *SWEEP, f"experiment={experiment}",
                         f"output_root={tmp_path / 'out'}", *launcher_args],
                        capture_output=True, text=True, env=env, cwd=ROOT, timeout=1500)
@@ -181,7 +181,10 @@ def test_submitit_local_sweep_into_a_basic_auth_server(auth_server, tmp_path, mo
 def test_ray_sweep_into_a_basic_auth_server(auth_server, tmp_path, monkeypatch):
     p = _sweep(auth_server, tmp_path, "scaleout-ray",
                ["hydra/launcher=ray", "+hydra.launcher.ray.init.num_cpus=2",
-                "+hydra.launcher.ray.init.include_dashboard=false"])
+                "+hydra.launcher.ray.init.include_dashboard=false"],
+               # the raylet gives up (and dies) when its agent has not started within this; on a
+               # loaded machine that takes minutes
+               RAY_agent_register_timeout_ms="900000")
     assert "Ray launcher: 2 jobs" in p.stdout + p.stderr
     assert "(_job pid=" in p.stdout + p.stderr  # the progress lines came from Ray workers
     parent_ids = _check_complete(_client(auth_server, monkeypatch), "scaleout-ray")
