@@ -26,6 +26,8 @@ _CONF = str(conf_dir())
 
 @hydra.main(config_path=_CONF, config_name="config", version_base="1.3")
 def _hydra_main(cfg: DictConfig) -> None:
+    from mlflow.exceptions import MlflowException
+
     from gpsexp import runner
 
     # In a multirun one job's refusal or failed seed must not stop the other jobs: it is printed
@@ -33,6 +35,10 @@ def _hydra_main(cfg: DictConfig) -> None:
     multirun = runner._in_multirun()
     try:
         results = runner.run(cfg)
+    except MlflowException as exc:  # e.g. a tracking server that refuses the credentials (401/403)
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"gpsexp: error: the MLflow tracking store refused a request: {msg[:300]}", file=sys.stderr)
+        sys.exit(2)
     except (ConfigError, TrackingError) as exc:
         if multirun and isinstance(exc, ConfigError):
             label = runner._job_label()

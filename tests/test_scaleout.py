@@ -201,6 +201,8 @@ def test_runs_without_valid_credentials_are_refused(auth_server, tmp_path, monke
                        cwd=ROOT, timeout=600)
     assert p.returncode != 0
     assert "401" in p.stderr or "Unauthorized" in p.stderr or "unauthorized" in p.stderr.lower(), p.stderr[-2000:]
+    errors = [ln for ln in p.stderr.splitlines() if ln.startswith("gpsexp: error:")]
+    assert len(errors) == 1 and "Traceback" not in p.stderr, p.stderr[-3000:]  # one line, no traceback
     assert " iter " not in p.stdout
     assert _client(auth_server, monkeypatch).get_experiment_by_name("scaleout-refused") is None
 
