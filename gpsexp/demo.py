@@ -12,8 +12,22 @@ command makes one without outside data, reproducibly (deterministic simulation, 
 2. that executed law is a time-varying linear feedback controller over the whole horizon
    (K_t, k_t = ū - K x̄), whose mean rollout from x0 reproduces the executed gait exactly;
 3. optionally ``refine`` full-horizon iterations of ``algo=ilqg`` from it (with the task's cost);
-4. saved with covariance ``var`` I: K (T, dU, dX), k (T, dU), cov (T, dU, dU), X (T, dX) and
-   U (T, dU) (the nominal), the command, the git commit and the settings (``info``, JSON).
+4. with ``track=1``, the shipped feedback is a full-horizon time-varying LQR *tracking* controller
+   around that nominal (X, U) instead of the planner's gains (which come from 0.35 s plans and do
+   not stabilize the whole gait: under exploration noise most rollouts fell): the true dynamics
+   linearized along (X, U) (``task.linearize``, centered differences of step ``lin_eps``), the
+   tracking cost 1/2 dx^T Q dx + 1/2 r |du|^2 with Q = diag(q_pos on the joint angles, q_height,
+   q_pitch on the torso height and pitch, q_x on the forward position, q_vel on all velocities),
+   the backward Riccati recursion over the whole horizon (:func:`tvlqr_gains`) and
+   u_t = U_t + K_t (x_t - X_t), i.e. k_t = U_t - K_t X_t (:func:`tracking_controller`), whose
+   noise-free rollout reproduces the nominal. A finite-difference step of ~1e-2 (the size of the
+   deviations exploration noise produces) instead of 1e-6 gives secant Jacobians across contact
+   onsets, where the 1e-6 ones reach |A| ~ 1e5 and make the gains explode; ``nominal=<file>``
+   restabilizes the nominal of a saved demonstration without planning again;
+5. saved with covariance ``var`` I: K (T, dU, dX), k (T, dU), cov (T, dU, dU), X (T, dX) and
+   U (T, dU) (the nominal), ``command`` and ``commit`` (strings) and ``info`` (JSON: the command,
+   the git commit, the settings, and with ``check_n`` > 0 the fall fraction and distance of
+   ``check_n`` noisy rollouts at covariances 1e-5, 1e-4, 1e-3 and ``var``, :func:`noise_robustness`).
 
 Usage: ``gpsexp-demo task=walker [out=gpsexp/data/walker_demo.npz] [horizon=..] [replan=..] ...``
 (``key=value`` for the keys of ``DEFAULTS``, ``plan.<key>=value`` for edits of the planner's
@@ -31,11 +45,18 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DEFAULTS", "mpc_gait", "make_demo", "save_demo", "main"]
+__all__ = ["DEFAULTS", "mpc_gait", "make_demo", "save_demo", "main", "tvlqr_gains", "tracking_weights",
+           "linearize_along", "tracking_controller", "noise_robustness"]
 
 DEFAULTS = {"task": "walker", "out": None, "horizon": 50, "replan": 2, "iters": 1, "mu": 1e-3,
             "w_pitch": 0.0, "pitch_index": 2, "refine": 0, "var": 1e-4, "init_iters": 10,
-            "plan_substeps": 0}
+            "plan_substeps": 0,
+            # step 4, the tracking stabilizer (track=0: ship the planner's executed law)
+            "nominal": None, "track": 0, "lin_eps": 1e-6, "q_pos": 1.0, "q_vel": 0.1, "q_height": 1.0,
+            "q_pitch": 1.0, "q_x": 0.0, "r": 1.0, "height_index": 0, "x_index": 1,
+            "check_n": 0, "check_seed": 0}
+_STRINGS = ("task", "out", "nominal")
+CHECK_VARS = (1e-5, 1e-4, 1e-3)  # noise covariances of the robustness check (and the saved var)
 
 
 def _rollout_from(task, cond, x0, U, K=None, Xref=None, ff=None):
@@ -163,6 +184,78 @@ def mpc_gait(task, cond, horizon: int, replan: int, iters: int, mu: float = 1e-3
     return K_out, k_out, X_out, U_out
 
 
+def tvlqr_gains(fx, fu, Q, R):
+    """Finite-horizon time-varying LQR gains for dx_{t+1} = A_t dx_t + B_t du_t (fx = A (T-1, dX, dX),
+    fu = B (T-1, dX, dU)) and cost sum_t 1/2 dx_t^T Q_t dx_t + 1/2 du_t^T R_t du_t (Q (dX, dX) or
+    (T, dX, dX), R (dU, dU) or (T, dU, dU)), V_T = 0: the Riccati recursion
+    P_t = Q + A^T P' A - A^T P' B (R + B^T P' B)^-1 B^T P' A, K_t = -(R + B^T P' B)^-1 B^T P' A
+    (the iLQG backward pass with zero linear terms). Returns K (T, dU, dX); du_t = K_t dx_t."""
+    from gpsexp.algos.ilqg import backward_pass
+
+    fx, fu = np.asarray(fx, dtype=np.float64), np.asarray(fu, dtype=np.float64)
+    T, dX, dU = fx.shape[0] + 1, fx.shape[1], fu.shape[2]
+    Q = np.broadcast_to(np.asarray(Q, dtype=np.float64), (T, dX, dX))
+    R = np.broadcast_to(np.asarray(R, dtype=np.float64), (T, dU, dU))
+    res = backward_pass(fx, fu, np.zeros((T, dX)), np.zeros((T, dU)), Q, R, np.zeros((T, dU, dX)))
+    if isinstance(res, (int, np.integer)):
+        raise ValueError(f"gpsexp-demo: tracking weights give a non-positive-definite Quu at t={res}; "
+                         f"R must be positive definite")
+    return res.K
+
+
+def tracking_weights(dX: int, nq: int, cfg: dict):
+    """Diagonal tracking weights (Q (dX, dX), r: R = r I) from the demo settings:
+    q_pos on the joint angles, q_vel on all velocities, q_height / q_pitch on qpos[height_index] /
+    qpos[pitch_index] (torso height and pitch), q_x on qpos[x_index] (the forward position: 0,
+    the gait may fall behind or ahead of the nominal in time)."""
+    q = np.full(dX, float(cfg["q_pos"]))
+    q[nq:] = float(cfg["q_vel"])
+    q[int(cfg["height_index"])] = float(cfg["q_height"])
+    q[int(cfg["pitch_index"])] = float(cfg["q_pitch"])
+    q[int(cfg["x_index"])] = float(cfg["q_x"])
+    return np.diag(q), float(cfg["r"])
+
+
+def linearize_along(task, cond, X, U, eps: float = 1e-6, centered: bool = True):
+    """Dynamics Jacobians (fx (T-1, dX, dX), fu (T-1, dX, dU)) of the true model along (X, U),
+    centered differences of step eps (``task.linearize``)."""
+    T = X.shape[0]
+    fx = np.empty((T - 1, task.dX, task.dX))
+    fu = np.empty((T - 1, task.dX, task.dU))
+    for t in range(T - 1):
+        fx[t], fu[t] = task.linearize(cond, X[t], U[t], eps=eps, centered=centered)
+    return fx, fu
+
+
+def tracking_controller(X, U, K, var: float):
+    """u_t = U_t + K_t (x_t - X_t) + noise of covariance var I: N(K_t x + k_t, var I) with
+    k_t = U_t - K_t X_t, whose noise-free rollout from X_0 reproduces (X, U) exactly."""
+    from gpsexp.lingauss import LinearGaussianController
+
+    k = U - np.einsum("tux,tx->tu", K, X)
+    cov = np.repeat(float(var) * np.eye(U.shape[1])[None], U.shape[0], 0)
+    return LinearGaussianController(np.array(K, dtype=np.float64), k, cov)
+
+
+def noise_robustness(task, cond, ctrl, variances, n: int = 20, seed: int = 0, sigma: float = 2.0) -> dict:
+    """Rollouts of ctrl with its covariance replaced by v I for each v in variances, driven by n
+    temporally smoothed unit noise sequences (``smooth_noise``, ``sigma`` steps, the same seeded
+    noise for every v, as algo=lqr samples): {str(v): {"distance": mean task metric (a fallen
+    rollout counts the task's fallen_value), "fall_fraction", "distance_upright"}}."""
+    from gpsexp.lingauss import LinearGaussianController
+    from gpsexp.sampling import sample_controller, smooth_noise
+
+    xi = smooth_noise(np.random.default_rng(seed), int(n), task.T, task.dU, sigma)
+    out = {}
+    for v in variances:
+        c = LinearGaussianController(ctrl.K, ctrl.k, np.repeat(float(v) * np.eye(task.dU)[None], task.T, 0))
+        b = sample_controller(task, cond, c, xi)
+        ex = task.metric_extras(b.X, cond)
+        out[f"{float(v):g}"] = {"distance": float(b.metric.mean()), "fall_fraction": ex["fall_fraction"],
+                                "distance_upright": ex[f"{task.metric_name}_upright"]}
+    return out
+
+
 def coarsen(task, substeps: int):
     """Make ``task`` (a separate instance) simulate each control step with ``substeps`` physics
     steps of dt / substeps (the planner's cheaper model); returns it."""
@@ -176,31 +269,53 @@ def coarsen(task, substeps: int):
 
 
 def make_demo(task, cond, cfg: dict, progress=None, plan=None):
-    """(controller, X, U, info): steps 1-3 of the module docstring; ``plan``: the planner's task
-    (default ``task``), ``task`` the plant."""
+    """(controller, X, U, info): steps 1-4 of the module docstring; ``plan``: the planner's task
+    (default ``task``), ``task`` the plant. With ``cfg["nominal"]`` (a demonstration .npz) its
+    (X, U) is the nominal and steps 1-3 are skipped."""
     from gpsexp.algos.ilqg import ILQG, ILQG_DEFAULTS
     from gpsexp.lingauss import LinearGaussianController
     from gpsexp.sampling import rollout
+    from gpsexp.tasks.base import resolve_data_file
 
     t0 = time.perf_counter()
     plan = task if plan is None else plan
-    K, k, X, U = mpc_gait(plan, plan.conditions[cond.index], cfg["horizon"], cfg["replan"], cfg["iters"],
-                          cfg["mu"], cfg["w_pitch"], cfg["pitch_index"], cfg["init_iters"], progress, plant=task)
-    info = {"mpc_s": time.perf_counter() - t0}
-    Xr, Ur = rollout(task, cond, lambda t, x: K[t] @ x + k[t])
-    info["replay_max_abs_diff"] = float(np.max(np.abs(Xr - X)))
-    X, U = Xr, Ur
-    if cfg["refine"]:
-        algo = ILQG(task, {**ILQG_DEFAULTS, "output_var": cfg["var"]}, {"name": "none"}, 0, np.random.default_rng(0))
-        c = algo.conds[cond.index]
-        c.load_state_dict({"X": X, "U": U, "K": K, "J": c.objective(X, U), "mu": 1.0, "dmu": 1.0,
-                           "converged": False, "failed": False})
-        for _ in range(int(cfg["refine"])):
-            algo.iterate()
-        X, U, K = c.X, c.U, c.K
-        k = U - np.einsum("tux,tx->tu", K, X)
-    cov = np.repeat(cfg["var"] * np.eye(task.dU)[None], task.T, 0)
-    return LinearGaussianController(K, k, cov), X, U, info
+    info = {}
+    if cfg.get("nominal"):
+        with np.load(resolve_data_file(cfg["nominal"]), allow_pickle=False) as z:
+            X, U, K = z["X"].copy(), z["U"].copy(), z["K"].copy()
+        if X.shape != (task.T, task.dX) or U.shape != (task.T, task.dU):
+            raise ValueError(f"gpsexp-demo: nominal={cfg['nominal']}: X {X.shape}, U {U.shape}; the task needs "
+                             f"({task.T}, {task.dX}), ({task.T}, {task.dU})")
+        if not cfg["track"]:
+            raise ValueError("gpsexp-demo: nominal=... needs track=1 (it only restabilizes a saved nominal)")
+    else:
+        K, k, X, U = mpc_gait(plan, plan.conditions[cond.index], cfg["horizon"], cfg["replan"], cfg["iters"],
+                              cfg["mu"], cfg["w_pitch"], cfg["pitch_index"], cfg["init_iters"], progress,
+                              plant=task)
+        info["mpc_s"] = time.perf_counter() - t0
+        Xr, Ur = rollout(task, cond, lambda t, x: K[t] @ x + k[t])
+        info["replay_max_abs_diff"] = float(np.max(np.abs(Xr - X)))
+        X, U = Xr, Ur
+        if cfg["refine"]:
+            algo = ILQG(task, {**ILQG_DEFAULTS, "output_var": cfg["var"]}, {"name": "none"}, 0,
+                        np.random.default_rng(0))
+            c = algo.conds[cond.index]
+            c.load_state_dict({"X": X, "U": U, "K": K, "J": c.objective(X, U), "mu": 1.0, "dmu": 1.0,
+                               "converged": False, "failed": False})
+            for _ in range(int(cfg["refine"])):
+                algo.iterate()
+            X, U, K = c.X, c.U, c.K
+    if cfg["track"]:  # step 4: full-horizon TVLQR tracking of (X, U)
+        t1 = time.perf_counter()
+        fx, fu = linearize_along(task, cond, X, U, eps=cfg["lin_eps"])
+        Q, r = tracking_weights(task.dX, task.nq, cfg)
+        K = tvlqr_gains(fx, fu, Q, r * np.eye(task.dU))
+        info["track_s"] = time.perf_counter() - t1
+        info["max_abs_gain"] = float(np.abs(K).max())
+    ctrl = tracking_controller(X, U, K, cfg["var"])
+    Xr, _ = rollout(task, cond, lambda t, x: ctrl.K[t] @ x + ctrl.k[t])
+    info["nominal_max_abs_diff"] = float(np.max(np.abs(Xr - X)))  # the mean rollout is the nominal
+    return ctrl, X, U, info
 
 
 def _git_commit() -> str:
@@ -217,10 +332,13 @@ def _git_commit() -> str:
 
 
 def save_demo(path, ctrl, X, U, info: dict) -> None:
-    """Write the demonstration .npz (K, k, cov, X, U, info as JSON text)."""
+    """Write the demonstration .npz: K, k, cov (the controller), X, U (its nominal), command and
+    commit (strings, also in info) and info (JSON text)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, K=ctrl.K, k=ctrl.k, cov=ctrl.cov, X=X, U=U, info=np.array(json.dumps(info)))
+    np.savez_compressed(path, K=ctrl.K, k=ctrl.k, cov=ctrl.cov, X=X, U=U,
+                        command=np.array(str(info.get("command", ""))), commit=np.array(str(info.get("commit", ""))),
+                        info=np.array(json.dumps(info)))
 
 
 def parse_args(argv: list[str], base: dict | None = None) -> dict:
@@ -234,6 +352,8 @@ def parse_args(argv: list[str], base: dict | None = None) -> dict:
             cfg["plan"].update({str(k): float(v) for k, v in dict(val).items()})
         elif key == "init":
             cfg["init"] = dict(val)
+        elif key == "nominal":
+            cfg[key] = None if val is None else str(val)
         elif key in DEFAULTS and key not in ("task", "out"):
             cfg[key] = type(DEFAULTS[key])(val)
         else:
@@ -249,7 +369,7 @@ def parse_args(argv: list[str], base: dict | None = None) -> dict:
             continue
         if not sep or key not in DEFAULTS:
             raise ValueError(f"gpsexp-demo: bad argument {a!r}; use key=value with key in {', '.join(DEFAULTS)}")
-        if key in ("task", "out"):
+        if key in _STRINGS:
             cfg[key] = val
             continue
         try:
@@ -259,6 +379,12 @@ def parse_args(argv: list[str], base: dict | None = None) -> dict:
     for key in ("horizon", "replan", "iters"):
         if cfg[key] < 1:
             raise ValueError(f"gpsexp-demo: {key}={cfg[key]} must be >= 1")
+    for key in ("var", "r", "lin_eps"):
+        if not cfg[key] > 0:
+            raise ValueError(f"gpsexp-demo: {key}={cfg[key]} must be > 0")
+    for key in ("q_pos", "q_vel", "q_height", "q_pitch", "q_x"):
+        if not cfg[key] >= 0:
+            raise ValueError(f"gpsexp-demo: {key}={cfg[key]} must be >= 0")
     if cfg["replan"] >= cfg["horizon"]:
         raise ValueError(f"gpsexp-demo: replan={cfg['replan']} must be below horizon={cfg['horizon']}")
     return cfg
@@ -303,11 +429,22 @@ def main(argv: list[str] | None = None) -> int:
         if t % 50 < cfg["replan"]:
             print(f"t {t:4d}/{task.T}  x {X[-1, 1]:6.3f} m  z {X[-1, 0]:+.3f}  pitch {X[-1, 2]:+.3f}", flush=True)
 
-    ctrl, X, U, info = make_demo(task, cond, cfg, progress, plan=plan_task)
+    try:
+        ctrl, X, U, info = make_demo(task, cond, cfg, progress, plan=plan_task)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     fell = bool(task.fallen(X[None])[0])
     info.update(command="gpsexp-demo " + " ".join(argv), commit=commit, settings=cfg,
                 distance=float(X[-1, 1] - X[0, 1]), fell=fell,
                 cost=float(task.cost(X[None], U[None], cond).sum()))
+    if cfg["check_n"]:
+        vs = sorted(set(CHECK_VARS) | {cfg["var"]})
+        info["robustness"] = {"n": cfg["check_n"], "seed": cfg["check_seed"], "noise_sigma": 2.0,
+                              "by_var": noise_robustness(task, cond, ctrl, vs, cfg["check_n"], cfg["check_seed"])}
+        for v, r in info["robustness"]["by_var"].items():
+            print(f"noise var {v}: {task.metric_name} {r['distance']:.2f} m (mean of {cfg['check_n']}), "
+                  f"fall fraction {r['fall_fraction']:.2f}", flush=True)
     save_demo(out, ctrl, X, U, info)
     print(f"wrote {out}: distance {info['distance']:.3f} m in {task.T * task.dt:.1f} s, fell: {fell}, "
           f"cost {info['cost']:.1f}")

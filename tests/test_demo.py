@@ -1,9 +1,12 @@
 """The walker demonstration (gpsexp/data/walker_demo.npz, made by ``gpsexp-demo task=walker``).
 
-Truths: the shipped file is what conf/task/walker.yaml starts from; the noise-free rollout of its
-controller on the true model reproduces the stored nominal trajectory and keeps the walker up for
-all T steps while it walks forward; the planner's executed feedback law reproduces its own
-trajectory exactly (a short run); bad demo arguments fail with one line.
+Truths: the TVLQR tracking gains equal scipy's discrete algebraic Riccati solution far from the
+horizon end on a time-invariant system, and the one-step closed form at the end; the shipped file
+is what conf/task/walker.yaml starts from, has the documented fields, and the noise-free rollout of
+its controller on the true model reproduces the stored nominal trajectory and keeps the walker up
+for all T steps while it walks forward; the planner's executed feedback law and the tracking law
+reproduce their trajectory exactly (a short run); restabilizing a saved nominal keeps it; bad demo
+arguments fail with one line.
 """
 from __future__ import annotations
 
@@ -12,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.linalg
 from omegaconf import OmegaConf
 
 from gpsexp import demo
@@ -25,6 +29,62 @@ CONF = Path(__file__).resolve().parents[1] / "conf" / "task"
 @pytest.fixture(scope="module")
 def walker():
     return make_task(OmegaConf.load(CONF / "walker.yaml"))
+
+
+def _lti(seed=0, dX=4, dU=2):
+    rng = np.random.default_rng(seed)
+    A = np.eye(dX) + 0.1 * rng.standard_normal((dX, dX))  # open-loop unstable in general
+    B = rng.standard_normal((dX, dU))
+    M = rng.standard_normal((dX, dX))
+    Q = M @ M.T + 0.1 * np.eye(dX)
+    R = np.diag(rng.uniform(0.5, 2.0, dU))
+    return A, B, Q, R
+
+
+def test_tvlqr_gains_equal_the_discrete_riccati_solution_far_from_the_end():
+    A, B, Q, R = _lti()
+    T = 300
+    K = demo.tvlqr_gains(np.repeat(A[None], T - 1, 0), np.repeat(B[None], T - 1, 0), Q, R)
+    P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    K_inf = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    np.testing.assert_allclose(K[0], K_inf, rtol=1e-8, atol=1e-10)
+    assert np.abs(np.linalg.eigvals(A + B @ K[0])).max() < 1.0 < np.abs(np.linalg.eigvals(A)).max()
+    # the horizon end: V_T = 0, so K_{T-1} = 0 and K_{T-2} = -(R + B^T Q B)^-1 B^T Q A
+    np.testing.assert_array_equal(K[-1], 0.0)
+    np.testing.assert_allclose(K[-2], -np.linalg.solve(R + B.T @ Q @ B, B.T @ Q @ A), rtol=1e-10)
+
+
+def test_tvlqr_gains_time_varying_weights_and_bad_R():
+    A, B, Q, R = _lti(1)
+    T = 5
+    Qs = np.stack([Q * (1 + t) for t in range(T)])
+    K = demo.tvlqr_gains(np.repeat(A[None], T - 1, 0), np.repeat(B[None], T - 1, 0), Qs, R)
+    # one step from the end by hand, with the weight of step T-1
+    np.testing.assert_allclose(K[-2], -np.linalg.solve(R + B.T @ Qs[-1] @ B, B.T @ Qs[-1] @ A), rtol=1e-10)
+    with pytest.raises(ValueError, match="positive definite"):
+        demo.tvlqr_gains(np.repeat(A[None], T - 1, 0), np.repeat(B[None], T - 1, 0), Q, -R)
+
+
+def test_tracking_weights_put_each_weight_on_its_coordinate():
+    cfg = dict(q_pos=0.1, q_vel=0.01, q_height=2.0, q_pitch=10.0, q_x=0.0, r=1.0, height_index=0,
+               pitch_index=2, x_index=1)
+    Q, r = demo.tracking_weights(18, 9, cfg)
+    np.testing.assert_array_equal(np.diag(Q), [2.0, 0.0, 10.0] + [0.1] * 6 + [0.01] * 9)
+    assert r == 1.0 and np.count_nonzero(Q - np.diag(np.diag(Q))) == 0
+
+
+def test_shipped_demo_has_the_documented_fields():
+    with np.load(DATA / "walker_demo.npz", allow_pickle=False) as z:
+        assert {"K", "k", "cov", "X", "U", "command", "commit", "info"} <= set(z.files)
+        info = json.loads(str(z["info"]))
+        assert str(z["command"]) == info["command"] and str(z["commit"]) == info["commit"]
+        K, k, X, U = z["K"], z["k"], z["X"], z["U"]
+    assert info["command"].startswith("gpsexp-demo") and info["commit"]
+    assert info["settings"]["track"] == 1
+    np.testing.assert_allclose(k, U - np.einsum("tux,tx->tu", K, X), atol=1e-9)  # u = U + K (x - X)
+    rob = info["robustness"]["by_var"]
+    assert {"1e-05", "0.0001", "0.001"} <= set(rob)
+    assert all(0.0 <= r["fall_fraction"] <= 1.0 for r in rob.values())
 
 
 def test_shipped_demo_keeps_walking(walker):
@@ -51,12 +111,36 @@ def test_planner_reproduces_its_trajectory():
     dcfg.update(horizon=6, replan=2, iters=1, init_iters=2)
     ctrl, X, U, info = demo.make_demo(task, task.conditions[0], dcfg)
     assert info["replay_max_abs_diff"] == 0.0  # the executed law, rolled out from x0, is the gait
+    assert dcfg["track"] == 1 and info["nominal_max_abs_diff"] < 1e-9  # so is the tracking law
     assert ctrl.K.shape == (12, 6, 18) and np.all(ctrl.cov[:, 0, 0] == dcfg["var"])
+
+
+def test_restabilizing_a_saved_nominal_keeps_it(tmp_path):
+    cfg = OmegaConf.to_container(OmegaConf.load(CONF / "walker.yaml"))
+    dcfg = demo.parse_args([], cfg["demo"])
+    cfg["init"] = dcfg["init"]
+    cfg["T"] = 10
+    task = make_task(cfg)
+    cond = task.conditions[0]
+    dcfg.update(horizon=4, replan=2, iters=1, init_iters=1, track=0)
+    ctrl0, X, U, _ = demo.make_demo(task, cond, dcfg)
+    demo.save_demo(tmp_path / "d.npz", ctrl0, X, U, {"command": "gpsexp-demo test", "commit": "x"})
+    ctrl, X1, U1, info = demo.make_demo(task, cond, {**dcfg, "track": 1, "nominal": str(tmp_path / "d.npz")})
+    np.testing.assert_array_equal(X1, X)
+    np.testing.assert_array_equal(U1, U)
+    fx, fu = demo.linearize_along(task, cond, X, U, eps=dcfg["lin_eps"])
+    Q, r = demo.tracking_weights(task.dX, task.nq, dcfg)
+    np.testing.assert_allclose(ctrl.K, demo.tvlqr_gains(fx, fu, Q, r * np.eye(task.dU)), rtol=1e-12)
+    batch = sample_controller(task, cond, ctrl, np.zeros((1, task.T, task.dU)))
+    np.testing.assert_allclose(batch.X[0], X, atol=1e-9)
+    with pytest.raises(ValueError, match="track=1"):
+        demo.make_demo(task, cond, {**dcfg, "track": 0, "nominal": str(tmp_path / "d.npz")})
 
 
 @pytest.mark.parametrize("args,match", [
     (["horizon"], "key=value"), (["bogus=1"], "bogus"), (["horizon=x"], "not a number"),
     (["replan=40", "horizon=35"], "below horizon"), (["plan.cost.0.wu=abc"], "not a number"),
+    (["var=0"], "var=0.0 must be > 0"), (["r=-1"], "r=-1.0 must be > 0"), (["q_pitch=-2"], "q_pitch"),
 ])
 def test_bad_arguments_one_line(args, match):
     with pytest.raises(ValueError, match=match) as exc:

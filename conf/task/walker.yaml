@@ -29,16 +29,23 @@ conditions:
   - {qpos: [0, 0, 0, 0, 0, 0, 0, 0, 0], qvel: [0, 0, 0, 0, 0, 0, 0, 0, 0]}
 test_conditions: []
 # Initial controller: the demonstration (gpsexp/data/walker_demo.npz, made by `gpsexp-demo task=walker`
-# with the settings below): the gait's time-varying linear feedback and its covariance; add
-# `var: v` to replace the covariance by v * I. Measured (10 rollouts each, smoothed noise): the
-# noise-free rollout walks 4.86 m without falling, but the time-varying feedback is fragile:
-# with var 1e-5 / 1e-4 / 1e-3 (the file's), 8 / 8 / 10 of 10 noisy rollouts fall (mostly after
-# 2-3 s). Contact timing shifts under noise and a time-indexed linear law does not follow it.
+# with the settings below): a time-varying LQR tracking controller around the demonstrated gait
+# (u_t = U_t + K_t (x_t - X_t)) and its covariance; add `var: v` to replace the covariance by v * I.
+# Its noise-free rollout is the gait (4.86 m in 5 s, upright). Robustness (the file's info.robustness,
+# 20 rollouts of smoothed noise, sigma 2 steps): see the demo section; the planner's own executed
+# feedback (track: 0) fell in 17 / 18 / 20 of 20 rollouts at var 1e-5 / 1e-4 / 1e-3.
 init: {from: walker_demo.npz}
-# gpsexp-demo task=walker: receding-horizon iLQG on the true model (gpsexp/demo.py). The planner's
-# cost is the task's with these edits (plan.<path> in this config): control weight 0.1 (not 1e-4:
-# with 1e-4 the plans bang the actuators and fall), target speed 1.0 m/s (not 2.1), height weight
-# 10, plus 1/2 w_pitch pitch^2. The saved demonstration and its reported cost use the task's cost.
+# gpsexp-demo task=walker (gpsexp/demo.py): (1) receding-horizon iLQG on the true model makes the
+# gait. The planner's cost is the task's with these edits (plan.<path> in this config): control
+# weight 0.1 (not 1e-4: with 1e-4 the plans bang the actuators and fall), target speed 1.0 m/s
+# (not 2.1), height weight 10, plus 1/2 w_pitch pitch^2. The saved demonstration and its reported
+# cost use the task's cost. (2) track: 1 replaces the planner's short-horizon gains by full-horizon
+# TVLQR tracking gains around the gait: dynamics linearized along it with finite-difference step
+# lin_eps (1e-2: secant Jacobians across contact onsets; 1e-6 gives |A| ~ 1e5 there and gains that
+# make every noisy rollout fall), cost 1/2 dx^T Q dx + 1/2 r |du|^2, Q = diag(q_pos joint angles,
+# q_height, q_pitch, q_x forward position, q_vel velocities). Soft gains (max |K| ~ 100) were
+# measured best: stiffer ones (r 0.3, q_pos 0.3, q_height 100) saturate the motors and fall more.
+# `gpsexp-demo task=walker nominal=walker_demo.npz` restabilizes the saved gait without planning.
 demo:
   horizon: 35          # planning horizon, control steps (0.35 s)
   replan: 2            # replan every 2 control steps
@@ -50,6 +57,18 @@ demo:
   var: 1.0e-3          # covariance var * I of the saved controller
   plan: {cost.0.wu: 0.1, cost.1.target: 1.0, cost.2.weight: 10.0}
   init: {kp: 100.0, kd: 10.0, var: 0.01, u0: 0.0, gravity_comp: true}   # where the planner starts: PD hold of the standing pose
+  track: 1             # ship the TVLQR tracking controller (0: the planner's executed feedback)
+  lin_eps: 1.0e-2
+  q_pos: 0.1
+  q_vel: 0.01
+  q_height: 0.0
+  q_pitch: 10.0
+  q_x: 0.0
+  r: 1.0
+  height_index: 0
+  x_index: 1
+  check_n: 20          # noisy rollouts per covariance for info.robustness (seed check_seed)
+  check_seed: 0
 point: {sites: [torso_site]}   # drawn as the path in renders (no cost or metric uses it)
 obs_indices: [0, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17]  # a policy sees all but the world x
 render: {width: 480, height: 360, camera: side, path_width: 0.01}
