@@ -31,9 +31,11 @@ test_conditions: []
 # Initial controller: the demonstration (gpsexp/data/walker_demo.npz, made by `gpsexp-demo task=walker`
 # with the settings below): a time-varying LQR tracking controller around the demonstrated gait
 # (u_t = U_t + K_t (x_t - X_t)) and its covariance; add `var: v` to replace the covariance by v * I.
-# Its noise-free rollout is the gait (4.86 m in 5 s, upright). Robustness (the file's info.robustness,
-# 20 rollouts of smoothed noise, sigma 2 steps): see the demo section; the planner's own executed
-# feedback (track: 0) fell in 17 / 18 / 20 of 20 rollouts at var 1e-5 / 1e-4 / 1e-3.
+# Its noise-free rollout is the gait (4.86 m in 5 s, upright). Measured (the file's info.robustness:
+# 20 rollouts, smoothed noise of sigma 2 steps, seed 0): at var 1e-5 / 1e-4 / 1e-3 (the file's)
+# 4 / 5 / 4 of 20 fall (mean distance_travelled 3.90 / 3.66 / 3.94 m, a fall counting 0), at 1e-2
+# 16 of 20; the planner's own executed feedback (track: 0, the previous file) fell in 17 / 18 / 20
+# of 20 at 1e-5 / 1e-4 / 1e-3 (0.70 / 0.49 / 0.00 m).
 init: {from: walker_demo.npz}
 # gpsexp-demo task=walker (gpsexp/demo.py): (1) receding-horizon iLQG on the true model makes the
 # gait. The planner's cost is the task's with these edits (plan.<path> in this config): control
