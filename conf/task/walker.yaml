@@ -48,7 +48,7 @@ init: {from: walker_demo.npz}
 # q_height, q_pitch, q_x forward position, q_vel velocities). Soft gains (max |K| ~ 100) were
 # measured best: stiffer ones (r 0.3, q_pos 0.3, q_height 100) saturate the motors and fall more.
 # The optimum is narrow (fall fraction at var 1e-3, same 20 noise sequences: lin_eps 3e-3 0.30,
-# 1e-2 0.20, 3e-2 0.85; 10 rollouts: r 0.6 0.3, r 1 0.1, r 2 0.8), tuned on this one gait.
+# 1e-2 0.20, 3e-2 0.85; 10 rollouts: r 0.6 0.3, r 1 0.1, r 2 0.7), tuned on this one gait.
 # `gpsexp-demo task=walker nominal=walker_demo.npz` restabilizes the saved gait without planning.
 demo:
   horizon: 35          # planning horizon, control steps (0.35 s)
