@@ -43,8 +43,8 @@ init: {from: walker_demo.npz}
 # (not 2.1), height weight 10, plus 1/2 w_pitch pitch^2. The saved demonstration and its reported
 # cost use the task's cost. (2) track: 1 replaces the planner's short-horizon gains by full-horizon
 # TVLQR tracking gains around the gait: dynamics linearized along it with finite-difference step
-# lin_eps (1e-2: secant Jacobians across contact onsets; 1e-6 gives |A| ~ 1e5 there and gains that
-# make every noisy rollout fall), cost 1/2 dx^T Q dx + 1/2 r |du|^2, Q = diag(q_pos joint angles,
+# lin_eps (1e-2: secant Jacobians across contact onsets; 1e-6 gives |A| ~ 1e5 there, gains up to
+# 1e4 and 2 of 6 falls at var 1e-3 where 1e-2 had none), cost 1/2 dx^T Q dx + 1/2 r |du|^2, Q = diag(q_pos joint angles,
 # q_height, q_pitch, q_x forward position, q_vel velocities). Soft gains (max |K| ~ 100) were
 # measured best: stiffer ones (r 0.3, q_pos 0.3, q_height 100) saturate the motors and fall more.
 # The optimum is narrow (fall fraction at var 1e-3, same 20 noise sequences: lin_eps 3e-3 0.30,
