@@ -158,7 +158,7 @@ def reach2d():
 
 
 def test_cost_decreases_monotonically_on_reach2d(reach2d):
-    cfg = OmegaConf.to_container(OmegaConf.load(CONF / "algo" / "ilqg.yaml"))
+    cfg = OmegaConf.to_container(OmegaConf.load(CONF / "algo" / "ilqg.yaml"), resolve=True)  # init_noise: the task default (none here: 0.0)
     algo = ILQG(reach2d, cfg, {"name": "gmm"}, 5, np.random.default_rng(0))  # prior=gmm ignored
     J0 = algo.conds[0].J
     logs = [algo.iterate() for _ in range(8)]

@@ -63,11 +63,15 @@ def _sweep_jobs(name: str) -> list[dict]:
     with initialize_config_dir(config_dir=str(SWEEPS), version_base="1.3"):
         base = compose(config_name=name, overrides=search, return_hydra_config=True)
         params = {k: str(v).split(",") for k, v in base.hydra.sweeper.params.items()}
+        # one composition per value of the method axis (+preset), on the first task: the grid is
+        # the product of the axes (BasicSweeper), and a preset does not depend on the task
+        tasks = params.pop("task")
         jobs = []
         for combo in itertools.product(*params.values()):
-            ov = [f"{k}={v}" for k, v in zip(params, combo)]
-            cfg = compose(config_name=name, overrides=search + ov)
-            jobs.append({"overrides": ov, **OmegaConf.to_container(cfg, resolve=False)})
+            ov = [f"task={tasks[0]}"] + [f"{k}={v}" for k, v in zip(params, combo)]
+            cfg = OmegaConf.to_container(compose(config_name=name, overrides=search + ov), resolve=False)
+            for t in tasks:
+                jobs.append({"overrides": [f"task={t}", *ov[1:]], **cfg, "task": {**cfg["task"], "name": t}})
     GlobalHydra.instance().clear()
     return jobs
 
