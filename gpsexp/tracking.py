@@ -31,11 +31,13 @@ os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
 
 __all__ = ["resolve_uri", "check_reachable", "init_store", "flatten", "RunLog", "StoreInitCallback",
            "ui_command", "TrackingError", "sqlite_path", "enable_wal", "is_locked", "retry_locked",
-           "EXPERIMENT_KIND_TAG", "EXPERIMENT_KIND"]
+           "EXPERIMENT_KIND_TAG", "EXPERIMENT_KIND", "ui_url", "UI_DEFAULT"]
 
-# The MLflow 3 UI opens an experiment without this tag in its GenAI (tracing) view.
+# The experiment's kind for the MLflow UI. MLflow 3.18's UI no longer routes on it (see ui_url);
+# it still marks the experiment as model training (no "experiment type" prompt, older 3.x UIs).
 EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
 EXPERIMENT_KIND = "custom_model_development"
+UI_DEFAULT = "http://127.0.0.1:5000"  # where `mlflow ui` listens unless given --host/--port
 
 LOCK_RETRIES = 12          # attempts after the first for a write that finds the database locked
 LOCK_BACKOFF_S = 0.05      # first wait; doubles per attempt (with jitter), capped at LOCK_BACKOFF_MAX_S
@@ -55,12 +57,26 @@ def resolve_uri(tracking_uri: str | None, output_root: str | os.PathLike) -> str
     return f"sqlite:///{root / 'mlflow.db'}"
 
 
-def ui_command(uri: str) -> str:
-    if uri.startswith("sqlite:"):
-        return f"mlflow ui --backend-store-uri {uri}"
+def ui_url(base: str, experiment_id: str | None = None) -> str:
+    """The MLflow UI page of an experiment's runs table, in its "Model training" view.
+
+    MLflow 3.18's UI takes the experiment kind from its sidebar switch "GenAI / Model training"
+    (``workflowType``: the URL's query parameter, else the browser's localStorage, default GenAI),
+    not from the experiment's ``mlflow.experimentKind`` tag: ``/#/experiments/<id>`` in a fresh
+    browser redirects to the GenAI overview. ``?workflowType=machine_learning`` overrides the
+    switch for that page. Without an experiment id: the home page (choose "Model training")."""
+    base = base.rstrip("/")
+    if experiment_id is None:
+        return base + "/"
+    return f"{base}/#/experiments/{experiment_id}/runs?workflowType=machine_learning"
+
+
+def ui_command(uri: str, experiment_id: str | None = None) -> str:
+    """How to browse the store: the command that serves the UI (none for a tracking server) and
+    the page that opens the experiment's runs table (:func:`ui_url`)."""
     if uri.startswith(("http://", "https://")):
-        return f"open {uri} in a browser"
-    return f"mlflow ui --backend-store-uri {uri}"
+        return f"open {ui_url(uri, experiment_id)} in a browser"
+    return f"mlflow ui --backend-store-uri {uri}, then open {ui_url(UI_DEFAULT, experiment_id)}"
 
 
 def check_reachable(uri: str, timeout: float = 5.0) -> None:
@@ -184,7 +200,8 @@ def init_store(uri: str, experiment: str, output_root: str | os.PathLike) -> str
     running all of MLflow's migrations again.
 
     The experiment carries the tag ``mlflow.experimentKind = custom_model_development`` (added to
-    an existing experiment that lacks it), so the MLflow UI shows runs, not its GenAI view."""
+    an existing experiment that lacks it; a kind the user chose is kept). MLflow 3.18's UI does not
+    route on that tag: open the experiment with :func:`ui_url` to land on its runs table."""
     import mlflow
     from mlflow.tracking import MlflowClient
 

@@ -166,7 +166,7 @@ def test_experiment_kind_tag_on_new_and_existing_experiments(tmp_path):
     uri, exp_id = _sqlite_store(tmp_path)
     client = MlflowClient(uri)
     assert client.get_experiment(exp_id).tags["mlflow.experimentKind"] == "custom_model_development"
-    old_id = client.create_experiment("made-elsewhere")  # no kind tag: the UI would open GenAI
+    old_id = client.create_experiment("made-elsewhere")  # no kind tag
     assert "mlflow.experimentKind" not in client.get_experiment(old_id).tags
     assert tracking.init_store(uri, "made-elsewhere", tmp_path) == old_id
     assert client.get_experiment(old_id).tags["mlflow.experimentKind"] == "custom_model_development"
@@ -179,6 +179,17 @@ def test_experiment_kind_tag_on_new_and_existing_experiments(tmp_path):
 def test_experiment_kind_tag_through_a_server(server, tmp_path):
     exp_id = tracking.init_store(server, "kind-check", tmp_path)
     assert MlflowClient(server).get_experiment(exp_id).tags["mlflow.experimentKind"] == "custom_model_development"
+
+
+def test_ui_command_opens_the_runs_table_in_model_training_view():
+    """MLflow 3.18's UI picks GenAI vs model training from the URL's workflowType (else the
+    browser's stored choice, default GenAI), not from the experiment's kind tag; the printed page
+    must carry it (the browser check is tests/test_ui.py)."""
+    page = "/#/experiments/7/runs?workflowType=machine_learning"
+    assert tracking.ui_command("sqlite:////tmp/o/mlflow.db", "7") == (
+        f"mlflow ui --backend-store-uri sqlite:////tmp/o/mlflow.db, then open http://127.0.0.1:5000{page}")
+    assert tracking.ui_command("http://10.0.0.5:8080/", "7") == f"open http://10.0.0.5:8080{page} in a browser"
+    assert tracking.ui_url("http://h:1") == "http://h:1/"  # no experiment: the home page
 
 
 # ---------------------------------------------------------------- retries of locked writes
