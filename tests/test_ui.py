@@ -20,10 +20,12 @@ import os
 import re
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import time
 import urllib.request
+import zlib
 from pathlib import Path
 
 import pytest
@@ -37,7 +39,20 @@ pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no Chromium installed 
                                 "or google-chrome on PATH): the MLflow UI cannot be checked in a browser")
 
 WAIT_S = 600  # generous: a loaded CI machine; nothing here is a timed assert
-PNG_1x1 = base64.b64decode("iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAIAAACQd1PeAAAADElEQVR4nGP4z8AAAAMBAQDJ/pLvAAAAAElFTkSuQmCC")
+
+
+def _png(w: int, h: int) -> bytes:
+    """A w x h RGB gradient as PNG bytes (the stand-in report figure)."""
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    rows = b"".join(b"\0" + bytes(v for x in range(w) for v in (255 * x // w, 255 * y // h, 160)) for y in range(h))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b""))
+
+
+def _png_size(data: bytes) -> tuple[int, int]:
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", data[:8]
+    return struct.unpack(">II", data[16:24])
 
 
 def _env(**extra):
@@ -204,11 +219,12 @@ def store(tmp_path_factory):
                     break
     if png is None:  # a stand-in: a run named report with one figure
         report = c.create_run(exp_id, run_name="report", tags={"gpsexp.role": "report"})
-        tracking.RunLog(uri, report.info.run_id, c).bytes(PNG_1x1, "figures/standin.png")
+        tracking.RunLog(uri, report.info.run_id, c).bytes(_png(96, 64), "figures/standin.png")
         c.set_terminated(report.info.run_id)
         png = "figures/standin.png"
+    png_size = _png_size(tracking.RunLog(uri, report.info.run_id, c).download(png))
     return dict(root=root, uri=uri, exp_id=exp_id, parent=parent, seeds=seeds, report=report, png=png,
-                stdout=p.stdout)
+                png_size=png_size)
 
 
 @pytest.fixture(scope="module")
@@ -314,18 +330,22 @@ def test_artifacts_are_listed_and_an_image_is_shown(store, ui, browser):
         browser.wait(lambda t: "config.yaml" in t and "curves.csv" in t, f"config.yaml and curves.csv of the {name}",
                      shots / f"ui_artifacts_{name}_failed.png")
     browser.screenshot(shots / "ui_artifacts_seed.png")
-    # open curves.csv: its header (1-based iterations) is previewed as text
-    browser.click("[...document.querySelectorAll('*')].find(e => e.children.length == 0 && e.innerText == 'curves.csv')")
-    browser.wait(lambda t: re.search(r"\biteration\b", t) is not None, "the preview of curves.csv")
+    # curves.csv opens as a preview of its table (header: iteration, ..., target_distance)
+    browser.goto(_run_page(ui, store, store["seeds"]["0"], "artifacts/curves.csv"))
+    browser.wait(lambda t: re.search(r"\biteration\b", t) and "target_distance" in t, "the preview of curves.csv",
+                 shots / "ui_curves_failed.png")
+    browser.screenshot(shots / "ui_curves_csv.png")
     report, png = store["report"], store["png"]
     browser.goto(_run_page(ui, store, report, f"artifacts/{png}"))
     browser.wait(lambda t: png.rsplit("/", 1)[-1] in t, f"the report's {png}")
-    loaded = "[...document.querySelectorAll('img')].filter(i => i.complete && i.naturalWidth > 0 && " \
-             "!i.src.includes('/static-files/')).length"
+    # the preview is an <img> of the artifact's bytes (a blob from get-artifact), at the PNG's size
+    w, h = store["png_size"]
+    shown = ("[...document.querySelectorAll('img')].filter(i => i.src.startsWith('blob:') && i.complete && "
+             f"i.naturalWidth == {w} && i.naturalHeight == {h} && i.offsetWidth > 0).length")
     t_end = time.time() + WAIT_S
-    while not browser.js(loaded):
+    while not browser.js(shown):
         if time.time() > t_end:
             browser.screenshot(shots / "ui_report_failed.png")
-            pytest.fail(f"no image shown for {png} at {browser.js('location.href')}")
+            pytest.fail(f"no {w}x{h} image shown for {png} at {browser.js('location.href')}")
         browser.pump(1.0)
     browser.screenshot(shots / "ui_report_figure.png")
