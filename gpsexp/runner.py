@@ -663,6 +663,7 @@ class _Launch:
     children: dict = field(default_factory=dict)  # seed -> child run id
     existed: set = field(default_factory=set)     # seeds whose child run existed before (resume)
     skipped: bool = False                         # resume found this config FINISHED: nothing runs
+    experiment_id: str | None = None
 
 
 def _open(cfg: DictConfig, launch: _Launch) -> None:
@@ -674,7 +675,7 @@ def _open(cfg: DictConfig, launch: _Launch) -> None:
     resolved.pop("hydra", None)
     launch.task = _build_check(resolved)
     launch.uri = tracking.resolve_uri(resolved.get("tracking_uri"), resolved["output_root"])
-    exp_id = tracking.init_store(launch.uri, resolved["experiment"], resolved["output_root"])
+    exp_id = launch.experiment_id = tracking.init_store(launch.uri, resolved["experiment"], resolved["output_root"])
     client = launch.client = MlflowClient(launch.uri)
     launch.seeds = [resolved["seed"] + i for i in range(resolved["seeds"])]
     resume = resolved.get("resume", False) not in (False, None, "false")
@@ -701,7 +702,7 @@ def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list
     status = "FINISHED" if all(r.status == "FINISHED" for r in results) else "FAILED"
     client.set_terminated(launch.parent_id, status)
     metric = launch.task.metric_name
-    _print_summary(results, metric, launch.task.metric_goal, launch.uri, launch.parent_id)
+    _print_summary(results, metric, launch.task.metric_goal, launch.uri, launch.parent_id, launch.experiment_id)
     _write_job_result(launch.resolved, results, metric, launch.parent_id, status)
     return results
 
@@ -759,7 +760,8 @@ def run(cfg: DictConfig) -> list[SeedResult]:
         raise SystemExit(143 if isinstance(exc, Terminated) else 130) from None
 
 
-def _print_summary(results: list[SeedResult], metric: str, goal: str, uri: str, parent_id: str) -> None:
+def _print_summary(results: list[SeedResult], metric: str, goal: str, uri: str, parent_id: str,
+                   experiment_id: str | None = None) -> None:
     """Per-seed table (errors were printed once, when they happened, and are in the runs)."""
     lines = ["", f"{'seed':>5}  {'status':<9} {'run id':<34} {'final ' + metric:>22} {'best':>10} {'samples':>8}"]
     for r in results:
@@ -768,7 +770,7 @@ def _print_summary(results: list[SeedResult], metric: str, goal: str, uri: str, 
         best = f"{(max if goal == 'max' else min)(vals):.4f}" if vals else "-"
         samples = int(r.rows[-1]["samples"]) if r.rows else 0
         lines.append(f"{r.seed:>5}  {r.status:<9} {r.run_id:<34} {final:>22} {best:>10} {samples:>8}")
-    lines += ["", f"parent run {parent_id}; browse with: {tracking.ui_command(uri)}"]
+    lines += ["", f"parent run {parent_id}; browse with: {tracking.ui_command(uri, experiment_id)}"]
     for line in lines:
         log.info(line)
 

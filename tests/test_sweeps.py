@@ -115,6 +115,8 @@ def test_max_samples_stops_each_seed_at_the_sample_budget(tmp_path):
               f"output_root={tmp_path}"])
     assert p.returncode == 0, p.stderr[-3000:]
     c, parents, (child,) = _runs(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    exp_id = c.get_experiment_by_name("gpsexp").experiment_id  # the summary links the runs table itself
+    assert f"/#/experiments/{exp_id}/runs?workflowType=machine_learning" in p.stdout + p.stderr
     hist = sorted(c.get_metric_history(child.info.run_id, "samples"), key=lambda m: m.step)
     assert [(m.step, m.value) for m in hist] == [(1, 3.0), (2, 6.0), (3, 9.0)]
     assert child.info.status == "FINISHED" and parents[0].info.status == "FINISHED"
