@@ -1,8 +1,11 @@
 """Per-task speed and fit accuracy of ``algo=lqr`` with the GMM prior (5 samples), real rollouts.
 
 For each task (peg2d, peg3d, octopus, swimmer): the task's initial controller and ``--iters``
-LQR iterations (the real ``LQR.iterate`` code path; ``prior.update`` and ``dynamics.fit`` are
-timed by wrapping them).  Columns, medians over the iterations in ms: sampling (5 rollouts + the
+LQR iterations on its first condition (the steps of ``LQR.iterate``: ``LocalTrajectory.sample``
++ ``evaluate``, the cost expansion, ``prior.update``, ``dynamics.fit``, ``adapt`` + ``update``,
+called one by one so each is timed).  All times are CPU times of this process
+(``time.process_time``, BLAS single-threaded), not wall time: the benchmark is meant to run on a
+loaded machine.  Columns, medians over the iterations in ms: sampling (5 rollouts + the
 evaluation rollout), cost expansion, prior update (GMM EM), fit (prior evaluation + per-step
 fit), optimization (step adaptation + KL step), the whole iteration, the EM iterations (median),
 and the one-step prediction error of each iteration's fitted dynamics on ``--heldout`` held-out
@@ -14,7 +17,10 @@ Baseline "ref": a port of the public reference implementation's algorithm (cbfin
 /work/shared/research/gps_reference.md sections 4.1-4.3; random hard-assignment init, warm start
 only at equal K, up to 100 EM iterations, relative tolerance 1e-5, per-cluster Cholesky E-step
 and per-cluster M-step, per-time-step fit loop).  It is run on the first ``--ref-iters`` batches
-of the same run (the same real rollouts) and timed update + fit, as in gps_reference.md 8.
+(default: all) of the same run (the same real rollouts) and timed update + fit, as in
+gps_reference.md 8; the speed-up is the ratio of the summed CPU times over those batches, and
+"full buffer" the ratio on the batches after the buffer is full (iteration >= 4 with 5 samples
+and max_samples 20).
 
 Before/after: ``--rev REV`` runs the same benchmark with the ``gpsexp`` package of git revision
 REV (extracted with ``git archive`` to a temporary directory, run in a subprocess).
@@ -184,12 +190,17 @@ def rel_error(Fm, fv, X, U) -> float:
     return float(((pred - X[:, 1:]) ** 2).mean() / base)
 
 
+def _cpu() -> float:
+    """CPU seconds of this process (all threads; BLAS is single-threaded here)."""
+    return time.process_time()
+
+
 def run_task(name: str, iters: int, heldout: int, ref_iters: int, prior_over: dict, seed=0,
              keep_data: bool = False) -> dict:
     import numpy as np
     from omegaconf import OmegaConf
 
-    import gpsexp.dynamics as dynmod
+    from gpsexp import dynamics as dynmod
     from gpsexp.algos.lqr import LQR
     from gpsexp.sampling import sample_controller, smooth_noise
     from gpsexp.tasks import make_task
@@ -197,66 +208,56 @@ def run_task(name: str, iters: int, heldout: int, ref_iters: int, prior_over: di
     task = make_task(OmegaConf.to_container(OmegaConf.load(f"{ROOT}/conf/task/{name}.yaml"), resolve=True))
     pcfg = OmegaConf.to_container(OmegaConf.load(f"{ROOT}/conf/prior/gmm.yaml"))
     pcfg.update(prior_over)
+    pcfg.pop("name", None)
+    pcfg = {"name": "gmm", **pcfg}
     acfg = OmegaConf.to_container(OmegaConf.load(f"{ROOT}/conf/algo/lqr.yaml"))
     algo = LQR(task, acfg, pcfg, 5, np.random.default_rng(seed))
-    prior = algo.priors[0]
-    rec = {"update": [], "fit": [], "batches": []}
-    orig_update, orig_fit = prior.update, dynmod.fit
-
-    def timed_update(X, U):
-        t0 = time.perf_counter()
-        out = orig_update(X, U)
-        rec["update"].append(time.perf_counter() - t0)
-        rec["batches"].append((X.copy(), U.copy()))
-        return out
-
-    def timed_fit(*a, **kw):
-        t0 = time.perf_counter()
-        out = orig_fit(*a, **kw)
-        rec["fit"].append(time.perf_counter() - t0)
-        rec["dyn"] = out
-        return out
-
-    prior.update = timed_update
-    dynmod.fit = timed_fit
+    lt = algo.trajs[0]  # one condition (every task here has one training condition first)
+    prior = lt.prior
     hrng = np.random.default_rng(1000 + seed)
-    cond = task.conditions[0]
-    rows = []
-    try:
-        for it in range(iters):
-            t0 = time.perf_counter()
-            log = algo.iterate()
-            wall = time.perf_counter() - t0
-            m = log.metrics
-            g = getattr(prior, "gmm", None)
-            ctrl = algo.prev[0].ctrl  # the controller that produced this batch
-            H = sample_controller(task, cond, ctrl, smooth_noise(hrng, heldout, task.T, task.dU))
-            dyn = rec["dyn"]
-            rows.append(dict(
-                sample=m["time_sample_s"], update=rec["update"][-1], fit=rec["fit"][-1],
-                cost=m["time_fit_s"] - rec["update"][-1] - rec["fit"][-1], opt=m["time_opt_s"],
-                iteration=wall, em=g.n_iterations if g is not None else 0,
-                K=g.K if g is not None else 0, err=rel_error(dyn.Fm, dyn.fv, H.X, H.U),
-                metric=m[task.metric_name], heldout=(H.X, H.U)))
-    finally:
-        dynmod.fit = orig_fit
+    rows, batches = [], []
+    for it in range(iters):
+        # the steps of LQR.iterate / LocalTrajectory.fit, each timed in CPU seconds
+        c0 = _cpu()
+        batch = lt.sample(algo.N)
+        ev = lt.evaluate()
+        c1 = _cpu()
+        cost = task.cost_expansion(batch.X, batch.U, lt.cond)
+        c2 = _cpu()
+        prior.update(batch.X, batch.U)
+        c3 = _cpu()
+        dyn = dynmod.fit(batch.X, batch.U, prior=prior, regularization=lt.cfg["regularization"],
+                         window=lt.fit_window)
+        c4 = _cpu()
+        lt.adapt(dyn, cost)
+        lt.update(dyn, cost)
+        c5 = _cpu()
+        batches.append((batch.X.copy(), batch.U.copy()))
+        ctrl = lt.prev.ctrl  # the controller that produced this batch
+        H = sample_controller(task, lt.cond, ctrl, smooth_noise(hrng, heldout, task.T, task.dU))
+        g = prior.gmm
+        metric = float(np.mean(task.metric(ev.X, lt.cond)))
+        rows.append(dict(
+            sample=c1 - c0, cost=c2 - c1, update=c3 - c2, fit=c4 - c3, opt=c5 - c4, iteration=c5 - c0,
+            em=g.n_iterations, K=g.K, err=rel_error(dyn.Fm, dyn.fv, H.X, H.U), metric=metric,
+            heldout=(H.X, H.U)))
     out = {"task": name, "T": task.T, "dX": task.dX, "dU": task.dU, "rows": rows}
     if ref_iters:
         RefPrior, ref_fit = _ref_classes()
         rp = RefPrior(np.random.default_rng(seed))
         ref = []
-        for i, (X, U) in enumerate(rec["batches"][:ref_iters]):
-            t0 = time.perf_counter()
+        for i, (X, U) in enumerate(batches[:ref_iters]):
+            c0 = _cpu()
             rp.update(X, U)
-            t1 = time.perf_counter()
+            c1 = _cpu()
             Fm, fv = ref_fit(X, U, rp)
-            t2 = time.perf_counter()
+            c2 = _cpu()
             Hx, Hu = rows[i]["heldout"]
-            ref.append(dict(update=t1 - t0, fit=t2 - t1, em=rp.gmm.n_iterations, K=rp.gmm.sigma.shape[0],
+            ref.append(dict(update=c1 - c0, fit=c2 - c1, em=rp.gmm.n_iterations, K=rp.gmm.sigma.shape[0],
                             err=rel_error(Fm, fv, Hx, Hu)))
         out["ref"] = ref
     if keep_data:
-        out["batches"] = rec["batches"]
+        out["batches"] = batches
     else:
         for r in rows:
             del r["heldout"]
@@ -272,9 +273,9 @@ def _med(v):
 def report(results: list[dict], label: str) -> None:
     import numpy as np
 
-    print(f"\n## {label}")
+    print(f"\n## {label}  (CPU ms: time.process_time, single-threaded BLAS)")
     print("| task | T, dX, dU | sample | cost exp. | prior update | fit | opt | iteration | EM its "
-          "| update+fit | ref update+fit (EM its) | speed-up vs ref | rel. 1-step err | ref err |")
+          "| update+fit | ref update+fit (EM its) | speed-up vs ref (full buffer) | rel. 1-step err | ref err |")
     print("|" + "---|" * 14)
     for res in results:
         R = res["rows"]
@@ -286,21 +287,29 @@ def report(results: list[dict], label: str) -> None:
         if "ref" in res:
             n = len(res["ref"])
             ours = sum(uf[:n])
-            theirs = sum(r["update"] + r["fit"] for r in res["ref"])
-            line += (f"{1e3 * ours:.0f} (first {n}) | {1e3 * theirs:.0f} "
-                     f"({','.join(str(r['em']) for r in res['ref'])}) | {theirs / ours:.1f}x | ")
-            line += (f"{np.mean([r['err'] for r in R[:n]]):.4f} (first {n}: all {np.mean([r['err'] for r in R]):.4f}) | "
+            ref_uf = [r["update"] + r["fit"] for r in res["ref"]]
+            theirs = sum(ref_uf)
+            full = slice(3, n)
+            full_s = (f" ({sum(ref_uf[full]) / sum(uf[full]):.1f}x)" if n > 3 else "")
+            line += (f"{1e3 * ours:.0f} (sum of {n}) | {1e3 * theirs:.0f} "
+                     f"({','.join(str(r['em']) for r in res['ref'])}) | {theirs / ours:.1f}x{full_s} | ")
+            line += (f"{np.mean([r['err'] for r in R[:n]]):.4f} | "
                      f"{np.mean([r['err'] for r in res['ref']]):.4f} |")
         else:
             line += f"{1e3 * _med(uf):.0f} | - | - | {np.mean([r['err'] for r in R]):.4f} | - |"
         print(line)
-    print("ms: medians over the iterations (update+fit and ref: sums over the first batches); "
-          "err: mean over iterations")
+    print("CPU ms: medians over the iterations (update+fit and ref: sums over the first n batches); "
+          "err: mean over those iterations")
     for res in results:
         R = res["rows"]
         print(f"  {res['task']}: per iteration update ms {[round(1e3 * r['update']) for r in R]}, "
-              f"fit ms {[round(1e3 * r['fit']) for r in R]}, EM its {[r['em'] for r in R]}, K {[r['K'] for r in R]}, "
+              f"fit ms {[round(1e3 * r['fit']) for r in R]}, iteration ms {[round(1e3 * r['iteration']) for r in R]}, "
+              f"EM its {[r['em'] for r in R]}, K {[r['K'] for r in R]}, "
               f"err {[round(r['err'], 4) for r in R]}, metric {[round(r['metric'], 3) for r in R]}")
+        if "ref" in res:
+            print(f"  {res['task']} ref: update ms {[round(1e3 * r['update']) for r in res['ref']]}, "
+                  f"fit ms {[round(1e3 * r['fit']) for r in res['ref']]}, K {[r['K'] for r in res['ref']]}, "
+                  f"err {[round(r['err'], 4) for r in res['ref']]}")
 
 
 def main(argv=None) -> None:
@@ -308,11 +317,14 @@ def main(argv=None) -> None:
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--iters", type=int, default=6)
     ap.add_argument("--heldout", type=int, default=10)
-    ap.add_argument("--ref-iters", type=int, default=2, help="batches timed with the reference port")
+    ap.add_argument("--ref-iters", type=int, default=-1,
+                    help="batches timed with the reference port (-1: all)")
     ap.add_argument("--no-ref", action="store_true")
     ap.add_argument("--rev", default=None, help="git revision whose gpsexp package to benchmark")
     ap.add_argument("--prior-override", action="append", default=[], help="key=value (yaml value)")
     ap.add_argument("--json", default=None, help="also write the raw results to this file")
+    ap.add_argument("--save-batches", default=None,
+                    help="directory: save each task's training batches and held-out rollouts (npz)")
     ap.add_argument("--_child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.rev and not a._child:
@@ -342,8 +354,19 @@ def main(argv=None) -> None:
     results = []
     for name in a.tasks.split(","):
         t0 = time.perf_counter()
-        results.append(run_task(name, a.iters, a.heldout, 0 if a.no_ref else a.ref_iters, over))
-        print(f"  {name} done in {time.perf_counter() - t0:.0f} s", flush=True)
+        n_ref = 0 if a.no_ref else (a.iters if a.ref_iters < 0 else a.ref_iters)
+        res = run_task(name, a.iters, a.heldout, n_ref, over, keep_data=bool(a.save_batches))
+        if a.save_batches:
+            import numpy as np
+
+            os.makedirs(a.save_batches, exist_ok=True)
+            arrs = {}
+            for i, ((X, U), r) in enumerate(zip(res.pop("batches"), res["rows"])):
+                arrs[f"X{i}"], arrs[f"U{i}"] = X, U
+                arrs[f"HX{i}"], arrs[f"HU{i}"] = r.pop("heldout")
+            np.savez(os.path.join(a.save_batches, f"{name}.npz"), **arrs)
+        results.append(res)
+        print(f"  {name} done in {time.perf_counter() - t0:.0f} s wall", flush=True)
     report(results, f"rev {a.rev or 'worktree'}, GMM prior {over or ''}, 5 samples, {a.iters} iterations")
     if a.json:
         with open(a.json, "w") as f:
