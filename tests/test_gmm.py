@@ -61,6 +61,28 @@ def test_logpdf_and_responsibilities_match_direct():
     np.testing.assert_allclose(g.responsibilities(Q), comp / comp.sum(1, keepdims=True), atol=1e-10)
 
 
+def test_chunked_stacked_estep_matches_direct(monkeypatch):
+    """The E-step's one GEMM over all clusters, split into several point chunks, equals the
+    per-cluster density of scipy at D = 40 with clusters far from the mixture's mean."""
+    import gpsexp.dynamics.gmm as gmm_mod
+
+    rng = np.random.default_rng(11)
+    K, D = 4, 40
+    mu = rng.normal(size=(K, D)) * 5.0
+    A = rng.normal(size=(K, D, D)) / np.sqrt(D)
+    sigma = A @ np.swapaxes(A, 1, 2) + 0.05 * np.eye(D)
+    pi = np.array([0.1, 0.2, 0.3, 0.4])
+    g = GMM().set_params(mu, sigma, pi)
+    Q = mu[rng.integers(0, K, 103)] + rng.normal(size=(103, D)) * 0.3
+    logc = np.stack([np.log(pi[k]) + multivariate_normal(mu[k], sigma[k]).logpdf(Q) for k in range(K)], 1)
+    lse = np.logaddexp.reduce(logc, axis=1)
+    monkeypatch.setattr(gmm_mod, "_CHUNK", 7 * K * D)  # 15 chunks of 7 points
+    np.testing.assert_allclose(g.logpdf(Q), lse, rtol=1e-10, atol=1e-9)
+    R = np.exp(logc - lse[:, None])
+    R[R < 1e-12] = 0.0
+    np.testing.assert_allclose(g.responsibilities(Q), R, atol=1e-10)
+
+
 def test_inference_moment_matching():
     rng = np.random.default_rng(6)
     Y, _, _ = _clusters(rng, D=3, sep=2.0)
@@ -88,7 +110,8 @@ def test_weight_two_equals_duplicate():
     b = GMM(tol=0.0, max_iterations=15).set_params(*p0)
     b.fit(np.concatenate([Y, Y[dup]]), 3)
     np.testing.assert_allclose(a.mu, b.mu, rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(a.sigma, b.sigma, rtol=1e-8, atol=1e-10)
+    # 15 EM iterations amplify the rounding of the two summation orders (~1e-16) to ~1e-8
+    np.testing.assert_allclose(a.sigma, b.sigma, rtol=1e-7, atol=1e-10)
     np.testing.assert_allclose(a.pi, b.pi, rtol=1e-9)
     n = min(len(a.ll_history), len(b.ll_history))  # tol=0 may stop one exact-F step apart
     assert n >= 10

@@ -51,6 +51,8 @@ _LOG2PI = np.log(2.0 * np.pi)
 # pairs (at D = 119 about 90% of them), and no subnormals arise.  A flushed pair changes a
 # cluster's statistics by at most 1e-12 of that point's contribution.
 _FLUSH_LOG = float(np.log(1e-12))
+# E-step chunk: at most this many floats (8 MiB x 8 bytes) of (points x K D) products at once.
+_CHUNK = 1 << 23
 
 
 def _standardize(Y: np.ndarray, w: np.ndarray):
@@ -151,7 +153,7 @@ class GMM:
         K, D = self.mu.shape
         prec = np.empty((K, D, D))
         logdet = np.empty(K)
-        chol = []
+        chol = np.empty((D, K * D))  # [c_1^-1 ... c_K^-1] side by side, for one GEMM
         for k in range(K):
             c, info = _potrf(self.sigma[k], lower=0, clean=1)  # Sigma_k = c^T c, c upper (Fortran)
             if info != 0:
@@ -166,10 +168,10 @@ class GMM:
             cinv, info = _trtri(c, lower=0)
             if info != 0:  # pragma: no cover
                 raise ValueError(f"sigma: covariance of cluster {k} is singular")
-            chol.append(np.ascontiguousarray(cinv))
+            chol[:, k * D:(k + 1) * D] = np.triu(cinv)
         self._prec = prec
         self._logdet = logdet
-        self._chol = chol  # c_k^-1 (upper, C-ordered)
+        self._chol = chol  # (D, K D): c_k^-1 (upper) in columns k D .. (k+1) D - 1
 
     def _require_fitted(self) -> None:
         if self.mu is None:
@@ -179,9 +181,13 @@ class GMM:
     def _log_joint(self, Yc: np.ndarray) -> np.ndarray:
         """log pi_k + log N(y; mu_k, Sigma_k) (P, K) at shifted points Yc (P, D).
 
-        Per cluster one GEMM with the inverse Cholesky factor (Sigma_k = c_k^T c_k, c_k upper):
-        maha = |(y - mu_k)^T c_k^-1|^2, O(P D^2) per cluster and no (P, D^2) arrays (a GEMM
-        runs 5-10x faster than the triangular solve in OpenBLAS at these shapes).
+        With the inverse Cholesky factors (Sigma_k = c_k^T c_k, c_k upper):
+        maha_nk = |y_n^T c_k^-1 - mu_k^T c_k^-1|^2.  All K clusters in one GEMM of the points
+        with the factors side by side, (P, D) x (D, K D), in chunks of points of at most
+        ``_CHUNK`` floats of output: 2.5-3x faster than K separate (P, D) x (D, D) GEMMs in
+        OpenBLAS at D = 59-119 (and 5-10x faster than triangular solves); O(P K D^2), no
+        (P, D^2) arrays.  The coordinates are shifted to the mixture's mean, so the
+        subtraction after the product loses little to cancellation.
         """
         P, D = Yc.shape
         K = self.K
@@ -189,12 +195,14 @@ class GMM:
         with np.errstate(divide="ignore"):
             logpi = np.log(self.pi)
         const = logpi - 0.5 * (D * _LOG2PI + self._logdet)
+        C = self._chol
+        m = np.einsum("kd,dke->ke", muc, C.reshape(D, K, D))  # mu_k^T c_k^-1 (K, D)
         logj = np.empty((P, K))
-        buf = np.empty((P, D))
-        for k in range(K):
-            np.subtract(Yc, muc[k], out=buf)
-            Z = buf @ self._chol[k]
-            logj[:, k] = np.einsum("ij,ij->i", Z, Z)
+        step = max(1, _CHUNK // (K * D))
+        for s in range(0, P, step):
+            Z = (Yc[s:s + step] @ C).reshape(-1, K, D)
+            Z -= m
+            logj[s:s + step] = np.einsum("pkd,pkd->pk", Z, Z)
         logj *= -0.5
         logj += const
         return logj
