@@ -14,10 +14,11 @@ objective, so EM increases F monotonically.  ``ll_history`` holds the mean per-w
 log-likelihood sum_n w_n log p(y_n) / W after each M-step (index 0: the initialization),
 ``objective_history`` F / W.
 
-Speed: an EM iteration is one E-step and one M-step, both per cluster with BLAS-3 calls
-and O(P D^2) work per cluster (P points): the E-step multiplies the centred points by the
-inverse Cholesky factor (one GEMM; OpenBLAS's triangular solve is 5-10x slower at these
-shapes), the M-step forms each cluster's centred scatter from only the points whose
+Speed: an EM iteration is one E-step and one M-step, both with BLAS-3 calls and O(P D^2)
+work per cluster (P points): the E-step multiplies the shifted points by the K inverse
+Cholesky factors side by side (one (P, D) x (D, K D) GEMM per chunk of points; K separate
+GEMMs are 2.5-9x slower in OpenBLAS at D = 26-119, triangular solves slower still), the
+M-step forms each cluster's centred scatter from only the points whose
 responsibility is not flushed (< 1e-12 -> 0; at D = 119 about 90% of the pairs), so its cost
 falls with the overlap of the clusters.  No (P, D^2) arrays are formed.
 
