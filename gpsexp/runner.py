@@ -722,7 +722,22 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM (``kill``, a cluster scheduler's pre-emption or time limit), handled like Ctrl-C."""
 
 
+def _stop_workers() -> None:
+    """SIGTERM to this launch's loky workers: sent to the launching process alone (``kill <pid>``),
+    joblib's abort would otherwise wait for a worker's whole seed run; a worker dies on SIGTERM,
+    as it does when the signal goes to the process group."""
+    try:
+        from joblib.externals.loky import reusable_executor
+
+        executor = reusable_executor._executor
+        for proc in list((getattr(executor, "_processes", None) or {}).values()):
+            os.kill(proc.pid, signal.SIGTERM)
+    except Exception:  # no executor, or it is gone already
+        pass
+
+
 def _raise_terminated(signum, frame) -> None:
+    _stop_workers()
     raise Terminated()
 
 

@@ -189,9 +189,11 @@ def test_sigkill_mid_iteration_and_resume_loses_and_duplicates_nothing(tmp_path,
     _assert_complete(uri, parents, children, iters)
 
 
-@pytest.mark.parametrize("sig,rc,word", [(signal.SIGINT, 130, "interrupted"),
-                                         (signal.SIGTERM, 143, "terminated (SIGTERM)")], ids=["ctrl_c", "sigterm"])
-def test_ctrl_c_marks_runs_killed_and_prints_the_resume_command(tmp_path, sig, rc, word):
+@pytest.mark.parametrize("sig,rc,word,group", [(signal.SIGINT, 130, "interrupted", True),
+                                               (signal.SIGTERM, 143, "terminated (SIGTERM)", True),
+                                               (signal.SIGTERM, 143, "terminated (SIGTERM)", False)],
+                         ids=["ctrl_c", "sigterm", "sigterm_parent_only"])
+def test_ctrl_c_marks_runs_killed_and_prints_the_resume_command(tmp_path, sig, rc, word, group):
     """SIGINT to the process group (what Ctrl-C in a terminal sends), or SIGTERM to it (what
     ``kill``, SLURM's scancel or a time limit send), during a parallel launch: one line, no
     traceback, parent and unfinished seed runs KILLED, and the printed command continues the
@@ -208,7 +210,7 @@ def test_ctrl_c_marks_runs_killed_and_prints_the_resume_command(tmp_path, sig, r
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         _wait_for_steps(uri, 2, proc, tmp_path / "mlartifacts")
-        os.killpg(proc.pid, sig)
+        (os.killpg if group else os.kill)(proc.pid, sig)  # parent only: `kill <pid>`; the workers must stop too
         out, err = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
