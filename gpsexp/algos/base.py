@@ -14,7 +14,7 @@ import numpy as np
 from gpsexp.sampling import SampleBatch
 
 __all__ = ["IterationLog", "Algorithm", "rng_state", "set_rng_state", "batch_summary", "extras_summary",
-           "sample_metrics", "policy_metrics"]
+           "sample_metrics", "policy_metrics", "conditions_by_label"]
 
 
 @dataclass
@@ -55,12 +55,18 @@ def batch_summary(prefix: str, batches: dict[str, SampleBatch]) -> dict:
     }
 
 
-def extras_summary(task, batches: dict[str, SampleBatch], conds: dict, prefix: str = "") -> dict:
+def conditions_by_label(task) -> dict:
+    """{label: Condition} of the task's training and test conditions."""
+    return {c.label: c for c in list(task.conditions) + list(task.test_conditions)}
+
+
+def extras_summary(task, batches: dict[str, SampleBatch], prefix: str = "") -> dict:
     """The task's ``metric_extras`` (e.g. the walker's ``fall_fraction`` and
-    ``distance_travelled_upright``), averaged over the conditions' batches (nan-aware), keys
-    prefixed by ``prefix``; {} for tasks without extras. conds: {label: Condition}."""
+    ``distance_travelled_upright``), averaged over the conditions' batches (batches: {condition
+    label: SampleBatch}; nan-aware), keys prefixed by ``prefix``; {} for tasks without extras."""
     if not hasattr(task, "metric_extras"):
         return {}
+    conds = conditions_by_label(task)
     extras = [task.metric_extras(b.X, conds[label]) for label, b in batches.items()]
     out = {}
     for key in extras[0] if extras else ():
@@ -77,11 +83,12 @@ def sample_metrics(name: str, batches: dict[str, SampleBatch], evals: dict[str, 
     return {name: s["metric"], "cost": s["cost"], f"eval_{name}": e["metric"], "eval_cost": e["cost"]}
 
 
-def policy_metrics(name: str, evals: dict[str, SampleBatch], train_labels) -> dict:
+def policy_metrics(task, evals: dict[str, SampleBatch], train_labels) -> dict:
     """A policy's noise-free evaluation rollouts (one per condition label): ``policy_<name>``,
     ``policy_cost`` over the training conditions, ``test_<name>``, ``test_cost`` over the others
-    (each only if there are some), and per condition ``policy_<name>/<label>`` / ``test_<name>/<label>``."""
-    train_labels = set(train_labels)
+    (each only if there are some), per condition ``policy_<name>/<label>`` / ``test_<name>/<label>``,
+    and the task's extras of each group (``policy_fall_fraction``, ...); name = task.metric_name."""
+    name, train_labels = task.metric_name, set(train_labels)
     out = {}
     for prefix, group in (("policy", {k: v for k, v in evals.items() if k in train_labels}),
                           ("test", {k: v for k, v in evals.items() if k not in train_labels})):
@@ -90,4 +97,5 @@ def policy_metrics(name: str, evals: dict[str, SampleBatch], train_labels) -> di
             out[f"{prefix}_{name}"], out[f"{prefix}_cost"] = g["metric"], g["cost"]
             for label, b in group.items():
                 out[f"{prefix}_{name}/{label}"] = float(b.metric[0])
+            out.update(extras_summary(task, group, prefix=f"{prefix}_"))
     return out

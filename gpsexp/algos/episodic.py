@@ -21,7 +21,8 @@ import time
 
 import numpy as np
 
-from gpsexp.algos.base import IterationLog, batch_summary, extras_summary, policy_metrics, sample_metrics
+from gpsexp.algos.base import (IterationLog, batch_summary, conditions_by_label, extras_summary, policy_metrics,
+                               sample_metrics)
 from gpsexp.algos.local import POLICY_INIT, spawn
 from gpsexp.lingauss import LinearGaussianController
 from gpsexp.sampling import sample_controller, sample_policy, smooth_noise
@@ -312,8 +313,7 @@ class Episodic:
             t1 = time.perf_counter()
             npol = self.policy.numpy_policy()
             zeros = np.zeros((1, task.T, task.dU))
-            evals = {cd.label: sample_policy(task, cd, npol, zeros)
-                     for cd in list(task.conditions) + list(task.test_conditions)}
+            evals = {label: sample_policy(task, cd, npol, zeros) for label, cd in conditions_by_label(task).items()}
             times["time/policy_fit_s"] = t1 - t0
             times["time/eval_s"] = time.perf_counter() - t1
             metrics.update({"diag/policy_loss": info["loss_after"], "diag/policy_lbfgs_iterations": info["iterations"],
@@ -328,18 +328,10 @@ class Episodic:
             metrics = sample_metrics(name, batches, evals)
         else:
             s = batch_summary("", batches)
-            metrics = {name: s["metric"], "cost": s["cost"], **policy_metrics(name, evals, labels)}
+            metrics = {name: s["metric"], "cost": s["cost"], **policy_metrics(task, evals, labels)}
         for label, b in batches.items():
             metrics[f"{name}/{label}"] = float(np.mean(b.metric))
-        # the task's metric_extras (the walker's fall_fraction, <metric>_upright) as algo=gps logs
-        # them: of the samples, and (policy=nn) of the policy's noise-free train / test rollouts
-        conds = {c.label: c for c in list(task.conditions) + list(task.test_conditions)}
-        metrics.update(extras_summary(task, batches, conds))
-        if self.policy is not None:
-            for prefix, group in (("policy_", {k: v for k, v in evals.items() if k in labels}),
-                                  ("test_", {k: v for k, v in evals.items() if k not in labels})):
-                if group:
-                    metrics.update(extras_summary(task, group, conds, prefix=prefix))
+        metrics.update(extras_summary(task, batches))  # the walker's fall_fraction, as algo=gps logs it
         for key in diags[0]:
             metrics[f"diag/{key}"] = float(np.mean([d[key] for d in diags]))
         if self.policy is None:

@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from gpsexp import lqg
-from gpsexp.algos.base import IterationLog, extras_summary, policy_metrics, sample_metrics
+from gpsexp.algos.base import IterationLog, conditions_by_label, extras_summary, policy_metrics, sample_metrics
 from gpsexp.algos.local import (LQR_DEFAULTS, POLICY_INIT, POLICY_PRIOR, LocalTrajectory, spawn,
                                 step_metrics)
 
@@ -173,7 +173,7 @@ class GPS:
 
         task = self.task
         zeros = np.zeros((1, task.T, task.dU))
-        return {c.label: sample_policy(task, c, npol, zeros) for c in list(task.conditions) + list(task.test_conditions)}
+        return {label: sample_policy(task, c, npol, zeros) for label, c in conditions_by_label(task).items()}
 
     def _sample_and_fit(self):
         """Steps 2-3: N rollouts and one noise-free evaluation of every controller, then each
@@ -227,14 +227,9 @@ class GPS:
         name = task.metric_name
         labels = [lt.cond.label for lt in self.trajs]
         samples = dict(zip(labels, batches))
-        train = {k: v for k, v in pevals.items() if k in labels}
-        test = {k: v for k, v in pevals.items() if k not in labels}
-        metrics = {**sample_metrics(name, samples, evals), **policy_metrics(name, pevals, labels),
+        metrics = {**sample_metrics(name, samples, evals), **policy_metrics(task, pevals, labels),
+                   **extras_summary(task, samples),  # e.g. the walker's fall_fraction
                    "policy_kl": float(np.mean(policy_kl))}
-        conds = {c.label: c for c in list(task.conditions) + list(task.test_conditions)}
-        metrics.update(extras_summary(task, samples, conds))  # e.g. the walker's fall_fraction
-        metrics.update(extras_summary(task, train, conds, prefix="policy_"))
-        metrics.update(extras_summary(task, test, conds, prefix="test_"))
         for label, b in samples.items():
             metrics[f"{name}/{label}"] = float(np.mean(b.metric))
         metrics.update(step_metrics(self.trajs, results, diags))
@@ -242,10 +237,10 @@ class GPS:
                         "diag/policy_loss": info["loss_after"], "diag/policy_lbfgs_iterations": info["iterations"],
                         "diag/policy_std": float(np.mean(np.exp(self.policy.log_std.detach().numpy()))),
                         "diag/eval_action_roughness": action_roughness(np.concatenate([b.U for b in evals.values()])),
-                        "diag/policy_action_roughness": action_roughness(np.concatenate([b.U for b in train.values()]))})
+                        "diag/policy_action_roughness": action_roughness(np.concatenate([pevals[k].U for k in labels]))})
         metrics.update(times)
         # renders: the controllers' mean rollouts on the train conditions, the policy's on the test ones
-        shown = {**evals, **test}
+        shown = {**evals, **{k: v for k, v in pevals.items() if k not in labels}}
         log = IterationLog(self.iteration, self.N * len(self.trajs), metrics, shown)
         self.iteration += 1
         return log

@@ -339,7 +339,7 @@ class ILQG:
                    "diag/actual_improvement": mean("actual"), "diag/backward_passes": mean("passes"),
                    "diag/converged": float(np.mean([c.converged or c.failed for c in self.conds])),
                    **times}
-        metrics.update(extras_summary(task, evals, {c.cond.label: c.cond for c in self.conds}))  # e.g. fall_fraction
+        metrics.update(extras_summary(task, evals))  # e.g. fall_fraction
         if len(self.conds) > 1:
             for label, b in evals.items():
                 metrics[f"{name}/{label}"] = float(np.mean(b.metric))

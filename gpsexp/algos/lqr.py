@@ -56,9 +56,8 @@ class LQR:
             times["time/opt_s"] += t3 - t2
         name = task.metric_name
         metrics = {**sample_metrics(name, batches, evals), **step_metrics(self.trajs, results, diags), **times}
-        conds = {lt.cond.label: lt.cond for lt in self.trajs}
-        metrics.update(extras_summary(task, batches, conds))  # e.g. the walker's fall_fraction
-        metrics.update(extras_summary(task, evals, conds, prefix="eval_"))
+        metrics.update(extras_summary(task, batches))  # e.g. the walker's fall_fraction
+        metrics.update(extras_summary(task, evals, prefix="eval_"))
         log = IterationLog(self.iteration, self.N * len(task.conditions), metrics, evals)
         self.iteration += 1
         return log
