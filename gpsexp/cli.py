@@ -36,8 +36,8 @@ def _hydra_main(cfg: DictConfig) -> None:
     try:
         results = runner.run(cfg)
     except MlflowException as exc:  # e.g. a tracking server that refuses the credentials (401/403)
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        print(f"gpsexp: error: the MLflow tracking store refused a request: {msg[:300]}", file=sys.stderr)
+        print(f"gpsexp: error: the MLflow tracking store refused a request: {runner._one_line(exc)[:300]}",
+              file=sys.stderr)
         sys.exit(2)
     except (ConfigError, TrackingError) as exc:
         if multirun and isinstance(exc, ConfigError):

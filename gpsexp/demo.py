@@ -273,7 +273,6 @@ def make_demo(task, cond, cfg: dict, progress=None, plan=None):
     (default ``task``), ``task`` the plant. With ``cfg["nominal"]`` (a demonstration .npz) its
     (X, U) is the nominal and steps 1-3 are skipped."""
     from gpsexp.algos.ilqg import ILQG, ILQG_DEFAULTS
-    from gpsexp.lingauss import LinearGaussianController
     from gpsexp.sampling import rollout
     from gpsexp.tasks.base import resolve_data_file
 

@@ -42,6 +42,7 @@ for _name in ("OpenGL", "absl"):  # third-party INFO lines at import (before gps
 
 from gpsexp import checkpoint, tracking  # noqa: E402
 from gpsexp.config import ConfigError, validate  # noqa: E402
+from gpsexp.algos.base import conditions_by_label  # noqa: E402
 from gpsexp.tasks import make_task, resolve_target  # noqa: E402
 
 try:  # compiles/loads the numba kernels once, before the seeds start (optional module)
@@ -181,18 +182,26 @@ def _hydra_cfg():
         return None
 
 
+def _in_multirun() -> bool:
+    """True inside a job of a Hydra multirun (any launcher)."""
+    hc = _hydra_cfg()
+    try:
+        from hydra.types import RunMode
+
+        return hc is not None and hc.mode == RunMode.MULTIRUN
+    except Exception:
+        return False
+
+
 def _in_parallel_multirun() -> bool:
     """True inside a Hydra multirun job whose launcher runs jobs in parallel (joblib, submitit,
     ray) with one CPU per job: then the seeds run serially, one level of parallelism (nested pools
     would run serially anyway). A job given several CPUs of its own (submitit ``cpus_per_task``,
     e.g. a SLURM allocation; ray ``ray.remote.num_cpus``) runs its seeds in parallel."""
-    hc = _hydra_cfg()
+    if not _in_multirun():
+        return False
     try:
-        from hydra.types import RunMode
-
-        if hc is None or hc.mode != RunMode.MULTIRUN:
-            return False
-        launcher = hc.launcher
+        launcher = _hydra_cfg().launcher
         if "BasicLauncher" in str(launcher.get("_target_", "")):
             return False
         cpus = launcher.get("cpus_per_task") or ((launcher.get("ray") or {}).get("remote") or {}).get("num_cpus")
@@ -222,11 +231,15 @@ def _job_label() -> str:
     return " ".join(keep)
 
 
+def _prog() -> str:
+    """How this command was started: ``gpsexp`` (the console script) or ``python -m gpsexp.cli``."""
+    return "gpsexp" if os.path.basename(sys.argv[0] or "") == "gpsexp" else "python -m gpsexp.cli"
+
+
 def resume_command(overrides: list[str] | None = None, config_dir: str | None = None,
                    config_name: str | None = None) -> str:
     """The command line that continues this job: the same overrides with resume=true."""
-    prog = "gpsexp" if os.path.basename(sys.argv[0] or "") == "gpsexp" else "python -m gpsexp.cli"
-    head = [prog]
+    head = [_prog()]
     if config_name and config_name != "config":
         if config_dir:
             head += ["--config-dir", shlex.quote(config_dir)]
@@ -235,24 +248,13 @@ def resume_command(overrides: list[str] | None = None, config_dir: str | None = 
     return " ".join(head + keep + ["resume=true"])
 
 
-def _in_multirun() -> bool:
-    hc = _hydra_cfg()
-    try:
-        from hydra.types import RunMode
-
-        return hc is not None and hc.mode == RunMode.MULTIRUN
-    except Exception:
-        return False
-
-
 def _resume_hint(parent_id: str) -> str:
     hc = _hydra_cfg()
     if hc is None:
         return f"continue with the same config and resume={parent_id}"
     if _in_multirun():  # the whole sweep: finished jobs are skipped, this one resumes
-        prog = "gpsexp" if os.path.basename(sys.argv[0] or "") == "gpsexp" else "python -m gpsexp.cli"
         args = [shlex.quote(a) for a in sys.argv[1:] if _override_key(a) != "resume"]
-        return "continue the sweep with: " + " ".join([prog] + args + ["resume=true"])
+        return "continue the sweep with: " + " ".join([_prog()] + args + ["resume=true"])
     config_dir = None
     try:
         for src in hc.runtime.config_sources:
@@ -264,12 +266,8 @@ def _resume_hint(parent_id: str) -> str:
 
 
 # -- one seed (runs in a worker process) -----------------------------------------------------
-def _conditions_by_label(task) -> dict:
-    return {c.label: c for c in list(task.conditions) + list(task.test_conditions)}
-
-
 def _render(task, rlog: tracking.RunLog, ilog, it: int) -> None:
-    conds = _conditions_by_label(task)
+    conds = conditions_by_label(task)
     for label, batch in ilog.eval.items():
         cond = conds[label]
         X = batch.X[:1]
@@ -354,9 +352,10 @@ def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, t
     ckpt_every = int(resolved.get("checkpoint_every", 1))
     iterations = int(resolved["iterations"])
     max_samples = resolved.get("max_samples")
+    spent = (lambda n: False) if max_samples is None else (lambda n: n >= int(max_samples))  # the sample budget
     metric = task.metric_name
     for it in range(len(rows) + 1, iterations + 1):
-        if max_samples is not None and rows and int(rows[-1]["samples"]) >= int(max_samples):
+        if rows and spent(int(rows[-1]["samples"])):
             log.info(f"[{tag}] stopped after iteration {it - 1}: {rows[-1]['samples']} samples >= max_samples={max_samples}")
             break
         t0 = time.perf_counter()
@@ -367,7 +366,7 @@ def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, t
         state = algo.state_dict()
         rlog.bytes(_state_bytes(state, rows), STATE_SLOTS[(it - 1) % 2])
         rlog.metrics(row, step=it)
-        last = it == iterations or (max_samples is not None and total >= int(max_samples))
+        last = it == iterations or spent(total)
         if ckpt_every and (it % ckpt_every == 0 or last):
             ckpt = {"iteration": it, **(algo.snapshot() if hasattr(algo, "snapshot") else {"algo": state})}
             rlog.bytes(checkpoint.dumps(ckpt), f"checkpoints/iter_{it:04d}.ckpt")
@@ -616,23 +615,23 @@ def _write_job_result(resolved: dict, results: list[SeedResult], metric: str, pa
     if hc is None:
         return
     mean, std, n = _final_stats(results, metric)
-    res = {"label": _job_label() or " ".join(hc.overrides.task), "task": resolved["task"]["name"],
-           "algo": resolved["algo"]["name"], "prior": resolved["prior"]["name"], "samples": resolved["samples"],
-           "seeds": len(results), "finished": n, "metric": metric, "final_mean": mean, "final_std": std,
-           "parent_run_id": parent_id, "status": status}
-    try:
-        (Path(hc.runtime.output_dir) / RESULT_FILE).write_text(json.dumps(res) + "\n")
-    except OSError as exc:
-        log.warning(f"could not write {RESULT_FILE}: {exc}")
+    _write_result(hc, {"task": resolved["task"]["name"], "algo": resolved["algo"]["name"],
+                       "prior": resolved["prior"]["name"], "samples": resolved["samples"], "seeds": len(results),
+                       "finished": n, "metric": metric, "final_mean": mean, "final_std": std,
+                       "parent_run_id": parent_id, "status": status})
 
 
 def write_job_error(message: str) -> None:
     """Inside a Hydra multirun job that was refused before any run existed (a bad config for this
     combination, e.g. PILCO on the octopus): the error as the job's result, for MultirunSummary."""
     hc = _hydra_cfg()
-    if hc is None:
-        return
-    res = {"label": _job_label() or " ".join(hc.overrides.task), "status": "REFUSED", "error": message}
+    if hc is not None:
+        _write_result(hc, {"status": "REFUSED", "error": message})
+
+
+def _write_result(hc, res: dict) -> None:
+    """The job's one-line JSON result (RESULT_FILE in its directory), labelled with its overrides."""
+    res = {"label": _job_label() or " ".join(hc.overrides.task), **res}
     try:
         (Path(hc.runtime.output_dir) / RESULT_FILE).write_text(json.dumps(res) + "\n")
     except OSError as exc:
@@ -699,7 +698,7 @@ def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list
     for s in (s for s in seeds if s not in todo):  # finished in an earlier launch: their curves
         results.append(SeedResult(s, children[s], "FINISHED", [curves[s][k] for k in sorted(curves.get(s, {}))]))
     results.sort(key=lambda r: r.seed)
-    status = "FINISHED" if all(r.status == "FINISHED" for r in results) else "FAILED"
+    status = _status(results)
     client.set_terminated(launch.parent_id, status)
     metric = launch.task.metric_name
     _print_summary(results, metric, launch.task.metric_goal, launch.uri, launch.parent_id, launch.experiment_id)
@@ -709,13 +708,17 @@ def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list
 
 def _finished_earlier(launch: _Launch) -> list[SeedResult]:
     """A launch that finished before (resume=true): its seeds' results, read back from MLflow."""
-    curves = {s: _curve(launch.client, rid) for s, rid in launch.children.items()}
-    results = [SeedResult(s, rid, launch.client.get_run(rid).info.status,
-                          [curves[s][k] for k in sorted(curves[s])]) for s, rid in sorted(launch.children.items())]
-    metric = launch.task.metric_name
-    status = "FINISHED" if all(r.status == "FINISHED" for r in results) else "FAILED"
-    _write_job_result(launch.resolved, results, metric, launch.parent_id, status)
+    results = []
+    for s, rid in sorted(launch.children.items()):
+        curve = _curve(launch.client, rid)
+        results.append(SeedResult(s, rid, launch.client.get_run(rid).info.status, [curve[k] for k in sorted(curve)]))
+    _write_job_result(launch.resolved, results, launch.task.metric_name, launch.parent_id, _status(results))
     return results
+
+
+def _status(results: list[SeedResult]) -> str:
+    """A launch's status from its seeds': FINISHED when all finished, else FAILED."""
+    return "FINISHED" if all(r.status == "FINISHED" for r in results) else "FAILED"
 
 
 class Terminated(KeyboardInterrupt):
