@@ -95,7 +95,7 @@ from gpsexp import tracking
 __all__ = ["ReportError", "THRESHOLDS", "LOG_DECADES", "Launch", "Curve", "check_store", "load_launches",
            "choose_launch", "align", "collect", "curve_label", "use_log_scale", "figure", "summary_rows",
            "main", "PRIOR_ALGOS", "FIGURES", "PaperFigure", "PEG_LENGTH", "method_of", "open_launches",
-           "forced_launches", "curves_of", "in_figure", "figure_data", "paper_label", "paper_figure",
+           "forced_launches", "curves_of", "in_figure", "figure_data", "figure_curves", "paper_label", "paper_figure",
            "ours_for_strip", "fetch_renders", "figure_rows", "figure_markdown", "log_report_run"]
 
 _METRICS = ("target_distance", "distance_travelled")
@@ -445,10 +445,11 @@ class Curve:
         that ignore the prior: "rwr: 20 samples (3 seeds)"."""
         la = self.launch
         if not la.uses_prior:
-            return f"{la.method}: {self.samples_per_iter} samples ({seeds_text(self.seeds_used, la.seeds_total)})" \
-                + (f" [{la.variant}]" if la.variant else "")
-        return curve_label(la.method if with_algo else None, la.prior, la.window, la.samples,
-                           self.seeds_used, la.seeds_total) + (f" [{la.variant}]" if la.variant else "")
+            text = f"{la.method}: {self.samples_per_iter} samples ({seeds_text(self.seeds_used, la.seeds_total)})"
+        else:
+            text = curve_label(la.method if with_algo else None, la.prior, la.window, la.samples,
+                               self.seeds_used, la.seeds_total)
+        return text + variant_text(la.variant)
 
     @property
     def samples_per_iter(self) -> int:
@@ -469,6 +470,11 @@ def prior_text(prior: str, window: int | None) -> str:
     if prior == "window":
         return "window prior" if window is None else f"window prior, window {window}"
     return f"prior {prior}"
+
+
+def variant_text(variant: str | None) -> str:
+    """The legend suffix of a run tag ``variant``: " [name]", or "" without one."""
+    return f" [{variant}]" if variant else ""
 
 
 def seeds_text(used: int, total: int) -> str:
@@ -582,10 +588,8 @@ def collect(uri: str, experiment: str, tasks: list[str] | None = None, runs: lis
 
 def _config_text(cfg: tuple) -> str:
     task, method, prior, window, samples, pseudo, variant = cfg
-    if not prior:
-        return f"{method}: {samples} samples" + (f" [{variant}]" if variant else "")
-    return (f"{method}: " + curve_label(None, prior, window, samples, 0, 0).rsplit(" (", 1)[0]
-            + (f" [{variant}]" if variant else ""))
+    text = f"{samples} samples" if not prior else curve_label(None, prior, window, samples, 0, 0).rsplit(" (", 1)[0]
+    return f"{method}: {text}{variant_text(variant)}"
 
 
 # -- figure ---------------------------------------------------------------------------------------
@@ -678,9 +682,15 @@ def figure_data(uri: str, experiment: str, number: str, tasks: list[str] | None 
     figure draws; {} when none."""
     client, exp, launches = open_launches(uri, experiment, tasks)
     forced = forced_launches(launches, runs, f" in experiment {experiment!r} at {uri}", tasks)
+    return client, figure_curves(client, launches, forced, number, log)
+
+
+def figure_curves(client, launches: list[Launch], forced: dict, number: str, log=print) -> dict[str, list[Curve]]:
+    """{task: [Curve]} of paper figure `number` among these launches: those in_figure, per
+    configuration the chosen (or forced) one, those that log what the figure draws."""
     fig = FIGURES[number]
     data = curves_of(client, [la for la in launches if in_figure(la, fig)], forced, log, prefix=f"Figure {number}, ")
-    return client, drawable(fig, data, log)
+    return drawable(fig, data, log)
 
 
 def _order(c: Curve) -> tuple:
@@ -704,7 +714,7 @@ def paper_label(c: Curve) -> str:
         parts.append(prior_text(la.prior, la.window))
     if la.method not in ("ilqg", "reps_pseudo"):
         parts.append(f"{la.samples} samples")
-    text = ", ".join(parts) + (f" [{la.variant}]" if la.variant else "")
+    text = ", ".join(parts) + variant_text(la.variant)
     return f"{text}, {seeds}" if la.method == "ilqg" else f"{text} ({seeds})"
 
 
@@ -788,9 +798,7 @@ def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "
         note += "; solid: training conditions, dashed: test conditions (noise-free policy)"
     else:
         note += "; black: iLQG on the true model (final value, mean over seeds)"
-    sweeps = sorted({c.launch.sweep for cs in data.values() for c in cs if c.launch.sweep})
-    title = fig.title + (f" (sweep: {', '.join(sweeps)}{'; fewer seeds and iterations than the paper' if any(w.endswith('_budget') for w in sweeps) else ''})" if sweeps else "")
-    out.suptitle(f"{title}\n{note}", fontsize=11)
+    out.suptitle(f"{fig.title}{_sweep_note(data)}\n{note}", fontsize=11)
     colors: dict = {}
     palette = [f"C{i}" for i in range(10)] + ["#8c564b", "#17becf", "#bcbd22", "#7f7f7f"]
     for c in sorted((c for cs in data.values() for c in cs), key=_order):
@@ -816,6 +824,16 @@ def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "
         if with_strip:
             _draw_strip(sub, gs[2], gs[3], strips.get(task))
     return out
+
+
+def _sweep_note(data: dict[str, list[Curve]]) -> str:
+    """" (sweep: figure1_budget; fewer seeds and iterations than the paper)" from the drawn
+    launches' tag ``sweep`` (a budget variant ends in ``_budget``); "" without the tag."""
+    sweeps = sorted({c.launch.sweep for cs in data.values() for c in cs if c.launch.sweep})
+    if not sweeps:
+        return ""
+    budget = "; fewer seeds and iterations than the paper" if any(w.endswith("_budget") for w in sweeps) else ""
+    return f" (sweep: {', '.join(sweeps)}{budget})"
 
 
 def _draw_panel(ax, task: str, title: str, curves: list[Curve], fig: PaperFigure, colors: dict,
@@ -1132,8 +1150,7 @@ def main(argv: list[str] | None = None) -> None:
         figs = {}
         for n in (f for f in what if f in FIGURES):
             fig = FIGURES[n]
-            mine = [la for la in launches if in_figure(la, fig)]
-            figs[n] = drawable(fig, curves_of(client, mine, forced, prefix=f"Figure {n}, "))
+            figs[n] = figure_curves(client, launches, forced, n)
             if not figs[n]:
                 msg = (f"no finished runs for Figure {n} in experiment {a.experiment!r} at {uri}: it draws tasks "
                        f"{', '.join(fig.tasks)} with algo {', '.join(sorted(fig.methods))} (or runs tagged "
@@ -1201,9 +1218,8 @@ def main(argv: list[str] | None = None) -> None:
         try:
             rid = log_report_run(client, exp.experiment_id, params, written)
         except Exception as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            print(f"gpsexp-report: error: the files are written, but logging the report run failed: {first}",
-                  file=sys.stderr)
+            print(f"gpsexp-report: error: the files are written, but logging the report run failed: "
+                  f"{tracking._one_line(exc)}", file=sys.stderr)
             sys.exit(2)
         print(f"logged report run {rid} in experiment {a.experiment!r} (tag gpsexp.role=report)")
 
