@@ -11,14 +11,12 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
-import urllib.request
 
 import pytest
 from omegaconf import OmegaConf
 
 from gpsexp import runner
-from tests.mlflow_server import free_port, stop_server
+from tests.mlflow_server import free_port, stop_server, wait_healthy
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ITERATIONS, SEEDS = 2, 2
@@ -63,19 +61,7 @@ def auth_server(tmp_path_factory):
          "--host", "127.0.0.1", "--port", str(port), "--workers", "1"],
         stdout=open(root / "server.log", "w"), stderr=subprocess.STDOUT, start_new_session=True, env=env)
     uri = f"http://127.0.0.1:{port}"
-    t0 = time.time()
-    while True:
-        try:
-            with urllib.request.urlopen(uri + "/health", timeout=2) as r:
-                if r.status == 200:
-                    break
-        except OSError:
-            pass
-        if proc.poll() is not None or time.time() - t0 > 900:  # a loaded machine: minutes
-            stop_server(proc)
-            pytest.fail("mlflow server --app-name basic-auth did not come up:\n"
-                        + (root / "server.log").read_text()[-3000:])
-        time.sleep(0.5)
+    wait_healthy(uri, proc, 900, "mlflow server --app-name basic-auth", root / "server.log")  # loaded: minutes
     try:
         from mlflow.server.auth.client import AuthServiceClient
 

@@ -16,6 +16,7 @@ from hydra.core.global_hydra import GlobalHydra
 from mlflow.tracking import MlflowClient
 
 from gpsexp.paths import conf_dir
+from tests.mlflow_server import clean_env as _env
 
 ROOT = Path(__file__).resolve().parent.parent
 SWEEPS = ROOT / "sweeps"
@@ -30,13 +31,6 @@ FIG2 = {"gps_gmm5": ("gps", "gmm", 5), "gps_none20": ("gps", "none", 20), "mdgps
         "mdgps_none20": ("mdgps", "none", 20), "rwr_nn20": ("rwr_nn", "none", 20),
         "rwr_nn100": ("rwr_nn", "none", 100), "cem_nn20": ("cem_nn", "none", 20),
         "cem_nn100": ("cem_nn", "none", 100)}
-
-
-def _env(**extra):
-    env = dict(os.environ)
-    env.pop("MLFLOW_TRACKING_URI", None)
-    env.update(extra)
-    return env
 
 
 def _cli(args, **kw):

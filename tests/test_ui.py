@@ -16,10 +16,8 @@ import base64
 import itertools
 import json
 import mimetypes
-import os
 import re
 import shutil
-import signal
 import struct
 import subprocess
 import sys
@@ -32,7 +30,9 @@ import pytest
 from mlflow.tracking import MlflowClient
 
 from gpsexp import tracking
-from tests.mlflow_server import free_port
+from tests.mlflow_server import clean_env as _env
+from tests.mlflow_server import free_port, wait_healthy
+from tests.mlflow_server import stop_server as _stop
 
 CHROMIUM = next((p for p in map(shutil.which, ("chromium", "chromium-browser", "google-chrome")) if p), None)
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no Chromium installed (chromium, chromium-browser "
@@ -53,23 +53,6 @@ def _png(w: int, h: int) -> bytes:
 def _png_size(data: bytes) -> tuple[int, int]:
     assert data[:8] == b"\x89PNG\r\n\x1a\n", data[:8]
     return struct.unpack(">II", data[16:24])
-
-
-def _env(**extra):
-    env = dict(os.environ)
-    env.pop("MLFLOW_TRACKING_URI", None)
-    env.update(extra)
-    return env
-
-
-def _stop(proc):
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
 
 
 class Browser:
@@ -236,18 +219,9 @@ def ui(store):
     proc = subprocess.Popen([sys.executable, "-m", "mlflow", *cmd[1:], "--host", "127.0.0.1", "--port", str(port),
                              "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True, env=_env(MLFLOW_SERVER_ENABLE_JOB_EXECUTION="false"))
-    base, t_end = f"http://127.0.0.1:{port}", time.time() + WAIT_S
+    base = f"http://127.0.0.1:{port}"
     try:
-        while True:
-            try:
-                with urllib.request.urlopen(base + "/health", timeout=30) as r:
-                    if r.status == 200:
-                        break
-            except OSError:
-                pass
-            if proc.poll() is not None or time.time() > t_end:
-                pytest.fail("mlflow ui did not come up")
-            time.sleep(0.5)
+        wait_healthy(base, proc, WAIT_S, "mlflow ui")
         yield base
     finally:
         _stop(proc)
