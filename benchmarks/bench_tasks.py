@@ -7,7 +7,9 @@ called one by one so each is timed).  All times are CPU times of this process
 (``time.process_time``, BLAS single-threaded), not wall time: the benchmark is meant to run on a
 loaded machine.  Columns, medians over the iterations in ms: sampling (5 rollouts + the
 evaluation rollout), cost expansion, prior update (GMM EM), fit (prior evaluation + per-step
-fit), optimization (step adaptation + KL step), the whole iteration, the EM iterations (median),
+fit), optimization (step adaptation + KL step), the whole iteration, its computation (the
+iteration without the sampling: cost expansion + prior update + fit + optimization; what the
+issue's "peg3d LQR iteration under 0.25 s" target is read as), the EM iterations (median),
 and the one-step prediction error of each iteration's fitted dynamics on ``--heldout`` held-out
 rollouts of the controller that produced the batch (relative: MSE / mean squared deviation of
 x_{t+1} - x_t from its per-step mean; mean over the iterations).
@@ -238,7 +240,7 @@ def run_task(name: str, iters: int, heldout: int, ref_iters: int, prior_over: di
         g = prior.gmm
         metric = float(np.mean(task.metric(ev.X, lt.cond)))
         rows.append(dict(
-            sample=c1 - c0, cost=c2 - c1, update=c3 - c2, fit=c4 - c3, opt=c5 - c4, iteration=c5 - c0,
+            sample=c1 - c0, cost=c2 - c1, update=c3 - c2, fit=c4 - c3, opt=c5 - c4, iteration=c5 - c0, compute=c5 - c1,
             em=g.n_iterations, K=g.K, err=rel_error(dyn.Fm, dyn.fv, H.X, H.U), metric=metric,
             heldout=(H.X, H.U)))
     out = {"task": name, "T": task.T, "dX": task.dX, "dU": task.dU, "rows": rows}
@@ -274,16 +276,16 @@ def report(results: list[dict], label: str) -> None:
     import numpy as np
 
     print(f"\n## {label}  (CPU ms: time.process_time, single-threaded BLAS)")
-    print("| task | T, dX, dU | sample | cost exp. | prior update | fit | opt | iteration | EM its "
+    print("| task | T, dX, dU | sample | cost exp. | prior update | fit | opt | iteration | compute | EM its "
           "| update+fit | ref update+fit (EM its) | speed-up vs ref (full buffer) | rel. 1-step err | ref err |")
-    print("|" + "---|" * 14)
+    print("|" + "---|" * 15)
     for res in results:
         R = res["rows"]
         ms = lambda k: 1e3 * _med([r[k] for r in R])  # noqa: E731
         uf = [r["update"] + r["fit"] for r in R]
         line = (f"| {res['task']} | {res['T']}, {res['dX']}, {res['dU']} | {ms('sample'):.0f} | "
                 f"{ms('cost'):.0f} | {ms('update'):.0f} | {ms('fit'):.0f} | {ms('opt'):.0f} | "
-                f"{ms('iteration'):.0f} | {_med([r['em'] for r in R]):.0f} | ")
+                f"{ms('iteration'):.0f} | {ms('compute'):.0f} | {_med([r['em'] for r in R]):.0f} | ")
         if "ref" in res:
             n = len(res["ref"])
             ours = sum(uf[:n])

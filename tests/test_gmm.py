@@ -344,3 +344,40 @@ def test_high_dimensional_em_monotone_and_sparse_responsibilities():
     _assert_monotone(g.objective_history)
     np.testing.assert_array_equal(g.sigma, np.swapaxes(g.sigma, 1, 2))
     assert np.isfinite(g.sigma).all() and np.all(np.linalg.eigvalsh(g.sigma) > 0)
+
+
+def test_prior_stride_equals_full_fit_of_held_points():
+    """stride s: EM on every s-th point of each trajectory, weighted s. On trajectories whose
+    points are constant over blocks of s steps, that is exactly the full fit (weights = duplicates),
+    from the same starting parameters; K comes from the full buffer."""
+    rng = np.random.default_rng(21)
+    s, n, blocks, D = 3, 4, 40, 5
+    base = rng.normal(size=(n, blocks, D)) + 4.0 * (rng.random((n, blocks, 1)) < 0.5)
+    pts = np.repeat(base, s, axis=1)  # (n, blocks * s, D): each point held for s steps
+    init = GMM(np.random.default_rng(0)).fit(pts.reshape(-1, D), 3, max_iterations=1)
+    p0 = (init.mu.copy(), init.sigma.copy(), init.pi.copy())
+    fits = []
+    for stride in (1, s):
+        prior = GMMPrior(max_clusters=3, min_samples_per_cluster=40, shrinkage=2.0, tol=0.0,
+                         max_iterations=12, stride=stride)
+        prior.gmm.set_params(*p0)
+        prior.update_points(pts)
+        assert prior.K == 3 and prior.gmm.n_data == n * blocks * s // stride
+        fits.append(prior.gmm)
+    a, b = fits
+    np.testing.assert_allclose(b.mu, a.mu, rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(b.sigma, a.sigma, rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(b.pi, a.pi, rtol=1e-8)
+    np.testing.assert_allclose(b.ll_history, a.ll_history, rtol=1e-10)
+
+
+def test_prior_stride_validated_and_checkpointed():
+    for bad in (0, -2, 1.5, True, "2"):
+        with pytest.raises(ValueError, match=r"^stride: must be an integer >= 1, got "):
+            GMMPrior(stride=bad)
+    rng = np.random.default_rng(22)
+    prior = GMMPrior(min_samples_per_cluster=10, stride=4, rng=np.random.default_rng(0))
+    prior.update(*_rollouts(rng, 3, dX=2, dU=1))
+    back = GMMPrior().load_state_dict(prior.state_dict())
+    assert back.stride == 4
+    np.testing.assert_array_equal(back.gmm.mu, prior.gmm.mu)

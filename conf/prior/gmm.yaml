@@ -13,3 +13,7 @@ shrinkage: null
 # iterations). 1e-3 halves the EM iterations (octopus, swimmer) at a one-step prediction error
 # within ~1% of 1e-4 (octopus: +1.2% over 4 GMM seeds; peg2d/peg3d/swimmer: unchanged).
 tol: 1.0e-4
+# EM runs on every stride-th time step of each buffered trajectory, each point weighted stride
+# (K, the regularization and the shrinkage stay those of the full buffer). 1 = every point, as
+# the paper; see the README's speed section for the measured trade-off.
+stride: 1

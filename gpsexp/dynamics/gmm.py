@@ -197,13 +197,19 @@ class GMM:
             logpi = np.log(self.pi)
         const = logpi - 0.5 * (D * _LOG2PI + self._logdet)
         C = self._chol
-        m = np.einsum("kd,dke->ke", muc, C.reshape(D, K, D))  # mu_k^T c_k^-1 (K, D)
+        # [c_1^-1 ... c_K^-1; -mu_1^T c_1^-1 ... -mu_K^T c_K^-1] (D + 1, K D): the product with
+        # the points augmented by a 1 gives y^T c_k^-1 - mu_k^T c_k^-1 in one GEMM.
+        Ca = np.empty((D + 1, K * D))
+        Ca[:D] = C
+        Ca[D] = -np.einsum("kd,dke->ke", muc, C.reshape(D, K, D)).reshape(-1)
         logj = np.empty((P, K))
         step = max(1, _CHUNK // (K * D))
+        Ya = np.ones((min(step, P), D + 1))
         for s in range(0, P, step):
-            Z = (Yc[s:s + step] @ C).reshape(-1, K, D)
-            Z -= m
-            logj[s:s + step] = np.einsum("pkd,pkd->pk", Z, Z)
+            n = min(step, P - s)
+            Ya[:n, :D] = Yc[s:s + n]
+            Z = (Ya[:n] @ Ca).reshape(n, K, D)
+            logj[s:s + n] = np.einsum("pkd,pkd->pk", Z, Z)
         logj *= -0.5
         logj += const
         return logj

@@ -154,6 +154,12 @@ class GMMPrior(TrajectoryBuffer):
     point dimension (our earlier default); 0 = none (the paper and the reference); or a
     number >= 0.  ``check_shrinkage`` validates it.
     tol: relative EM tolerance on the per-point objective (GMM docstring).
+    stride: EM is run on every stride-th point of each buffered trajectory (steps 0, stride,
+    2 stride, ...), each weighted by stride, so the fit's total weight, K, the regularization and
+    the shrinkage's relative strength are those of the full buffer; 1 (default) = all points,
+    as the paper.  Consecutive steps of a rollout at 100 Hz are nearly the same point, so the
+    thinned fit is close to the full one at 1/stride of the EM cost (benchmarks/bench_tasks.py
+    measures the one-step prediction error both ways).
     """
 
     def __init__(
@@ -170,17 +176,22 @@ class GMMPrior(TrajectoryBuffer):
         tol: float = 1e-4,
         shrinkage: float | None = None,
         init: str = "kmeans++",
+        stride: int = 1,
     ):
         for name, v, lo in (
             ("max_clusters", max_clusters, 2),
             ("min_samples_per_cluster", min_samples_per_cluster, 1),
+            ("stride", stride, 1),
         ):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer, float)):
+                raise ValueError(f"{name}: must be an integer >= {lo}, got {v!r}")
             if int(v) != v or v < lo:
                 raise ValueError(f"{name}: must be an integer >= {lo}, got {v}")
         super().__init__(max_samples, strength, initial_state_var)
         self.max_clusters = int(max_clusters)
         self.min_samples_per_cluster = int(min_samples_per_cluster)
         self.warm_start = bool(warm_start)
+        self.stride = int(stride)
         self.shrinkage = check_shrinkage(shrinkage)
         self.gmm = GMM(
             rng,
@@ -202,11 +213,17 @@ class GMMPrior(TrajectoryBuffer):
         """Refit the GMM (warm-started if enabled) on all buffered points."""
         if self.points is None:
             raise ValueError("GMMPrior.refit: the buffer is empty")
-        data = self.points.reshape(-1, self.points.shape[2])
-        K = self.choose_K(data.shape[0])
+        n, Tp, D = self.points.shape
+        K = self.choose_K(n * Tp)
         if self.shrinkage is None:  # default: D pseudo-points towards the data covariance
-            self.gmm.shrinkage = float(data.shape[1])
-        self.gmm.fit(data, K, warm_start=self.warm_start)
+            self.gmm.shrinkage = float(D)
+        if self.stride == 1:
+            self.gmm.fit(self.points.reshape(-1, D), K, warm_start=self.warm_start)
+        else:
+            data = self.points[:, :: self.stride].reshape(-1, D)
+            K = min(K, data.shape[0])
+            self.gmm.fit(data, K, weights=np.full(data.shape[0], float(self.stride)),
+                         warm_start=self.warm_start)
         return self
 
     # ------------------------------------------------------------------ priors
@@ -231,6 +248,7 @@ class GMMPrior(TrajectoryBuffer):
             "max_clusters": self.max_clusters,
             "min_samples_per_cluster": self.min_samples_per_cluster,
             "warm_start": self.warm_start,
+            "stride": self.stride,
             "shrinkage": np.nan if self.shrinkage is None else self.shrinkage,
             "gmm": self.gmm.state_dict(),
         }
@@ -240,6 +258,7 @@ class GMMPrior(TrajectoryBuffer):
         self.max_clusters = int(d["max_clusters"])
         self.min_samples_per_cluster = int(d["min_samples_per_cluster"])
         self.warm_start = bool(d["warm_start"])
+        self.stride = int(d.get("stride", 1))
         sh = float(d["shrinkage"])
         self.shrinkage = None if np.isnan(sh) else sh
         self.gmm.load_state_dict(d["gmm"])
