@@ -12,7 +12,7 @@ an assumed slope of -1 from one -- with bisection whenever the interpolant leave
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -86,23 +86,82 @@ class StepResult:
 
 
 class _Problem:
-    """The LQG problem at one eta: backward on the augmented cost, forward, KL (raw arrays)."""
+    """The LQG problem at one eta: backward on the augmented cost, forward, KL (raw arrays).
+
+    Solved in the previous controller's feedback coordinates z' = (x, v), v = u - K_prev x,
+    i.e. z = S z' with S_t = [[I, 0], [K_prev_t, I]]: dynamics Fm_t S_t, cost S^T Cm S and
+    S^T cv, and -log prev(u|x) = 1/2 (v - k_prev)^T P (v - k_prev) + c, which has no x terms.
+    The solution is the same; the difference is numerical. In u-coordinates the x-block of
+    -log prev is K^T P K, and the value function's x-block must cancel it exactly (at eta -> inf
+    V_xx -> 0); the rounding left over is amplified by the closed-loop dynamics over the horizon
+    (the walker: |K| ~ 100, P ~ 5e3, closed-loop products ~ 1e9 over 400 steps), and made
+    Quu non-PD at every eta up to eta_max. In v-coordinates there is nothing to cancel.
+    """
 
     def __init__(self, prev, dyn, cost, policy=None):
-        self.prev, self.dyn, self.cost = prev, dyn, cost
-        self.M, self.v, _ = _neg_log_policy(prev)
-        self.policy = policy if policy is not None and policy.active else None
-        # the paper form's passes start from prev's marginals
-        self.mu0, self.sigma0 = (None, None) if self.policy is None else lqg.forward(dyn, prev)
+        self.prev = prev
+        Kp = prev.K
+        T, dU, dX = Kp.shape
+        n = dX + dU
+        S = np.zeros((T, n, n))
+        S[:, np.arange(n), np.arange(n)] = 1.0
+        S[:, dX:, :dX] = Kp
+        self.S = S
+        Tm = dyn.Fm.shape[0]
+        self.dyn = _Dyn(dyn.T, dX, dU, np.matmul(dyn.Fm, S[:Tm]), dyn.fv, dyn.cov, dyn.x0mu, dyn.x0cov)
+        St = np.swapaxes(S, 1, 2)
+        Cm = St @ cost.Cm @ S
+        self.Cm = 0.5 * (Cm + np.swapaxes(Cm, 1, 2))
+        self.cv = np.einsum("tji,tj->ti", S, cost.cv)
+        M, v, _ = _neg_log_policy(prev)  # keep only the v-blocks: P and -P k
+        self.M = np.zeros_like(M)
+        self.M[:, dX:, dX:] = M[:, dX:, dX:]
+        self.v = np.zeros_like(v)
+        self.v[:, dX:] = v[:, dX:]
+        self.Kzero = np.zeros_like(Kp)
+        active = policy is not None and policy.active
+        self.policy = None
+        self.mu0 = self.sigma0 = None
+        if active:
+            lin = policy.lin
+            self.policy = replace(policy, lin=LinearGaussianController(lin.K - Kp, lin.k, lin.cov, _chol=lin.chol))
+            if policy.form == "paper":  # the paper form's passes start from prev's marginals
+                mu0, sigma0 = np.empty((T, n)), np.empty((T, n, n))
+                lqg._forward_arrays(self.dyn, self.Kzero, prev.k, prev.cov, mu0, sigma0)
+                self.mu0, self.sigma0 = mu0, sigma0
 
     def solve(self, nu: float):
-        """(K, k, cov, chol, mu, sigma, kl) at eta = exp(nu), or the int t where Quu_t is not PD."""
+        """(K', k, cov, chol, mu', sigma', kl) at eta = exp(nu) in feedback coordinates (K' =
+        K - K_prev; ``original`` converts), or the int t where Quu_t is not PD."""
         fail, K, k, cov, chol, _, _, mu, sigma = lqg._solve(
-            self.dyn, self.cost.Cm, self.cost.cv, np.exp(-nu), self.M, self.v, self.policy, self.mu0, self.sigma0)
+            self.dyn, self.Cm, self.cv, np.exp(-nu), self.M, self.v, self.policy, self.mu0, self.sigma0)
         if fail >= 0:
             return fail
-        kl = lqg._kl_steps(K, k, chol, self.prev.K, self.prev.k, self.prev.chol, mu, sigma).sum()
+        kl = lqg._kl_steps(K, k, chol, self.Kzero, self.prev.k, self.prev.chol, mu, sigma).sum()
         return (K, k, cov, chol, mu, sigma, float(kl))
+
+    def original(self, sol):
+        """A solution of ``solve`` in the original coordinates: K = K' + K_prev, z = S z'."""
+        K, k, cov, chol, mu, sigma, kl = sol
+        S = self.S
+        mu = np.einsum("tij,tj->ti", S, mu)
+        sigma = S @ sigma @ np.swapaxes(S, 1, 2)
+        return K + self.prev.K, k, cov, chol, mu, 0.5 * (sigma + np.swapaxes(sigma, 1, 2)), kl
+
+
+@dataclass(frozen=True)
+class _Dyn:
+    """The arrays of a LinearGaussianDynamics that the kernels read (no validation: built
+    from a validated one)."""
+
+    T: int
+    dX: int
+    dU: int
+    Fm: np.ndarray
+    fv: np.ndarray
+    cov: np.ndarray
+    x0mu: np.ndarray
+    x0cov: np.ndarray
 
 
 def _interpolate(points, target: float):
@@ -212,7 +271,8 @@ def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: Q
             break  # bracket collapsed (KL jumps across epsilon)
         nu = _next_nu(points, target, lo, hi, nu, nu_min, nu_max, max_log_step)
     converged = accepted is not None
-    nu, (K, k, cov, chol, mu, sigma, kl) = accepted if converged else best
+    nu, sol = accepted if converged else best
+    K, k, cov, chol, mu, sigma, kl = problem.original(sol)
     ctrl = LinearGaussianController(K, k, cov, _chol=chol)
     return StepResult(ctrl=ctrl, eta=float(np.exp(nu)), kl=kl, iterations=len(trace),
                       converged=converged, epsilon=epsilon, mu=mu, sigma=sigma,
@@ -226,14 +286,32 @@ def _better(kl: float, kl_best: float, epsilon: float) -> bool:
     return kl_best > epsilon and kl < kl_best
 
 
+def _extrapolate(points, target: float) -> float:
+    """nu where y = log KL reaches target along the secant of the two latest (nu, y) points
+    (if it decreases in nu), else with an assumed slope of -1 from the latest."""
+    x1, y1 = points[-1]
+    if len(points) >= 2:
+        x0, y0 = points[-2]
+        if x0 != x1:
+            slope = (y1 - y0) / (x1 - x0)
+            if slope < -1e-3:
+                return x1 + (target - y1) / slope
+    return x1 + (y1 - target)
+
+
 def _next_nu(points, target, lo, hi, nu, nu_min, nu_max, max_log_step) -> float:
-    """Interpolated next nu, safeguarded by the bracket (bisection if it falls outside)."""
-    cand = _interpolate(points, target)
+    """Interpolated next nu, safeguarded by the bracket (bisection if it falls outside).
+
+    Not yet bracketed: extrapolated from the two latest points (``_extrapolate``), not
+    interpolated: a three-point fit extrapolated beyond its points often turned back, and the
+    0.1 floor then crept towards the root in steps of 0.1 (30-50 backward passes)."""
     if lo is not None and hi is not None:
+        cand = _interpolate(points, target)
         gap = hi - lo
         if not (lo + 0.01 * gap < cand < hi - 0.01 * gap):
             cand = 0.5 * (lo + hi)
         return cand
+    cand = _extrapolate(points, target)
     if hi is None:  # need larger eta than lo
         cand = min(max(cand, lo + 0.1), lo + max_log_step)
         return min(cand, nu_max)

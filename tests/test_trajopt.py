@@ -6,7 +6,7 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from gpsexp import lqg, trajopt
-from gpsexp.lingauss import LinearGaussianController, QuadraticCost
+from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
 from tests.test_lqg import (_gauss_kl, _joint_gaussian, random_controller, random_cost,
                             random_dynamics, riccati, rollout)
 
@@ -240,6 +240,82 @@ def test_kl_step_raises_eta_until_quu_is_pd():
         assert abs(kl - eps) <= 0.1 * eps or near_boundary
     # the largest step is limited by positive definiteness, not by epsilon
     assert near_boundary and kl < 0.5 * eps
+
+
+# ----------------------------------------------------------------------------- feedback coordinates
+def _u_coordinate_pass(prev, dyn, cost, eta, policy=None, mu0=None, sigma0=None):
+    """The backward/forward pass on l/eta - log prev(u|x) in the original (x, u) coordinates:
+    lqg's kernel on the augmented cost as built by _neg_log_policy (what kl_step solved before)."""
+    M, v, _ = trajopt._neg_log_policy(prev)
+    return lqg._solve(dyn, cost.Cm, cost.cv, 1.0 / eta, M, v, policy, mu0, sigma0)
+
+
+@pytest.mark.parametrize("form", [None, "paper", "reference"])
+def test_feedback_coordinates_give_the_u_coordinate_solution(form):
+    """kl_step solves in v = u - K_prev x; at every eta the controller, the marginals and the KL
+    equal the pass in (x, u) (with the policy term of either form, too)."""
+    prev, dyn, cost = problem(seed=7)
+    T, dX, dU = dyn.T, dyn.dX, dyn.dU
+    rng = np.random.default_rng(70)
+    policy = (None if form is None else
+              lqg.PolicyTerm(random_controller(rng, T, dX, dU), np.full(T, 0.7), form=form))
+    mu0, sigma0 = lqg.forward(dyn, prev) if form == "paper" else (None, None)
+    pb = trajopt._Problem(prev, dyn, cost, policy)
+    for eta in (0.05, 2.0, 1e3):
+        K, k, cov, _, mu, sigma, kl = pb.original(pb.solve(np.log(eta)))
+        fail, K0, k0, cov0, _, _, _, mu0_, sigma0_ = _u_coordinate_pass(prev, dyn, cost, eta, policy, mu0, sigma0)
+        assert fail < 0
+        np.testing.assert_allclose(K, K0, rtol=1e-8, atol=1e-9)
+        np.testing.assert_allclose(k, k0, rtol=1e-8, atol=1e-9)
+        np.testing.assert_allclose(cov, cov0, rtol=1e-8, atol=1e-12)
+        np.testing.assert_allclose(mu, mu0_, rtol=1e-8, atol=1e-9)
+        np.testing.assert_allclose(sigma, sigma0_, rtol=1e-8, atol=1e-10)
+        kl0 = lqg.kl_divergence(LinearGaussianController(K0, k0, cov0), prev, mu0_, sigma0_)
+        np.testing.assert_allclose(kl, kl0, rtol=1e-7, atol=1e-10)
+
+
+def _unstable_problem(rho, T=400, gain=100.0, var=2e-4, seed=0):
+    """prev with stiff gains (|K| ~ gain) and small covariance var I whose closed loop under dyn
+    has spectral radius rho at every step (rho^T over the horizon): the walker's situation."""
+    rng = np.random.default_rng(seed)
+    dX, dU = 4, 2
+    Kp = np.tile(gain * rng.normal(size=(dU, dX)) / np.sqrt(dX), (T, 1, 1))
+    B = 0.01 * rng.normal(size=(dX, dU))
+    Q, _ = np.linalg.qr(rng.normal(size=(dX, dX)))
+    A = Q @ np.diag(rho * np.array([1.0, 0.9, 0.8, 0.7])) @ Q.T - B @ Kp[0]
+    dyn = LinearGaussianDynamics(np.tile(np.concatenate([A, B], 1), (T - 1, 1, 1)), np.zeros((T - 1, dX)),
+                                 np.tile(1e-6 * np.eye(dX), (T - 1, 1, 1)), np.zeros(dX), 1e-4 * np.eye(dX))
+    cost = QuadraticCost(np.tile(np.diag([1.0] * dX + [1e-4] * dU), (T, 1, 1)), np.zeros((T, dX + dU)),
+                         np.zeros(T))
+    prev = LinearGaussianController(Kp, 0.01 * rng.normal(size=(T, dU)), np.tile(var * np.eye(dU), (T, 1, 1)))
+    return prev, dyn, cost
+
+
+def test_kl_step_with_an_unstable_closed_loop_over_a_long_horizon():
+    """Closed-loop spectral radius 1.05 over T = 400 (1.05^400 ~ 3e8), |K| ~ 100, covariance
+    2e-4: in (x, u) the x-block of -log prev (K^T P K ~ 1e7) must cancel in the value function,
+    and the amplified rounding makes Quu non-PD even at eta = 1e14 (the walker failed so at
+    iteration 10). kl_step's feedback coordinates have nothing to cancel: it converges, and the
+    KL it reports is the closed-form KL of the controller it returns."""
+    prev, dyn, cost = _unstable_problem(1.05)
+    assert _u_coordinate_pass(prev, dyn, cost, 1e14)[0] >= 0  # the (x, u) pass fails
+    for eps in (1e-2, 1.0):
+        res = trajopt.kl_step(prev, dyn, cost, eps)
+        assert res.converged and abs(res.kl - eps) <= 0.1 * eps
+        mu, sigma = lqg.forward(dyn, res.ctrl)
+        np.testing.assert_allclose(lqg.kl_divergence(res.ctrl, prev, mu, sigma), res.kl, rtol=1e-4)
+
+
+def test_kl_step_extrapolates_until_bracketed():
+    """Far from the root (KL(eta = 1) ~ 300 times epsilon, the root near eta = 1e6), the search
+    extrapolates along the latest secant: a handful of backward passes (a three-point fit
+    extrapolated past its points turned back and the search crept in steps of 0.1 in log eta:
+    28-35 passes here)."""
+    prev, dyn, cost = _unstable_problem(1.03)
+    for eps in (1e-2, 1.0):
+        res = trajopt.kl_step(prev, dyn, cost, eps)
+        assert res.converged and res.eta > 1e5
+        assert res.iterations <= 12, res.trace
 
 
 def test_kl_step_not_converged_returns_best_feasible():
