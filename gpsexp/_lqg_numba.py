@@ -99,8 +99,9 @@ def _spd_inverse(A):
 
 
 @njit(cache=True)
-def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C):
-    """Appendix A's controller covariance at one step (policy term KL(pi || p)); C (dU, dU) out.
+def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc):
+    """Appendix A's controller covariance at one step (policy term KL(pi || p)); C (dU, dU) and
+    its inverse Pc out.
 
     Q (n, n), q (n,): the step's Q-function; w = lambda_t / eta; policy linearization
     N(Kp x + kp, Sp); x_t ~ N(mux, Sx). For a fixed C the mean u(x) = K x + k minimizes
@@ -109,7 +110,10 @@ def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C):
     C Quu C - (1 - w) C - w M = 0, so C = A^-1 Y A^-1 with A = Quu^(1/2),
     Y = (1-w)/2 I + (((1-w)/2)^2 I + w A M A)^(1/2). The two conditions are iterated from
     C = Quu^-1 (at most n_inner times, until the relative change of C is below tol).
-    Returns False if Quu is not positive definite (the objective is then unbounded below).
+    y is formed without cancellation (for w > 1, h < 0: y = w g / (s - h), s = sqrt(h^2 + w g)),
+    and C^-1 = A W diag(1/y) W^T A from the same factors, so no matrix is inverted.
+    Returns False if Quu is not positive definite (the objective is then unbounded below) or if
+    some y is not positive in floating point (C numerically singular: eta is then raised).
     """
     n = Q.shape[0]
     dU = n - dX
@@ -121,10 +125,10 @@ def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C):
     A = (E * sq) @ E.T
     Ainv = (E / sq) @ E.T
     C[:, :] = (E / lam) @ E.T
+    P = 0.5 * (Quu + Quu.T)  # C^-1
     h = 0.5 * (1.0 - w)
     R = np.empty((dU, dX + 1))
     for _ in range(n_inner):
-        P = _spd_inverse(C)
         H = Quu + w * P
         R[:, :dX] = Q[dX:, :dX] - w * (P @ Kp)
         R[:, dX] = q[dX:] - w * (P @ kp)
@@ -134,9 +138,18 @@ def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C):
         M = Sp + D @ Sx @ D.T + np.outer(d, d)
         G = A @ M @ A
         g, W = np.linalg.eigh(0.5 * (G + G.T))
-        y = h + np.sqrt(h * h + w * np.maximum(g, 0.0))
+        wg = w * np.maximum(g, 0.0)
+        sq_ = np.sqrt(h * h + wg)
+        if h >= 0.0:
+            y = h + sq_
+        else:
+            y = wg / (sq_ - h)
+        if not y.min() > 0.0:
+            return False
         Cn = Ainv @ ((W * y) @ W.T) @ Ainv
         Cn = 0.5 * (Cn + Cn.T)
+        Pn = A @ ((W / y) @ W.T) @ A
+        P = 0.5 * (Pn + Pn.T)
         num = 0.0
         den = 0.0
         for i in range(dU):
@@ -146,6 +159,7 @@ def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C):
         C[:, :] = Cn
         if num <= tol * tol * den:
             break
+    Pc[:, :] = P
     return True
 
 
@@ -181,6 +195,7 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
     q = np.empty(n)
     Quu = np.empty((dU, dU))
     Cp = np.empty((dU, dU))
+    Pp = np.empty((dU, dU))
     pol = lam.shape[0] > 0
     L = np.zeros((dU, dU))
     Linv = np.empty((dU, dU))
@@ -223,9 +238,9 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
             if form == 0:
                 mx = np.ascontiguousarray(pmu[t, :dX])
                 Sx = np.ascontiguousarray(psigma[t, :dX, :dX])
-                if not paper_cov(Q, q, dX, w, pK[t], pk[t], pS[t], mx, Sx, n_inner, tol, Cp):
+                if not paper_cov(Q, q, dX, w, pK[t], pk[t], pS[t], mx, Sx, n_inner, tol, Cp, Pp):
                     return t
-                _add_policy_quadratic(Q, q, w, _spd_inverse(Cp), pK[t], pk[t], dX)
+                _add_policy_quadratic(Q, q, w, Pp, pK[t], pk[t], dX)
             else:
                 _add_policy_quadratic(Q, q, w, _spd_inverse(pS[t]), pK[t], pk[t], dX)
                 Q /= 1.0 + w

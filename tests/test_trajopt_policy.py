@@ -246,3 +246,31 @@ def test_whole_trajectory_objective_is_minimized(form):
         cov = cov - 0.5 * 1e-2 * np.eye(dyn.dU) * rng.uniform(0, 1e-2)
         pert = LinearGaussianController(ctrl.K + dK, ctrl.k + dk, cov)
         assert _gps_objective(dyn, cost, pert, term) >= J - 1e-9
+
+
+@pytest.mark.parametrize("sp", [1e-3, 1e-16])
+def test_paper_cov_without_cancellation_for_large_weights(sp):
+    """w = lambda / eta = 1e3 and a policy covariance sp I that the controller already matches in
+    the mean: C solves C Quu C - (1 - w) C - w M = 0 with M = sp I, and the returned precision
+    is C^-1. With sp = 1e-16, y = h + sqrt(h^2 + w g) (h = (1 - w) / 2 < 0) cancels to 0 in
+    floating point (C singular: the walker's GPS run failed with numpy's LinAlgError); the
+    rationalized y = w g / (sqrt(h^2 + w g) - h) keeps C positive definite."""
+    from gpsexp._lqg_numba import paper_cov
+
+    rng = np.random.default_rng(5)
+    dX, dU = 3, 2
+    n = dX + dU
+    Q = _spd(rng, n)
+    q = rng.standard_normal(n)
+    Quu = Q[dX:, dX:]
+    # the policy linearization is the controller's own mean law (D = 0, d = 0): M = Sp exactly
+    Kp = -np.linalg.solve(Quu, Q[dX:, :dX])
+    kp = -np.linalg.solve(Quu, q[dX:])
+    w = 1e3
+    C, P = np.empty((dU, dU)), np.empty((dU, dU))
+    Sp = sp * np.eye(dU)
+    assert paper_cov(Q, q, dX, w, Kp, kp, Sp, np.zeros(dX), np.eye(dX), 200, 1e-14, C, P)
+    assert np.linalg.eigvalsh(C).min() > 0
+    np.testing.assert_allclose(C @ P, np.eye(dU), atol=1e-8)
+    resid = C @ Quu @ C - (1 - w) * C - w * Sp
+    assert np.abs(resid).max() <= 1e-9 * w * sp
