@@ -5,7 +5,9 @@ start), then the median over the measured iterations of each phase: sampling, dy
 update + fit), policy training (LBFGS), policy linearization (policy GMM prior + per-step fit),
 trajectory update (KL step with the policy term), policy evaluation (8 noise-free rollouts).
 
-    OMP_NUM_THREADS=1 python benchmarks/bench_gps.py [--iterations 6] [--warmup 2]
+    OMP_NUM_THREADS=1 python benchmarks/bench_gps.py [--iterations 6] [--warmup 2] [override ...]
+
+Overrides (e.g. ``prior.stride=4``) are applied to all three algorithms.
 """
 from __future__ import annotations
 
@@ -48,11 +50,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=6)
     ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("overrides", nargs="*", help="Hydra overrides for all algorithms, e.g. prior.stride=4")
     args = ap.parse_args()
     algos = ("lqr", "gps", "mdgps")
-    res = {a: measure(a, args.iterations, args.warmup) for a in algos}
-    print(f"peg2d_holes, 4 conditions x 5 samples, T = 800, GMM prior; median of {args.iterations} iterations "
-          f"after {args.warmup} warm-up (s)")
+    res = {a: measure(a, args.iterations, args.warmup, args.overrides) for a in algos}
+    print(f"peg2d_holes, 4 conditions x 5 samples, T = 800, GMM prior {' '.join(args.overrides)}; median of "
+          f"{args.iterations} iterations after {args.warmup} warm-up (s)")
     print(f"{'phase':<22}" + "".join(f"{a:>10}" for a in algos))
     for k in PHASES + ["total"]:
         print(f"{k:<22}" + "".join(f"{res[a][k]:>10.3f}" for a in algos))

@@ -120,7 +120,7 @@ class GPS:
         pp = self.cfg["policy_prior"]
         if pp == "auto":
             pp = "gmm" if prior_cfg.get("name") == "gmm" else "none"
-        gmm_keys = ("max_clusters", "min_samples_per_cluster", "max_samples", "strength")
+        gmm_keys = ("max_clusters", "min_samples_per_cluster", "max_samples", "strength", "stride")
         gmm_cfg = {k: prior_cfg[k] for k in gmm_keys if prior_cfg.get("name") == "gmm" and k in prior_cfg}
         # one GMM prior for the policy linearization, shared by the conditions (the policy is one
         # function; its points [x, pi(x)] of all conditions' newest max_samples trajectories)
