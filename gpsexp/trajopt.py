@@ -8,7 +8,10 @@ monotonically in eta, so :func:`kl_step` finds eta by a safeguarded root search 
 nu = log(eta): a bracket [nu_lo, nu_hi] with KL(nu_lo) > epsilon (or Quu not PD at nu_lo) and
 KL(nu_hi) < epsilon, and interpolation of y = log KL as a function of nu (nearly linear:
 KL ~ 1/eta^2 for large eta) -- inverse quadratic through three points, secant through two,
-an assumed slope of -1 from one -- with bisection whenever the interpolant leaves the bracket.
+an assumed slope of -1 from one -- with bisection whenever the interpolant leaves the bracket;
+before the root is bracketed, extrapolation along the latest secant. Every pass is solved in the
+previous controller's feedback coordinates v = u - K_prev x (``_Problem``): the same solution,
+without the cancellation that an unstable closed loop amplifies over a long horizon.
 """
 from __future__ import annotations
 
