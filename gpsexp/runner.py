@@ -84,9 +84,19 @@ class ResumeError(RuntimeError):
     """A seed run cannot be continued from its checkpoints (one-line message)."""
 
 
+# Keys added after runs existed, left out of the hash while they have the value that reproduces
+# the behaviour from before they existed: a run launched before is still found by resume=true.
+_HASH_NEUTRAL = {("prior", "stride"): 1}
+
+
 def config_hash(resolved: dict) -> str:
-    """Identity of an experiment for resume=true: the config without run-control keys."""
+    """Identity of an experiment for resume=true: the config without run-control keys (and
+    without the ``_HASH_NEUTRAL`` keys at their neutral value)."""
     core = {k: v for k, v in resolved.items() if k not in _HASH_EXCLUDE}
+    for (group, key), neutral in _HASH_NEUTRAL.items():
+        sub = core.get(group)
+        if isinstance(sub, dict) and key in sub and sub[key] == neutral:
+            core[group] = {k: v for k, v in sub.items() if k != key}
     return hashlib.sha1(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

@@ -280,3 +280,22 @@ def test_warm_up_runs_once_before_the_first_iteration(tmp_path, monkeypatch):
     assert calls == ["warm_up", "iterate", "iterate"]
     monkeypatch.setattr(runner, "warm_up", lambda: (_ for _ in ()).throw(RuntimeError("no compiler")))
     assert runner.run(_cfg(tmp_path, "seeds=1", "iterations=1", "seed=5"))[0].status == "FINISHED"
+
+
+def test_config_hash_ignores_run_control_and_neutral_new_keys(tmp_path):
+    """resume=true finds a launch by the config hash: run-control keys do not count, and a key
+    added later (prior.stride) does not count at the value that reproduces the old behaviour, so
+    a run launched before the key existed is still found; any other value is a new experiment."""
+    base = OmegaConf.to_container(_cfg(tmp_path, "prior=gmm"), resolve=True)
+    assert base["prior"]["stride"] == 1
+    h = runner.config_hash(base)
+    before = json.loads(json.dumps(base))
+    del before["prior"]["stride"]  # the config as resolved before prior.stride existed
+    assert runner.config_hash(before) == h
+    control = json.loads(json.dumps(base))
+    control.update(iterations=99, resume=True, n_jobs=3, max_samples=7)
+    assert runner.config_hash(control) == h
+    for key, value in (("stride", 4), ("max_clusters", 7)):
+        changed = json.loads(json.dumps(base))
+        changed["prior"][key] = value
+        assert runner.config_hash(changed) != h, key
