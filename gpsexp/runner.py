@@ -89,15 +89,22 @@ class ResumeError(RuntimeError):
 _HASH_NEUTRAL = {("prior", "stride"): 1}
 
 
-def config_hash(resolved: dict) -> str:
-    """Identity of an experiment for resume=true: the config without run-control keys (and
-    without the ``_HASH_NEUTRAL`` keys at their neutral value)."""
+def config_hash(resolved: dict, neutral: bool = True) -> str:
+    """Identity of an experiment for resume=true: the config without run-control keys (and,
+    with ``neutral``, without the ``_HASH_NEUTRAL`` keys at their neutral value)."""
     core = {k: v for k, v in resolved.items() if k not in _HASH_EXCLUDE}
-    for (group, key), neutral in _HASH_NEUTRAL.items():
+    for (group, key), value in (_HASH_NEUTRAL.items() if neutral else ()):
         sub = core.get(group)
-        if isinstance(sub, dict) and key in sub and sub[key] == neutral:
+        if isinstance(sub, dict) and key in sub and sub[key] == value:
             core[group] = {k: v for k, v in sub.items() if k != key}
     return hashlib.sha1(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def config_hashes(resolved: dict) -> tuple[str, ...]:
+    """The hashes a launch of this config may carry: ``config_hash`` first, then the one with the
+    neutral keys kept (tagged by gpsexp 4d10722 and earlier commits that had prior.stride)."""
+    h = (config_hash(resolved), config_hash(resolved, neutral=False))
+    return h[:1] if h[0] == h[1] else h
 
 
 def _git_commit() -> str:
@@ -439,7 +446,7 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log
 
 
 # -- the launch (runs in the launching process) ----------------------------------------------
-def _find_resumable(client, exp_id: str, resume, chash: str):
+def _find_resumable(client, exp_id: str, resume, chash):
     """The parent run to resume: by id, or the latest parent with this config (None: there is none).
     A FINISHED one is not run again (the caller skips it): a sweep started again with resume=true
     skips its finished jobs and resumes the interrupted one."""
@@ -451,10 +458,12 @@ def _find_resumable(client, exp_id: str, resume, chash: str):
         if run.data.tags.get("gpsexp.role") != "parent":
             raise ConfigError(f"resume={resume!r} is a seed run; give its parent run id")
         return run
-    runs = client.search_runs([exp_id], filter_string=f"tags.`gpsexp.config_hash` = '{chash}' and "
-                              f"tags.`gpsexp.role` = 'parent'", order_by=["attributes.start_time DESC"],
-                              max_results=1)
-    return runs[0] if runs else None
+    found = []
+    for h in ((chash,) if isinstance(chash, str) else chash):
+        found += client.search_runs([exp_id], filter_string=f"tags.`gpsexp.config_hash` = '{h}' and "
+                                    f"tags.`gpsexp.role` = 'parent'", order_by=["attributes.start_time DESC"],
+                                    max_results=1)
+    return max(found, key=lambda r: r.info.start_time) if found else None
 
 
 def _children(client, exp_id: str, parent_id: str) -> dict:
@@ -688,7 +697,7 @@ def _open(cfg: DictConfig, launch: _Launch) -> None:
     client = launch.client = MlflowClient(launch.uri)
     launch.seeds = [resolved["seed"] + i for i in range(resolved["seeds"])]
     resume = resolved.get("resume", False) not in (False, None, "false")
-    parent = _find_resumable(client, exp_id, resolved["resume"], config_hash(resolved)) if resume else None
+    parent = _find_resumable(client, exp_id, resolved["resume"], config_hashes(resolved)) if resume else None
     if resume and parent is None:
         log.info("resume: no earlier run of this config found; starting a new one")
     if parent is not None and parent.info.status == "FINISHED":

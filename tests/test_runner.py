@@ -299,3 +299,19 @@ def test_config_hash_ignores_run_control_and_neutral_new_keys(tmp_path):
         changed = json.loads(json.dumps(base))
         changed["prior"][key] = value
         assert runner.config_hash(changed) != h, key
+
+
+def test_resume_finds_a_launch_tagged_with_the_hash_that_kept_the_neutral_key(tmp_path):
+    """Launches made between prior.stride's introduction and its neutral hashing carry the hash
+    with prior.stride = 1 kept; resume=true finds them too (the newest of either)."""
+    resolved = OmegaConf.to_container(_cfg(tmp_path, "prior=gmm"), resolve=True)
+    new, legacy = runner.config_hashes(resolved)
+    assert new == runner.config_hash(resolved) and legacy == runner.config_hash(resolved, neutral=False)
+    client = MlflowClient(f"sqlite:///{tmp_path / 'store.db'}")
+    exp = client.create_experiment("e")
+    old = client.create_run(exp, tags={"gpsexp.config_hash": legacy, "gpsexp.role": "parent"})
+    client.create_run(exp, tags={"gpsexp.config_hash": "something-else", "gpsexp.role": "parent"})
+    assert runner._find_resumable(client, exp, True, runner.config_hashes(resolved)).info.run_id == old.info.run_id
+    newer = client.create_run(exp, tags={"gpsexp.config_hash": new, "gpsexp.role": "parent"})
+    assert runner._find_resumable(client, exp, True, runner.config_hashes(resolved)).info.run_id == newer.info.run_id
+    assert runner.config_hashes({**resolved, "prior": {**resolved["prior"], "stride": 4}})[1:] == ()
