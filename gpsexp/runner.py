@@ -446,8 +446,9 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log
 
 
 # -- the launch (runs in the launching process) ----------------------------------------------
-def _find_resumable(client, exp_id: str, resume, chash):
-    """The parent run to resume: by id, or the latest parent with this config (None: there is none).
+def _find_resumable(client, exp_id: str, resume, chashes):
+    """The parent run to resume: by id, or the latest parent tagged with one of the config's hashes
+    (``config_hashes``; None: there is none).
     A FINISHED one is not run again (the caller skips it): a sweep started again with resume=true
     skips its finished jobs and resumes the interrupted one."""
     if isinstance(resume, str) and resume.lower() not in ("true", "latest"):
@@ -459,7 +460,7 @@ def _find_resumable(client, exp_id: str, resume, chash):
             raise ConfigError(f"resume={resume!r} is a seed run; give its parent run id")
         return run
     found = []
-    for h in ((chash,) if isinstance(chash, str) else chash):
+    for h in chashes:
         found += client.search_runs([exp_id], filter_string=f"tags.`gpsexp.config_hash` = '{h}' and "
                                     f"tags.`gpsexp.role` = 'parent'", order_by=["attributes.start_time DESC"],
                                     max_results=1)

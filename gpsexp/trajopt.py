@@ -183,15 +183,19 @@ def _interpolate(points, target: float):
             if np.isfinite(nu):
                 return nu
         pts = pts[:2]
-    if len(pts) == 2:
-        (x0, y0), (x1, y1) = pts
-        if x0 != x1:
-            slope = (y1 - y0) / (x1 - x0)
-            if slope < -1e-3:  # KL must decrease in eta; a flat or wrong slope is unusable
-                return x0 + (target - y0) / slope
-        pts = pts[:1]
-    x0, y0 = pts[0]
-    return x0 + (y0 - target)  # assumed d log KL / d log eta = -1
+    return _line(pts[0], pts[-1], target)
+
+
+def _line(a, b, target: float) -> float:
+    """nu where y = log KL reaches target along the secant through (nu, y) points a and b,
+    anchored at a; with a flat or increasing secant (KL must decrease in eta), or a = b, the
+    assumed slope d log KL / d log eta = -1 from a."""
+    (x0, y0), (x1, y1) = a, b
+    if x0 != x1:
+        slope = (y1 - y0) / (x1 - x0)
+        if slope < -1e-3:
+            return x0 + (target - y0) / slope
+    return x0 + (y0 - target)
 
 
 def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: QuadraticCost,
@@ -289,23 +293,10 @@ def _better(kl: float, kl_best: float, epsilon: float) -> bool:
     return kl_best > epsilon and kl < kl_best
 
 
-def _extrapolate(points, target: float) -> float:
-    """nu where y = log KL reaches target along the secant of the two latest (nu, y) points
-    (if it decreases in nu), else with an assumed slope of -1 from the latest."""
-    x1, y1 = points[-1]
-    if len(points) >= 2:
-        x0, y0 = points[-2]
-        if x0 != x1:
-            slope = (y1 - y0) / (x1 - x0)
-            if slope < -1e-3:
-                return x1 + (target - y1) / slope
-    return x1 + (y1 - target)
-
-
 def _next_nu(points, target, lo, hi, nu, nu_min, nu_max, max_log_step) -> float:
     """Interpolated next nu, safeguarded by the bracket (bisection if it falls outside).
 
-    Not yet bracketed: extrapolated from the two latest points (``_extrapolate``), not
+    Not yet bracketed: extrapolated along the secant of the two latest points (``_line``), not
     interpolated: a three-point fit extrapolated beyond its points often turned back, and the
     0.1 floor then crept towards the root in steps of 0.1 (30-50 backward passes)."""
     if lo is not None and hi is not None:
@@ -314,7 +305,7 @@ def _next_nu(points, target, lo, hi, nu, nu_min, nu_max, max_log_step) -> float:
         if not (lo + 0.01 * gap < cand < hi - 0.01 * gap):
             cand = 0.5 * (lo + hi)
         return cand
-    cand = _extrapolate(points, target)
+    cand = _line(points[-1], points[-2 if len(points) > 1 else -1], target)
     if hi is None:  # need larger eta than lo
         cand = min(max(cand, lo + 0.1), lo + max_log_step)
         return min(cand, nu_max)

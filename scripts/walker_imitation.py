@@ -54,9 +54,8 @@ def main() -> None:
             line = f"{name:20s} hidden {hidden:3d}: rms error {err:.3f} (rms action {np.sqrt((mu ** 2).mean()):.3f})"
             if name == "state":
                 ev = sample_policy(task, cond, npol, np.zeros((1, T, dU)))
-                h, p = ev.X[0, :, 0] + 1.3, ev.X[0, :, 2]
-                bad = np.flatnonzero((h < 0.9) | (np.abs(p) > 1.0))
-                line += f"; noise-free rollout {'falls at step %d' % bad[0] if bad.size else 'stays up'}"
+                fall = next((t for t in range(1, T + 1) if task.fallen(ev.X[:, :t])[0]), None)  # the task's own test
+                line += f"; noise-free rollout {'stays up' if fall is None else 'falls at step %d' % (fall - 1)}"
             print(line, flush=True)
 
 

@@ -217,13 +217,10 @@ class GMMPrior(TrajectoryBuffer):
         K = self.choose_K(n * Tp)
         if self.shrinkage is None:  # default: D pseudo-points towards the data covariance
             self.gmm.shrinkage = float(D)
-        if self.stride == 1:
-            self.gmm.fit(self.points.reshape(-1, D), K, warm_start=self.warm_start)
-        else:
-            data = self.points[:, :: self.stride].reshape(-1, D)
-            K = min(K, data.shape[0])
-            self.gmm.fit(data, K, weights=np.full(data.shape[0], float(self.stride)),
-                         warm_start=self.warm_start)
+        data = self.points[:, :: self.stride].reshape(-1, D)
+        thinned = self.stride > 1
+        self.gmm.fit(data, min(K, len(data)) if thinned else K, warm_start=self.warm_start,
+                     weights=np.full(len(data), float(self.stride)) if thinned else None)
         return self
 
     # ------------------------------------------------------------------ priors
