@@ -99,9 +99,9 @@ def _spd_inverse(A):
 
 
 @njit(cache=True)
-def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc):
+def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc, warm=False):
     """Appendix A's controller covariance at one step (policy term KL(pi || p)); C (dU, dU) and
-    its inverse Pc out.
+    its inverse Pc out (with ``warm``, also in: the iteration starts from them instead of Quu^-1).
 
     Q (n, n), q (n,): the step's Q-function; w = lambda_t / eta; policy linearization
     N(Kp x + kp, Sp); x_t ~ N(mux, Sx). For a fixed C the mean u(x) = K x + k minimizes
@@ -109,7 +109,8 @@ def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc):
     1/2 tr(Quu C) - 1/2 (1 - w) log|C| + w/2 tr(C^-1 M), M = Sp + E_x[(u(x) - Kp x - kp)(.)^T]:
     C Quu C - (1 - w) C - w M = 0, so C = A^-1 Y A^-1 with A = Quu^(1/2),
     Y = (1-w)/2 I + (((1-w)/2)^2 I + w A M A)^(1/2). The two conditions are iterated from
-    C = Quu^-1 (at most n_inner times, until the relative change of C is below tol).
+    C = Quu^-1, or from the given C (``warm``: a previous pass's solution at this step), at most
+    n_inner times, until the relative change of C is below tol.
     y is formed without cancellation (for w > 1, h < 0: y = w g / (s - h), s = sqrt(h^2 + w g)),
     and C^-1 = A W diag(1/y) W^T A from the same factors, so no matrix is inverted.
     Returns False if Quu is not positive definite (the objective is then unbounded below) or if
@@ -124,8 +125,11 @@ def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc):
     sq = np.sqrt(lam)
     A = (E * sq) @ E.T
     Ainv = (E / sq) @ E.T
-    C[:, :] = (E / lam) @ E.T
-    P = 0.5 * (Quu + Quu.T)  # C^-1
+    if warm:
+        P = Pc.copy()  # C^-1 of the given C
+    else:
+        C[:, :] = (E / lam) @ E.T
+        P = 0.5 * (Quu + Quu.T)  # C^-1
     h = 0.5 * (1.0 - w)
     R = np.empty((dU, dX + 1))
     for _ in range(n_inner):
@@ -165,7 +169,7 @@ def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc):
 
 @njit(cache=True)
 def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma, form, n_inner,
-                    tol, K, k, cov, chol, Vxx, Vx):
+                    tol, Cw, Pw, warm, K, k, cov, chol, Vxx, Vx):
     """Max-entropy LQG backward pass, eq. (1). Returns -1, or the first (largest) t with Quu_t not PD.
 
     Cost at step t: scale * (Cm_t, cv_t) + (Mp_t, vp_t); pass Mp, vp with a leading dimension
@@ -174,7 +178,9 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
     w = scale * lam_t > 0 the objective gains w KL between the policy linearization
     N(pK_t x + pk_t, pS_t) and the controller. form 0 (the paper's KL(pi || p)): the covariance
     from :func:`paper_cov` (x_t ~ N(pmu_t[:dX], psigma_t[:dX, :dX]), the marginals of a previous
-    forward pass) and the mean from Q + w/2 (u - pK x - pk)^T C^-1 (.); form 1 (the reference's
+    forward pass) and the mean from Q + w/2 (u - pK x - pk)^T C^-1 (.), with Cw, Pw (T, dU, dU)
+    receiving each step's C and C^-1 (and, if ``warm``, holding where its fixed point starts:
+    the previous pass's; leading dimension 0: neither); form 1 (the reference's
     KL(p || pi)): the max-entropy solution of (Q - w log pi) / (1 + w), value times (1 + w).
     Inputs Fm (T-1, dX, n), fv (T-1, dX), Cm (T, n, n), cv (T, n), Mp (T|0, n, n), vp (T|0, n).
     Outputs (filled for t >= the returned step only): K (T, dU, dX), k (T, dU),
@@ -238,8 +244,16 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
             if form == 0:
                 mx = np.ascontiguousarray(pmu[t, :dX])
                 Sx = np.ascontiguousarray(psigma[t, :dX, :dX])
-                if not paper_cov(Q, q, dX, w, pK[t], pk[t], pS[t], mx, Sx, n_inner, tol, Cp, Pp):
+                keep = Cw.shape[0] > 0
+                if keep and warm:
+                    Cp[:, :] = Cw[t]
+                    Pp[:, :] = Pw[t]
+                if not paper_cov(Q, q, dX, w, pK[t], pk[t], pS[t], mx, Sx, n_inner, tol, Cp, Pp,
+                                 keep and warm):
                     return t
+                if keep:
+                    Cw[t] = Cp
+                    Pw[t] = Pp
                 _add_policy_quadratic(Q, q, w, Pp, pK[t], pk[t], dX)
             else:
                 _add_policy_quadratic(Q, q, w, _spd_inverse(pS[t]), pK[t], pk[t], dX)

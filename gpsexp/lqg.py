@@ -124,9 +124,11 @@ class PolicyTerm:
 def _backward_arrays(dyn: LinearGaussianDynamics, Cm: np.ndarray, cv: np.ndarray,
                      scale: float = 1.0, Mp: np.ndarray = _EMPTY3, vp: np.ndarray = _EMPTY2,
                      policy: PolicyTerm | None = None, mu: np.ndarray | None = None,
-                     sigma: np.ndarray | None = None):
+                     sigma: np.ndarray | None = None, warm: tuple | None = None):
     """Run the kernel on the cost scale*(Cm, cv) + (Mp, vp) (+ the policy term, weighed by
-    scale * lam, with state marginals (mu, sigma) for its paper form).
+    scale * lam, with state marginals (mu, sigma) for its paper form).  warm: None, or
+    (Cw, Pw, start) for the paper form: (T, dU, dU) arrays that receive each step's C and C^-1,
+    and with start=True also hold where its fixed point starts (a previous pass's).
     Returns (fail_t, K, k, cov, chol, Vxx, Vx)."""
     T, dX, dU = dyn.T, dyn.dX, dyn.dU
     K = np.empty((T, dU, dX))  # the kernel fills every entry for t >= the failing step
@@ -136,6 +138,7 @@ def _backward_arrays(dyn: LinearGaussianDynamics, Cm: np.ndarray, cv: np.ndarray
     Vxx = np.empty((T, dX, dX))
     Vx = np.empty((T, dX))
     c = np.ascontiguousarray  # the kernels are compiled for C-contiguous arrays (no-op if so)
+    Cw, Pw, start = (_EMPTY3, _EMPTY3, False) if warm is None else warm
     if policy is None or not policy.active:
         pol = (_EMPTY1, _EMPTY3, _EMPTY2, _EMPTY3, _EMPTY2, _EMPTY3, 0, 1, 0.0)
     else:
@@ -150,7 +153,7 @@ def _backward_arrays(dyn: LinearGaussianDynamics, Cm: np.ndarray, cv: np.ndarray
         pol = (c(policy.lam), c(lin.K), c(lin.k), c(lin.cov), pmu, psig, _FORMS[policy.form],
                int(policy.inner_iterations), float(policy.tol))
     fail = backward_kernel(c(dyn.Fm), c(dyn.fv), c(Cm), c(cv), float(scale), c(Mp), c(vp), *pol,
-                           K, k, cov, chol, Vxx, Vx)
+                           Cw, Pw, bool(start), K, k, cov, chol, Vxx, Vx)
     return int(fail), K, k, cov, chol, Vxx, Vx
 
 
@@ -158,12 +161,15 @@ def _solve(dyn, Cm, cv, scale=1.0, Mp=_EMPTY3, vp=_EMPTY2, policy: PolicyTerm | 
            mu=None, sigma=None):
     """Backward then forward pass; with the paper form of a policy term ``policy.passes`` times,
     each backward pass using the state marginals of the previous pass (the first: mu, sigma) in
-    M_t. Returns (fail_t, K, k, cov, chol, Vxx, Vx, mu_new, sigma_new) (marginals None on failure)."""
+    M_t, and starting each step's C fixed point from the previous pass's C (the first: Quu^-1).
+    Returns (fail_t, K, k, cov, chol, Vxx, Vx, mu_new, sigma_new) (marginals None on failure)."""
     T, n = dyn.T, dyn.dX + dyn.dU
     paper = policy is not None and policy.active and policy.form == "paper"
     passes = policy.passes if paper else 1
-    for _ in range(passes):
-        fail, K, k, cov, chol, Vxx, Vx = _backward_arrays(dyn, Cm, cv, scale, Mp, vp, policy, mu, sigma)
+    warm = (np.empty((T, dyn.dU, dyn.dU)), np.empty((T, dyn.dU, dyn.dU))) if passes > 1 else None
+    for i in range(passes):
+        fail, K, k, cov, chol, Vxx, Vx = _backward_arrays(dyn, Cm, cv, scale, Mp, vp, policy, mu, sigma,
+                                                          None if warm is None else (*warm, i > 0))
         if fail >= 0:
             return fail, K, k, cov, chol, Vxx, Vx, None, None
         mu, sigma = np.empty((T, n)), np.empty((T, n, n))

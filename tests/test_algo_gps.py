@@ -83,6 +83,7 @@ def test_checkpoint_round_trip_is_bit_exact(variant):
     ("+algo.policy.width=40", "unknown option"),
     ("algo.policy.activation=sigmoid", "activation"),
     ("algo.lambda0=-0.1", "lambda0"),
+    ("algo.policy.train_dtype=float16", "algo.policy.train_dtype: expected one of float32, float64, got 'float16'"),
 ])
 def test_bad_input_is_one_line(override, match):
     task, algo, prior, N = _setup(override)

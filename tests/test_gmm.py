@@ -83,6 +83,40 @@ def test_chunked_stacked_estep_matches_direct(monkeypatch):
     np.testing.assert_allclose(g.responsibilities(Q), R, atol=1e-10)
 
 
+def test_moment_m_step_matches_centred_statistics(monkeypatch):
+    """The small-D M-step (raw second moments of all clusters in one GEMM, in chunks of points)
+    equals the centred per-cluster statistics, also for a tight cluster far from the origin,
+    where S_k - W_k m_k m_k^T would cancel (it is recomputed centred)."""
+    import gpsexp.dynamics.gmm as gmm_mod
+
+    rng = np.random.default_rng(23)
+    P, D, K = 500, 6, 4
+    Y = rng.normal(size=(P, D))
+    Y[:100] = 1e5 + 1e-3 * rng.normal(size=(100, D))  # cluster 0: spread 1e-8 of its distance
+    rw = rng.dirichlet(np.ones(K), size=P)
+    rw[:100] = [1.0, 0.0, 0.0, 0.0]
+    rw[100:, 0] = 0.0
+    rw[rng.random(P) < 0.2, 3] = 0.0  # zeros, as after the flush
+    rw[:, 2] = 0.0  # an empty cluster
+    ref_m = np.zeros((K, D))
+    ref_s = np.zeros((K, D, D))
+    for k in (0, 1, 3):
+        r = rw[:, k]
+        ref_m[k] = r @ Y / r.sum()
+        Dk = Y - ref_m[k]
+        ref_s[k] = np.einsum("n,ni,nj->ij", r, Dk, Dk)
+    monkeypatch.setattr(gmm_mod, "_CHUNK", 7 * D * D)  # 72 chunks of 7 points
+    # the cost model's choices on the measured buffers (docstring), then the moments path forced
+    assert gmm_mod._moments_cheaper(9, 20, 0.64) and not gmm_mod._moments_cheaper(15, 20, 0.05)
+    monkeypatch.setattr(gmm_mod, "_moments_cheaper", lambda D, K, density: True)
+    Wk, m, sc = GMM._cluster_stats(Y, rw)
+    np.testing.assert_allclose(Wk, rw.sum(0), rtol=1e-14)
+    np.testing.assert_allclose(m, ref_m, rtol=1e-13, atol=1e-13)
+    for k in (0, 1, 3):
+        np.testing.assert_allclose(sc[k], ref_s[k], rtol=1e-9, atol=1e-9 * np.abs(ref_s[k]).max())
+    assert not sc[2].any() and not m[2].any()
+
+
 def test_inference_moment_matching():
     rng = np.random.default_rng(6)
     Y, _, _ = _clusters(rng, D=3, sep=2.0)

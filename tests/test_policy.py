@@ -292,7 +292,9 @@ def test_training_recovers_linear_gaussian_controller_linear_policy():
     X, mu, P, K, k, C = _linear_gaussian_data(rng)
     w = rng.uniform(0.5, 1.5, size=len(X))
     pol = GaussianMLP(4, 2, (), seed=0)
-    info = train_policy(pol, X, mu, P, w, iterations=200, tolerance=1e-12, closed_form_std=False)
+    # float64: this checks that LBFGS reaches the exact optimum (float32 stops at its round-off)
+    info = train_policy(pol, X, mu, P, w, iterations=200, tolerance=1e-12, closed_form_std=False,
+                        train_dtype="float64")
     assert pol.is_normalized  # set from the data
     assert info["loss_after"] < info["loss_before"]
     assert 0 < info["iterations"] <= 200 and info["evaluations"] >= info["iterations"]
@@ -313,6 +315,32 @@ def test_training_recovers_linear_controller_with_hidden_layer():
     err = m.mean(X) - mu
     assert np.sqrt((err ** 2).mean()) < 0.01 * mu.std()  # a softplus net fits a linear map closely
     np.testing.assert_allclose(m.std ** 2, np.diag(C), rtol=1e-6)  # variance separates: exact
+
+
+def test_float32_training_matches_float64_and_keeps_a_float64_policy():
+    """train_dtype="float32" (the default) trains a float32 copy and copies its weights back: the
+    policy stays float64 (its weights float32 values), its objective is the float64 run's to
+    float32 precision, and the float64 objective still falls."""
+    rng = np.random.default_rng(21)
+    X, mu, P, K, k, C = _linear_gaussian_data(rng, M=3000)
+    mu = np.tanh(mu)  # a nonlinear target, so the hidden layer is used
+    w = rng.uniform(0.5, 1.5, size=len(X))
+    res = {}
+    for dt in ("float64", "float32"):
+        pol = GaussianMLP(4, 2, (16,), seed=3)
+        info = train_policy(pol, X, mu, P, w, iterations=60, tolerance=1e-9, train_dtype=dt)
+        assert all(p.dtype == torch.float64 for p in pol.parameters())
+        assert info["loss_after"] < info["loss_before"]
+        res[dt] = (pol, info)
+    p32, i32 = res["float32"]
+    for p in p32.layers.parameters():  # float32 values, copied back without rounding (log_std:
+        assert torch.equal(p, p.float().double())  # the float64 closed form)
+    assert i32["loss_after"] == pytest.approx(res["float64"][1]["loss_after"], rel=1e-3)
+    np.testing.assert_allclose(p32.numpy_policy().std ** 2, np.diag(C), rtol=1e-12)  # closed form, float64
+    # the float32 fit is as good a fit: rms error of the mean against the float64 one
+    e32 = p32.numpy_policy().mean(X) - mu
+    e64 = res["float64"][0].numpy_policy().mean(X) - mu
+    assert np.sqrt((e32 ** 2).mean()) < 1.1 * np.sqrt((e64 ** 2).mean()) + 1e-4
 
 
 def test_optimal_variance_with_full_covariance_and_entropy_penalty():
@@ -361,6 +389,7 @@ def test_training_keeps_existing_normalization_and_bad_arguments():
         ({"batch_size": 0}, r"batch_size: must be an integer >= 1 or None"),
         ({"tolerance": -1.0}, r"tolerance: must be a finite number >= 0"),
         ({"ent_reg": 2.0}, r"ent_reg: must be in \[0, 1\)"),
+        ({"train_dtype": "float16"}, r"train_dtype: expected one of float32, float64, got 'float16'"),
     ):
         with pytest.raises(ValueError, match=match):
             train_policy(pol, X, mu, P, np.ones(50), **kwargs)
@@ -478,9 +507,9 @@ def test_conf_policy_mlp_matches_the_api():
     rng = np.random.default_rng(17)
     X, mu, P, *_ = _linear_gaussian_data(rng, M=30, dX=3)
     train_policy(pol, X, mu, P, np.ones(30), **{k: cfg[k] for k in ("ent_reg", "iterations", "tolerance",
-                                                                     "batch_size", "history")})
+                                                                     "batch_size", "history", "train_dtype")})
     Xs = X.reshape(3, 10, 3)
     linearize_policy(Xs, pol.numpy_policy().mean(Xs), pol.numpy_policy().cov,
                      regularization=cfg["linearization_regularization"])
     assert set(cfg) == {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations",
-                        "tolerance", "batch_size", "history", "linearization_regularization"}
+                        "tolerance", "batch_size", "history", "linearization_regularization", "train_dtype"}

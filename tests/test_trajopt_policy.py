@@ -274,3 +274,29 @@ def test_paper_cov_without_cancellation_for_large_weights(sp):
     np.testing.assert_allclose(C @ P, np.eye(dU), atol=1e-8)
     resid = C @ Quu @ C - (1 - w) * C - w * Sp
     assert np.abs(resid).max() <= 1e-9 * w * sp
+
+
+def test_paper_cov_warm_start_reaches_the_cold_fixed_point():
+    """The fixed point of paper_cov started from another C (``warm``: a previous pass's) is the
+    one started from Quu^-1: the stationarity conditions hold at both, and a start at the
+    solution itself stops after one iteration with C unchanged."""
+    from gpsexp._lqg_numba import paper_cov
+
+    rng = np.random.default_rng(9)
+    dX, dU = 4, 3
+    n = dX + dU
+    Q, q = _spd(rng, n), rng.standard_normal(n)
+    Kp, kp = 0.3 * rng.standard_normal((dU, dX)), rng.standard_normal(dU)
+    Sp, mux, Sx = _spd(rng, dU), rng.standard_normal(dX), _spd(rng, dX)
+    w = 0.7
+    C0, P0 = np.empty((dU, dU)), np.empty((dU, dU))
+    assert paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, 500, 1e-14, C0, P0)
+    A = rng.standard_normal((dU, dU))
+    Cs = C0 + 0.5 * A @ A.T  # a different start, and its inverse
+    C1, P1 = Cs.copy(), np.linalg.inv(Cs)
+    assert paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, 500, 1e-14, C1, P1, True)
+    np.testing.assert_allclose(C1, C0, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(P1, P0, rtol=1e-9)
+    C2, P2 = C0.copy(), P0.copy()
+    assert paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, 1, 0.0, C2, P2, True)
+    np.testing.assert_allclose(C2, C0, rtol=1e-10)

@@ -15,5 +15,8 @@ iterations: 25          # LBFGS iterations of each later update (warm-started fr
 tolerance: 1.0e-7       # LBFGS tolerance_grad and tolerance_change
 batch_size: null        # null: full batch; else LBFGS runs on minibatches of this many points
 history: 10             # LBFGS memory
+train_dtype: float32    # float32 | float64: the network's precision during training (float32: a float32
+                        # copy is trained, residuals and objective in float64, weights copied back;
+                        # 2.4-3.3x faster at the same objective; the public reference trains in float32)
 # linearize_policy(..., regularization)
 linearization_regularization: 1.0e-6  # ridge on the state block of the per-step policy fit

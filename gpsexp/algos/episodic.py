@@ -38,7 +38,7 @@ EPISODIC_DEFAULTS = {"policy": "lingauss", "noise_sigma": 0.0, "noise_renormaliz
                      "ridge": 1e-6, "cov_floor": 1e-8, "gain_ess": 2.0, "dof_correction": True, "network": None, "fit_iterations": 50,
                      "min_std": 1e-4}
 _NETWORK_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations",
-                 "tolerance", "batch_size", "history", "linearization_regularization"}
+                 "tolerance", "batch_size", "history", "linearization_regularization", "train_dtype"}
 
 
 # ----------------------------------------------------------------------------- weights
@@ -138,7 +138,8 @@ def weighted_controller_fit(X: np.ndarray, U: np.ndarray, w: np.ndarray, prev: L
 
 # ----------------------------------------------------------------------------- network refit
 def fit_policy_weighted(policy, obs: np.ndarray, U: np.ndarray, w: np.ndarray, iterations: int = 50,
-                        tolerance: float = 1e-7, history: int = 10, min_std: float = 1e-4) -> dict:
+                        tolerance: float = 1e-7, history: int = 10, min_std: float = 1e-4,
+                        train_dtype: str = "float32") -> dict:
     """Weighted maximum likelihood refit of a ``GaussianMLP`` (in place), warm-started.
 
     obs (P, dO) observations, U (P, dU) the actions the policy (or the controller that
@@ -148,7 +149,7 @@ def fit_policy_weighted(policy, obs: np.ndarray, U: np.ndarray, w: np.ndarray, i
     objective is then the weighted squared error in sigma^-2 units plus a sigma-only constant, and
     its closed-form std leaves sigma as it is), then the closed form
     sigma_j^2 = sum_i w_i (u_ij - mu_j(o_i))^2 / sum_i w_i (floored at min_std). The observation
-    normalization is set from the data at the first fit. Returns {loss_before, loss_after,
+    normalization is set from the data at the first fit. train_dtype: train_policy's. Returns {loss_before, loss_after,
     iterations} of train_policy's objective.
     """
     import torch
@@ -166,7 +167,8 @@ def fit_policy_weighted(policy, obs: np.ndarray, U: np.ndarray, w: np.ndarray, i
     obs, U, q = obs[keep], U[keep], w[keep] / w[keep].sum()
     prec = np.diag(np.exp(-2.0 * policy.log_std.detach().numpy()))
     info = train_policy(policy, obs, U, np.broadcast_to(prec, (len(q),) + prec.shape), q,
-                        iterations=int(iterations), tolerance=tolerance, history=int(history))
+                        iterations=int(iterations), tolerance=tolerance, history=int(history),
+                        train_dtype=train_dtype)
     d = U - policy.numpy_policy().mean(obs)
     var = np.maximum(q @ (d * d), min_std**2)
     with torch.no_grad():
@@ -253,7 +255,7 @@ class Episodic:
         net = dict(self.cfg["network"] or {})
         bad = sorted(set(net) - _NETWORK_KEYS)
         if bad:
-            raise ValueError(f"algo.network: unknown option(s) {bad}; allowed: hidden, activation, init_std")
+            raise ValueError(f"algo.network: unknown option(s) {bad}; allowed: {', '.join(sorted(_NETWORK_KEYS - {'name'}))}")
         seed = int(spawn(rng, POLICY_INIT).integers(2**62))
         t = self.task
         self.policy = GaussianMLP(t.dO, t.dU, hidden=tuple(net.get("hidden", (40,))),
@@ -262,6 +264,9 @@ class Episodic:
         self.fit_tolerance = float(net.get("tolerance", 1e-7))
         self.init_fit_iterations = int(net.get("init_iterations", 100))
         self.fit_history = int(net.get("history", 10))
+        from gpsexp.policy.train import check_train_dtype
+
+        self.fit_dtype = check_train_dtype(net.get("train_dtype", "float32"), "algo.network.train_dtype")
 
     # -- one iteration -----------------------------------------------------------------------
     def _noise(self, m: int) -> np.ndarray:
@@ -309,7 +314,7 @@ class Episodic:
             its = max(c["fit_iterations"], self.init_fit_iterations) if self.iteration == 0 else c["fit_iterations"]
             info = fit_policy_weighted(self.policy, obs, U, w, iterations=its,
                                        tolerance=self.fit_tolerance, history=self.fit_history,
-                                       min_std=c["min_std"])
+                                       min_std=c["min_std"], train_dtype=self.fit_dtype)
             t1 = time.perf_counter()
             npol = self.policy.numpy_policy()
             zeros = np.zeros((1, task.T, task.dU))

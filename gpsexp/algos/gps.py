@@ -34,10 +34,10 @@ GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "pa
                 "augment_iterations": "auto", "policy_prior": "auto", "policy_prior_iterations": 20, "dual_update": "paper", "kl_inner_iterations": 30,
                 "kl_passes": 3}
 _POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations", "tolerance",
-                "batch_size", "history", "linearization_regularization"}
+                "batch_size", "history", "linearization_regularization", "train_dtype"}
 _POLICY_DEFAULTS = {"hidden": [40], "activation": "softplus", "init_std": 1.0, "ent_reg": 0.0,
                     "iterations": 25, "init_iterations": 100, "tolerance": 1e-7, "batch_size": None, "history": 10,
-                    "linearization_regularization": 1e-6}
+                    "linearization_regularization": 1e-6, "train_dtype": "float32"}
 
 
 def action_roughness(U: np.ndarray) -> float:
@@ -102,6 +102,9 @@ class GPS:
         if bad:
             raise ValueError(f"algo.policy: unknown option(s) {bad}; allowed: {', '.join(sorted(_POLICY_KEYS - {'name'}))}")
         self.pcfg = {**_POLICY_DEFAULTS, **{k: v for k, v in pcfg.items() if k != "name"}}
+        from gpsexp.policy.train import check_train_dtype
+
+        check_train_dtype(self.pcfg["train_dtype"], "algo.policy.train_dtype")
         bad = sorted(set(cfg) - set(self.DEFAULTS))
         if bad:
             raise ValueError(f"algo={self.NAME}: unknown option(s) {bad}; allowed: {', '.join(sorted(self.DEFAULTS))}, policy")
@@ -154,7 +157,7 @@ class GPS:
                             np.concatenate(wt), ent_reg=p["ent_reg"],
                             iterations=p["init_iterations"] if (self.iteration == 0 if first is None else first) else p["iterations"],
                             tolerance=p["tolerance"], batch_size=p["batch_size"], history=p["history"],
-                            seed=self.iteration)
+                            seed=self.iteration, train_dtype=p["train_dtype"])
 
     def _linearize(self, batches: list, npol) -> list:
         """Step 5 (first half): the policy's linear-Gaussian fit around each condition's samples,

@@ -52,8 +52,24 @@ _LOG2PI = np.log(2.0 * np.pi)
 # pairs (at D = 119 about 90% of them), and no subnormals arise.  A flushed pair changes a
 # cluster's statistics by at most 1e-12 of that point's contribution.
 _FLUSH_LOG = float(np.log(1e-12))
-# E-step chunk: at most this many floats (8 MiB x 8 bytes) of (points x K D) products at once.
-_CHUNK = 1 << 23
+# E-step chunk: at most this many floats (2 MiB) of (points x K D) products at once, so that the
+# GEMM's output is still in cache when the einsum squares and sums it.  The GEMM's inner dimension
+# is only D + 1, so with larger chunks the pass is bound by writing and re-reading the product:
+# 2^18 against 2^23 floats is 1.7x faster at D = 30 (peg3d, K = 20, 16k points) and 1.4x at
+# D = 119 (octopus), the best of 2^15 .. 2^23 at D = 26-119 (benchmarks/bench_tasks.py).
+_CHUNK = 1 << 18
+# GEMM throughput relative to numpy's elementwise passes, in the M-step cost model below
+_GEMM_SPEEDUP = 15.0
+
+
+def _moments_cheaper(D: int, K: int, density: float) -> bool:
+    """The M-step cost model of ``GMM._cluster_stats``, in units of one pass over P floats:
+    centred per cluster, K (flatnonzero) + density K D (3 + D / g) (index, centre, weight; the
+    GEMM at g times the speed); raw moments, D^2 (outer products) + K D^2 / g.  Measured
+    crossover on real buffers: moments 1.6x faster at D = 9, density 0.64; centred 1.2x faster
+    at D = 15, density 0.05 (K = 20)."""
+    g = _GEMM_SPEEDUP
+    return D * D + K * D * D / g < K + density * K * D * (3.0 + D / g)
 
 
 def _standardize(Y: np.ndarray, w: np.ndarray):
@@ -215,27 +231,59 @@ class GMM:
         return logj
 
     @staticmethod
+    def _centred(Yc: np.ndarray, r: np.ndarray, W: float):
+        """(mean, scatter) of one cluster's weights r (P,) over its points with r > 0, centred."""
+        idx = np.flatnonzero(r)
+        if idx.size > 0.8 * len(r):
+            Yk, rk = Yc, r
+        else:
+            Yk, rk = Yc[idx], r[idx]
+        m = (rk @ Yk) / W
+        Dk = Yk - m
+        return m, (Dk.T * rk) @ Dk
+
+    @staticmethod
     def _cluster_stats(Yc: np.ndarray, rw: np.ndarray):
         """M-step statistics of weighted responsibilities rw (P, K) at shifted points Yc:
         W_k = sum_n rw_nk, means m_k (K, D) and scatters sum_n rw_nk (y_n - m_k)(y_n - m_k)^T
-        (K, D, D), each over the points with rw_nk > 0 only, centred at the cluster mean."""
+        (K, D, D), each over the points with rw_nk > 0 only, centred at the cluster mean.
+
+        Two ways, whichever the cost model ``_moments_cheaper`` picks from D, K and the
+        fraction of responsibilities that are not flushed: per cluster, centred, over its
+        points only (cheap when the clusters are well separated: peg2d's dynamics points,
+        D = 15, 5% of the pairs); or all clusters' raw second moments in one GEMM of rw^T with
+        the points' outer products (P, D^2) (in chunks of points), then
+        scatter_k = S_k - W_k m_k m_k^T (cheap when the clusters overlap: the policy prior's
+        points, D = 9, 64% of the pairs, 1.6x faster EM there).  In the latter, a cluster whose
+        mean is so far from the shifted origin (relative to its spread) that the subtraction
+        would keep fewer than 8 digits is recomputed centred.
+        """
         P, D = Yc.shape
         K = rw.shape[1]
         Wk = rw.sum(axis=0)
         means = np.zeros((K, D))
         scatter = np.zeros((K, D, D))
-        for k in range(K):
-            r = rw[:, k]
-            idx = np.flatnonzero(r)
-            if idx.size == 0:
-                continue
-            if idx.size > 0.8 * P:
-                Yk, rk = Yc, r
-            else:
-                Yk, rk = Yc[idx], r[idx]
-            means[k] = (rk @ Yk) / Wk[k]
-            Dk = Yk - means[k]
-            scatter[k] = (Dk.T * rk) @ Dk
+        live = np.flatnonzero(Wk > 0)
+        if _moments_cheaper(D, K, np.count_nonzero(rw) / max(rw.size, 1)):
+            S1 = rw.T @ Yc
+            S2 = np.zeros((K, D * D))
+            step = max(1, _CHUNK // (D * D))
+            for s in range(0, P, step):
+                Y = Yc[s:s + step]
+                S2 += rw[s:s + step].T @ (Y[:, :, None] * Y[:, None, :]).reshape(len(Y), D * D)
+            S2 = S2.reshape(K, D, D)
+            for k in live:
+                m = S1[k] / Wk[k]
+                sc = S2[k] - Wk[k] * np.outer(m, m)
+                d = np.diagonal(sc)
+                # rounding of S2 (~ eps S2_ii) against the centred diagonal: keep 8 digits
+                if np.all(d > 1e-8 * np.diagonal(S2[k])):
+                    means[k], scatter[k] = m, sc
+                else:
+                    means[k], scatter[k] = GMM._centred(Yc, rw[:, k], Wk[k])
+            return Wk, means, scatter
+        for k in live:
+            means[k], scatter[k] = GMM._centred(Yc, rw[:, k], Wk[k])
         return Wk, means, scatter
 
     def _pass(self, Yc: np.ndarray, w=None, rw=None, stats=True, resp=False):

@@ -33,6 +33,7 @@ on these many tiny matrices and would run twice, forward and backward).
 """
 from __future__ import annotations
 
+import copy
 import math
 import time
 
@@ -46,6 +47,7 @@ from gpsexp.policy.mlp import GaussianMLP
 __all__ = ["policy_objective", "train_policy", "PolicyTargets", "optimal_variance"]
 
 _LOG_2PIE = math.log(2.0 * math.pi * math.e)
+_TRAIN_DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
 def _as_array(name: str, value, ndim: int) -> np.ndarray:
@@ -75,6 +77,14 @@ def check_ent_reg(ent_reg) -> float:
             f"unbounded below), got {ent_reg!r}"
         )
     return e
+
+
+def check_train_dtype(train_dtype, name: str = "train_dtype") -> str:
+    """train_dtype as given if it is "float32" or "float64" (``train_policy``); ``name`` is the
+    option's name in the error."""
+    if not isinstance(train_dtype, str) or train_dtype not in _TRAIN_DTYPES:
+        raise ValueError(f"{name}: expected one of {', '.join(_TRAIN_DTYPES)}, got {train_dtype!r}")
+    return train_dtype
 
 
 class PolicyTargets:
@@ -172,17 +182,19 @@ class _WeightedQuadratic(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, f, mu, prec_w):
-        fn = f.detach().numpy()
+        # the residuals and the value in float64 whatever f's dtype (float32 training: the
+        # network runs in float32, the sum over the points does not)
+        fn = np.ascontiguousarray(f.detach().numpy(), dtype=np.float64)
         g = np.empty_like(fn)
-        val = _weighted_residual_kernel(mu, np.ascontiguousarray(fn), prec_w, g)
-        ctx.save_for_backward(torch.from_numpy(g))
+        val = _weighted_residual_kernel(mu, fn, prec_w, g)
+        ctx.save_for_backward(torch.from_numpy(g).to(f.dtype))
         return torch.tensor(val, dtype=torch.float64)
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad_out):
         (g,) = ctx.saved_tensors
-        return -grad_out * g, None, None
+        return -grad_out.to(g.dtype) * g, None, None
 
 
 def _objective(policy: GaussianMLP, tg: PolicyTargets, ent_reg: float,
@@ -245,6 +257,7 @@ def train_policy(
     history: int = 10,
     seed: int = 0,
     closed_form_std: bool = True,
+    train_dtype: str = "float32",
 ) -> dict:
     """Minimise ``policy_objective`` over the policy's parameters with LBFGS (in place).
 
@@ -263,6 +276,13 @@ def train_policy(
     optimum because the objective separates (Sigma_pi does not depend on the state); False puts
     log_std into the LBFGS run as well (same objective, slower to converge: the quasi-Newton
     model couples the two blocks).
+    train_dtype: "float32" (default) runs the network's forward and backward passes and LBFGS
+    on a float32 copy of the policy (the public reference trains its network in float32 too),
+    with the residuals, the objective and its sum over the points in float64; the trained
+    weights are copied back into the float64 policy (exactly: they are float32 values).
+    2.4-3.3x faster than "float64" on peg2d_holes (16k-48k points; in float64 the softplus's
+    log1p and its derivative cost more than both linear layers) at the same objective to
+    3-4 digits (benchmarks/bench_policy.py); "float64" trains the policy itself.
     Returns {"loss_before", "loss_after" (full-data objective values), "iterations",
     "evaluations", "time_s" (wall clock), "cpu_s" (this process's CPU time)}.
     """
@@ -279,6 +299,7 @@ def train_policy(
         raise ValueError(f"tolerance: must be a finite number >= 0, got {tolerance!r}") from None
     if not (math.isfinite(tolerance) and tolerance >= 0):
         raise ValueError(f"tolerance: must be a finite number >= 0, got {tolerance!r}")
+    check_train_dtype(train_dtype)
     tg = PolicyTargets(obs, mu, prec, weight, dO=policy.dO, dU=policy.dU)
     if not policy.is_normalized:
         policy.set_normalization(tg.obs_np)
@@ -297,19 +318,25 @@ def train_policy(
         chunks = [perm[s:s + batch_size] for s in range(0, tg.M, batch_size)]
         batches = [tg.subset(c) for c in chunks if tg._wn[c].sum() > 0]
     per_batch = math.ceil(iterations / len(batches))
+    dtype = _TRAIN_DTYPES[train_dtype]
+    # the module LBFGS trains: the policy itself, or a float32 copy whose weights go back at the end
+    work = policy if dtype == torch.float64 else copy.deepcopy(policy).to(dtype)
+    pairs = [(p, q) for p, q in zip(policy.parameters(), work.parameters())
+             if any(p is r for r in params)]
+    wparams = [q for _, q in pairs]
     n_iter = n_eval = 0
     for b in batches:
         with torch.no_grad():  # the normalization is not trained: normalize once per batch
-            h = policy.normalize(b.obs)
+            h = policy.normalize(b.obs).to(dtype)
         opt = torch.optim.LBFGS(
-            params, lr=1.0, max_iter=per_batch, history_size=history,
+            wparams, lr=1.0, max_iter=per_batch, history_size=history,
             tolerance_grad=tolerance, tolerance_change=tolerance,
             line_search_fn="strong_wolfe",
         )
 
         def closure(b=b, h=h):
             opt.zero_grad(set_to_none=False)
-            loss = _objective(policy, b, ent_reg, h)
+            loss = _objective(work, b, ent_reg, h)
             loss.backward()
             return loss
 
@@ -317,6 +344,10 @@ def train_policy(
         state = opt.state[opt._params[0]]
         n_iter += int(state.get("n_iter", 0))
         n_eval += int(state.get("func_evals", 0))
+    if work is not policy:
+        with torch.no_grad():
+            for p, q in pairs:
+                p.copy_(q)
     for p in policy.parameters():
         p.grad = None
     with torch.no_grad():
