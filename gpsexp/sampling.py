@@ -84,8 +84,12 @@ def smooth_noise(rng: np.random.Generator, N: int, T: int, dU: int, sigma: float
 def rollout(task, cond, act: Callable[[int, np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """One rollout with action function act(t, x) -> u; returns X (T, dX), U (T, dU) (commanded).
 
-    The last action U[T-1] is recorded but not simulated (no state follows it).
+    The last action U[T-1] is recorded but not simulated (no state follows it).  A task with its
+    own ``rollout(cond, act)`` (``MujocoTask``: the same loop, tighter) runs it.
     """
+    fast = getattr(task, "rollout", None)
+    if fast is not None:
+        return fast(cond, act)
     T = task.T
     X = np.empty((T, task.dX))
     U = np.empty((T, task.dU))

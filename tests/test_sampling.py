@@ -186,3 +186,49 @@ def test_noise_free_policy_evaluation(reach):
     np.testing.assert_allclose(b.U_cmd[0], -b.X[0, :, : reach.dU], atol=1e-15)
     b2 = sample_policy(reach, cond, pol, np.zeros((1, reach.T, reach.dU)))
     np.testing.assert_array_equal(b.X, b2.X)
+
+
+def _generic_rollout(task, cond, act):
+    """The reset-then-step loop of the Task protocol, written out (what MujocoTask.rollout must
+    reproduce bit for bit)."""
+    X, U = np.empty((task.T, task.dX)), np.empty((task.T, task.dU))
+    x = task.reset(cond)
+    for t in range(task.T):
+        X[t] = x
+        U[t] = act(t, x)
+        if t < task.T - 1:
+            x = task.step(U[t])
+    return X, U
+
+
+def test_task_rollout_equals_the_reset_step_loop(reach):
+    """MujocoTask.rollout (the tight loop that sampling.rollout uses) gives exactly the states
+    and actions of reset + step, with feedback through x, and leaves the task on that condition;
+    act cannot write into the recorded state."""
+    cond = reach.conditions[0]
+    ctrl = reach.init_controller(cond)
+    rng = np.random.default_rng(4)
+    ff = ctrl.k + 0.3 * rng.standard_normal(ctrl.k.shape)
+    act = lambda t, x: ctrl.K[t] @ x + ff[t]  # noqa: E731
+    X1, U1 = rollout(reach, cond, act)
+    assert np.array_equal(reach.state(), X1[-1])  # the task is left at the last state of cond
+    X0, U0 = _generic_rollout(reach, cond, act)
+    assert np.array_equal(X1, X0) and np.array_equal(U1, U0)
+
+    def writes(t, x):
+        x[0] = 1.0
+        return ff[t]
+
+    with pytest.raises(ValueError, match="read-only"):
+        rollout(reach, cond, writes)
+
+
+def test_task_rollout_reports_an_unstable_simulation():
+    from gpsexp.tasks import SimulationError
+    from gpsexp.tasks import octopus as O
+
+    yaml = Path(__file__).resolve().parents[1] / "conf" / "task" / "octopus.yaml"
+    t = make_task({**OmegaConf.to_container(OmegaConf.load(yaml)),
+                   "model": O.build_mjcf(timestep=0.05, edge_modulus=3000.0), "dt": 0.05})
+    with pytest.raises(SimulationError, match="unstable simulation"):
+        rollout(t, t.conditions[0], lambda k, x: np.ones(t.dU))

@@ -333,6 +333,37 @@ class MujocoTask:
         self._check_stable(d)
         return self.state()
 
+    def rollout(self, cond: Condition, act) -> tuple[np.ndarray, np.ndarray]:
+        """One rollout of ``cond`` from its initial state with act(t, x) -> u: X (T, dX), U (T, dU)
+        (commanded; the last action is recorded, not simulated).  The same as ``reset`` then
+        ``step`` T - 1 times (``gpsexp.sampling.rollout``'s generic loop, bit for bit), without
+        the per-step attribute lookups, state concatenation and warning-table indexing: the
+        loop costs about 1.4x the simulation instead of 3x (peg: 50 -> ~25 us per step with
+        2 substeps of 7.5 us).  act gets a read-only view of X[t]; it must not keep it."""
+        T, nq = self.T, self.nq
+        X = np.empty((T, self.dX))
+        U = np.empty((T, self.dU))
+        self.reset(cond)
+        phys = self._current
+        m, d = phys.model, phys.data
+        qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+        badqacc = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
+        step, fs = mujoco.mj_step, self.frame_skip
+        for t in range(T):
+            x = X[t]
+            x[:nq] = qpos
+            x[nq:] = qvel
+            x.flags.writeable = False
+            u = act(t, x)
+            x.flags.writeable = True
+            U[t] = u
+            if t < T - 1:
+                ctrl[:] = u
+                step(m, d, nstep=fs)
+                if badqacc.number > 0:
+                    self._check_stable(d)
+        return X, U
+
     def _check_stable(self, d: mujoco.MjData) -> None:
         w = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
         if w.number > 0:
@@ -400,14 +431,22 @@ class MujocoTask:
         Q = X.reshape(N * T, -1)[:, : self.nq]
         P = np.empty((N * T, len(sites), 3))
         J = np.empty((N * T, len(sites), 3, m.nv)) if jacobian else None
+        # the loop runs 4000 times per batch of 5 peg rollouts: bind everything once (the
+        # MjData arrays are views of its buffers) and index sites one by one, not with a list
+        qpos, site_xpos = d.qpos, d.site_xpos
+        kin, com, jac = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_jacSite
+        sj = list(enumerate(sites))
         for i in range(N * T):
-            d.qpos[:] = Q[i]
-            mujoco.mj_kinematics(m, d)
-            P[i] = d.site_xpos[sites]
+            qpos[:] = Q[i]
+            kin(m, d)
+            Pi = P[i]
+            for j, s in sj:
+                Pi[j] = site_xpos[s]
             if jacobian:
-                mujoco.mj_comPos(m, d)
-                for j, s in enumerate(sites):
-                    mujoco.mj_jacSite(m, d, J[i, j], None, s)
+                com(m, d)
+                Ji = J[i]
+                for j, s in sj:
+                    jac(m, d, Ji[j], None, s)
         P = P.mean(axis=1).reshape(N, T, 3)
         if jacobian:
             J = J.mean(axis=1).reshape(N, T, 3, self.nq)
