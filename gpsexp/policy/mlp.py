@@ -13,7 +13,8 @@ M points, biased; the floor keeps constant observation dimensions finite, as the
 whitening does, gps_reference 5.6).  Until it is called the normalization is the identity
 (``normalized`` buffer 0; ``train_policy`` sets it from its data the first time).
 
-Everything is float64.  ``numpy_policy()`` snapshots the weights into numpy arrays for the
+The module is float64 (``train_policy`` trains a float32 copy by default and copies the weights
+back).  ``numpy_policy()`` snapshots the weights into numpy arrays for the
 rollout loop (no torch call per step); ``to_arrays`` / ``from_arrays`` are a pickle-free,
 bit-exact checkpoint.
 
