@@ -67,6 +67,90 @@ def _solve_lower_t(L, B):
 
 
 @njit(cache=True)
+def _mm(A, B, out):
+    """out = A @ B for small dense matrices, plain loops (no BLAS call)."""
+    m, r = A.shape
+    c = B.shape[1]
+    for i in range(m):
+        for j in range(c):
+            s = 0.0
+            for p in range(r):
+                s += A[i, p] * B[p, j]
+            out[i, j] = s
+
+
+@njit(cache=True)
+def _sandwich(W, y, A, T1, T2, out, inverse):
+    """out = A (W diag(y) W^T) A (or diag(1 / y) with ``inverse``); T1, T2 work, all (m, m)."""
+    m = W.shape[0]
+    for i in range(m):
+        for j in range(m):
+            s = 0.0
+            for p in range(m):
+                s += W[i, p] * W[j, p] * (1.0 / y[p] if inverse else y[p])
+            T1[i, j] = s
+    _mm(A, T1, T2)
+    _mm(T2, A, out)
+
+
+# largest matrix that _eigh decomposes by Jacobi rotations (LAPACK's dsyevd above: numba's
+# np.linalg.eigh costs 5-10 us even at 3 x 3 in its wrapper, cyclic Jacobi well under 1 us)
+_JACOBI_MAX = 8
+
+
+@njit(cache=True)
+def _eigh(A, g, V, B):
+    """Symmetric eigen-decomposition A = V diag(g) V^T of the (m, m) A (g (m,), V (m, m) out; B
+    (m, m) work; A is not modified). m <= _JACOBI_MAX: cyclic Jacobi rotations (Golub and Van
+    Loan 8.5) until the off-diagonal part is below 1e-16 of the diagonal in norm; larger: LAPACK.
+    The eigenvalues are not sorted."""
+    m = A.shape[0]
+    if m > _JACOBI_MAX:
+        gg, VV = np.linalg.eigh(A)
+        g[:] = gg
+        V[:, :] = VV
+        return
+    for i in range(m):
+        for j in range(m):
+            B[i, j] = 0.5 * (A[i, j] + A[j, i])
+            V[i, j] = 1.0 if i == j else 0.0
+    for _ in range(60):
+        off = 0.0
+        dia = 0.0
+        for p in range(m):
+            dia += B[p, p] * B[p, p]
+            for q in range(p + 1, m):
+                off += B[p, q] * B[p, q]
+        if off <= 1e-32 * dia:
+            break
+        for p in range(m - 1):
+            for q in range(p + 1, m):
+                apq = B[p, q]
+                if apq == 0.0:
+                    continue
+                tau = (B[q, q] - B[p, p]) / (2.0 * apq)
+                t = 1.0 / (abs(tau) + np.sqrt(1.0 + tau * tau))
+                if tau < 0.0:
+                    t = -t
+                c = 1.0 / np.sqrt(1.0 + t * t)
+                s = t * c
+                for k in range(m):  # B <- B J
+                    bp, bq = B[k, p], B[k, q]
+                    B[k, p] = c * bp - s * bq
+                    B[k, q] = s * bp + c * bq
+                for k in range(m):  # B <- J^T B
+                    bp, bq = B[p, k], B[q, k]
+                    B[p, k] = c * bp - s * bq
+                    B[q, k] = s * bp + c * bq
+                for k in range(m):  # V <- V J
+                    vp, vq = V[k, p], V[k, q]
+                    V[k, p] = c * vp - s * vq
+                    V[k, q] = s * vp + c * vq
+    for i in range(m):
+        g[i] = B[i, i]
+
+
+@njit(cache=True)
 def _add_policy_quadratic(Q, q, w, P, Kp, kp, dX):
     """Q, q += w * quadratic of 1/2 (u - Kp x - kp)^T P (u - Kp x - kp) in z = [x; u] (in place).
 
@@ -119,7 +203,10 @@ def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc, warm=False)
     n = Q.shape[0]
     dU = n - dX
     Quu = np.ascontiguousarray(Q[dX:, dX:])
-    lam, E = np.linalg.eigh(Quu)
+    lam = np.empty(dU)
+    E = np.empty((dU, dU))
+    work = np.empty((dU, dU))
+    _eigh(Quu, lam, E, work)
     if not lam.min() > 0.0:
         return False
     sq = np.sqrt(lam)
@@ -131,36 +218,77 @@ def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc, warm=False)
         C[:, :] = (E / lam) @ E.T
         P = 0.5 * (Quu + Quu.T)  # C^-1
     h = 0.5 * (1.0 - w)
-    R = np.empty((dU, dX + 1))
+    # work arrays, allocated once: the loop below is small dense algebra (dU <= ~20), where
+    # numba's BLAS/LAPACK wrappers cost more per call than the arithmetic
+    S = np.empty((dU, dX + 1))
+    H = np.empty((dU, dU))
+    L = np.zeros((dU, dU))
+    g = np.empty(dU)
+    W = np.empty((dU, dU))
+    y = np.empty(dU)
+    PK = np.empty((dU, dX))
+    D = np.empty((dU, dX))
+    DS = np.empty((dU, dX))
+    d = np.empty(dU)
+    M = np.empty((dU, dU))
+    T1 = np.empty((dU, dU))
+    G = np.empty((dU, dU))
+    Cn = np.empty((dU, dU))
+    Pn = np.empty((dU, dU))
     for _ in range(n_inner):
-        H = Quu + w * P
-        R[:, :dX] = Q[dX:, :dX] - w * (P @ Kp)
-        R[:, dX] = q[dX:] - w * (P @ kp)
-        S = -np.linalg.solve(H, R)          # [K | k]
-        D = S[:, :dX] - Kp
-        d = D @ mux + S[:, dX] - kp
-        M = Sp + D @ Sx @ D.T + np.outer(d, d)
-        G = A @ M @ A
-        g, W = np.linalg.eigh(0.5 * (G + G.T))
-        wg = w * np.maximum(g, 0.0)
-        sq_ = np.sqrt(h * h + wg)
-        if h >= 0.0:
-            y = h + sq_
-        else:
-            y = wg / (sq_ - h)
+        # [K | k] = -H^-1 [Qux - w P Kp | qu - w P kp], H = Quu + w P (positive definite: a
+        # Cholesky solve)
+        _mm(P, Kp, PK)
+        for i in range(dU):
+            pk = 0.0
+            for j in range(dU):
+                H[i, j] = Quu[i, j] + w * P[i, j]
+                pk += P[i, j] * kp[j]
+            for j in range(dX):
+                S[i, j] = Q[dX + i, j] - w * PK[i, j]
+            S[i, dX] = q[dX + i] - w * pk
+        if not _chol_lower(H, L):
+            return False
+        _solve_lower(L, S)
+        _solve_lower_t(L, S)
+        # D = K - Kp, d = D mux + k - kp, M = Sp + D Sx D^T + d d^T
+        for i in range(dU):
+            s_ = -S[i, dX] - kp[i]
+            for j in range(dX):
+                D[i, j] = -S[i, j] - Kp[i, j]
+                s_ += D[i, j] * mux[j]
+            d[i] = s_
+        _mm(D, Sx, DS)
+        for i in range(dU):
+            for j in range(dU):
+                s_ = Sp[i, j] + d[i] * d[j]
+                for p in range(dX):
+                    s_ += DS[i, p] * D[j, p]
+                M[i, j] = s_
+        _mm(A, M, T1)
+        _mm(T1, A, G)
+        _eigh(G, g, W, work)
+        for i in range(dU):
+            wg = w * max(g[i], 0.0)
+            sq_ = np.sqrt(h * h + wg)
+            y[i] = h + sq_ if h >= 0.0 else wg / (sq_ - h)
         if not y.min() > 0.0:
             return False
-        Cn = Ainv @ ((W * y) @ W.T) @ Ainv
-        Cn = 0.5 * (Cn + Cn.T)
-        Pn = A @ ((W / y) @ W.T) @ A
-        P = 0.5 * (Pn + Pn.T)
+        # C = A^-1 (W diag(y) W^T) A^-1, C^-1 = A (W diag(1/y) W^T) A, both symmetrized
+        _sandwich(W, y, Ainv, T1, G, Cn, False)
+        _sandwich(W, y, A, T1, G, Pn, True)
         num = 0.0
         den = 0.0
         for i in range(dU):
             for j in range(dU):
-                num += (Cn[i, j] - C[i, j]) ** 2
+                c_ = 0.5 * (Cn[i, j] + Cn[j, i])
+                num += (c_ - C[i, j]) ** 2
                 den += C[i, j] ** 2
-        C[:, :] = Cn
+                Cn[i, j] = c_
+        for i in range(dU):
+            for j in range(dU):
+                C[i, j] = Cn[i, j]
+                P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
         if num <= tol * tol * den:
             break
     Pc[:, :] = P

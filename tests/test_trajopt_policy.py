@@ -300,3 +300,23 @@ def test_paper_cov_warm_start_reaches_the_cold_fixed_point():
     C2, P2 = C0.copy(), P0.copy()
     assert paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, 1, 0.0, C2, P2, True)
     np.testing.assert_allclose(C2, C0, rtol=1e-10)
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 5, 8, 12])
+def test_small_symmetric_eigh_matches_lapack(m):
+    """_eigh (cyclic Jacobi up to _JACOBI_MAX, LAPACK above) reconstructs A and has numpy's
+    eigenvalues, also with a repeated eigenvalue and an already diagonal matrix."""
+    from gpsexp._lqg_numba import _eigh
+
+    rng = np.random.default_rng(m)
+    R = rng.standard_normal((m, m))
+    Qo, _ = np.linalg.qr(rng.standard_normal((m, m)))
+    ev = rng.uniform(-2.0, 3.0, m)
+    ev[: m // 2] = 0.7  # repeated
+    for A in (R + R.T, (Qo * ev) @ Qo.T, np.diag(ev)):
+        g, V, B = np.empty(m), np.empty((m, m)), np.empty((m, m))
+        _eigh(A, g, V, B)
+        scale = np.abs(A).max()
+        np.testing.assert_allclose((V * g) @ V.T, A, atol=1e-13 * scale)
+        np.testing.assert_allclose(V.T @ V, np.eye(m), atol=1e-13)
+        np.testing.assert_allclose(np.sort(g), np.linalg.eigvalsh(A), atol=1e-13 * scale)
