@@ -305,8 +305,10 @@ def train_policy(
         policy.set_normalization(tg.obs_np)
     with torch.no_grad():
         loss_before = float(_objective(policy, tg, ent_reg))
-    params = [p for p in policy.parameters() if p.requires_grad
-              and not (closed_form_std and p is policy.log_std)]
+    def trained(module):  # the parameters LBFGS fits (log_std in closed form unless told)
+        return [p for p in module.parameters() if p.requires_grad
+                and not (closed_form_std and p is module.log_std)]
+
     if closed_form_std:
         with torch.no_grad():
             policy.log_std.copy_(0.5 * torch.log((1.0 - ent_reg) / tg.pbar_diag))
@@ -321,9 +323,7 @@ def train_policy(
     dtype = _TRAIN_DTYPES[train_dtype]
     # the module LBFGS trains: the policy itself, or a float32 copy whose weights go back at the end
     work = policy if dtype == torch.float64 else copy.deepcopy(policy).to(dtype)
-    pairs = [(p, q) for p, q in zip(policy.parameters(), work.parameters())
-             if any(p is r for r in params)]
-    wparams = [q for _, q in pairs]
+    wparams = trained(work)
     n_iter = n_eval = 0
     for b in batches:
         with torch.no_grad():  # the normalization is not trained: normalize once per batch
@@ -346,7 +346,7 @@ def train_policy(
         n_eval += int(state.get("func_evals", 0))
     if work is not policy:
         with torch.no_grad():
-            for p, q in pairs:
+            for p, q in zip(trained(policy), wparams):
                 p.copy_(q)
     for p in policy.parameters():
         p.grad = None
