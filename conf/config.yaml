@@ -14,7 +14,7 @@ max_samples: null   # also stop a seed once its cumulative samples (the `samples
 experiment: gpsexp  # MLflow experiment name
 tracking_uri: null  # null: $MLFLOW_TRACKING_URI, else sqlite:///<output_root>/mlflow.db
 output_root: outputs
-n_jobs: null        # parallel seed workers; null: min(seeds, CPU count)
+n_jobs: null        # parallel seed workers; null: min(seeds, CPU count); an integer: that many (at most seeds)
 resume: false       # true: continue the latest unfinished run of this config; or a parent run id
 render_every: 5     # PNG of the last time step every k iterations (and at the last); 0: never
 checkpoint_every: 1 # controller checkpoint artifact every k iterations (resume state: every iteration)

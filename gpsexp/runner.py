@@ -772,6 +772,16 @@ def _on_sigterm() -> None:
         pass
 
 
+def seed_workers(n_seeds: int, requested: int | None, cpus: int, parallel_multirun: bool = False) -> int:
+    """Seed worker processes: 1 inside a parallel multirun's job (the launcher parallelizes);
+    else ``requested`` (config ``n_jobs``) or, if null, the CPU count; never more than the seeds.
+    An explicit n_jobs above the CPU count is honoured: 3 seeds on 2 cores then take 1.5 instead
+    of 2 seed-run times."""
+    if parallel_multirun:
+        return 1
+    return max(1, min(n_seeds, requested if requested else cpus))
+
+
 def run(cfg: DictConfig) -> list[SeedResult]:
     """Run all seeds of one experiment config; returns one SeedResult per seed.
     Ctrl-C or SIGTERM: runs marked KILLED, one line with the resume command, SystemExit(130 / 143)."""
@@ -785,7 +795,7 @@ def run(cfg: DictConfig) -> list[SeedResult]:
             return _finished_earlier(launch)
         todo = [s for s in launch.seeds if client.get_run(launch.children[s]).info.status != "FINISHED"]
         parallel_multirun = _in_parallel_multirun()
-        n_jobs = 1 if parallel_multirun else min(len(todo) or 1, os.cpu_count() or 1, resolved.get("n_jobs") or 10**6)
+        n_jobs = seed_workers(len(todo), resolved.get("n_jobs"), os.cpu_count() or 1, parallel_multirun)
         log.info(f"gpsexp: {resolved['task']['name']} / {resolved['algo']['name']} / prior={resolved['prior']['name']}"
                  f"  samples={resolved['samples']}  seeds={launch.seeds}  iterations={resolved['iterations']}"
                  f"  workers={n_jobs}")

@@ -117,6 +117,95 @@ def test_moment_m_step_matches_centred_statistics(monkeypatch):
     assert not sc[2].any() and not m[2].any()
 
 
+def _feature_gmm(rng, K=4, D=7, tight=None):
+    mu = rng.normal(size=(K, D)) * 3.0
+    A = rng.normal(size=(K, D, D)) / np.sqrt(D)
+    sigma = A @ np.swapaxes(A, 1, 2) + 0.05 * np.eye(D)
+    if tight is not None:
+        sigma[tight] = 1e-14 * np.eye(D)  # precision 1e14: the expansion would cancel
+    pi = np.array([0.1, 0.2, 0.3, 0.4])[:K]
+    g = GMM().set_params(mu, sigma, pi / pi.sum())
+    Y = mu[rng.integers(0, K, 211)] + rng.normal(size=(211, D))
+    g._shift = Y.mean(axis=0)
+    return g, Y - g._shift
+
+
+def test_feature_estep_matches_scipy_and_refuses_when_it_would_cancel():
+    """The quadratic-feature E-step (one GEMM (K, F) x (F, P)) equals scipy's log densities;
+    with a cluster of precision 1e14 its rounding bound exceeds the tolerance and it returns
+    None (the factor path takes that E-step); a dead cluster (pi = 0) gives -inf, not NaN."""
+    import gpsexp.dynamics.gmm as gmm_mod
+
+    rng = np.random.default_rng(31)
+    g, Yc = _feature_gmm(rng)
+    Phi = gmm_mod._quadratic_features(Yc)
+    assert Phi.shape == (7 * 8 // 2 + 7 + 1, len(Yc))
+    ymax = np.abs(Yc).max(axis=0)
+    L = g._log_joint_features(Phi, ymax)
+    Y = Yc + g._shift
+    ref = np.stack([np.log(g.pi[k]) + multivariate_normal(g.mu[k], g.sigma[k]).logpdf(Y) for k in range(4)])
+    np.testing.assert_allclose(L, ref, rtol=1e-10, atol=1e-8)
+    np.testing.assert_allclose(L, g._log_joint(Yc).T, rtol=1e-10, atol=1e-8)
+    g.pi = np.array([0.0, 0.3, 0.3, 0.4])
+    L0 = g._log_joint_features(Phi, ymax)
+    assert np.all(L0[0] == -np.inf) and np.isfinite(L0[1:]).all()
+    gt, Yt = _feature_gmm(np.random.default_rng(31), tight=2)
+    assert gt._log_joint_features(gmm_mod._quadratic_features(Yt), np.abs(Yt).max(axis=0)) is None
+
+
+def test_feature_m_step_matches_centred_statistics():
+    """The features' M-step (W_k, first and raw second moments of all clusters in one GEMM)
+    equals the centred statistics, also for a tight cluster far from the origin (recomputed
+    centred); ``_feature_moments_cheaper`` makes the measured choices (its docstring)."""
+    import gpsexp.dynamics.gmm as gmm_mod
+
+    rng = np.random.default_rng(23)
+    P, D, K = 500, 6, 4
+    Y = rng.normal(size=(P, D))
+    Y[:100] = 1e5 + 1e-3 * rng.normal(size=(100, D))
+    rw = rng.dirichlet(np.ones(K), size=P)
+    rw[:100] = [1.0, 0.0, 0.0, 0.0]
+    rw[100:, 0] = 0.0
+    rw[:, 2] = 0.0
+    Wk, m, sc = GMM._cluster_stats_features(Y, gmm_mod._quadratic_features(Y), np.ascontiguousarray(rw.T))
+    for k in (0, 1, 3):
+        r = rw[:, k]
+        mk = r @ Y / r.sum()
+        np.testing.assert_allclose(Wk[k], r.sum(), rtol=1e-13)
+        np.testing.assert_allclose(m[k], mk, rtol=1e-12, atol=1e-12)
+        ref = np.einsum("n,ni,nj->ij", r, Y - mk, Y - mk)
+        np.testing.assert_allclose(sc[k], ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+    assert Wk[2] == 0 and not sc[2].any()
+    cheaper = gmm_mod._feature_moments_cheaper
+    assert cheaper(9, 20, 0.62) and cheaper(15, 20, 0.05) and cheaper(22, 20, 0.25)
+    assert not cheaper(42, 20, 0.06)
+
+
+@pytest.mark.parametrize("weighted", [False, True])
+def test_fit_on_features_equals_fit_on_factors(monkeypatch, weighted):
+    """EM with the feature E/M-steps reaches the factor path's fit (same iterations, parameters
+    to rounding), with and without data weights, and reuses its feature buffer between fits."""
+    import gpsexp.dynamics.gmm as gmm_mod
+
+    rng = np.random.default_rng(8)
+    Y, _, _ = _clusters(rng, n=(200, 150, 100, 80), D=5, sep=2.0)
+    w = rng.uniform(0.5, 2.0, len(Y)) if weighted else None
+    fits = {}
+    for path, max_d in (("features", gmm_mod._FEATURE_MAX_D), ("factors", 0)):
+        monkeypatch.setattr(gmm_mod, "_FEATURE_MAX_D", max_d)
+        fits[path] = GMM(np.random.default_rng(1), tol=1e-10).fit(Y, 4, weights=w)
+    monkeypatch.undo()
+    a, b = fits["factors"], fits["features"]
+    assert a._phi_buffer is None and b._phi_buffer is not None
+    assert a.n_iterations == b.n_iterations >= 5
+    np.testing.assert_allclose(b.mu, a.mu, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(b.sigma, a.sigma, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(b.objective_history, a.objective_history, rtol=1e-11)
+    buf = b._phi_buffer
+    b.fit(Y[:400], 4)  # fewer points: the same buffer, a view of it
+    assert b._phi_buffer is buf
+
+
 def test_inference_moment_matching():
     rng = np.random.default_rng(6)
     Y, _, _ = _clusters(rng, D=3, sep=2.0)

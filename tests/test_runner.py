@@ -68,6 +68,18 @@ def _crash_at(monkeypatch, iteration, flag=lambda algo: True):
 
 
 # -- pure helpers ----------------------------------------------------------------------------
+def test_seed_workers():
+    """Default min(seeds, CPUs); an explicit n_jobs is used (also above the CPU count), never more
+    than the seeds left; one inside a parallel multirun's job."""
+    assert runner.seed_workers(3, None, 2) == 2
+    assert runner.seed_workers(1, None, 2) == 1
+    assert runner.seed_workers(3, 3, 2) == 3
+    assert runner.seed_workers(2, 8, 2) == 2
+    assert runner.seed_workers(5, 1, 8) == 1
+    assert runner.seed_workers(0, None, 2) == 1
+    assert runner.seed_workers(3, 3, 2, parallel_multirun=True) == 1
+
+
 def test_aggregate_aligns_by_step_not_position():
     curves = {0: {1: {"a": 1.0, "b": 2.0}, 2: {"a": 3.0}, 3: {"a": 5.0}},
               1: {4: {"a": 1.0}, 3: {"a": 9.0}, 2: {"a": 7.0}}}  # seed 1 lacks step 1, has step 4

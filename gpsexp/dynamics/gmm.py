@@ -20,7 +20,16 @@ Cholesky factors side by side (one (P, D) x (D, K D) GEMM per chunk of points; K
 GEMMs are 2.5-9x slower in OpenBLAS at D = 26-119, triangular solves slower still), the
 M-step forms each cluster's centred scatter from only the points whose
 responsibility is not flushed (< 1e-12 -> 0; at D = 119 about 90% of the pairs), so its cost
-falls with the overlap of the clusters.  No (P, D^2) arrays are formed.
+falls with the overlap of the clusters.
+
+At small D (up to 64, and at most 128 MiB of features) EM works instead on the points'
+quadratic features Phi (F, P), F = D (D + 1) / 2 + D + 1 (the products y_i y_j, y, 1), formed
+once per fit into a buffer kept between fits: an E-step is then one GEMM (K, F) x (F, P) that
+gives every cluster's log joint (the expansion of (y - mu)^T P (y - mu), used only while its
+rounding bound is below 1e-4, else that E-step takes the factors), normalized in the (K, P)
+layout, and an M-step one GEMM (K, P) x (P, F) for all clusters' weights and moments, unless
+the centred pass is cheaper (``_feature_moments_cheaper``: sparse responsibilities at D >= 30).
+EM per iteration on captured buffers: 1.5-3x faster at D = 9-30, parameters equal to ~1e-9.
 
 Stopping: |F_i - F_{i-1}| <= tol * max(1, |F_i|) on the per-weight objective (works for either
 sign), or ``max_iterations`` M-steps.  Clusters whose weight falls below
@@ -60,6 +69,49 @@ _FLUSH_LOG = float(np.log(1e-12))
 _CHUNK = 1 << 18
 # GEMM throughput relative to numpy's elementwise passes, in the M-step cost model below
 _GEMM_SPEEDUP = 15.0
+
+
+# E- and M-steps on quadratic features (``_quadratic_features``) when the (F, P) feature matrix
+# is at most this many bytes and D at most _FEATURE_MAX_D (above, the per-cluster factors are
+# cheaper and the features' memory grows as D^2 / 2 per point: the octopus, D = 119, keeps the
+# factor path).
+_FEATURE_BYTES = 1 << 27
+_FEATURE_MAX_D = 64
+# The feature E-step expands (y - mu)^T P (y - mu); it is used only while the rounding bound
+# sqrt(F) eps v_k^T |P_k| v_k, v_k = max_n |y_n| (per dimension) + |mu_k|, of every cluster is at
+# most this, else that E-step takes the factor path.  On real buffers (peg3d, swimmer, walker:
+# D = 30, 22, 42) the bound is 1e-7 .. 2e-6 and the measured error 1e-9 .. 3e-8.
+_FEATURE_MAHA_TOL = 1e-4
+# the feature GEMM rw Phi^T (inner dimension P) relative to an elementwise pass over P floats
+_FEATURE_GEMM_SPEEDUP = 40.0
+
+
+def _quadratic_features(Yc: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Phi (F, P) of points Yc (P, D), F = D (D + 1) / 2 + D + 1: the rows are y_i y_j for
+    i <= j (upper triangle, row by row), then y_i, then 1.  With them a log joint of every
+    cluster is one GEMM (K, F) x (F, P), and an M-step's W_k, first and second moments one GEMM
+    (K, P) x (P, F).  ``out``: an (F, P) array (or view) to write into."""
+    P, D = Yc.shape
+    F2 = D * (D + 1) // 2
+    YT = np.ascontiguousarray(Yc.T)
+    Phi = np.empty((F2 + D + 1, P)) if out is None else out
+    o = 0
+    for i in range(D):
+        np.multiply(YT[i], YT[i:], out=Phi[o:o + D - i])
+        o += D - i
+    Phi[F2:F2 + D] = YT
+    Phi[-1] = 1.0
+    return Phi
+
+
+def _feature_moments_cheaper(D: int, K: int, density: float) -> bool:
+    """The M-step choice with the features at hand (``GMM._cluster_stats_features``): one GEMM
+    of K x F per point (F = D (D + 1) / 2 + D + 1, at _FEATURE_GEMM_SPEEDUP times an elementwise
+    pass) against the centred per-cluster pass (cost as in ``_moments_cheaper``).  Measured per
+    M-step (feature GEMM / centred, ms): D = 9, density 0.62: 5.2 / 16.3; D = 15, 0.05: 5.8 / 10;
+    D = 22, 0.25: 7.5 / 15.8; D = 30, 0.085: 22.8 / 21.4; D = 42, 0.06: 24.6 / 11.4."""
+    F = D * (D + 1) // 2 + D + 1
+    return K * F / _FEATURE_GEMM_SPEEDUP < K + density * K * D * (3.0 + D / _GEMM_SPEEDUP)
 
 
 def _moments_cheaper(D: int, K: int, density: float) -> bool:
@@ -137,6 +189,7 @@ class GMM:
         self._chol = None  # K inverse Cholesky factors c_k^-1 (Sigma_k = c_k^T c_k, c_k upper)
         self._logdet = None
         self._shift = None
+        self._phi_buffer = None  # features of the last fit (``_quadratic_features``), reused
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -229,6 +282,92 @@ class GMM:
         logj *= -0.5
         logj += const
         return logj
+
+    def _log_joint_features(self, Phi: np.ndarray, ymax: np.ndarray) -> np.ndarray | None:
+        """log pi_k + log N(y_n; mu_k, Sigma_k) (K, P) from the features Phi (F, P) of the
+        shifted points (``_quadratic_features``), one GEMM: with P_k = Sigma_k^-1,
+        log N = const_k - y^T P_k y / 2 + y^T P_k mu_k - mu_k^T P_k mu_k / 2.  None when the
+        expansion could lose more than ``_FEATURE_MAHA_TOL`` to rounding (``ymax`` (D,) =
+        max_n |y_n,i|, the bound ``_FEATURE_MAHA_TOL`` describes).
+        """
+        K, D = self.mu.shape
+        F = Phi.shape[0]
+        muc = self.mu - self._shift
+        prec = self._prec
+        v = ymax + np.abs(muc)
+        bound = np.sqrt(F) * np.finfo(float).eps * np.einsum("ki,kij,kj->k", v, np.abs(prec), v)
+        if not np.all(bound <= _FEATURE_MAHA_TOL):
+            return None
+        iu, ju = np.triu_indices(D)
+        dead = self.pi <= 0  # log pi = -inf stays out of the GEMM (its kernels may multiply by 0)
+        Pm = np.einsum("kij,kj->ki", prec, muc)
+        Wt = np.empty((K, F))
+        Wt[:, :len(iu)] = prec[:, iu, ju] * np.where(iu == ju, -0.5, -1.0)
+        Wt[:, len(iu):len(iu) + D] = Pm
+        Wt[:, -1] = (np.log(np.where(dead, 1.0, self.pi)) - 0.5 * (D * _LOG2PI + self._logdet)
+                     - 0.5 * np.einsum("ki,ki->k", muc, Pm))
+        L = Wt @ Phi
+        L[dead] = -np.inf
+        return L
+
+    @staticmethod
+    def _normalize_kp(L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``_normalize`` on log joints in the (K, P) layout (in place): (log p(y_n) (P,),
+        responsibilities (K, P)); the reductions over K run across contiguous rows."""
+        mx = L.max(axis=0)
+        mx = np.where(np.isfinite(mx), mx, 0.0)
+        L -= mx
+        r = np.exp(L)
+        s = r.sum(axis=0)
+        logs = np.log(s)
+        r /= s
+        L -= logs
+        r[L < _FLUSH_LOG] = 0.0
+        return logs + mx, r
+
+    @staticmethod
+    def _cluster_stats_features(Yc: np.ndarray, Phi: np.ndarray, rw: np.ndarray):
+        """``_cluster_stats`` for weighted responsibilities rw (K, P) from the features Phi (F, P)
+        of the shifted points Yc: W_k, the first and the raw second moments of all clusters in
+        one GEMM rw Phi^T (K, F), then scatter_k = S_k - W_k m_k m_k^T; a cluster whose centred
+        diagonal would keep fewer than 8 digits is recomputed centred (as ``_cluster_stats``)."""
+        P, D = Yc.shape
+        K = rw.shape[0]
+        F2 = D * (D + 1) // 2
+        M = rw @ Phi.T
+        Wk = M[:, -1].copy()
+        S2 = np.zeros((K, D, D))
+        iu, ju = np.triu_indices(D)
+        S2[:, iu, ju] = M[:, :F2]
+        S2[:, ju, iu] = M[:, :F2]
+        S1 = M[:, F2:F2 + D]
+        means = np.zeros((K, D))
+        scatter = np.zeros((K, D, D))
+        for k in np.flatnonzero(Wk > 0):
+            m = S1[k] / Wk[k]
+            sc = S2[k] - Wk[k] * np.outer(m, m)
+            if np.all(np.diagonal(sc) > 1e-8 * np.diagonal(S2[k])):
+                means[k], scatter[k] = m, sc
+            else:
+                means[k], scatter[k] = GMM._centred(Yc, rw[k], Wk[k])
+        return Wk, means, scatter
+
+    def _pass_features(self, Yc: np.ndarray, Phi: np.ndarray, ymax: np.ndarray, w=None):
+        """``_pass`` (E-step, then M-step statistics) on the features of the shifted points:
+        (log p(y) (P,), None, (W_k, means, scatters)); the E-step falls back to the factors
+        when the expansion's rounding bound is exceeded (``_log_joint_features``)."""
+        L = self._log_joint_features(Phi, ymax)
+        if L is None:
+            L = np.ascontiguousarray(self._log_joint(Yc).T)
+        logp, R = self._normalize_kp(L)
+        rw = R if w is None else R * w
+        K, D = self.mu.shape
+        if _feature_moments_cheaper(D, K, np.count_nonzero(rw) / max(rw.size, 1)):
+            return logp, None, self._cluster_stats_features(Yc, Phi, rw)
+        stats = Wk, means, scatter = rw.sum(axis=1), np.zeros((K, D)), np.zeros((K, D, D))
+        for k in np.flatnonzero(Wk > 0):
+            means[k], scatter[k] = GMM._centred(Yc, rw[k], Wk[k])
+        return logp, None, stats
 
     @staticmethod
     def _centred(Yc: np.ndarray, r: np.ndarray, W: float):
@@ -542,10 +681,23 @@ class GMM:
         it = 0
         n_reseeded = 0
         wv = None if weights is None else w
+        Phi = None
+        F = D * (D + 1) // 2 + D + 1
+        if D <= _FEATURE_MAX_D and 8 * F * P <= _FEATURE_BYTES:
+            # kept between fits (as long as F and P allow): a fresh 10-60 MB array costs more in
+            # page faults than filling it
+            buf = self._phi_buffer
+            if buf is None or buf.shape[0] != F or buf.shape[1] < P:
+                buf = self._phi_buffer = np.empty((F, P))
+            Phi = _quadratic_features(Yc, out=buf[:, :P])
+            ymax = np.abs(Yc).max(axis=0)
         while True:
             # one fused sweep: log-likelihood of the current parameters + M-step statistics
             self._factor()
-            logp, _, stats = self._pass(Yc, w=wv)
+            if Phi is None:
+                logp, _, stats = self._pass(Yc, w=wv)
+            else:
+                logp, _, stats = self._pass_features(Yc, Phi, ymax, w=wv)
             ll = float(w @ logp) / Wtot
             trace = float(np.einsum("ij,kij->", Psi, self._prec))
             pen = 0.5 * (trace + nu * float(self._logdet.sum())) / Wtot
