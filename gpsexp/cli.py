@@ -25,7 +25,9 @@ _CONF = str(conf_dir())
 
 
 @hydra.main(config_path=_CONF, config_name="config", version_base="1.3")
-def _hydra_main(cfg: DictConfig) -> None:
+def _hydra_main(cfg: DictConfig) -> float | None:
+    """One launch (all seeds of cfg). Returns ``runner.objective`` of its seeds, the value a
+    Hydra sweeper that optimizes (the Optuna sweeper of sweeps/tune_*.yaml) minimizes."""
     from mlflow.exceptions import MlflowException
 
     from gpsexp import runner
@@ -44,11 +46,12 @@ def _hydra_main(cfg: DictConfig) -> None:
             label = runner._job_label()
             print(f"gpsexp: error: [{label}] {exc}" if label else f"gpsexp: error: {exc}", file=sys.stderr)
             runner.write_job_error(str(exc))
-            return
+            return float("inf")
         print(f"gpsexp: error: {exc}", file=sys.stderr)
         sys.exit(2)
     if any(r.status != "FINISHED" for r in results) and not multirun:
         sys.exit(1)
+    return runner.objective(results)
 
 
 def _split(argv: list[str]) -> tuple[list[str], bool]:

@@ -78,6 +78,8 @@ class SeedResult:
     status: str
     rows: list = field(default_factory=list)  # rows[i]: the metrics of iteration i + 1
     error: str | None = None
+    metric: str = ""  # the task's metric name and its better direction ("min" / "max"), set by run()
+    goal: str = "min"
 
 
 class ResumeError(RuntimeError):
@@ -721,6 +723,8 @@ def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list
     status = _status(results)
     client.set_terminated(launch.parent_id, status)
     metric = launch.task.metric_name
+    for r in results:
+        r.metric, r.goal = metric, launch.task.metric_goal
     _print_summary(results, metric, launch.task.metric_goal, launch.uri, launch.parent_id, launch.experiment_id)
     _write_job_result(launch.resolved, results, metric, launch.parent_id, status)
     return results
@@ -731,7 +735,8 @@ def _finished_earlier(launch: _Launch) -> list[SeedResult]:
     results = []
     for s, rid in sorted(launch.children.items()):
         curve = _curve(launch.client, rid)
-        results.append(SeedResult(s, rid, launch.client.get_run(rid).info.status, [curve[k] for k in sorted(curve)]))
+        results.append(SeedResult(s, rid, launch.client.get_run(rid).info.status, [curve[k] for k in sorted(curve)],
+                                  metric=launch.task.metric_name, goal=launch.task.metric_goal))
     _write_job_result(launch.resolved, results, launch.task.metric_name, launch.parent_id, _status(results))
     return results
 
@@ -770,6 +775,25 @@ def _on_sigterm() -> None:
         signal.signal(signal.SIGTERM, _raise_terminated)
     except ValueError:  # not the main thread
         pass
+
+
+def objective(results: list[SeedResult]) -> float:
+    """A launch's value for a hyperparameter search (the Optuna sweeper minimizes what the
+    ``gpsexp`` app returns, sweeps/tune_*.yaml): the mean over the seeds of the task metric
+    (``SeedResult.metric``) at the last iteration, negated when it is maximized (goal "max");
+    +inf when a seed did not finish or has no value, so a setting that crashes or diverges ranks
+    last."""
+    finals = []
+    goal = results[0].goal if results else "min"
+    for r in results:
+        v = r.rows[-1].get(r.metric) if r.status == "FINISHED" and r.rows else None
+        if v is None or not np.isfinite(v):
+            return float("inf")
+        finals.append(float(v))
+    if not finals:
+        return float("inf")
+    m = float(np.mean(finals))
+    return -m if goal == "max" else m
 
 
 def seed_workers(n_seeds: int, requested: int | None, cpus: int, parallel_multirun: bool = False) -> int:

@@ -1,0 +1,80 @@
+"""Tuning a method's main parameter with Hydra's Optuna sweeper (sweeps/tune_*.yaml, issue 11's
+fair baselines): the objective the ``gpsexp`` app returns, the tune configs' search spaces, and a
+real two-trial Optuna sweep on reach2d whose best value is the better trial's final metric."""
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mlflow.tracking import MlflowClient
+from omegaconf import OmegaConf
+
+from gpsexp.config import compose
+from gpsexp.runner import SeedResult, objective
+
+ROOT = Path(__file__).resolve().parent.parent
+TUNE = sorted((ROOT / "sweeps").glob("tune_*.yaml"))
+
+
+def _res(values, goal="min", status="FINISHED"):
+    return [SeedResult(s, f"r{s}", status, [{"m": 9.0}, {"m": v}], metric="m", goal=goal) for s, v in enumerate(values)]
+
+
+def test_objective_is_the_mean_final_metric_signed_by_its_goal():
+    assert objective(_res([0.2, 0.4])) == pytest.approx(0.3)
+    assert objective(_res([1.0, 2.0], goal="max")) == pytest.approx(-1.5)  # the sweeper minimizes
+    failed = _res([0.2, 0.4])
+    failed[1].status = "FAILED"
+    assert objective(failed) == float("inf")  # a crashed setting ranks last
+    assert objective(_res([0.2, float("nan")])) == float("inf")
+    assert objective([SeedResult(0, "r", "FINISHED", [], metric="m")]) == float("inf")
+    assert objective([]) == float("inf")
+
+
+@pytest.mark.parametrize("path", TUNE, ids=lambda p: p.stem)
+def test_tune_configs_search_keys_that_exist(path):
+    """Each tune config names a preset, and every searched key exists in the composed config of
+    that preset (a typo would otherwise add a new, unused key through the sweeper)."""
+    cfg = yaml.safe_load(path.read_text())
+    preset = next(d["/preset"] for d in cfg["defaults"] if isinstance(d, dict) and "/preset" in d)
+    resolved = OmegaConf.create(OmegaConf.to_container(compose([f"+preset={preset}"]), resolve=True))
+    params = cfg["hydra"]["sweeper"]["params"]
+    assert params
+    for key in params:
+        assert OmegaConf.select(resolved, key) is not None, f"{path.name}: {key} not in +preset={preset}"
+    assert cfg["max_samples"] == 300 and cfg["seeds"] == 2  # the same budget for every method
+    assert len(TUNE) >= 4  # ours (kl_step), REPS, RWR, CEM
+
+
+@pytest.mark.skipif(importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is None,
+                    reason="hydra-optuna-sweeper not installed (pip install -e '.[tune]')")
+def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MLFLOW_TRACKING_URI": ""}
+    env.pop("MLFLOW_TRACKING_URI")
+    p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "-m", "--config-dir", str(ROOT / "sweeps"),
+                        "--config-name", "tune_lqr", "task=reach2d", "seeds=1", "max_samples=10", "iterations=2",
+                        "hydra.sweeper.n_trials=2", f"output_root={tmp_path}"],
+                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    best = yaml.safe_load((tmp_path / "multirun/tune/reach2d-lqr/optimization_results.yaml").read_text())
+    client = MlflowClient(f"sqlite:///{tmp_path}/mlflow.db")
+    exp = client.get_experiment_by_name("gpsexp")
+    parents = [r for r in client.search_runs([exp.experiment_id], "tags.sweep = 'tune'")
+               if "mlflow.parentRunId" not in r.data.tags]
+    assert len(parents) == 2 and all(r.info.status == "FINISHED" for r in parents)
+    assert all(r.data.tags.get("figure") == "none" for r in parents)  # kept out of the figures
+    finals = {}
+    for r in parents:
+        (child,) = client.search_runs([exp.experiment_id], f"tags.mlflow.parentRunId = '{r.info.run_id}'")
+        hist = client.get_metric_history(child.info.run_id, "target_distance")
+        finals[float(r.data.params["algo.kl_step"])] = max(hist, key=lambda m: m.step).value
+    assert len(set(finals)) == 2  # two different step sizes were tried
+    assert best["best_value"] == pytest.approx(min(finals.values()), rel=1e-12)
+    assert best["best_params"]["algo.kl_step"] == pytest.approx(min(finals, key=finals.get))
+    assert np.isfinite(best["best_value"])
