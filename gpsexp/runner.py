@@ -713,6 +713,12 @@ def _open(cfg: DictConfig, launch: _Launch) -> None:
     _open_runs(client, launch.uri, exp_id, resolved, launch.seeds, parent, launch)
 
 
+def _label_metric(results: list[SeedResult], task) -> None:
+    """Each seed result names its task's metric and goal (for ``objective``)."""
+    for r in results:
+        r.metric, r.goal = task.metric_name, task.metric_goal
+
+
 def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list[SeedResult]:
     """Aggregate the finished seeds on the parent, close it, print the summary."""
     client, seeds, children = launch.client, launch.seeds, launch.children
@@ -723,8 +729,7 @@ def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list
     status = _status(results)
     client.set_terminated(launch.parent_id, status)
     metric = launch.task.metric_name
-    for r in results:
-        r.metric, r.goal = metric, launch.task.metric_goal
+    _label_metric(results, launch.task)
     _print_summary(results, metric, launch.task.metric_goal, launch.uri, launch.parent_id, launch.experiment_id)
     _write_job_result(launch.resolved, results, metric, launch.parent_id, status)
     return results
@@ -735,8 +740,8 @@ def _finished_earlier(launch: _Launch) -> list[SeedResult]:
     results = []
     for s, rid in sorted(launch.children.items()):
         curve = _curve(launch.client, rid)
-        results.append(SeedResult(s, rid, launch.client.get_run(rid).info.status, [curve[k] for k in sorted(curve)],
-                                  metric=launch.task.metric_name, goal=launch.task.metric_goal))
+        results.append(SeedResult(s, rid, launch.client.get_run(rid).info.status, [curve[k] for k in sorted(curve)]))
+    _label_metric(results, launch.task)
     _write_job_result(launch.resolved, results, launch.task.metric_name, launch.parent_id, _status(results))
     return results
 
@@ -783,17 +788,12 @@ def objective(results: list[SeedResult]) -> float:
     (``SeedResult.metric``) at the last iteration, negated when it is maximized (goal "max");
     +inf when a seed did not finish or has no value, so a setting that crashes or diverges ranks
     last."""
-    finals = []
-    goal = results[0].goal if results else "min"
-    for r in results:
-        v = r.rows[-1].get(r.metric) if r.status == "FINISHED" and r.rows else None
-        if v is None or not np.isfinite(v):
-            return float("inf")
-        finals.append(float(v))
-    if not finals:
+    if not results:
         return float("inf")
-    m = float(np.mean(finals))
-    return -m if goal == "max" else m
+    mean, _, n = _final_stats(results, results[0].metric)
+    if n < len(results) or not np.isfinite(mean):
+        return float("inf")
+    return -mean if results[0].goal == "max" else mean
 
 
 def seed_workers(n_seeds: int, requested: int | None, cpus: int, parallel_multirun: bool = False) -> int:

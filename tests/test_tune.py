@@ -55,8 +55,7 @@ def test_tune_configs_search_keys_that_exist(path):
 @pytest.mark.skipif(importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is None,
                     reason="hydra-optuna-sweeper not installed (pip install -e '.[tune]')")
 def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MLFLOW_TRACKING_URI": ""}
-    env.pop("MLFLOW_TRACKING_URI")
+    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"} | {"OMP_NUM_THREADS": "1"}
     p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "-m", "--config-dir", str(ROOT / "sweeps"),
                         "--config-name", "tune_lqr", "task=reach2d", "seeds=1", "max_samples=10", "iterations=2",
                         "hydra.sweeper.n_trials=2", f"output_root={tmp_path}"],

@@ -46,6 +46,8 @@ from the old means; if K shrinks, the heaviest clusters are kept.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.linalg.lapack import dpotri as _potri
@@ -102,6 +104,15 @@ def _quadratic_features(Yc: np.ndarray, out: np.ndarray | None = None) -> np.nda
     Phi[F2:F2 + D] = YT
     Phi[-1] = 1.0
     return Phi
+
+
+@functools.lru_cache(maxsize=16)
+def _triu(D: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices of the upper triangle (i <= j) of a D x D matrix, row by row: the
+    order of ``_quadratic_features``' product rows (computed once per D, read-only)."""
+    iu, ju = np.triu_indices(D)
+    iu.flags.writeable = ju.flags.writeable = False
+    return iu, ju
 
 
 def _feature_moments_cheaper(D: int, K: int, density: float) -> bool:
@@ -298,7 +309,7 @@ class GMM:
         bound = np.sqrt(F) * np.finfo(float).eps * np.einsum("ki,kij,kj->k", v, np.abs(prec), v)
         if not np.all(bound <= _FEATURE_MAHA_TOL):
             return None
-        iu, ju = np.triu_indices(D)
+        iu, ju = _triu(D)
         dead = self.pi <= 0  # log pi = -inf stays out of the GEMM (its kernels may multiply by 0)
         Pm = np.einsum("kij,kj->ki", prec, muc)
         Wt = np.empty((K, F))
@@ -311,21 +322,6 @@ class GMM:
         return L
 
     @staticmethod
-    def _normalize_kp(L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``_normalize`` on log joints in the (K, P) layout (in place): (log p(y_n) (P,),
-        responsibilities (K, P)); the reductions over K run across contiguous rows."""
-        mx = L.max(axis=0)
-        mx = np.where(np.isfinite(mx), mx, 0.0)
-        L -= mx
-        r = np.exp(L)
-        s = r.sum(axis=0)
-        logs = np.log(s)
-        r /= s
-        L -= logs
-        r[L < _FLUSH_LOG] = 0.0
-        return logs + mx, r
-
-    @staticmethod
     def _cluster_stats_features(Yc: np.ndarray, Phi: np.ndarray, rw: np.ndarray):
         """``_cluster_stats`` for weighted responsibilities rw (K, P) from the features Phi (F, P)
         of the shifted points Yc: W_k, the first and the raw second moments of all clusters in
@@ -335,22 +331,11 @@ class GMM:
         K = rw.shape[0]
         F2 = D * (D + 1) // 2
         M = rw @ Phi.T
-        Wk = M[:, -1].copy()
-        S2 = np.zeros((K, D, D))
-        iu, ju = np.triu_indices(D)
+        S2 = np.empty((K, D, D))
+        iu, ju = _triu(D)
         S2[:, iu, ju] = M[:, :F2]
         S2[:, ju, iu] = M[:, :F2]
-        S1 = M[:, F2:F2 + D]
-        means = np.zeros((K, D))
-        scatter = np.zeros((K, D, D))
-        for k in np.flatnonzero(Wk > 0):
-            m = S1[k] / Wk[k]
-            sc = S2[k] - Wk[k] * np.outer(m, m)
-            if np.all(np.diagonal(sc) > 1e-8 * np.diagonal(S2[k])):
-                means[k], scatter[k] = m, sc
-            else:
-                means[k], scatter[k] = GMM._centred(Yc, rw[k], Wk[k])
-        return Wk, means, scatter
+        return GMM._stats_from_moments(Yc, rw.T, M[:, -1].copy(), M[:, F2:F2 + D], S2)
 
     def _pass_features(self, Yc: np.ndarray, Phi: np.ndarray, ymax: np.ndarray, w=None):
         """``_pass`` (E-step, then M-step statistics) on the features of the shifted points:
@@ -359,15 +344,12 @@ class GMM:
         L = self._log_joint_features(Phi, ymax)
         if L is None:
             L = np.ascontiguousarray(self._log_joint(Yc).T)
-        logp, R = self._normalize_kp(L)
+        logp, R = self._normalize(L, axis=0)
         rw = R if w is None else R * w
         K, D = self.mu.shape
         if _feature_moments_cheaper(D, K, np.count_nonzero(rw) / max(rw.size, 1)):
             return logp, None, self._cluster_stats_features(Yc, Phi, rw)
-        stats = Wk, means, scatter = rw.sum(axis=1), np.zeros((K, D)), np.zeros((K, D, D))
-        for k in np.flatnonzero(Wk > 0):
-            means[k], scatter[k] = GMM._centred(Yc, rw[k], Wk[k])
-        return logp, None, stats
+        return logp, None, self._centred_stats(Yc, rw.T)
 
     @staticmethod
     def _centred(Yc: np.ndarray, r: np.ndarray, W: float):
@@ -399,30 +381,44 @@ class GMM:
         """
         P, D = Yc.shape
         K = rw.shape[1]
+        if not _moments_cheaper(D, K, np.count_nonzero(rw) / max(rw.size, 1)):
+            return GMM._centred_stats(Yc, rw)
+        S1 = rw.T @ Yc
+        S2 = np.zeros((K, D * D))
+        step = max(1, _CHUNK // (D * D))
+        for s in range(0, P, step):
+            Y = Yc[s:s + step]
+            S2 += rw[s:s + step].T @ (Y[:, :, None] * Y[:, None, :]).reshape(len(Y), D * D)
+        return GMM._stats_from_moments(Yc, rw, rw.sum(axis=0), S1, S2.reshape(K, D, D))
+
+    @staticmethod
+    def _centred_stats(Yc: np.ndarray, rw: np.ndarray):
+        """(W_k, means, scatters) of every cluster centred, over its points with rw_nk > 0 only;
+        rw (P, K), or the transposed view of a (K, P) array (its columns are then contiguous)."""
+        K, D = rw.shape[1], Yc.shape[1]
         Wk = rw.sum(axis=0)
         means = np.zeros((K, D))
         scatter = np.zeros((K, D, D))
-        live = np.flatnonzero(Wk > 0)
-        if _moments_cheaper(D, K, np.count_nonzero(rw) / max(rw.size, 1)):
-            S1 = rw.T @ Yc
-            S2 = np.zeros((K, D * D))
-            step = max(1, _CHUNK // (D * D))
-            for s in range(0, P, step):
-                Y = Yc[s:s + step]
-                S2 += rw[s:s + step].T @ (Y[:, :, None] * Y[:, None, :]).reshape(len(Y), D * D)
-            S2 = S2.reshape(K, D, D)
-            for k in live:
-                m = S1[k] / Wk[k]
-                sc = S2[k] - Wk[k] * np.outer(m, m)
-                d = np.diagonal(sc)
-                # rounding of S2 (~ eps S2_ii) against the centred diagonal: keep 8 digits
-                if np.all(d > 1e-8 * np.diagonal(S2[k])):
-                    means[k], scatter[k] = m, sc
-                else:
-                    means[k], scatter[k] = GMM._centred(Yc, rw[:, k], Wk[k])
-            return Wk, means, scatter
-        for k in live:
+        for k in np.flatnonzero(Wk > 0):
             means[k], scatter[k] = GMM._centred(Yc, rw[:, k], Wk[k])
+        return Wk, means, scatter
+
+    @staticmethod
+    def _stats_from_moments(Yc: np.ndarray, rw: np.ndarray, Wk: np.ndarray, S1: np.ndarray, S2: np.ndarray):
+        """(W_k, means, scatters) from the weights W_k, first moments S1 (K, D) and raw second
+        moments S2 (K, D, D) about the shifted origin: scatter_k = S2_k - W_k m_k m_k^T.  The
+        rounding of S2 (~ eps S2_ii) against the centred diagonal must leave 8 digits, else that
+        cluster is recomputed centred from rw (P, K) (``_centred_stats``' layouts)."""
+        K, D = S1.shape
+        means = np.zeros((K, D))
+        scatter = np.zeros((K, D, D))
+        for k in np.flatnonzero(Wk > 0):
+            m = S1[k] / Wk[k]
+            sc = S2[k] - Wk[k] * np.outer(m, m)
+            if np.all(np.diagonal(sc) > 1e-8 * np.diagonal(S2[k])):
+                means[k], scatter[k] = m, sc
+            else:
+                means[k], scatter[k] = GMM._centred(Yc, rw[:, k], Wk[k])
         return Wk, means, scatter
 
     def _pass(self, Yc: np.ndarray, w=None, rw=None, stats=True, resp=False):
@@ -447,17 +443,20 @@ class GMM:
         return self._pass(Y - self._shift, stats=False, resp=True)
 
     @staticmethod
-    def _normalize(logj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(log p(y_n) (P,), responsibilities (P, K)) from log joints (P, K)."""
-        mx = logj.max(axis=1, keepdims=True)
+    def _normalize(logj: np.ndarray, axis: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """(log p(y_n) (P,), responsibilities) from log joints (P, K) (``axis`` 1), or (K, P) with
+        ``axis`` 0 (the feature E-step's layout, where the reductions over K run across contiguous
+        rows); the responsibilities have the layout of logj."""
+        mx = logj.max(axis=axis, keepdims=True)
         mx = np.where(np.isfinite(mx), mx, 0.0)
         logr = logj - mx
         r = np.exp(logr)
-        s = r.sum(axis=1, keepdims=True)
-        lse = (np.log(s) + mx)[:, 0]
+        s = r.sum(axis=axis, keepdims=True)
+        logs = np.log(s)
         r /= s
-        r[logr - np.log(s) < _FLUSH_LOG] = 0.0
-        return lse, r
+        logr -= logs
+        r[logr < _FLUSH_LOG] = 0.0
+        return (logs + mx).reshape(-1), r
 
     def _check_query(self, points) -> np.ndarray:
         self._require_fitted()
