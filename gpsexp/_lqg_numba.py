@@ -151,15 +151,19 @@ def _eigh(A, g, V, B):
 
 
 @njit(cache=True)
-def _add_policy_quadratic(Q, q, w, P, Kp, kp, dX):
+def _add_policy_quadratic(Q, q, w, P, Kp, kp, dX, PK, Pk):
     """Q, q += w * quadratic of 1/2 (u - Kp x - kp)^T P (u - Kp x - kp) in z = [x; u] (in place).
 
-    Q_uu += w P, Q_ux += -w P Kp (and its transpose), Q_xx += w Kp^T P Kp,
-    q_u += -w P kp, q_x += w Kp^T P kp.
+    Q_uu += w P, Q_ux += -w P Kp (and its transpose), Q_xx += w Kp^T P Kp (symmetrized),
+    q_u += -w P kp, q_x += w Kp^T P kp.  PK (dU, dX), Pk (dU,): work arrays.
     """
-    PK = P @ Kp
-    Pk = P @ kp
+    _mm(P, Kp, PK)
     dU = P.shape[0]
+    for i in range(dU):
+        s = 0.0
+        for j in range(dU):
+            s += P[i, j] * kp[j]
+        Pk[i] = s
     for i in range(dU):
         q[dX + i] -= w * Pk[i]
         for j in range(dU):
@@ -167,12 +171,21 @@ def _add_policy_quadratic(Q, q, w, P, Kp, kp, dX):
         for j in range(dX):
             Q[dX + i, j] -= w * PK[i, j]
             Q[j, dX + i] -= w * PK[i, j]
-    KPK = Kp.T @ PK
-    KPk = Kp.T @ Pk
     for i in range(dX):
-        q[i] += w * KPk[i]
-        for j in range(dX):
-            Q[i, j] += w * 0.5 * (KPK[i, j] + KPK[j, i])
+        s = 0.0
+        for p in range(dU):
+            s += Kp[p, i] * Pk[p]
+        q[i] += w * s
+        for j in range(i, dX):
+            a = 0.0
+            b = 0.0
+            for p in range(dU):
+                a += Kp[p, i] * PK[p, j]
+                b += Kp[p, j] * PK[p, i]
+            s = w * 0.5 * (a + b)
+            Q[i, j] += s
+            if j != i:
+                Q[j, i] += s
 
 
 @njit(cache=True)
@@ -180,6 +193,18 @@ def _spd_inverse(A):
     """Inverse of the symmetric positive definite A (symmetrized)."""
     B = np.linalg.inv(A)
     return 0.5 * (B + B.T)
+
+
+# paper_cov's work arrays: slots of one (_PAPER_SLOTS, dU, max(dU, dX + 1)) array, allocated
+# once per backward pass (per-step allocations and numba's BLAS wrappers cost more than the
+# dU x dU arithmetic: 25 of the 30 us of a step at dU = 3, dX = 6)
+_PAPER_SLOTS = 23
+
+
+@njit(cache=True)
+def paper_workspace(dX, dU):
+    """Work array for :func:`paper_cov_ws` at these dimensions."""
+    return np.empty((_PAPER_SLOTS, dU, max(dU, dX + 1)))
 
 
 @njit(cache=True)
@@ -200,41 +225,51 @@ def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc, warm=False)
     Returns False if Quu is not positive definite (the objective is then unbounded below) or if
     some y is not positive in floating point (C numerically singular: eta is then raised).
     """
+    return paper_cov_ws(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc, warm,
+                        paper_workspace(dX, Q.shape[0] - dX))
+
+
+@njit(cache=True)
+def paper_cov_ws(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc, warm, ws):
+    """:func:`paper_cov` with its work arrays in ``ws`` (from :func:`paper_workspace`): no
+    allocation and no BLAS call per step."""
     n = Q.shape[0]
     dU = n - dX
-    Quu = np.ascontiguousarray(Q[dX:, dX:])
-    lam = np.empty(dU)
-    E = np.empty((dU, dU))
-    work = np.empty((dU, dU))
+    Quu, E, work, A, Ainv = ws[0, :dU, :dU], ws[1, :dU, :dU], ws[2, :dU, :dU], ws[3, :dU, :dU], ws[4, :dU, :dU]
+    P, H, L, W, M = ws[5, :dU, :dU], ws[6, :dU, :dU], ws[7, :dU, :dU], ws[8, :dU, :dU], ws[9, :dU, :dU]
+    T1, G, Cn, Pn = ws[10, :dU, :dU], ws[11, :dU, :dU], ws[12, :dU, :dU], ws[13, :dU, :dU]
+    S, PK, D, DS = ws[14, :dU, :dX + 1], ws[15, :dU, :dX], ws[16, :dU, :dX], ws[17, :dU, :dX]
+    lam, sq, g, y, d = ws[18, 0, :dU], ws[19, 0, :dU], ws[20, 0, :dU], ws[21, 0, :dU], ws[22, 0, :dU]
+    for i in range(dU):
+        for j in range(dU):
+            Quu[i, j] = Q[dX + i, dX + j]
     _eigh(Quu, lam, E, work)
     if not lam.min() > 0.0:
         return False
-    sq = np.sqrt(lam)
-    A = (E * sq) @ E.T
-    Ainv = (E / sq) @ E.T
-    if warm:
-        P = Pc.copy()  # C^-1 of the given C
-    else:
-        C[:, :] = (E / lam) @ E.T
-        P = 0.5 * (Quu + Quu.T)  # C^-1
+    for i in range(dU):
+        sq[i] = np.sqrt(lam[i])
+    # A = Quu^(1/2), Ainv = Quu^(-1/2) and (unless warm) C = Quu^-1, from the eigenvectors
+    for i in range(dU):
+        for j in range(dU):
+            a = 0.0
+            b = 0.0
+            c_ = 0.0
+            for p in range(dU):
+                e = E[i, p] * E[j, p]
+                a += e * sq[p]
+                b += e / sq[p]
+                c_ += e / lam[p]
+            A[i, j] = a
+            Ainv[i, j] = b
+            if not warm:
+                C[i, j] = c_
+    for i in range(dU):  # C^-1: the given Pc (warm), else Quu (symmetrized)
+        for j in range(dU):
+            P[i, j] = Pc[i, j] if warm else 0.5 * (Quu[i, j] + Quu[j, i])
+    for i in range(dU):
+        for j in range(dU):
+            L[i, j] = 0.0
     h = 0.5 * (1.0 - w)
-    # work arrays, allocated once: the loop below is small dense algebra (dU <= ~20), where
-    # numba's BLAS/LAPACK wrappers cost more per call than the arithmetic
-    S = np.empty((dU, dX + 1))
-    H = np.empty((dU, dU))
-    L = np.zeros((dU, dU))
-    g = np.empty(dU)
-    W = np.empty((dU, dU))
-    y = np.empty(dU)
-    PK = np.empty((dU, dX))
-    D = np.empty((dU, dX))
-    DS = np.empty((dU, dX))
-    d = np.empty(dU)
-    M = np.empty((dU, dU))
-    T1 = np.empty((dU, dU))
-    G = np.empty((dU, dU))
-    Cn = np.empty((dU, dU))
-    Pn = np.empty((dU, dU))
     for _ in range(n_inner):
         # [K | k] = -H^-1 [Qux - w P Kp | qu - w P kp], H = Quu + w P (positive definite: a
         # Cholesky solve)
@@ -291,7 +326,9 @@ def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc, warm=False)
                 P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
         if num <= tol * tol * den:
             break
-    Pc[:, :] = P
+    for i in range(dU):
+        for j in range(dU):
+            Pc[i, j] = P[i, j]
     return True
 
 
@@ -333,6 +370,12 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
     pol = lam.shape[0] > 0
     L = np.zeros((dU, dU))
     Linv = np.empty((dU, dU))
+    # the policy term's work arrays (allocated once, not per step)
+    mx = np.empty(dX)
+    Sx = np.empty((dX, dX))
+    PKw = np.empty((dU, dX))
+    Pkw = np.empty(dU)
+    ws = paper_workspace(dX, dU)
     Y = np.empty((dU, dX))
     y = np.empty((dU, 1))
     Kt = np.empty((dU, dX))
@@ -370,21 +413,23 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
         w = scale * lam[t] if pol else 0.0
         if w > 0.0:
             if form == 0:
-                mx = np.ascontiguousarray(pmu[t, :dX])
-                Sx = np.ascontiguousarray(psigma[t, :dX, :dX])
+                for i in range(dX):
+                    mx[i] = pmu[t, i]
+                    for j in range(dX):
+                        Sx[i, j] = psigma[t, i, j]
                 keep = Cw.shape[0] > 0
                 if keep and warm:
                     Cp[:, :] = Cw[t]
                     Pp[:, :] = Pw[t]
-                if not paper_cov(Q, q, dX, w, pK[t], pk[t], pS[t], mx, Sx, n_inner, tol, Cp, Pp,
-                                 keep and warm):
+                if not paper_cov_ws(Q, q, dX, w, pK[t], pk[t], pS[t], mx, Sx, n_inner, tol, Cp, Pp,
+                                    keep and warm, ws):
                     return t
                 if keep:
                     Cw[t] = Cp
                     Pw[t] = Pp
-                _add_policy_quadratic(Q, q, w, Pp, pK[t], pk[t], dX)
+                _add_policy_quadratic(Q, q, w, Pp, pK[t], pk[t], dX, PKw, Pkw)
             else:
-                _add_policy_quadratic(Q, q, w, _spd_inverse(pS[t]), pK[t], pk[t], dX)
+                _add_policy_quadratic(Q, q, w, _spd_inverse(pS[t]), pK[t], pk[t], dX, PKw, Pkw)
                 Q /= 1.0 + w
                 q /= 1.0 + w
         for i in range(dU):

@@ -302,6 +302,38 @@ def test_paper_cov_warm_start_reaches_the_cold_fixed_point():
     np.testing.assert_allclose(C2, C0, rtol=1e-10)
 
 
+@pytest.mark.parametrize("dX,dU", [(6, 3), (2, 5), (10, 12), (1, 1)])
+def test_paper_cov_meets_both_stationarity_conditions(dX, dU):
+    """At the returned C (and P = C^-1) the mean is H^-1's minimizer, H = Quu + w P, and C solves
+    C Quu C - (1 - w) C - w M = 0 with M = Sp + D Sx D^T + d d^T of that mean; checked in numpy
+    for shapes where the work array is wider than dU (dX + 1 > dU), narrower, and past the
+    Jacobi limit (dU = 12: LAPACK on a strided view). The kernel's per-call work array
+    (paper_workspace, reused across the steps of a backward pass) is reused here across calls."""
+    from gpsexp._lqg_numba import paper_cov, paper_cov_ws, paper_workspace
+
+    rng = np.random.default_rng(dX * 100 + dU)
+    n = dX + dU
+    ws = paper_workspace(dX, dU)
+    for w in (0.05, 0.9, 7.0):
+        Q, q = _spd(rng, n) + n * np.eye(n), rng.standard_normal(n)
+        Kp, kp = 0.3 * rng.standard_normal((dU, dX)), rng.standard_normal(dU)
+        Sp, mux, Sx = _spd(rng, dU), rng.standard_normal(dX), _spd(rng, dX)
+        C, P = np.empty((dU, dU)), np.empty((dU, dU))
+        assert paper_cov_ws(Q, q, dX, w, Kp, kp, Sp, mux, Sx, 2000, 1e-14, C, P, False, ws)
+        C2, P2 = np.empty((dU, dU)), np.empty((dU, dU))
+        assert paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, 2000, 1e-14, C2, P2)
+        np.testing.assert_array_equal(C, C2)  # the same arithmetic with its own work array
+        np.testing.assert_allclose(C @ P, np.eye(dU), atol=1e-9)
+        Quu = Q[dX:, dX:]
+        H = Quu + w * P
+        S = -np.linalg.solve(H, np.hstack([Q[dX:, :dX] - w * P @ Kp, (q[dX:] - w * P @ kp)[:, None]]))
+        D = S[:, :dX] - Kp
+        d = D @ mux + S[:, dX] - kp
+        M = Sp + D @ Sx @ D.T + np.outer(d, d)
+        resid = C @ Quu @ C - (1 - w) * C - w * M
+        assert np.abs(resid).max() <= 1e-8 * max(1.0, w * np.abs(M).max())
+
+
 @pytest.mark.parametrize("m", [1, 2, 3, 5, 8, 12])
 def test_small_symmetric_eigh_matches_lapack(m):
     """_eigh (cyclic Jacobi up to _JACOBI_MAX, LAPACK above) reconstructs A and has numpy's
