@@ -48,7 +48,9 @@ def test_tune_configs_search_keys_that_exist(path):
     assert params
     for key in params:
         assert OmegaConf.select(resolved, key) is not None, f"{path.name}: {key} not in +preset={preset}"
-    assert cfg["max_samples"] == 300 and cfg["seeds"] == 2  # the same budget for every method
+    assert "tune/common" in cfg["defaults"]  # the shared budget, objective and sampler
+    common = yaml.safe_load((ROOT / "sweeps/tune/common.yaml").read_text())
+    assert common["max_samples"] == 300 and common["seeds"] == 2  # the same budget for every method
     assert len(TUNE) >= 4  # ours (kl_step), REPS, RWR, CEM
 
 
