@@ -107,12 +107,16 @@ def _quadratic_features(Yc: np.ndarray, out: np.ndarray | None = None) -> np.nda
 
 
 @functools.lru_cache(maxsize=16)
-def _triu(D: int) -> tuple[np.ndarray, np.ndarray]:
+def _triu(D: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Row and column indices of the upper triangle (i <= j) of a D x D matrix, row by row: the
-    order of ``_quadratic_features``' product rows (computed once per D, read-only)."""
+    order of ``_quadratic_features``' product rows, and each product's coefficient in
+    -1/2 y^T P y (-1/2 on the diagonal, -1 off it: P is symmetric). Computed once per D,
+    read-only."""
     iu, ju = np.triu_indices(D)
-    iu.flags.writeable = ju.flags.writeable = False
-    return iu, ju
+    coef = np.where(iu == ju, -0.5, -1.0)
+    for a in (iu, ju, coef):
+        a.flags.writeable = False
+    return iu, ju, coef
 
 
 def _feature_moments_cheaper(D: int, K: int, density: float) -> bool:
@@ -309,11 +313,11 @@ class GMM:
         bound = np.sqrt(F) * np.finfo(float).eps * np.einsum("ki,kij,kj->k", v, np.abs(prec), v)
         if not np.all(bound <= _FEATURE_MAHA_TOL):
             return None
-        iu, ju = _triu(D)
+        iu, ju, coef = _triu(D)
         dead = self.pi <= 0  # log pi = -inf stays out of the GEMM (its kernels may multiply by 0)
         Pm = np.einsum("kij,kj->ki", prec, muc)
         Wt = np.empty((K, F))
-        Wt[:, :len(iu)] = prec[:, iu, ju] * np.where(iu == ju, -0.5, -1.0)
+        Wt[:, :len(iu)] = prec[:, iu, ju] * coef
         Wt[:, len(iu):len(iu) + D] = Pm
         Wt[:, -1] = (np.log(np.where(dead, 1.0, self.pi)) - 0.5 * (D * _LOG2PI + self._logdet)
                      - 0.5 * np.einsum("ki,ki->k", muc, Pm))
@@ -332,7 +336,7 @@ class GMM:
         F2 = D * (D + 1) // 2
         M = rw @ Phi.T
         S2 = np.empty((K, D, D))
-        iu, ju = _triu(D)
+        iu, ju, _ = _triu(D)
         S2[:, iu, ju] = M[:, :F2]
         S2[:, ju, iu] = M[:, :F2]
         return GMM._stats_from_moments(Yc, rw.T, M[:, -1].copy(), M[:, F2:F2 + D], S2)
