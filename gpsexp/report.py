@@ -1,6 +1,6 @@
 """Figures 1 and 2 of the paper, per-task curves and tables from MLflow runs.
 
-    gpsexp-report [--figure 1|2|tasks|all ...] [--experiment gpsexp] [--task peg2d ...]
+    gpsexp-report [--figure 1|2|tasks|tuning|all ...] [--experiment gpsexp] [--task peg2d ...]
                   [--run PARENT_ID ...] [--out outputs/figures] [--tracking-uri URI | --output-root outputs]
                   [--yscale auto|log|linear] [--threshold [TASK:]METRIC=VALUE ...] [--no-log]
 
@@ -24,6 +24,9 @@ Writes into ``--out`` (``--figure all``, the default, writes all of these):
   ``figure2_table.csv`` / ``.md`` with the test columns prefixed ``test_``.
 * ``--figure tasks``: per task ``<task>.png`` (every configuration; test-condition curves dashed)
   and ``summary.csv`` (one row per curve).
+* ``--figure tuning`` (not part of ``all``): ``tuning_table.csv`` (one row per launch) and
+  ``tuning_table.md`` (one line per study) of the Optuna studies of ``sweeps/tune_*.yaml``
+  (launches tagged ``sweep=tune``; :mod:`gpsexp.tuning`).
 
 Unless ``--no-log``, the files are then logged as artifacts of one new run in the experiment, run
 name ``report``, tag ``gpsexp.role=report``, the arguments as params. Report runs are never
@@ -90,7 +93,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gpsexp import tracking
+from gpsexp import tracking, tuning
 
 __all__ = ["ReportError", "THRESHOLDS", "LOG_DECADES", "Launch", "Curve", "check_store", "load_launches",
            "choose_launch", "align", "collect", "curve_label", "use_log_scale", "figure", "summary_rows",
@@ -1110,7 +1113,7 @@ def _figures_arg(values: list[str] | None) -> list[str]:
     chosen = set()
     for v in values or ["all"]:
         chosen |= {"1", "2", "tasks"} if v == "all" else {v}
-    return [f for f in ("1", "2", "tasks") if f in chosen]
+    return [f for f in ("1", "2", "tasks", "tuning") if f in chosen]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -1118,9 +1121,10 @@ def main(argv: list[str] | None = None) -> None:
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="\n\n".join(__doc__.split("\n\n")[2:]))
     p.add_argument("--experiment", default="gpsexp")
-    p.add_argument("--figure", action="append", choices=("1", "2", "tasks", "all"),
+    p.add_argument("--figure", action="append", choices=("1", "2", "tasks", "tuning", "all"),
                    help="what to draw (repeatable): 1, 2 (the paper's figures with their tables), tasks "
-                        "(one figure per task and summary.csv), all (default)")
+                        "(one figure per task and summary.csv), tuning (the table of the sweeps/tune_*.yaml "
+                        "studies, not part of all), all (default: 1, 2 and tasks)")
     p.add_argument("--task", action="append", help="only these tasks (repeatable)")
     p.add_argument("--run", action="append", metavar="PARENT_ID",
                    help="draw this launch (parent run id) for its configuration (repeatable)")
@@ -1159,7 +1163,14 @@ def main(argv: list[str] | None = None) -> None:
                     raise ReportError(msg)
                 print(f"{msg}; skipped")
                 del figs[n]
-        if not data and not figs:
+        tune_rows = tuning.tuning_rows(client, launches) if "tuning" in what else []
+        if "tuning" in what and not tune_rows:
+            msg = (f"no finished tuning runs (tag sweep={tuning.TUNE_SWEEP}, sweeps/tune_*.yaml) in experiment "
+                   f"{a.experiment!r} at {uri}")
+            if len(what) == 1:
+                raise ReportError(msg)
+            print(f"{msg}; skipped")
+        if not data and not figs and not tune_rows:
             raise ReportError(f"no finished seed runs {'in the figures ' if 'tasks' not in what else ''}in "
                               f"experiment {a.experiment!r} at {uri}{' for tasks ' + ', '.join(a.task) if a.task else ''}")
     except ReportError as exc:
@@ -1211,6 +1222,13 @@ def main(argv: list[str] | None = None) -> None:
         for r in rows:
             print(" | ".join(str(r.get(k, "")) for k in keys))
         wrote(out / "summary.csv")
+    if tune_rows:
+        (out / "tuning_table.csv").write_text(tracking.csv_text(tune_rows))
+        wrote(out / "tuning_table.csv")
+        md = tuning.tuning_markdown(tune_rows)
+        (out / "tuning_table.md").write_text(md)
+        wrote(out / "tuning_table.md")
+        print(md)
     if not a.no_log:
         params = {"experiment": a.experiment, "tracking_uri": _without_userinfo(uri), "figure": ",".join(what),
                   "task": ",".join(a.task or []) or "all", "run": ",".join(a.run or []), "yscale": a.yscale,

@@ -3,6 +3,7 @@ fair baselines): the objective the ``gpsexp`` app returns, the tune configs' sea
 real two-trial Optuna sweep on reach2d whose best value is the better trial's final metric."""
 from __future__ import annotations
 
+import csv
 import importlib.util
 import os
 import subprocess
@@ -79,3 +80,29 @@ def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
     assert best["best_value"] == pytest.approx(min(finals.values()), rel=1e-12)
     assert best["best_params"]["algo.kl_step"] == pytest.approx(min(finals, key=finals.get))
     assert np.isfinite(best["best_value"])
+
+    # the default at the same budget (the tune config without -m, tag variant=default), then the
+    # report's tuning table from the store: both trials and the default, the best one marked
+    p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "--config-dir", str(ROOT / "sweeps"),
+                        "--config-name", "tune_lqr", "task=reach2d", "seeds=1", "max_samples=10", "iterations=2",
+                        f"output_root={tmp_path}", "+tags.variant=default"],
+                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    from gpsexp import report
+
+    report.main(["--figure", "tuning", "--output-root", str(tmp_path), "--out", str(tmp_path / "rep")])
+    rows = list(csv.DictReader((tmp_path / "rep/tuning_table.csv").open()))
+    assert len(rows) == 3 and {r["parameter"] for r in rows} == {"algo.kl_step"}
+    (dflt,) = [r for r in rows if r["role"] == "default"]
+    assert float(dflt["value"]) == pytest.approx(0.2)  # conf/algo/lqr.yaml's kl_step
+    (b,) = [r for r in rows if r["best"] == "True"]
+    assert float(b["value"]) == pytest.approx(best["best_params"]["algo.kl_step"])
+    assert float(b["final"]) == pytest.approx(best["best_value"], rel=1e-12)
+    for r in rows:
+        if r["role"] == "trial":
+            assert float(r["final"]) == pytest.approx(finals[float(r["value"])], rel=1e-12)
+    md = (tmp_path / "rep/tuning_table.md").read_text().splitlines()
+    assert len(md) == 3 and md[2].startswith("| reach2d | lqr, gmm, 5 samples |")
+    reports = client.search_runs([exp.experiment_id], "tags.`gpsexp.role` = 'report'")
+    assert len(reports) == 1
+    assert {f.path for f in client.list_artifacts(reports[0].info.run_id)} >= {"tuning_table.md", "tuning_table.csv"}
