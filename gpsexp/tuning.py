@@ -43,7 +43,8 @@ def _searched(params: list[dict]) -> list[str]:
 def tuning_rows(client, launches) -> list[dict]:
     """One row per launch tagged sweep=tune, grouped into studies; keys: task, method, prior,
     samples, parameter, value, role (default | trial), best (True for the best trial of its study:
-    lowest value for a minimized metric, highest for a maximized one), metric, goal, final,
+    lowest value for a minimized metric, highest for a maximized one, the earliest of equal ones),
+    metric, goal, final,
     final_std, seeds, parent_run. Sorted by task, method, then parameter value."""
     studies = defaultdict(list)
     for la in launches:
@@ -62,11 +63,14 @@ def tuning_rows(client, launches) -> list[dict]:
                         "samples": la.samples, "parameter": ", ".join(searched) if searched else "",
                         "value": value if value is not None else "", "role": "default" if la.variant == "default"
                         else "trial", "best": False, "metric": la.metric, "goal": la.goal, "final": mean,
-                        "final_std": std, "seeds": n, "parent_run": la.parent_run})
+                        "final_std": std, "seeds": n, "parent_run": la.parent_run, "_start": la.start_time})
         trials = [r for r in out if r["role"] == "trial" and np.isfinite(r["final"])]
         if trials:
             sign = -1.0 if trials[0]["goal"] == "max" else 1.0
-            min(trials, key=lambda r: sign * r["final"])["best"] = True
+            # ties go to the earliest trial, as Optuna's best_trial
+            min(trials, key=lambda r: (sign * r["final"], r["_start"]))["best"] = True
+        for r in out:
+            del r["_start"]
 
         def order(r):
             try:

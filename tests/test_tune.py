@@ -106,3 +106,14 @@ def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
     reports = client.search_runs([exp.experiment_id], "tags.`gpsexp.role` = 'report'")
     assert len(reports) == 1
     assert {f.path for f in client.list_artifacts(reports[0].info.run_id)} >= {"tuning_table.md", "tuning_table.csv"}
+
+    # sweeps/figure1_tuned.py turns the table into one launch per study at its best value
+    spec = importlib.util.spec_from_file_location("figure1_tuned", ROOT / "sweeps/figure1_tuned.py")
+    ft = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ft)
+    (cmd,) = ft.commands(tmp_path / "rep/tuning_table.csv", ["output_root=x"])
+    assert cmd[:3] == ["gpsexp", "task=reach2d", "+preset=gmm5"]
+    key, val = cmd[3].split("=")
+    assert key == "algo.kl_step" and float(val) == pytest.approx(best["best_params"]["algo.kl_step"])
+    assert "iterations=30" in cmd and "max_samples=600" in cmd and cmd[-1] == "output_root=x"
+    assert any("variant: tuned" in c for c in cmd)

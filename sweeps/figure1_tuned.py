@@ -1,0 +1,71 @@
+"""Figure 1 (budget) with every tuned method at the best setting its tuning study found.
+
+    gpsexp-report --figure tuning --out outputs/tuning              # tuning_table.csv of sweeps/tune_*.yaml
+    python sweeps/figure1_tuned.py outputs/tuning/tuning_table.csv [--dry-run] [override ...]
+    gpsexp-report --figure 1
+
+For the best trial of each study in the table (one per task and method) this runs one launch at
+the budget of ``figure1_budget.yaml`` (2 seeds, at most 30 iterations and 600 samples per seed,
+renders every 10 iterations) of the study's preset (lqr with the GMM and 5 samples: gmm5; reps,
+rwr, cem with 20 samples: reps20, rwr20, cem20) with the best value of the searched parameter,
+tagged ``figure=1``, ``sweep=figure1_tuned`` and ``variant=tuned`` (its own configuration and
+legend entry, beside the default launches of the same store). Extra arguments are passed to every
+``gpsexp`` command (e.g. ``output_root=...``). ``--dry-run`` prints the commands only.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+PRESETS = Path(__file__).resolve().parent.parent / "conf" / "preset"
+BUDGET = ["seeds=2", "iterations=30", "max_samples=600", "render_every=10",
+          'tags={figure: "1", sweep: figure1_tuned, variant: tuned}']
+
+
+def preset_of(row: dict) -> str:
+    """The conf/preset name of a study row: ours (lqr) by prior and samples (gmm5, none20), the
+    others by method and samples (reps20, rwr20, cem20)."""
+    name = f"{row['prior']}{row['samples']}" if row["method"] == "lqr" else f"{row['method']}{row['samples']}"
+    if not (PRESETS / f"{name}.yaml").exists():
+        raise SystemExit(f"figure1_tuned: no preset {name!r} in {PRESETS} for the study "
+                         f"{row['task']} / {row['method']} ({row['samples']} samples)")
+    return name
+
+
+def commands(table: Path, extra: list[str]) -> list[list[str]]:
+    """One gpsexp command per study's best trial in the tuning table (tuning_table.csv)."""
+    rows = [r for r in csv.DictReader(table.open()) if r["best"] == "True"]
+    if not rows:
+        raise SystemExit(f"figure1_tuned: no best trial in {table} (is it gpsexp-report's tuning_table.csv?)")
+    out = []
+    for r in rows:
+        if "," in r["parameter"] or not r["parameter"]:
+            raise SystemExit(f"figure1_tuned: the study {r['task']} / {r['method']} searched "
+                             f"{r['parameter'] or 'no parameter'!r}; one parameter per study is supported")
+        out.append(["gpsexp", f"task={r['task']}", f"+preset={preset_of(r)}", f"{r['parameter']}={r['value']}",
+                    *BUDGET, *extra])
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("table", type=Path, help="tuning_table.csv written by gpsexp-report --figure tuning")
+    p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    p.add_argument("overrides", nargs="*", help="extra overrides for every gpsexp command")
+    a = p.parse_intermixed_args(argv)
+    if not a.table.is_file():
+        raise SystemExit(f"figure1_tuned: {a.table} is not a file (run gpsexp-report --figure tuning first)")
+    for cmd in commands(a.table, a.overrides):
+        print(shlex.join(cmd), flush=True)
+        if not a.dry_run:
+            rc = subprocess.run(cmd).returncode
+            if rc:
+                sys.exit(f"figure1_tuned: {shlex.join(cmd)} failed (exit code {rc})")
+
+
+if __name__ == "__main__":
+    main()
