@@ -6,7 +6,7 @@
 
 For the best trial of each study in the table (one per task and method) this runs one launch at
 the budget of ``figure1_budget.yaml`` (2 seeds, at most 30 iterations and 600 samples per seed,
-renders every 10 iterations) of the study's preset (lqr with the GMM and 5 samples: gmm5; reps,
+renders every 10 iterations), on held-out seeds 100 and 101 (the studies ran seeds 0 and 1), of the study's preset (lqr with the GMM and 5 samples: gmm5; reps,
 rwr, cem with 20 samples: reps20, rwr20, cem20) with the best value of the searched parameter,
 tagged ``figure=1``, ``sweep=figure1_tuned`` and ``variant=tuned`` (its own configuration and
 legend entry, beside the default launches of the same store). Extra arguments are passed to every
@@ -22,7 +22,9 @@ import sys
 from pathlib import Path
 
 PRESETS = Path(__file__).resolve().parent.parent / "conf" / "preset"
-BUDGET = ["seeds=2", "iterations=30", "max_samples=600", "render_every=10",
+# seed=100: held-out seeds (100, 101). The studies chose each value on seeds 0 and 1, where its
+# result is biased towards luck (the best of 8 noisy trials); fresh seeds measure it without that.
+BUDGET = ["seed=100", "seeds=2", "iterations=30", "max_samples=600", "render_every=10",
           'tags={figure: "1", sweep: figure1_tuned, variant: tuned}']
 
 
