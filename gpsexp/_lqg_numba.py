@@ -202,8 +202,14 @@ _PAPER_SLOTS = 23
 
 
 @njit(cache=True)
-def paper_workspace(dX, dU):
-    """Work array for :func:`paper_cov_ws` at these dimensions."""
+def _paper_workspace(dX, dU):
+    """:func:`paper_workspace` inside the kernels (compiled code only: a cached numba function
+    that returns an array to Python can lose its dtype descriptor on a cache load, numba #6130)."""
+    return np.empty((_PAPER_SLOTS, dU, max(dU, dX + 1)))
+
+
+def paper_workspace(dX: int, dU: int) -> np.ndarray:
+    """Work array for :func:`paper_cov_ws` at these dimensions (from Python)."""
     return np.empty((_PAPER_SLOTS, dU, max(dU, dX + 1)))
 
 
@@ -226,7 +232,7 @@ def paper_cov(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc, warm=False)
     some y is not positive in floating point (C numerically singular: eta is then raised).
     """
     return paper_cov_ws(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc, warm,
-                        paper_workspace(dX, Q.shape[0] - dX))
+                        _paper_workspace(dX, Q.shape[0] - dX))
 
 
 @njit(cache=True)
@@ -375,7 +381,7 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
     Sx = np.empty((dX, dX))
     PKw = np.empty((dU, dX))
     Pkw = np.empty(dU)
-    ws = paper_workspace(dX, dU)
+    ws = _paper_workspace(dX, dU)
     Y = np.empty((dU, dX))
     y = np.empty((dU, 1))
     Kt = np.empty((dU, dX))
