@@ -91,6 +91,8 @@ def _explain(exc: Exception, overrides: list[str], cfg_keys: list[str]) -> str:
                 else msg.split("Key '", 1)[1]).split("'", 1)[0]
         parent, _, leaf = full.rpartition(".")
         keys = cfg_keys if not parent else _keys_of(overrides, parent)
+        if leaf in keys:  # the key exists (e.g. a dict into the empty tags): Hydra's own reason and hint
+            return " ".join(line.strip() for line in msg.strip().splitlines())
         near = difflib.get_close_matches(leaf, keys, n=1)
         hint = f"; did you mean {(parent + '.' if parent else '') + near[0]!r}?" if near else ""
         return f"unknown config key {full!r}{hint} (keys of {parent or 'the config'}: {', '.join(keys)})"

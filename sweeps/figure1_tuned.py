@@ -25,7 +25,7 @@ PRESETS = Path(__file__).resolve().parent.parent / "conf" / "preset"
 # seed=100: held-out seeds (100, 101). The studies chose each value on seeds 0 and 1, where its
 # result is biased towards luck (the best of 8 noisy trials); fresh seeds measure it without that.
 BUDGET = ["seed=100", "seeds=2", "iterations=30", "max_samples=600", "render_every=10",
-          'tags={figure: "1", sweep: figure1_tuned, variant: tuned}']
+          "+tags.figure=1", "+tags.sweep=figure1_tuned", "+tags.variant=tuned"]
 
 
 def preset_of(row: dict) -> str:

@@ -18,6 +18,8 @@ from gpsexp import cli
         ("sampels=5", r"unknown config key 'sampels'; did you mean 'samples'\?"),
         ("algo.kl_stpe=1", r"unknown config key 'algo.kl_stpe'; did you mean 'algo.kl_step'\?"),
         ("algo.kl_step=-1", r"algo.kl_step=-1 is not allowed: it must be a positive number"),
+        # an existing key that cannot take the value: Hydra's reason and hint, not "unknown key"
+        ('tags={figure: "1"}', r"^gpsexp: error: Could not override 'tags'\. To append to your config use \+tags="),
         ("tracking_uri=http://127.0.0.1:9", r"tracking URI http://127.0.0.1:9 is unreachable"),
         ("tracking_uri=ftp://x", r"unknown scheme"),
         ("task.T=abc", r"task.T='abc' is not allowed"),

@@ -116,4 +116,15 @@ def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
     key, val = cmd[3].split("=")
     assert key == "algo.kl_step" and float(val) == pytest.approx(best["best_params"]["algo.kl_step"])
     assert "iterations=30" in cmd and "max_samples=600" in cmd and cmd[-1] == "output_root=x"
-    assert any("variant: tuned" in c for c in cmd)
+    # the command runs (shortened by later overrides) and its runs carry the tuned tags
+    run = [sys.executable, "-m", "gpsexp.cli", *cmd[1:-1], "iterations=1", "seeds=1", "render_every=0",
+           f"output_root={tmp_path / 'tuned'}"]
+    p = subprocess.run(run, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    tc = MlflowClient(f"sqlite:///{tmp_path}/tuned/mlflow.db")
+    (parent,) = [r for r in tc.search_runs([tc.get_experiment_by_name("gpsexp").experiment_id])
+                 if "mlflow.parentRunId" not in r.data.tags]
+    assert {k: parent.data.tags.get(k) for k in ("figure", "sweep", "variant")} == \
+        {"figure": "1", "sweep": "figure1_tuned", "variant": "tuned"}
+    assert float(parent.data.params["algo.kl_step"]) == pytest.approx(best["best_params"]["algo.kl_step"])
+    assert parent.data.params["seed"] == "100"
