@@ -63,7 +63,9 @@ Which runs a curve uses (the rules, in order):
    configuration instead. The parent run id of each curve is printed and written to the tables
    (``parent_run``).
 4. Line: arithmetic mean over the used seeds; band: min-max over the used seeds (written in the
-   figure). The y axis is logarithmic when the metric is minimized towards 0 (a distance to a
+   figure). One colour per configuration (``PALETTE``); in Figure 1 a launch tagged ``variant``
+   (e.g. ``tuned``, sweeps/figure1_tuned.py) whose configuration without the variant is drawn
+   too takes that colour with a dash-dot line. The y axis is logarithmic when the metric is minimized towards 0 (a distance to a
    target) and the mean curves span more than ``LOG_DECADES`` decades; distances travelled stay
    linear; ``--yscale`` forces either.
 
@@ -744,9 +746,11 @@ def _ylabel(task: str, metric: str) -> str:
 
 
 def ours_for_strip(curves: list[Curve]) -> Curve | None:
-    """The curve whose renders the strip shows: algo=lqr, GMM first, then the fewest samples."""
+    """The curve whose renders the strip shows: algo=lqr, without a variant tag first, then GMM,
+    then the fewest samples."""
     ours = [c for c in curves if c.launch.method == "lqr"]
-    return min(ours, key=lambda c: (c.launch.prior != "gmm", c.launch.samples, c.launch.parent_run)) if ours else None
+    return min(ours, key=lambda c: (bool(c.launch.variant), c.launch.prior != "gmm", c.launch.samples,
+                                    c.launch.parent_run)) if ours else None
 
 
 def fetch_renders(client, curve: Curve, dst: Path, n: int = STRIP_IMAGES) -> tuple[str, list]:
@@ -802,12 +806,7 @@ def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "
     else:
         note += "; black: iLQG on the true model (final value, mean over seeds)"
     out.suptitle(f"{fig.title}{_sweep_note(data)}\n{note}", fontsize=11)
-    colors: dict = {}
-    palette = [f"C{i}" for i in range(10)] + ["#8c564b", "#17becf", "#bcbd22", "#7f7f7f"]
-    for c in sorted((c for cs in data.values() for c in cs), key=_order):
-        k = _key(c)
-        if k not in colors and k != "ilqg":
-            colors[k] = palette[len(colors) % len(palette)]
+    colors = _colors([c for cs in data.values() for c in cs])
     out.panel_axes = {}
     subs = out.subfigures(2, 2, hspace=0.03, wspace=0.03)
     for sub, (task, title) in zip(np.ravel(subs), fig.panels):
@@ -839,6 +838,38 @@ def _sweep_note(data: dict[str, list[Curve]]) -> str:
     return f" (sweep: {', '.join(sweeps)}{budget})"
 
 
+# tab10, then tab20b's dark shades: 14 distinct colours before any repeats
+PALETTE = [f"C{i}" for i in range(10)] + ["#393b79", "#637939", "#8c6d31", "#843c39"]
+VARIANT_STYLE = "-."  # Figure 1: a variant (tag `variant`, e.g. tuned) in its base configuration's colour
+
+
+def _base_key(c: Curve) -> str:
+    """The colour key of the configuration a variant belongs to (its key without " [variant]")."""
+    k = _key(c)
+    return k.replace(variant_text(c.launch.variant), "") if c.launch.variant else k
+
+
+def _colors(curves: list[Curve]) -> dict:
+    """One colour per configuration key (PALETTE order, by _order); a variant takes the colour of
+    its base configuration when that is drawn too (it is then told apart by VARIANT_STYLE)."""
+    colors: dict = {}
+    curves = sorted(curves, key=_order)
+    keys = {_key(c) for c in curves}
+    for c in curves:
+        k = _key(c)
+        if k in colors or k == "ilqg":
+            continue
+        base = _base_key(c)
+        if base != k and base in keys:
+            continue  # after the loop: its base's colour
+        colors[k] = PALETTE[len(colors) % len(PALETTE)]
+    for c in curves:
+        k = _key(c)
+        if k not in colors and k != "ilqg":
+            colors[k] = colors[_base_key(c)]
+    return colors
+
+
 def _draw_panel(ax, task: str, title: str, curves: list[Curve], fig: PaperFigure, colors: dict,
                 yscale: str) -> list:
     """Draw one panel; returns the legend handles."""
@@ -866,6 +897,8 @@ def _draw_panel(ax, task: str, title: str, curves: list[Curve], fig: PaperFigure
                 continue
             ok = np.isfinite(v).any(axis=0)
             m = np.nanmean(v[:, ok], axis=0)
+            if la.variant and not fig.policy and _base_key(c) != _key(c) and colors.get(_base_key(c)) == color:
+                style = VARIANT_STYLE
             line, = ax.plot(x[ok], m, style, color=color, lw=1.6, label=paper_label(c) if first else "_nolegend_",
                             gid=f"{la.parent_run}:{key}")
             ax.fill_between(x[ok], np.nanmin(v[:, ok], axis=0), np.nanmax(v[:, ok], axis=0), color=color,

@@ -352,3 +352,34 @@ def test_method_and_uri_helpers():
     assert report._without_userinfo("http://user:secret@host:5000/mlflow") == "http://host:5000/mlflow"
     assert report._without_userinfo("sqlite:////tmp/x.db") == "sqlite:////tmp/x.db"
     assert report._figures_arg(None) == ["1", "2", "tasks"] and report._figures_arg(["2", "1"]) == ["1", "2"]
+
+
+def test_a_tuned_variant_shares_its_defaults_colour_dash_dotted(tmp_path):
+    """Figure 1 with a launch tagged variant=tuned beside the default of the same configuration:
+    same colour, dash-dot line, its own legend entry; a variant without a drawn default gets a
+    colour of its own; the strip shows the default launch; the palette has no repeated colour."""
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    c = MlflowClient(uri)
+    e = c.create_experiment("paper", artifact_location=(tmp_path / "art").as_uri())
+    td = "target_distance"
+    L = lambda *a, **k: _launch(c, e, tmp_path, *a, **k)  # noqa: E731
+    rwr = L("peg2d", "rwr", "none", 20, [{td: _decay(0.9, 0.95)}])
+    rwr_t = L("peg2d", "rwr", "none", 20, [{td: _decay(0.9, 0.9)}], tags={"variant": "tuned"})
+    cem_t = L("peg2d", "cem", "none", 20, [{td: _decay(0.9, 0.92)}], tags={"variant": "tuned"})
+    ours = L("peg2d", "lqr", "gmm", 5, [{td: _decay(0.6, 0.3)}], renders={1: 10})
+    ours_t = L("peg2d", "lqr", "gmm", 5, [{td: _decay(0.6, 0.2)}], tags={"variant": "tuned"}, renders={1: 200})
+    data = _fig(uri, "1")
+    fig = report.paper_figure(report.FIGURES["1"], data)
+    ax = fig.panel_axes["peg2d"]
+    line = {k: _line(ax, f"{pid}:{td}") for k, pid in
+            {"rwr": rwr, "rwr_t": rwr_t, "cem_t": cem_t, "ours": ours, "ours_t": ours_t}.items()}
+    assert line["rwr_t"].get_color() == line["rwr"].get_color() and line["rwr_t"].get_linestyle() == "-."
+    assert line["ours_t"].get_color() == line["ours"].get_color() and line["ours_t"].get_linestyle() == "-."
+    assert line["rwr"].get_linestyle() == "-" and line["ours"].get_linestyle() == "-"
+    assert line["cem_t"].get_linestyle() == "-"  # no default drawn: its own colour, solid
+    assert line["cem_t"].get_color() not in {line["rwr"].get_color(), line["ours"].get_color()}
+    assert "RWR, 20 samples [tuned] (1 seed)" in _legend(ax) and "RWR, 20 samples (1 seed)" in _legend(ax)
+    assert report.ours_for_strip(data["peg2d"]).launch.parent_run == ours
+    from matplotlib.colors import to_hex
+
+    assert len({to_hex(p) for p in report.PALETTE}) == len(report.PALETTE)
