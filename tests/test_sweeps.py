@@ -192,6 +192,9 @@ def test_an_interrupted_sweep_started_again_skips_finished_jobs_and_resumes_the_
             proc.wait()
     c, parents, children = _runs(uri)
     by_prior = {r.data.tags["prior"]: r for r in children}
+    # (seen twice under heavy load, not reproduced alone: no gmm child; keep what the sweep printed)
+    out = proc.stdout.read().decode()[-2000:] + proc.stderr.read().decode()[-3000:]
+    assert set(by_prior) == {"gmm", "none"}, ({k: r.info.status for k, r in by_prior.items()}, out)
     assert by_prior["gmm"].info.status == "FINISHED" and by_prior["none"].info.status == "RUNNING"
     first_steps = _steps(c, by_prior["gmm"].info.run_id)
     assert first_steps == list(range(1, iters + 1))
