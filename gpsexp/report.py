@@ -806,7 +806,7 @@ def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "
     else:
         note += "; black: iLQG on the true model (final value, mean over seeds)"
     out.suptitle(f"{fig.title}{_sweep_note(data)}\n{note}", fontsize=11)
-    colors = _colors([c for cs in data.values() for c in cs])
+    colors = _colors([c for cs in data.values() for c in cs], share_variants=not fig.policy)
     out.panel_axes = {}
     subs = out.subfigures(2, 2, hspace=0.03, wspace=0.03)
     for sub, (task, title) in zip(np.ravel(subs), fig.panels):
@@ -849,12 +849,13 @@ def _base_key(c: Curve) -> str:
     return k.replace(variant_text(c.launch.variant), "") if c.launch.variant else k
 
 
-def _colors(curves: list[Curve]) -> dict:
-    """One colour per configuration key (PALETTE order, by _order); a variant takes the colour of
-    its base configuration when that is drawn too (it is then told apart by VARIANT_STYLE)."""
+def _colors(curves: list[Curve], share_variants: bool = True) -> dict:
+    """One colour per configuration key (PALETTE order, by _order); with ``share_variants`` (Figure
+    1; Figure 2's line styles already tell train from test) a variant takes the colour of its base
+    configuration when that is drawn too (it is then told apart by VARIANT_STYLE)."""
     colors: dict = {}
     curves = sorted(curves, key=_order)
-    keys = {_key(c) for c in curves}
+    keys = {_key(c) for c in curves} if share_variants else set()
     for c in curves:
         k = _key(c)
         if k in colors or k == "ilqg":

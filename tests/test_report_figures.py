@@ -383,3 +383,18 @@ def test_a_tuned_variant_shares_its_defaults_colour_dash_dotted(tmp_path):
     from matplotlib.colors import to_hex
 
     assert len({to_hex(p) for p in report.PALETTE}) == len(report.PALETTE)
+
+
+def test_figure2_variants_keep_their_own_colour(tmp_path):
+    """In Figure 2 (solid train, dashed test) a variant beside its default gets a colour of its own."""
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    c = MlflowClient(uri)
+    e = c.create_experiment("paper", artifact_location=(tmp_path / "art").as_uri())
+    td = "target_distance"
+    hist = [{td: _decay(0.5, 0.6), f"policy_{td}": _decay(0.5, 0.6), f"test_{td}": _decay(0.6, 0.8)}]
+    a = _launch(c, e, tmp_path, "peg2d_holes", "mdgps", "gmm", 5, hist, conditions=4)
+    b = _launch(c, e, tmp_path, "peg2d_holes", "mdgps", "gmm", 5, hist, conditions=4, tags={"variant": "tuned"})
+    fig = report.paper_figure(report.FIGURES["2"], _fig(uri, "2"))
+    ax = fig.panel_axes["peg2d_holes"]
+    la, lb = _line(ax, f"{a}:policy_{td}"), _line(ax, f"{b}:policy_{td}")
+    assert la.get_color() != lb.get_color() and la.get_linestyle() == lb.get_linestyle() == "-"
