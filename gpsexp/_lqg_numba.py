@@ -209,8 +209,9 @@ def _paper_workspace(dX, dU):
 
 
 def paper_workspace(dX: int, dU: int) -> np.ndarray:
-    """Work array for :func:`paper_cov_ws` at these dimensions (from Python)."""
-    return np.empty((_PAPER_SLOTS, dU, max(dU, dX + 1)))
+    """Work array for :func:`paper_cov_ws` at these dimensions (from Python: the Python body of
+    the compiled ``_paper_workspace``)."""
+    return _paper_workspace.py_func(dX, dU)
 
 
 @njit(cache=True)
@@ -272,10 +273,7 @@ def paper_cov_ws(Q, q, dX, w, Kp, kp, Sp, mux, Sx, n_inner, tol, C, Pc, warm, ws
     for i in range(dU):  # C^-1: the given Pc (warm), else Quu (symmetrized)
         for j in range(dU):
             P[i, j] = Pc[i, j] if warm else 0.5 * (Quu[i, j] + Quu[j, i])
-    for i in range(dU):
-        for j in range(dU):
-            L[i, j] = 0.0
-    h = 0.5 * (1.0 - w)
+    h = 0.5 * (1.0 - w)  # (L needs no clearing: _chol_lower writes every entry)
     for _ in range(n_inner):
         # [K | k] = -H^-1 [Qux - w P Kp | qu - w P kp], H = Quu + w P (positive definite: a
         # Cholesky solve)
@@ -377,8 +375,6 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
     L = np.zeros((dU, dU))
     Linv = np.empty((dU, dU))
     # the policy term's work arrays (allocated once, not per step)
-    mx = np.empty(dX)
-    Sx = np.empty((dX, dX))
     PKw = np.empty((dU, dX))
     Pkw = np.empty(dU)
     ws = _paper_workspace(dX, dU)
@@ -419,16 +415,13 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
         w = scale * lam[t] if pol else 0.0
         if w > 0.0:
             if form == 0:
-                for i in range(dX):
-                    mx[i] = pmu[t, i]
-                    for j in range(dX):
-                        Sx[i, j] = psigma[t, i, j]
                 keep = Cw.shape[0] > 0
                 if keep and warm:
                     Cp[:, :] = Cw[t]
                     Pp[:, :] = Pw[t]
-                if not paper_cov_ws(Q, q, dX, w, pK[t], pk[t], pS[t], mx, Sx, n_inner, tol, Cp, Pp,
-                                    keep and warm, ws):
+                # the state marginal x_t ~ N(pmu_t[:dX], psigma_t[:dX, :dX]): views, no copy
+                if not paper_cov_ws(Q, q, dX, w, pK[t], pk[t], pS[t], pmu[t, :dX], psigma[t, :dX, :dX],
+                                    n_inner, tol, Cp, Pp, keep and warm, ws):
                     return t
                 if keep:
                     Cw[t] = Cp

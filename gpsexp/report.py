@@ -298,6 +298,7 @@ class Launch:
     figure_tag: str | None = None  # the run tag `figure` (e.g. "1", "2", "1,2", "none"), if set
     variant: str | None = None  # the run tag `variant`, if set: its own configuration and legend suffix
     sweep: str | None = None  # the run tag `sweep` (sweeps/*.yaml set it, e.g. figure1_budget), if set
+    params: dict = field(default_factory=dict)  # the parent run's params ({} if it is gone)
 
     def __post_init__(self):
         self.method = self.method or self.algo
@@ -391,7 +392,7 @@ def load_launches(client, exp_id: str, tasks: list[str] | None = None) -> list[L
                     metric, goal, total, int(start or 0), rs, method=method,
                     pseudo=_int(params.get("algo.pseudo_samples"), 500) if method == "reps_pseudo" else None,
                     figure_tag=t.get("figure"), variant=t.get("variant") or None,
-                    sweep=t.get("sweep") or None)
+                    sweep=t.get("sweep") or None, params=dict(pparams))
         for r in la.finished:
             la.hist[r.info.run_id] = {k: _history(client, r.info.run_id, k) for k in ("samples", metric)
                                       if k in r.data.metrics}
@@ -806,7 +807,7 @@ def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "
     else:
         note += "; black: iLQG on the true model (final value, mean over seeds)"
     out.suptitle(f"{fig.title}{_sweep_note(data)}\n{note}", fontsize=11)
-    colors = _colors([c for cs in data.values() for c in cs], share_variants=not fig.policy)
+    colors, shared = _colors([c for cs in data.values() for c in cs], share_variants=not fig.policy)
     out.panel_axes = {}
     subs = out.subfigures(2, 2, hspace=0.03, wspace=0.03)
     for sub, (task, title) in zip(np.ravel(subs), fig.panels):
@@ -814,7 +815,7 @@ def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "
         gs = sub.add_gridspec(len(ratios), 1, height_ratios=ratios)
         ax = sub.add_subplot(gs[0])
         out.panel_axes[task] = ax
-        handles = _draw_panel(ax, task, title, data.get(task, []), fig, colors, yscale)
+        handles = _draw_panel(ax, task, title, data.get(task, []), fig, colors, yscale, shared)
         lax = sub.add_subplot(gs[1])
         lax.axis("off")
         if fig.policy and handles:
@@ -849,31 +850,29 @@ def _base_key(c: Curve) -> str:
     return k.replace(variant_text(c.launch.variant), "") if c.launch.variant else k
 
 
-def _colors(curves: list[Curve], share_variants: bool = True) -> dict:
-    """One colour per configuration key (PALETTE order, by _order); with ``share_variants`` (Figure
-    1; Figure 2's line styles already tell train from test) a variant takes the colour of its base
-    configuration when that is drawn too (it is then told apart by VARIANT_STYLE)."""
+def _colors(curves: list[Curve], share_variants: bool = True) -> tuple[dict, set]:
+    """(colour per configuration key, the keys drawn in VARIANT_STYLE): PALETTE colours in _order;
+    with ``share_variants`` (Figure 1; Figure 2's line styles already tell train from test) a
+    variant takes the colour of its base configuration when that is drawn too (_order puts the
+    base first), and is then drawn in VARIANT_STYLE."""
     colors: dict = {}
-    curves = sorted(curves, key=_order)
-    keys = {_key(c) for c in curves} if share_variants else set()
-    for c in curves:
-        k = _key(c)
+    shared: set = set()
+    for c in sorted(curves, key=_order):
+        k, base = _key(c), _base_key(c)
         if k in colors or k == "ilqg":
             continue
-        base = _base_key(c)
-        if base != k and base in keys:
-            continue  # after the loop: its base's colour
-        colors[k] = PALETTE[len(colors) % len(PALETTE)]
-    for c in curves:
-        k = _key(c)
-        if k not in colors and k != "ilqg":
-            colors[k] = colors[_base_key(c)]
-    return colors
+        if share_variants and base != k and base in colors:
+            colors[k] = colors[base]
+            shared.add(k)
+        else:
+            colors[k] = PALETTE[len(set(colors.values())) % len(PALETTE)]
+    return colors, shared
 
 
 def _draw_panel(ax, task: str, title: str, curves: list[Curve], fig: PaperFigure, colors: dict,
-                yscale: str) -> list:
-    """Draw one panel; returns the legend handles."""
+                yscale: str, shared: set = frozenset()) -> list:
+    """Draw one panel (``shared``: the keys drawn in VARIANT_STYLE, from ``_colors``); returns the
+    legend handles."""
     ax.set_title(f"{title} ({task})", fontsize=11)
     ax.set_xlabel("samples (rollouts)")
     if not curves:
@@ -898,7 +897,7 @@ def _draw_panel(ax, task: str, title: str, curves: list[Curve], fig: PaperFigure
                 continue
             ok = np.isfinite(v).any(axis=0)
             m = np.nanmean(v[:, ok], axis=0)
-            if la.variant and not fig.policy and _base_key(c) != _key(c) and colors.get(_base_key(c)) == color:
+            if _key(c) in shared:
                 style = VARIANT_STYLE
             line, = ax.plot(x[ok], m, style, color=color, lw=1.6, label=paper_label(c) if first else "_nolegend_",
                             gid=f"{la.parent_run}:{key}")
@@ -1197,7 +1196,7 @@ def main(argv: list[str] | None = None) -> None:
                     raise ReportError(msg)
                 print(f"{msg}; skipped")
                 del figs[n]
-        tune_rows = tuning.tuning_rows(client, launches) if "tuning" in what else []
+        tune_rows = tuning.tuning_rows(launches) if "tuning" in what else []
         if "tuning" in what and not tune_rows:
             msg = (f"no finished tuning runs (tag sweep={tuning.TUNE_SWEEP}, sweeps/tune_*.yaml) in experiment "
                    f"{a.experiment!r} at {uri}")

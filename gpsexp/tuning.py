@@ -40,7 +40,7 @@ def _searched(params: list[dict]) -> list[str]:
     return [k for k in keys if len({p.get(k) for p in params}) > 1]
 
 
-def tuning_rows(client, launches) -> list[dict]:
+def tuning_rows(launches) -> list[dict]:
     """One row per launch tagged sweep=tune, grouped into studies; keys: task, method, prior,
     samples, parameter, value, role (default | trial), best (True for the best trial of its study:
     lowest value for a minimized metric, highest for a maximized one, the earliest of equal ones),
@@ -53,7 +53,7 @@ def tuning_rows(client, launches) -> list[dict]:
     rows = []
     for key in sorted(studies, key=lambda k: tuple(str(x) for x in k)):
         group = studies[key]
-        params = [client.get_run(la.parent_run).data.params for la in group]
+        params = [la.params for la in group]
         searched = _searched(params)
         out = []
         for la, p in zip(group, params):
@@ -63,14 +63,12 @@ def tuning_rows(client, launches) -> list[dict]:
                         "samples": la.samples, "parameter": ", ".join(searched) if searched else "",
                         "value": value if value is not None else "", "role": "default" if la.variant == "default"
                         else "trial", "best": False, "metric": la.metric, "goal": la.goal, "final": mean,
-                        "final_std": std, "seeds": n, "parent_run": la.parent_run, "_start": la.start_time})
-        trials = [r for r in out if r["role"] == "trial" and np.isfinite(r["final"])]
+                        "final_std": std, "seeds": n, "parent_run": la.parent_run})
+        trials = [(r, la) for r, la in zip(out, group) if r["role"] == "trial" and np.isfinite(r["final"])]
         if trials:
-            sign = -1.0 if trials[0]["goal"] == "max" else 1.0
+            sign = -1.0 if group[0].goal == "max" else 1.0
             # ties go to the earliest trial, as Optuna's best_trial
-            min(trials, key=lambda r: (sign * r["final"], r["_start"]))["best"] = True
-        for r in out:
-            del r["_start"]
+            min(trials, key=lambda t: (sign * t[0]["final"], t[1].start_time))[0]["best"] = True
 
         def order(r):
             try:
