@@ -14,6 +14,7 @@ backoff by :class:`RunLog` (also through a tracking server whose own store is SQ
 """
 from __future__ import annotations
 
+import functools
 import io
 import logging
 import os
@@ -31,6 +32,7 @@ os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
 
 __all__ = ["resolve_uri", "check_reachable", "init_store", "flatten", "RunLog", "StoreInitCallback",
            "ui_command", "TrackingError", "sqlite_path", "enable_wal", "is_locked", "retry_locked",
+           "wait_for_schema",
            "EXPERIMENT_KIND_TAG", "EXPERIMENT_KIND", "ui_url", "UI_DEFAULT"]
 
 # The experiment's kind for the MLflow UI. MLflow 3.18's UI no longer routes on it (see ui_url);
@@ -43,6 +45,9 @@ LOCK_RETRIES = 12          # attempts after the first for a write that finds the
 LOCK_BACKOFF_S = 0.05      # first wait; doubles per attempt (with jitter), capped at LOCK_BACKOFF_MAX_S
 LOCK_BACKOFF_MAX_S = 4.0
 _LOCKED = "database is locked"
+STORE_INIT_WAIT_S = 120.0  # at most this long init_store waits for another process creating the same SQLite store
+STORE_QUIET_S = 5.0        # ... or until the store has not changed for this long
+STORE_POLL_S = 0.1
 
 
 class TrackingError(RuntimeError):
@@ -134,6 +139,14 @@ def _cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gpsexp"
 
 
+@functools.lru_cache(maxsize=None)
+def _schema_head() -> str:
+    """The installed MLflow's schema head revision (reading alembic's scripts: about 0.1 s)."""
+    from mlflow.store.db import utils as dbu
+
+    return dbu._get_latest_schema_revision()
+
+
 def _schema_template() -> Path | None:
     """An empty MLflow SQLite database at the schema head of the installed MLflow (tables, no
     experiment), made once per MLflow version in the cache dir; None if it cannot be made.
@@ -143,7 +156,7 @@ def _schema_template() -> Path | None:
     import mlflow
     from mlflow.store.db import utils as dbu
 
-    head = dbu._get_latest_schema_revision()
+    head = _schema_head()
     tpl = _cache_dir() / f"mlflow-{mlflow.__version__}-{head}-empty.db"
     if tpl.is_file():
         try:
@@ -197,20 +210,77 @@ def init_store(uri: str, experiment: str, output_root: str | os.PathLike) -> str
 
     A new SQLite store starts as a copy of an empty database at the current schema (made once
     per MLflow version under ``$GPSEXP_CACHE_DIR``, default ``~/.cache/gpsexp``), instead of
-    running all of MLflow's migrations again.
+    running all of MLflow's migrations again.  An existing SQLite store below the schema head may
+    be one that another process is creating right now (``mlflow ui``, or a client opened on the
+    new file, runs MLflow's migrations for seconds): it is left alone until it reaches the head
+    or stops changing for ``STORE_QUIET_S`` (:func:`wait_for_schema`), because a second
+    migration run on it fails in ways that depend on the interleaving (a table or column that
+    already exists, a circular dependency while reflecting a half-made table).
 
     The experiment carries the tag ``mlflow.experimentKind = custom_model_development`` (added to
     an existing experiment that lacks it; a kind the user chose is kept). MLflow 3.18's UI does not
     route on that tag: open the experiment with :func:`ui_url` to land on its runs table."""
-    import mlflow
-    from mlflow.tracking import MlflowClient
-
     check_reachable(uri)
     path = sqlite_path(uri)
     if path is not None:
         if not path.exists():
             _seed_sqlite_store(path)
-        enable_wal(path)
+        wait_for_schema(path)
+        retry_locked(enable_wal, path)
+    return retry_locked(_init_experiment, uri, experiment, output_root)
+
+
+def _schema_state(path: Path) -> tuple:
+    """What changes while a store is being migrated: the schema revision, the number of tables,
+    and the size and modification time of the file and its WAL; ("busy",) while it is locked."""
+    files = tuple((f.stat().st_size, f.stat().st_mtime_ns) if f.exists() else None
+                  for f in (path, path.with_name(path.name + "-wal")))
+    try:
+        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=0.5)
+        try:
+            tables = con.execute("SELECT count(*) FROM sqlite_master WHERE type = 'table'").fetchone()[0]
+            try:
+                row = con.execute("SELECT version_num FROM alembic_version").fetchone()
+            except sqlite3.OperationalError:  # no such table (yet)
+                row = None
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return ("busy",) + files
+    return (row[0] if row else None, tables) + files
+
+
+def wait_for_schema(path: str | os.PathLike, wait_s: float | None = None, quiet_s: float | None = None) -> bool:
+    """Wait until the SQLite store at path is at MLflow's schema head (True), or has not changed
+    for quiet_s seconds (default ``STORE_QUIET_S``; an old store that needs ``mlflow db upgrade``,
+    or an empty file) or wait_s passed (default ``STORE_INIT_WAIT_S``) (False: MLflow then does
+    with it what it does with any such store)."""
+    path = Path(path)
+    wait_s = STORE_INIT_WAIT_S if wait_s is None else wait_s
+    quiet_s = STORE_QUIET_S if quiet_s is None else quiet_s
+    head = _schema_head()
+    start = since = time.monotonic()
+    last = None
+    while True:
+        state = _schema_state(path)
+        if state[0] == head:
+            return True
+        now = time.monotonic()
+        if state != last:
+            last, since = state, now
+        elif now - since >= quiet_s:
+            return False
+        if now - start >= wait_s:
+            return False
+        time.sleep(STORE_POLL_S)
+
+
+def _init_experiment(uri: str, experiment: str, output_root: str | os.PathLike) -> str:
+    """The experiment's id, created (with its kind tag and, for SQLite, the artifact root under
+    output_root) if missing, restored if deleted."""
+    import mlflow
+    from mlflow.tracking import MlflowClient
+
     mlflow.set_tracking_uri(uri)
     client = MlflowClient(uri)
     exp = client.get_experiment_by_name(experiment)

@@ -176,7 +176,9 @@ def test_an_interrupted_sweep_started_again_skips_finished_jobs_and_resumes_the_
         while True:  # until the second job's seed has logged step 3
             assert proc.poll() is None, f"the sweep ended before it was killed: {proc.stderr.read().decode()[-2000:]}"
             assert time.time() - t0 < 600, "timed out waiting for the second job"
-            try:
+            try:  # (the sweep creates the store: the test's client must not race its creation)
+                if not (tmp_path / "mlflow.db").exists():
+                    raise FileNotFoundError
                 c, parents, children = _runs(uri)
                 second = [r for r in children if r.data.tags["prior"] == "none"]
                 if second and 3 in _steps(c, second[0].info.run_id):
@@ -192,7 +194,8 @@ def test_an_interrupted_sweep_started_again_skips_finished_jobs_and_resumes_the_
             proc.wait()
     c, parents, children = _runs(uri)
     by_prior = {r.data.tags["prior"]: r for r in children}
-    # (seen twice under heavy load, not reproduced alone: no gmm child; keep what the sweep printed)
+    # (what the sweep printed: it failed twice under load when this test's client created the
+    # store while the sweep did, before tracking.init_store waited for a store being created)
     out = proc.stdout.read().decode()[-2000:] + proc.stderr.read().decode()[-3000:]
     assert set(by_prior) == {"gmm", "none"}, ({k: r.info.status for k, r in by_prior.items()}, out)
     assert by_prior["gmm"].info.status == "FINISHED" and by_prior["none"].info.status == "RUNNING"

@@ -8,6 +8,7 @@ import sqlite3
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 import sqlalchemy.exc
@@ -126,6 +127,75 @@ def test_existing_non_wal_store_is_switched_to_wal(tmp_path):
     con = sqlite3.connect(tmp_path / "mlflow.db")
     assert con.execute("PRAGMA journal_mode").fetchone()[0].lower() == "wal"
     con.close()
+
+
+def test_a_store_that_another_process_is_creating_is_waited_for(tmp_path):
+    """Another process (here a thread standing in for ``mlflow ui`` or a client opened on the new
+    file) is creating the store: it changes for 3 s, then runs MLflow's own migrations.
+    init_store must leave it alone until it reaches the schema head (a second migration run on
+    a half-made store fails with "table ... already exists" and the like), then use it."""
+    import threading
+
+    from mlflow.store.db import utils as dbu
+
+    path = tmp_path / "mlflow.db"
+    uri = f"sqlite:///{path}"
+    errors, done = [], []
+    begun = threading.Event()
+
+    def create():
+        try:
+            con = sqlite3.connect(path)
+            for i in range(12):  # a creator that keeps the store changing for 3 s
+                con.execute(f"CREATE TABLE zz_step_{i} (x)")
+                con.commit()
+                begun.set()
+                time.sleep(0.25)
+            con.close()
+            engine = dbu.create_sqlalchemy_engine(uri)
+            try:
+                dbu._initialize_tables(engine)
+            finally:
+                engine.dispose()
+            done.append(time.monotonic())
+        except Exception as exc:  # pragma: no cover - reported by the assertion below
+            errors.append(exc)
+            begun.set()
+
+    t = threading.Thread(target=create)
+    t.start()
+    assert begun.wait(30)
+    try:
+        exp_id = tracking.init_store(uri, "gpsexp", tmp_path)
+        returned = time.monotonic()
+    finally:
+        t.join(60)
+    assert not errors, errors
+    assert done and returned >= done[0]  # it waited for the other creator to finish
+    assert MlflowClient(uri).get_experiment(exp_id).name == "gpsexp"
+    con = sqlite3.connect(path)
+    assert con.execute("SELECT version_num FROM alembic_version").fetchone()[0] == dbu._get_latest_schema_revision()
+    assert con.execute("PRAGMA journal_mode").fetchone()[0].lower() == "wal"
+    con.close()
+
+
+def test_wait_for_schema_returns_on_a_store_at_the_head_or_one_that_does_not_change(tmp_path):
+    from mlflow.store.db import utils as dbu
+
+    uri, _ = _sqlite_store(tmp_path / "new")
+    t0 = time.monotonic()
+    assert tracking.wait_for_schema(tracking.sqlite_path(uri), quiet_s=5.0) is True
+    assert time.monotonic() - t0 < 2.0  # at the head: no waiting
+    old = tmp_path / "old.db"  # an old store nobody is migrating (it needs `mlflow db upgrade`)
+    con = sqlite3.connect(old)
+    con.execute("CREATE TABLE alembic_version (version_num VARCHAR(32) NOT NULL)")
+    con.execute("INSERT INTO alembic_version VALUES ('451aebb31d03')")
+    con.commit()
+    con.close()
+    assert dbu._get_latest_schema_revision() != "451aebb31d03"
+    t0 = time.monotonic()
+    assert tracking.wait_for_schema(old, quiet_s=0.5, wait_s=30.0) is False
+    assert 0.4 < time.monotonic() - t0 < 10.0  # returned once it had been quiet for 0.5 s
 
 
 def test_new_stores_are_copies_of_an_empty_store_at_the_schema_head(tmp_path, monkeypatch):
