@@ -596,10 +596,22 @@ def aggregate(curves: dict[int, dict[int, dict]]) -> list[dict]:
         row: dict = {"iteration": step}
         for k in rows[0]:
             if all(k in r for r in rows):
-                vals = np.array([r[k] for r in rows], dtype=float)
-                row[f"{k}_mean"], row[f"{k}_std"] = float(vals.mean()), float(vals.std())
+                row[f"{k}_mean"], row[f"{k}_std"] = mean_std(np.array([r[k] for r in rows], dtype=float))
         out.append(row)
     return out
+
+
+def mean_std(vals: np.ndarray) -> tuple[float, float]:
+    """Mean and (population) std of vals (n,), numpy's, except for values whose squares would
+    overflow (|v| > 1e150: a diagnostic such as ``diag/J_act`` of a diverged linearized forward
+    pass, 1e156): those are computed on vals / max|vals| and scaled back, which gives their true
+    std, not inf. A non-finite value gives a non-finite mean and std (silently)."""
+    scale = float(np.max(np.abs(vals))) if vals.size else 0.0
+    with np.errstate(all="ignore"):
+        if not math.isfinite(scale) or scale <= 1e150:
+            return float(vals.mean()), float(vals.std())
+        v = vals / scale
+        return float(v.mean() * scale), float(v.std() * scale)
 
 
 def _aggregate_parent(client, uri: str, parent_id: str, seeds: list[int], children: dict) -> dict[int, dict]:
@@ -628,7 +640,7 @@ def _final_stats(results: list[SeedResult], metric: str) -> tuple[float, float, 
     finals = [r.rows[-1][metric] for r in results if r.status == "FINISHED" and r.rows and metric in r.rows[-1]]
     if not finals:
         return math.nan, math.nan, 0
-    return float(np.mean(finals)), float(np.std(finals)), len(finals)
+    return (*mean_std(np.array(finals, dtype=float)), len(finals))
 
 
 def _write_job_result(resolved: dict, results: list[SeedResult], metric: str, parent_id: str, status: str) -> None:

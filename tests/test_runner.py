@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import shutil
 
@@ -88,6 +89,25 @@ def test_aggregate_aligns_by_step_not_position():
     assert agg[0] == {"iteration": 2, "a_mean": 5.0, "a_std": 2.0}
     assert agg[1] == {"iteration": 3, "a_mean": 7.0, "a_std": 2.0}
     assert runner.aggregate({}) == []
+
+
+def test_aggregate_std_of_huge_values_does_not_overflow():
+    """A diverged diagnostic (1.75e156 on one seed, as diag/J_act in a 100-iteration MDGPS run)
+    squared overflows: its std over seeds must be the true one (statistics.pstdev is exact)."""
+    import statistics
+    import warnings
+
+    vals = [2.5, -1.0, 1.75e156]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "overflow encountered in square"
+        (row,) = runner.aggregate({s: {1: {"J": v}} for s, v in enumerate(vals)})
+    assert row["J_mean"] == pytest.approx(statistics.fmean(vals), rel=1e-12)
+    assert row["J_std"] == pytest.approx(statistics.pstdev(vals), rel=1e-12)
+    assert math.isfinite(row["J_std"])
+    for plain in ([1.0, 3.0], [0.0, 0.0], [-2.0, 2.0, 5.0], [3.0, 7.0]):  # ordinary values: numpy's, exactly
+        assert runner.mean_std(np.array(plain)) == (float(np.mean(plain)), float(np.std(plain)))
+    m, sd = runner.mean_std(np.array([1.0, math.inf]))
+    assert m == math.inf and math.isnan(sd)
 
 
 def test_progress_line_prints_what_exists():
