@@ -330,7 +330,9 @@ def adapt_step(J_prev: float, J_pred: float, J_act: float, step_mult: float, *,
 
     J_prev: Laplace cost of the previous controller under the previous dynamics and cost;
     J_pred: the new controller under the same (previous) model it was optimized with;
-    J_act: the new controller under the newly fitted dynamics and cost.
+    J_act: the new controller under the newly fitted dynamics and cost; +inf when that forward
+    pass diverged (the new fit's closed loop under the controller is unstable): actual
+    improvement -inf, the step shrinks by min_change.
     predicted = J_prev - J_pred, actual = J_prev - J_act; modelling the improvement as
     pred*kl - penalty*kl^2 and maximizing gives the change predicted / (2 max(1e-4, predicted
     - actual)), clipped to [min_change, max_change]; the result step_mult * change is clipped to
@@ -338,8 +340,8 @@ def adapt_step(J_prev: float, J_pred: float, J_act: float, step_mult: float, *,
     """
     vals = {"J_prev": J_prev, "J_pred": J_pred, "J_act": J_act, "step_mult": step_mult}
     for name, val in vals.items():
-        if not np.isfinite(val):
-            raise ValueError(f"{name}: must be finite, got {val!r}")
+        if not np.isfinite(val) and not (name == "J_act" and val == np.inf):
+            raise ValueError(f"{name}: must be finite{' or +inf' if name == 'J_act' else ''}, got {val!r}")
     if not 0 < min_mult <= max_mult:
         raise ValueError(f"min_mult, max_mult: need 0 < min_mult <= max_mult, got {min_mult}, {max_mult}")
     if not 0 < min_change <= max_change:

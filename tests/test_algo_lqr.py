@@ -122,6 +122,29 @@ def _reach_run(reach, iterations, **cfg):
     return [alg.iterate() for _ in range(iterations)]
 
 
+def test_a_diverging_forward_pass_under_the_new_fit_shrinks_the_step(reach):
+    """A new dynamics fit whose closed loop under the controller is unstable makes the Laplace
+    estimate J_act overflow (inf, or NaN from inf - inf): the step shrinks by the rule's smallest
+    change (actual improvement -inf) instead of the seed failing on a non-finite J_act."""
+    import dataclasses
+    import warnings
+
+    alg = LQR(reach, {**ALGO, "min_step_mult": 0.01}, {"name": "none"}, samples=3, rng=np.random.default_rng(0))
+    alg.iterate()
+    lt = alg.trajs[0]
+    dyn, cost = lt.prev.dyn, lt.prev.cost
+    Fm = dyn.Fm.copy()
+    Fm[:, :, : reach.dX] *= 1e8  # every step multiplies the state by about 1e8: overflow
+    exploding = dataclasses.replace(dyn, Fm=Fm)
+    before = lt.step_mult
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow warning escapes either
+        d = lt.adapt(exploding, cost)
+    assert d["J_act"] == np.inf and np.isfinite(d["J_prev"]) and np.isfinite(d["J_pred"])
+    assert lt.step_mult == pytest.approx(max(0.01, 0.1 * before))
+    assert trajopt.adapt_step(d["J_prev"], d["J_pred"], np.inf, before, min_mult=0.01) == lt.step_mult
+
+
 def test_step_shrinks_on_reach2d_when_improvement_is_overpredicted(reach):
     logs = _reach_run(reach, 4, min_step_mult=0.01)
     mult = [_m(log, "step_mult") for log in logs]

@@ -367,11 +367,19 @@ def test_adapt_step_rules():
     assert trajopt.adapt_step(10.0, 8.0, 30.0, 0.05) == pytest.approx(0.01)
     assert trajopt.adapt_step(10.0, 8.0, 8.0, 1.0, max_mult=3.0) == pytest.approx(3.0)
     assert trajopt.adapt_step(10.0, 8.0, 30.0, 1.0, min_mult=0.5) == pytest.approx(0.5)
+    # J_act = +inf (the new fit's forward pass diverged): actual improvement -inf, smallest change
+    assert trajopt.adapt_step(10.0, 8.0, float("inf"), 1.0) == pytest.approx(0.1)
+    assert trajopt.adapt_step(10.0, 12.0, float("inf"), 1.0) == pytest.approx(0.1)  # predicted < 0 too
+    assert trajopt.adapt_step(10.0, 8.0, float("inf"), 1.0, min_mult=0.5) == pytest.approx(0.5)
 
 
 def test_adapt_step_validates():
-    with pytest.raises(ValueError, match=r"J_act: must be finite, got nan"):
+    with pytest.raises(ValueError, match=r"J_act: must be finite or \+inf, got nan"):
         trajopt.adapt_step(1.0, 0.5, float("nan"), 1.0)
+    with pytest.raises(ValueError, match=r"J_act: must be finite or \+inf, got -inf"):
+        trajopt.adapt_step(1.0, 0.5, -float("inf"), 1.0)
+    with pytest.raises(ValueError, match=r"J_prev: must be finite, got inf"):
+        trajopt.adapt_step(float("inf"), 0.5, 0.5, 1.0)
     with pytest.raises(ValueError, match=r"step_mult: must be positive"):
         trajopt.adapt_step(1.0, 0.5, 0.5, 0.0)
     with pytest.raises(ValueError, match=r"min_mult, max_mult"):

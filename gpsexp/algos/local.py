@@ -13,6 +13,7 @@ exploration noise whatever else they draw (e.g. a GMM prior's initialization).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -156,7 +157,8 @@ class LocalTrajectory:
         J_prev: the previous step's anchor (the controller it was constrained to) under its model;
         J_pred: the controller that step produced, under that same model, as the KL step
         predicted; J_act: ``current`` (default: the current controller, i.e. what the step
-        produced) under the newly fitted model. With a policy term all three include it (the
+        produced) under the newly fitted model (+inf if its forward pass overflowed: an unstable
+        fitted closed loop, which shrinks the step). With a policy term all three include it (the
         previous step's lambda and policy linearization). MDGPS passes the policy linearizations
         as anchor and current (the reference's Laplace step rule). Returns the three values (None
         at the first iteration).
@@ -165,7 +167,10 @@ class LocalTrajectory:
         if prev is None:
             return None
         J_prev = trajectory_objective(prev.ctrl, prev.dyn, prev.cost, prev.policy)
-        J_act = trajectory_objective(self.ctrl if current is None else current, dyn, cost, prev.policy)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging forward pass: below
+            J_act = trajectory_objective(self.ctrl if current is None else current, dyn, cost, prev.policy)
+        if not np.isfinite(J_act):  # the new fit's closed loop diverged (NaN: inf - inf on the way)
+            J_act = math.inf
         self.step_mult = trajopt.adapt_step(J_prev, prev.J_pred, J_act, self.step_mult,
                                             min_mult=self.cfg["min_step_mult"],
                                             max_mult=self.cfg["max_step_mult"])
