@@ -143,6 +143,13 @@ def test_a_diverging_forward_pass_under_the_new_fit_shrinks_the_step(reach):
     assert d["J_act"] == np.inf and np.isfinite(d["J_prev"]) and np.isfinite(d["J_pred"])
     assert lt.step_mult == pytest.approx(max(0.01, 0.1 * before))
     assert trajopt.adapt_step(d["J_prev"], d["J_pred"], np.inf, before, min_mult=0.01) == lt.step_mult
+    # the next iteration compares against that model: J_prev diverges, nothing to compare, unchanged
+    lt.prev = dataclasses.replace(lt.prev, dyn=exploding)
+    shrunk = lt.step_mult
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        d = lt.adapt(dyn, cost)
+    assert d["J_prev"] == np.inf and lt.step_mult == shrunk
 
 
 def test_step_shrinks_on_reach2d_when_improvement_is_overpredicted(reach):

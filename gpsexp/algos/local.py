@@ -157,8 +157,10 @@ class LocalTrajectory:
         J_prev: the previous step's anchor (the controller it was constrained to) under its model;
         J_pred: the controller that step produced, under that same model, as the KL step
         predicted; J_act: ``current`` (default: the current controller, i.e. what the step
-        produced) under the newly fitted model (+inf if its forward pass overflowed: an unstable
-        fitted closed loop, which shrinks the step). With a policy term all three include it (the
+        produced) under the newly fitted model. A value whose forward pass overflowed (an unstable
+        fitted closed loop) is +inf: J_act = +inf shrinks the step by the rule's smallest change,
+        an infinite J_prev or J_pred (the previous model diverged) leaves it unchanged, since there
+        is no improvement to compare. With a policy term all three include it (the
         previous step's lambda and policy linearization). MDGPS passes the policy linearizations
         as anchor and current (the reference's Laplace step rule). Returns the three values (None
         at the first iteration).
@@ -166,15 +168,16 @@ class LocalTrajectory:
         prev = self.prev
         if prev is None:
             return None
-        J_prev = trajectory_objective(prev.ctrl, prev.dyn, prev.cost, prev.policy)
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging forward pass: below
+            J_prev = trajectory_objective(prev.ctrl, prev.dyn, prev.cost, prev.policy)
             J_act = trajectory_objective(self.ctrl if current is None else current, dyn, cost, prev.policy)
-        if not np.isfinite(J_act):  # the new fit's closed loop diverged (NaN: inf - inf on the way)
-            J_act = math.inf
-        self.step_mult = trajopt.adapt_step(J_prev, prev.J_pred, J_act, self.step_mult,
-                                            min_mult=self.cfg["min_step_mult"],
-                                            max_mult=self.cfg["max_step_mult"])
-        return {"J_prev": J_prev, "J_pred": prev.J_pred, "J_act": J_act}
+        # a forward pass through an unstable fitted closed loop overflows: +inf (NaN: inf - inf on the way)
+        J_prev, J_pred, J_act = (float(v) if np.isfinite(v) else math.inf for v in (J_prev, prev.J_pred, J_act))
+        if J_prev < math.inf and J_pred < math.inf:  # else the previous model diverged: nothing to compare
+            self.step_mult = trajopt.adapt_step(J_prev, J_pred, J_act, self.step_mult,
+                                                min_mult=self.cfg["min_step_mult"],
+                                                max_mult=self.cfg["max_step_mult"])
+        return {"J_prev": J_prev, "J_pred": J_pred, "J_act": J_act}
 
     @property
     def epsilon(self) -> float:
@@ -190,7 +193,8 @@ class LocalTrajectory:
         anchor = self.ctrl if anchor is None else anchor
         res = trajopt.kl_step(anchor, dyn, cost, self.epsilon, self.eta, eta_min=cfg["eta_min"],
                               eta_max=cfg["eta_max"], policy=policy)
-        J_pred = trajectory_objective(res.ctrl, dyn, cost, policy, marginals=(res.mu, res.sigma))
+        with np.errstate(over="ignore", invalid="ignore"):  # non-finite: adapt() handles it
+            J_pred = trajectory_objective(res.ctrl, dyn, cost, policy, marginals=(res.mu, res.sigma))
         self.prev = _Model(anchor, dyn, cost, J_pred, policy)
         self.ctrl, self.eta = res.ctrl, res.eta
         return res
