@@ -253,8 +253,8 @@ def _schema_state(path: Path) -> tuple:
 def wait_for_schema(path: str | os.PathLike, wait_s: float | None = None, quiet_s: float | None = None) -> bool:
     """Wait until the SQLite store at path is at MLflow's schema head (True), or has not changed
     for quiet_s seconds (default ``STORE_QUIET_S``; an old store that needs ``mlflow db upgrade``,
-    or an empty file) or wait_s passed (default ``STORE_INIT_WAIT_S``) (False: MLflow then does
-    with it what it does with any such store)."""
+    or an empty file) or wait_s passed (default ``STORE_INIT_WAIT_S``), or at once if there is
+    no file (False: MLflow then does with it what it does with any such store)."""
     path = Path(path)
     wait_s = STORE_INIT_WAIT_S if wait_s is None else wait_s
     quiet_s = STORE_QUIET_S if quiet_s is None else quiet_s
@@ -262,6 +262,8 @@ def wait_for_schema(path: str | os.PathLike, wait_s: float | None = None, quiet_
     start = since = time.monotonic()
     last = None
     while True:
+        if not path.exists():  # nobody is creating it (the template copy failed): MLflow will
+            return False
         state = _schema_state(path)
         if state[0] == head:
             return True

@@ -196,6 +196,9 @@ def test_wait_for_schema_returns_on_a_store_at_the_head_or_one_that_does_not_cha
     t0 = time.monotonic()
     assert tracking.wait_for_schema(old, quiet_s=0.5, wait_s=30.0) is False
     assert 0.4 < time.monotonic() - t0 < 10.0  # returned once it had been quiet for 0.5 s
+    t0 = time.monotonic()
+    assert tracking.wait_for_schema(tmp_path / "missing.db", quiet_s=5.0) is False
+    assert time.monotonic() - t0 < 2.0  # no file: nobody to wait for
 
 
 def test_new_stores_are_copies_of_an_empty_store_at_the_schema_head(tmp_path, monkeypatch):
