@@ -857,6 +857,7 @@ def _colors(curves: list[Curve], share_variants: bool = True) -> tuple[dict, set
     base first), and is then drawn in VARIANT_STYLE."""
     colors: dict = {}
     shared: set = set()
+    n = 0  # palette colours handed out (cycling past the end of PALETTE)
     for c in sorted(curves, key=_order):
         k, base = _key(c), _base_key(c)
         if k in colors or k == "ilqg":
@@ -865,7 +866,8 @@ def _colors(curves: list[Curve], share_variants: bool = True) -> tuple[dict, set
             colors[k] = colors[base]
             shared.add(k)
         else:
-            colors[k] = PALETTE[len(set(colors.values())) % len(PALETTE)]
+            colors[k] = PALETTE[n % len(PALETTE)]
+            n += 1
     return colors, shared
 
 

@@ -159,16 +159,9 @@ def _schema_template() -> Path | None:
     head = _schema_head()
     tpl = _cache_dir() / f"mlflow-{mlflow.__version__}-{head}-empty.db"
     if tpl.is_file():
-        try:
-            con = sqlite3.connect(f"file:{tpl}?mode=ro", uri=True)
-            try:
-                version = con.execute("SELECT version_num FROM alembic_version").fetchone()[0]
-            finally:
-                con.close()
-            if version == head:
-                return tpl
-        except sqlite3.Error:
-            pass
+        read = _read_schema(tpl)
+        if read is not None and read[0] == head:
+            return tpl
         tpl.unlink(missing_ok=True)  # damaged: make it again
     tpl.parent.mkdir(parents=True, exist_ok=True)
     tmp = tpl.with_name(f".{tpl.name}.{os.getpid()}.tmp")
@@ -223,18 +216,16 @@ def init_store(uri: str, experiment: str, output_root: str | os.PathLike) -> str
     check_reachable(uri)
     path = sqlite_path(uri)
     if path is not None:
-        if not path.exists():
-            _seed_sqlite_store(path)
-        wait_for_schema(path)
+        seeded = not path.exists() and _seed_sqlite_store(path)
+        if not seeded:  # made by someone else, maybe being made right now
+            wait_for_schema(path)
         retry_locked(enable_wal, path)
     return retry_locked(_init_experiment, uri, experiment, output_root)
 
 
-def _schema_state(path: Path) -> tuple:
-    """What changes while a store is being migrated: the schema revision, the number of tables,
-    and the size and modification time of the file and its WAL; ("busy",) while it is locked."""
-    files = tuple((f.stat().st_size, f.stat().st_mtime_ns) if f.exists() else None
-                  for f in (path, path.with_name(path.name + "-wal")))
+def _read_schema(path: Path) -> tuple[str | None, int] | None:
+    """(MLflow schema revision or None if it has none yet, number of tables) of the SQLite file at
+    path, read-only; None if it cannot be read (locked, or not a database)."""
     try:
         con = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=0.5)
         try:
@@ -246,8 +237,21 @@ def _schema_state(path: Path) -> tuple:
         finally:
             con.close()
     except sqlite3.Error:
-        return ("busy",) + files
-    return (row[0] if row else None, tables) + files
+        return None
+    return (row[0] if row else None, tables)
+
+
+def _schema_state(path: Path) -> tuple:
+    """What changes while a store is being migrated: the schema revision, the number of tables,
+    and the size and modification time of the file and its WAL; ("busy",) while it is locked."""
+    files = []
+    for f in (path, path.with_name(path.name + "-wal")):
+        try:
+            st = f.stat()
+            files.append((st.st_size, st.st_mtime_ns))
+        except FileNotFoundError:  # (the WAL comes and goes with the connections)
+            files.append(None)
+    return (_read_schema(path) or ("busy",)) + tuple(files)
 
 
 def wait_for_schema(path: str | os.PathLike, wait_s: float | None = None, quiet_s: float | None = None) -> bool:

@@ -398,3 +398,16 @@ def test_figure2_variants_keep_their_own_colour(tmp_path):
     ax = fig.panel_axes["peg2d_holes"]
     la, lb = _line(ax, f"{a}:policy_{td}"), _line(ax, f"{b}:policy_{td}")
     assert la.get_color() != lb.get_color() and la.get_linestyle() == lb.get_linestyle() == "-"
+
+
+def test_palette_cycles_past_its_end(monkeypatch):
+    """More configurations than PALETTE colours: the colours cycle in order (the 15th gets the
+    first colour again, the 16th the second), and a variant still shares its base's colour."""
+    n = len(report.PALETTE)
+    keys = [f"m{i:02d}" for i in range(n + 2)]
+    monkeypatch.setattr(report, "_key", lambda c: c)
+    monkeypatch.setattr(report, "_base_key", lambda c: c.split(" [")[0])
+    monkeypatch.setattr(report, "_order", lambda c: c)
+    colors, shared = report._colors(keys + ["m00 [tuned]"])
+    assert [colors[k] for k in keys] == report.PALETTE + report.PALETTE[:2]
+    assert colors["m00 [tuned]"] == report.PALETTE[0] and shared == {"m00 [tuned]"}

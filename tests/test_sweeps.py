@@ -176,9 +176,10 @@ def test_an_interrupted_sweep_started_again_skips_finished_jobs_and_resumes_the_
         while True:  # until the second job's seed has logged step 3
             assert proc.poll() is None, f"the sweep ended before it was killed: {proc.stderr.read().decode()[-2000:]}"
             assert time.time() - t0 < 600, "timed out waiting for the second job"
-            try:  # (the sweep creates the store: the test's client must not race its creation)
-                if not (tmp_path / "mlflow.db").exists():
-                    raise FileNotFoundError
+            if not (tmp_path / "mlflow.db").exists():  # the sweep creates the store: do not race it
+                time.sleep(0.2)
+                continue
+            try:
                 c, parents, children = _runs(uri)
                 second = [r for r in children if r.data.tags["prior"] == "none"]
                 if second and 3 in _steps(c, second[0].info.run_id):
