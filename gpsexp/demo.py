@@ -38,12 +38,13 @@ controller with ``init: {from: walker_demo.npz}``.
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from gpsexp import provenance
 
 __all__ = ["DEFAULTS", "mpc_gait", "make_demo", "save_demo", "main", "tvlqr_gains", "tracking_weights",
            "linearize_along", "tracking_controller", "noise_robustness"]
@@ -317,19 +318,6 @@ def make_demo(task, cond, cfg: dict, progress=None, plan=None):
     return ctrl, X, U, info
 
 
-def _git_commit() -> str:
-    root = Path(__file__).resolve().parents[1]
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=10)
-        if rev.returncode != 0:
-            return "unknown"
-        return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
 def save_demo(path, ctrl, X, U, info: dict) -> None:
     """Write the demonstration .npz: K, k, cov (the controller), X, U (its nominal), command and
     commit (strings, also in info) and info (JSON text)."""
@@ -397,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
     from gpsexp.tasks.base import DATA
 
     argv = sys.argv[1:] if argv is None else list(argv)
-    commit = _git_commit()  # the code that runs (read before anything can change the checkout)
+    commit = provenance.git_commit(short=False)  # the code that runs (read before anything can change the checkout)
     try:
         name = parse_args(argv)["task"]
         path = Path(conf_dir()) / "task" / f"{name}.yaml"

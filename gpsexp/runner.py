@@ -40,7 +40,7 @@ from omegaconf import DictConfig, OmegaConf
 for _name in ("OpenGL", "absl"):  # third-party INFO lines at import (before gpsexp.tasks loads them)
     logging.getLogger(_name).setLevel(logging.WARNING)
 
-from gpsexp import checkpoint, tracking  # noqa: E402
+from gpsexp import checkpoint, provenance, tracking  # noqa: E402
 from gpsexp.config import ConfigError, validate  # noqa: E402
 from gpsexp.algos.base import conditions_by_label  # noqa: E402
 from gpsexp.tasks import make_task, resolve_target  # noqa: E402
@@ -107,16 +107,6 @@ def config_hashes(resolved: dict) -> tuple[str, ...]:
     neutral keys kept (tagged by gpsexp 4d10722 and earlier commits that had prior.stride)."""
     h = (config_hash(resolved), config_hash(resolved, neutral=False))
     return h[:1] if h[0] == h[1] else h
-
-
-def _git_commit() -> str:
-    import subprocess
-
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=os.path.dirname(__file__), timeout=5).stdout.strip() or "unknown"
-    except Exception:
-        return "unknown"
 
 
 def _limit_threads() -> None:
@@ -480,7 +470,8 @@ def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], 
     launch.parent_id, launch.children ({seed: child run id}) and launch.existed as it goes."""
     tags = {"task": resolved["task"]["name"], "algo": resolved["algo"]["name"],
             "prior": resolved["prior"]["name"], "samples": str(resolved["samples"]),
-            "git_commit": _git_commit(), "gpsexp.config_hash": config_hash(resolved),
+            "git_commit": provenance.git_commit(), "gpsexp.config_hash": config_hash(resolved),
+            **{f"env.{k}": v for k, v in provenance.library_versions().items()},
             **{str(k): str(v) for k, v in (resolved.get("tags") or {}).items()}}
     if parent is None:
         name = f"{tags['task']}-{tags['algo']}-{tags['prior']}-n{resolved['samples']}"

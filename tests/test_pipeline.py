@@ -3,12 +3,16 @@ parallel multirun summary, a real server."""
 from __future__ import annotations
 
 import os
+import platform
 import signal
 import subprocess
 import sys
 import time
 
+import mujoco
+import numpy as np
 import pytest
+import torch
 from mlflow.tracking import MlflowClient
 
 from tests.mlflow_server import start_server, stop_server
@@ -80,6 +84,9 @@ def test_parallel_seeds_logged_to_sqlite(tmp_path, monkeypatch):
         assert r.info.status == "FINISHED"
         for tag in ("task", "algo", "prior", "samples", "git_commit"):
             assert tag in r.data.tags
+        # the library versions that computed the numbers, on every run
+        assert r.data.tags["env.mujoco"] == mujoco.__version__ and r.data.tags["env.numpy"] == np.__version__
+        assert r.data.tags["env.torch"] == torch.__version__ and r.data.tags["env.python"] == platform.python_version()
         assert r.data.params["task.name"] == "reach2d" and r.data.params["samples"] == "3"
     for r in children:
         rid = r.info.run_id

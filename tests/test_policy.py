@@ -6,6 +6,7 @@ the linearization), the closed-form optimal variance, and a bit-exact checkpoint
 """
 from __future__ import annotations
 
+import copy
 import pickle
 
 import numpy as np
@@ -78,6 +79,15 @@ def test_softplus_is_exact_log1p_exp():
     a = pol(z[:, None])[:, 0].detach().numpy()
     np.testing.assert_allclose(a, np.logaddexp(0.0, z.numpy()), rtol=1e-15, atol=0)
     assert a[5] - 21.0 == pytest.approx(np.exp(-21.0), rel=1e-6)
+    # its derivative is the logistic function 1 / (1 + exp(-z)), also beyond the threshold (1),
+    # in float64 and in a float32 copy (the training dtype)
+    for dtype, rtol in ((torch.float64, 1e-15), (torch.float32, 1e-6)):
+        zz = z.clone().to(dtype).requires_grad_(True)
+        net = pol if dtype == torch.float64 else copy.deepcopy(pol).to(dtype)
+        net(zz[:, None]).sum().backward()
+        expit = 1.0 / (1.0 + np.exp(-z.numpy()))
+        np.testing.assert_allclose(zz.grad.numpy(), expit, rtol=rtol, atol=0)
+        assert zz.grad[-1] == 1.0
 
 
 def test_seeded_init_is_reproducible_and_leaves_the_global_rng_alone():
