@@ -10,7 +10,7 @@ whole iterations (the derivatives, then the rest: backward passes with their Lev
 retries and the line search's rollouts on the true model), as CPU time of this process (the better
 estimate of an unloaded run on a shared machine; the wall time is printed at the end).
 
-    OMP_NUM_THREADS=1 python benchmarks/bench_ilqg.py [--tasks peg3d,walker] [--iterations 3]
+    OMP_NUM_THREADS=1 python benchmarks/bench_ilqg.py [--tasks peg3d,walker] [--iterations 10]
 """
 from __future__ import annotations
 
@@ -70,30 +70,36 @@ def measure(task_name: str, iterations: int) -> dict:
             break
     fit, opt, wall, passes = (float(np.median([r[i] for r in its])) for i in range(4))
     deriv = fit / (task.T - 1)
-    cpu = fit + opt
+    cpu = float(np.median([r[0] + r[1] for r in its]))
+    worst = max(r[0] + r[1] for r in its)
     return {"task": task_name, "T": task.T, "dX": task.dX, "dU": task.dU, "frame_skip": task.frame_skip,
             "step_us": step * 1e6, "ref_ms": ref * 1e3, "deriv_ms": deriv * 1e3, "iter_cpu_s": cpu,
             "iter_wall_s": wall, "fit_s": fit, "opt_s": opt, "passes": passes, "n": len(its),
+            "worst_s": worst, "pass_counts": [int(r[3]) for r in its],
             "ref_iter_s": ref * (task.T - 1)}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tasks", default="peg3d,walker")
-    ap.add_argument("--iterations", type=int, default=3)
+    ap.add_argument("--iterations", type=int, default=10)
     args = ap.parse_args()
     rows = [measure(t, args.iterations) for t in args.tasks.split(",")]
-    print("iLQG on the true model: CPU ms per time step; ref = 2 (dX + dU) control steps")
+    print("iLQG on the true model, CPU time: step, ref (= 2 (dX + dU) control steps) and deriv per time step; "
+          "iter s, its deriv and rest: medians over the iterations")
     print(f"{'task':<8}{'T':>5}{'dX':>4}{'dU':>4}{'skip':>5}{'step us':>9}{'ref ms':>8}{'deriv ms':>10}"
-          f"{'deriv/ref':>10}{'iter s':>8}{'= deriv':>8}{'+ rest':>8}{'iter/(T ref)':>13}{'passes':>7}")
+          f"{'deriv/ref':>10}{'iter s':>8}{'deriv':>8}{'rest':>8}{'iter/(T ref)':>13}{'passes':>7}")
     for r in rows:
         print(f"{r['task']:<8}{r['T']:>5}{r['dX']:>4}{r['dU']:>4}{r['frame_skip']:>5}{r['step_us']:>9.1f}"
               f"{r['ref_ms']:>8.3f}{r['deriv_ms']:>10.3f}{r['deriv_ms'] / r['ref_ms']:>10.2f}"
               f"{r['iter_cpu_s']:>8.2f}{r['fit_s']:>8.2f}{r['opt_s']:>8.2f}"
               f"{r['iter_cpu_s'] / r['ref_iter_s']:>13.2f}{r['passes']:>7.0f}")
     print("targets: deriv/ref <= 1 (derivatives at least as fast as centered differences), "
-          "iter/(T ref) <= 2 (the iteration within 2x of that); iteration: median of "
-          f"{min(r['n'] for r in rows)}+ (wall clock: " + ", ".join(f"{r['task']} {r['iter_wall_s']:.2f} s" for r in rows) + ")")
+          "iter/(T ref) <= 2 (the iteration within 2x of that); iteration: median over the iterations")
+    for r in rows:
+        print(f"  {r['task']}: {r['n']} iterations, backward passes per iteration {r['pass_counts']} "
+              f"(each retry after a failed line search costs up to line_search_steps rollouts); slowest "
+              f"{r['worst_s']:.2f} s = {r['worst_s'] / r['ref_iter_s']:.2f} x T ref; median wall {r['iter_wall_s']:.2f} s")
 
 
 if __name__ == "__main__":

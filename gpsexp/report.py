@@ -87,10 +87,11 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import textwrap
 import urllib.parse
 import urllib.request
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -155,6 +156,10 @@ class PaperFigure:
     @property
     def tasks(self) -> tuple:
         return tuple(t for t, _ in self.panels)
+
+    def only(self, tasks) -> "PaperFigure":
+        """The figure with just the panels of ``tasks`` (in the paper's order); all if None."""
+        return self if not tasks else replace(self, panels=tuple(p for p in self.panels if p[0] in tasks))
 
 
 FIGURES = {
@@ -789,8 +794,8 @@ def fetch_renders(client, curve: Curve, dst: Path, n: int = STRIP_IMAGES) -> tup
 
 def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "auto",
                  strips: dict | None = None):
-    """The paper figure (matplotlib Figure, not saved): a 2 x 2 grid of panels, each with its
-    legend below it and, with ``strips`` ({task: (description, [(iteration, image)])}), a strip of
+    """The paper figure (matplotlib Figure, not saved): a grid of its panels (2 x 2 for the
+    paper's four; ``PaperFigure.only`` keeps fewer), each with its legend below it and, with ``strips`` ({task: (description, [(iteration, image)])}), a strip of
     renders under that. ``fig_out.panel_axes`` maps task -> the panel's Axes.
 
     Per curve: mean over seeds (line) and min-max band, against cumulative samples; iLQG (Figure 1)
@@ -800,17 +805,21 @@ def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "
     from matplotlib.lines import Line2D
 
     with_strip = strips is not None
-    out = Figure(figsize=(13, 13.5 if with_strip else 10.5), layout="constrained")
+    n_rows, n_cols = (len(fig.panels) + 1) // 2, min(len(fig.panels), 2)  # 2 x 2 for the paper's four
+    width = max(6.5 * n_cols, 8.0)
+    out = Figure(figsize=(width, (6.75 if with_strip else 5.25) * n_rows), layout="constrained")
     note = BAND_NOTE
     if fig.policy:
         note += "; solid: training conditions, dashed: test conditions (noise-free policy)"
     else:
         note += "; black: iLQG on the true model (final value, mean over seeds)"
-    out.suptitle(f"{fig.title}{_sweep_note(data)}\n{note}", fontsize=11)
+    wrap = int(11 * width)  # characters per title line at fontsize 11 (143 on the 2-column figure)
+    out.suptitle("\n".join(textwrap.wrap(f"{fig.title}{_sweep_note(data)}", wrap) + textwrap.wrap(note, wrap)),
+                 fontsize=11)
     colors, shared = _colors([c for cs in data.values() for c in cs], share_variants=not fig.policy)
     out.panel_axes = {}
-    subs = out.subfigures(2, 2, hspace=0.03, wspace=0.03)
-    for sub, (task, title) in zip(np.ravel(subs), fig.panels):
+    subs = out.subfigures(n_rows, n_cols, hspace=0.03, wspace=0.03, squeeze=False)
+    for sub, (task, title) in zip(subs.ravel(), fig.panels):
         ratios = [3.0, 1.15] + ([0.12, 1.2] if with_strip else [])
         gs = sub.add_gridspec(len(ratios), 1, height_ratios=ratios)
         ax = sub.add_subplot(gs[0])
@@ -1187,8 +1196,15 @@ def main(argv: list[str] | None = None) -> None:
         forced = forced_launches(launches, a.run, f" in experiment {a.experiment!r} at {uri}", a.task)
         data = curves_of(client, launches, forced) if "tasks" in what else {}
         figs = {}
+        paper = {n: FIGURES[n].only(a.task) for n in FIGURES}  # --task: just those panels
         for n in (f for f in what if f in FIGURES):
-            fig = FIGURES[n]
+            fig = paper[n]
+            if not fig.panels:
+                msg = f"Figure {n} has no panel for task {', '.join(a.task)} (its tasks: {', '.join(FIGURES[n].tasks)})"
+                if len(what) == 1:
+                    raise ReportError(msg)
+                print(f"{msg}; skipped")
+                continue
             figs[n] = figure_curves(client, launches, forced, n)
             if not figs[n]:
                 msg = (f"no finished runs for Figure {n} in experiment {a.experiment!r} at {uri}: it draws tasks "
@@ -1220,7 +1236,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"wrote {path}")
 
     for n, fdata in figs.items():
-        fig = FIGURES[n]
+        fig = paper[n]
         strips = None
         if not fig.policy:  # Figure 1: the renders of our method under each panel
             import tempfile

@@ -411,3 +411,32 @@ def test_palette_cycles_past_its_end(monkeypatch):
     colors, shared = report._colors(keys + ["m00 [tuned]"])
     assert [colors[k] for k in keys] == report.PALETTE + report.PALETTE[:2]
     assert colors["m00 [tuned]"] == report.PALETTE[0] and shared == {"m00 [tuned]"}
+
+
+def test_task_option_keeps_only_those_panels(paper, tmp_path, capsys):
+    uri, ids, _ = paper
+    one = report.FIGURES["1"].only(["swimmer"])
+    assert one.tasks == ("swimmer",) and report.FIGURES["1"].only(None) is report.FIGURES["1"]
+    assert report.FIGURES["2"].only(["walker", "peg2d_holes"]).tasks == ("peg2d_holes", "walker")  # paper order
+    data = _fig(uri, "1", tasks=["swimmer"])
+    fig = report.paper_figure(one, data)
+    assert list(fig.panel_axes) == ["swimmer"] and len(fig.subfigs) == 1
+    assert tuple(fig.get_size_inches()) == (8.0, 5.25)  # one panel: one column, the title wrapped to fit
+    lines = fig.get_suptitle().splitlines()
+    assert max(map(len, lines)) <= 88 and "line: mean over seeds" in fig.get_suptitle()
+    out = tmp_path / "sw"
+    report.main(["--tracking-uri", uri, "--experiment", "paper", "--out", str(out), "--figure", "1",
+                 "--task", "swimmer", "--no-log"])
+    assert {r["task"] for r in _read_csv(out / "figure1_table.csv")} == {"swimmer"}
+    md = (out / "figure1_table.md").read_text()
+    assert "## swimming (swimmer)" in md and "peg2d" not in md
+    capsys.readouterr()
+    # a task that is not one of the figure's panels: one line, nothing written
+    with pytest.raises(SystemExit) as e:
+        report.main(["--tracking-uri", uri, "--experiment", "paper", "--out", str(tmp_path / "w"), "--figure", "1",
+                     "--task", "walker", "--no-log"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1
+    assert err[0] == ("gpsexp-report: error: Figure 1 has no panel for task walker (its tasks: peg2d, peg3d, "
+                      "octopus, swimmer)")
+    assert not (tmp_path / "w").exists()
