@@ -114,11 +114,25 @@ def test_moment_matching_against_monte_carlo(toy_gp):
 
 
 def test_moment_matching_at_a_point_is_the_posterior(toy_gp):
+    """At Sigma = 0 the moment-matched output is the posterior at the point. The covariance is a
+    difference of large terms (sf2 - k^T iK k, beta^T Q beta - M^2), so it agrees to the rounding
+    of those terms, not to a fixed relative tolerance: the bound is eps times their magnitudes
+    (sf2 and ||iK|| |k|^2 on the diagonal, (|beta_a| . |k_a|) (|beta_b| . |k_b|) everywhere); with
+    this toy GP (sf2 67 and cond(K) 4e5 on the first output) the bound is 1.4e-7 against an
+    output variance of 7e-3 (rounding 5e-9 measured), so a missing term (sn2 = 5e-3, or the
+    variance) fails by 4 orders."""
     x = np.array([0.3, -0.4, 0.8])
     M, S, C = G.moment_match(toy_gp, torch.tensor(x), torch.zeros(3, 3, dtype=torch.float64), noise=True)
     m, v = toy_gp.predict(x[None])
     np.testing.assert_allclose(M.numpy(), m[0].numpy(), rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(S.numpy(), np.diag(v[0].numpy() + toy_gp.sn2.numpy()), rtol=1e-7, atol=1e-10)
+    k = G.se_ard(torch.tensor(x[None]), toy_gp.X, toy_gp.log_ell, toy_gp.log_sf2)[:, 0, :].numpy()  # (D, n)
+    iK, beta, sf2 = toy_gp.iK.numpy(), toy_gp.beta.numpy(), toy_gp.sf2.numpy()
+    bk = np.abs(beta) @ np.abs(k).T  # (D, D); the diagonal is |beta_a| . |k_a|
+    diag = sf2 + np.linalg.norm(iK, 2, axis=(1, 2)) * np.sum(k * k, axis=1)
+    bound = 4 * np.finfo(float).eps * (np.outer(np.diag(bk), np.diag(bk)) + np.diag(diag))
+    err = np.abs(S.numpy() - np.diag(v[0].numpy() + toy_gp.sn2.numpy()))
+    assert np.all(err <= bound), (err, bound)
+    assert bound[0, 0] < 1e-4 * (v[0, 0].item() + toy_gp.sn2[0].item())  # the check stays sharp
     np.testing.assert_allclose(C.numpy(), 0.0, atol=1e-14)
 
 
