@@ -160,7 +160,10 @@ def test_kl_step_controller_equals_brute_force_lagrangian_minimizer():
     best = _params_to_ctrl(opt.x, T, dX, dU)
     J, kl = joint_cost_and_kl(res.ctrl, prev, dyn, cost)
     assert J + res.eta * kl <= opt.fun + 1e-8
-    assert opt.success
+    # BFGS on finite-difference gradients may stop on "precision loss" (status 2, scipy 1.17)
+    # once its line search cannot resolve the last digits; it must still have reached a
+    # stationary point (here |gradient| 1.2e-7 at gtol 1e-7; allowed: 1e-6 of the objective's scale)
+    assert opt.success or (opt.status == 2 and np.max(np.abs(opt.jac)) < 1e-6 * max(1.0, abs(opt.fun))), opt
     np.testing.assert_allclose(res.ctrl.K, best.K, atol=1e-5)
     np.testing.assert_allclose(res.ctrl.k, best.k, atol=1e-5)
     np.testing.assert_allclose(res.ctrl.cov, best.cov, atol=1e-5)
