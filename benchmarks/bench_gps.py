@@ -26,7 +26,8 @@ import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
 from gpsexp.config import compose  # noqa: E402
-from gpsexp.tasks import make_task, resolve_target  # noqa: E402
+from gpsexp.algos import make_algorithm  # noqa: E402
+from gpsexp.tasks import make_task  # noqa: E402
 
 PHASES = ["time/sample_s", "time/fit_s", "time/policy_s", "time/policy_fit_s", "time/opt_s", "time/eval_s"]
 
@@ -35,7 +36,7 @@ def measure(algo: str, iterations: int, warmup: int, extra=()):
     cfg = OmegaConf.to_container(compose([f"algo={algo}", "task=peg2d_holes", "prior=gmm", "samples=5", *extra]),
                                  resolve=True)
     task = make_task(cfg["task"])
-    alg = resolve_target(cfg["algo"]["_target_"])(task, cfg["algo"], cfg["prior"], 5, np.random.default_rng(0))
+    alg = make_algorithm(task, cfg, np.random.default_rng(0))
     rows = []
     for i in range(warmup + iterations):
         t0 = time.perf_counter()

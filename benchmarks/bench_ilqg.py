@@ -30,7 +30,8 @@ import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
 from gpsexp.config import compose  # noqa: E402
-from gpsexp.tasks import make_task, resolve_target  # noqa: E402
+from gpsexp.algos import make_algorithm  # noqa: E402
+from gpsexp.tasks import make_task  # noqa: E402
 
 
 def _clock():
@@ -52,7 +53,7 @@ def control_step_s(task, cond, repeats: int = 2000) -> float:
 def measure(task_name: str, iterations: int) -> dict:
     cfg = OmegaConf.to_container(compose(["algo=ilqg", f"task={task_name}", "prior=none"]), resolve=True)
     task = make_task(cfg["task"])
-    alg = resolve_target(cfg["algo"]["_target_"])(task, cfg["algo"], cfg["prior"], 1, np.random.default_rng(0))
+    alg = make_algorithm(task, cfg, np.random.default_rng(0))
     solver = alg.conds[0]  # the first training condition's nominal trajectory and its solver state
     cond = solver.cond
     step = control_step_s(task, cond)

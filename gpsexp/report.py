@@ -795,8 +795,9 @@ def fetch_renders(client, curve: Curve, dst: Path, n: int = STRIP_IMAGES) -> tup
 def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "auto",
                  strips: dict | None = None):
     """The paper figure (matplotlib Figure, not saved): a grid of its panels (2 x 2 for the
-    paper's four; ``PaperFigure.only`` keeps fewer), each with its legend below it and, with ``strips`` ({task: (description, [(iteration, image)])}), a strip of
-    renders under that. ``fig_out.panel_axes`` maps task -> the panel's Axes.
+    paper's four; ``PaperFigure.only`` keeps fewer), each with its legend below it and, with
+    ``strips`` ({task: (description, [(iteration, image)])}), a strip of renders under that.
+    ``fig_out.panel_axes`` maps task -> the panel's Axes.
 
     Per curve: mean over seeds (line) and min-max band, against cumulative samples; iLQG (Figure 1)
     a black horizontal line at its final value (mean over seeds); peg panels a dotted line at the
@@ -1191,6 +1192,14 @@ def main(argv: list[str] | None = None) -> None:
                              f"sqlite:///{Path(a.output_root).resolve() / 'mlflow.db'}")
     what = _figures_arg(a.figure)
     thresholds = dict(a.threshold)
+
+    def skip(msg: str) -> None:
+        """Something asked for that cannot be drawn: the error when it was all that was asked for,
+        else a line and the rest is drawn."""
+        if len(what) == 1:
+            raise ReportError(msg)
+        print(f"{msg}; skipped")
+
     try:
         client, exp, launches = open_launches(uri, a.experiment, a.task)
         forced = forced_launches(launches, a.run, f" in experiment {a.experiment!r} at {uri}", a.task)
@@ -1200,27 +1209,18 @@ def main(argv: list[str] | None = None) -> None:
         for n in (f for f in what if f in FIGURES):
             fig = paper[n]
             if not fig.panels:
-                msg = f"Figure {n} has no panel for task {', '.join(a.task)} (its tasks: {', '.join(FIGURES[n].tasks)})"
-                if len(what) == 1:
-                    raise ReportError(msg)
-                print(f"{msg}; skipped")
+                skip(f"Figure {n} has no panel for task {', '.join(a.task)} (its tasks: {', '.join(FIGURES[n].tasks)})")
                 continue
             figs[n] = figure_curves(client, launches, forced, n)
             if not figs[n]:
-                msg = (f"no finished runs for Figure {n} in experiment {a.experiment!r} at {uri}: it draws tasks "
-                       f"{', '.join(fig.tasks)} with algo {', '.join(sorted(fig.methods))} (or runs tagged "
-                       f"figure={n})")
-                if len(what) == 1:
-                    raise ReportError(msg)
-                print(f"{msg}; skipped")
+                skip(f"no finished runs for Figure {n} in experiment {a.experiment!r} at {uri}: it draws tasks "
+                     f"{', '.join(fig.tasks)} with algo {', '.join(sorted(fig.methods))} (or runs tagged "
+                     f"figure={n})")
                 del figs[n]
         tune_rows = tuning.tuning_rows(launches) if "tuning" in what else []
         if "tuning" in what and not tune_rows:
-            msg = (f"no finished tuning runs (tag sweep={tuning.TUNE_SWEEP}, sweeps/tune_*.yaml) in experiment "
-                   f"{a.experiment!r} at {uri}")
-            if len(what) == 1:
-                raise ReportError(msg)
-            print(f"{msg}; skipped")
+            skip(f"no finished tuning runs (tag sweep={tuning.TUNE_SWEEP}, sweeps/tune_*.yaml) in experiment "
+                 f"{a.experiment!r} at {uri}")
         if not data and not figs and not tune_rows:
             raise ReportError(f"no finished seed runs {'in the figures ' if 'tasks' not in what else ''}in "
                               f"experiment {a.experiment!r} at {uri}{' for tasks ' + ', '.join(a.task) if a.task else ''}")

@@ -42,8 +42,9 @@ for _name in ("OpenGL", "absl"):  # third-party INFO lines at import (before gps
 
 from gpsexp import checkpoint, provenance, tracking  # noqa: E402
 from gpsexp.config import ConfigError, validate  # noqa: E402
+from gpsexp.algos import make_algorithm  # noqa: E402
 from gpsexp.algos.base import conditions_by_label  # noqa: E402
-from gpsexp.tasks import make_task, resolve_target  # noqa: E402
+from gpsexp.tasks import make_task  # noqa: E402
 
 try:  # compiles/loads the numba kernels once, before the seeds start (optional module)
     from gpsexp.warmup import warm_up
@@ -410,9 +411,7 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log
     rows: list[dict] = []
     try:
         task = make_task(resolved["task"])
-        cls = resolve_target(resolved["algo"]["_target_"])
-        algo = cls(task, dict(resolved["algo"]), dict(resolved["prior"]), resolved["samples"],
-                   np.random.default_rng(seed))
+        algo = make_algorithm(task, resolved, np.random.default_rng(seed))
         _limit_threads()  # again: the algorithm may have loaded torch
         if resume:
             rows, slot = _restore(rlog, algo)
@@ -667,8 +666,7 @@ def _build_check(resolved: dict):
     """Build task and algorithm once: a bad task/algo/prior config fails before any run exists."""
     try:
         task = make_task(resolved["task"])
-        cls = resolve_target(resolved["algo"]["_target_"])
-        cls(task, dict(resolved["algo"]), dict(resolved["prior"]), resolved["samples"], np.random.default_rng(0))
+        make_algorithm(task, resolved, np.random.default_rng(0))
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"task/algo/prior config: {exc}") from None
     return task
