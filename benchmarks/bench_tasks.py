@@ -207,8 +207,13 @@ def run_task(name: str, iters: int, heldout: int, ref_iters: int, prior_over: di
     from gpsexp.sampling import sample_controller, smooth_noise
     from gpsexp.tasks import make_task
 
-    task = make_task(OmegaConf.to_container(OmegaConf.load(f"{ROOT}/conf/task/{name}.yaml"), resolve=True))
-    pcfg = OmegaConf.to_container(OmegaConf.load(f"{ROOT}/conf/prior/gmm.yaml"))
+    # the task and prior groups resolved together (a prior key may interpolate the task's
+    # defaults, e.g. peg3d's prior_defaults.gmm.stride)
+    both = OmegaConf.create({"task": OmegaConf.load(f"{ROOT}/conf/task/{name}.yaml"),
+                             "prior": OmegaConf.load(f"{ROOT}/conf/prior/gmm.yaml")})
+    both = OmegaConf.to_container(both, resolve=True)
+    task = make_task(both["task"])
+    pcfg = both["prior"]
     pcfg.update(prior_over)
     pcfg.pop("name", None)
     pcfg = {"name": "gmm", **pcfg}

@@ -89,13 +89,20 @@ class ResumeError(RuntimeError):
 
 # Keys added after runs existed, left out of the hash while they have the value that reproduces
 # the behaviour from before they existed: a run launched before is still found by resume=true.
-_HASH_NEUTRAL = {("prior", "stride"): 1}
+_HASH_NEUTRAL = {("prior", "stride"): 1, ("algo", "augment_stride"): 1}
+# Keys whose whole effect is already in other resolved keys (a task's defaults for the prior's
+# keys: the prior group interpolates them), left out of the hash.
+_HASH_DERIVED = (("task", "prior_defaults"),)
 
 
 def config_hash(resolved: dict, neutral: bool = True) -> str:
-    """Identity of an experiment for resume=true: the config without run-control keys (and,
-    with ``neutral``, without the ``_HASH_NEUTRAL`` keys at their neutral value)."""
+    """Identity of an experiment for resume=true: the config without run-control keys and the
+    ``_HASH_DERIVED`` keys (and, with ``neutral``, without the ``_HASH_NEUTRAL`` keys at their
+    neutral value)."""
     core = {k: v for k, v in resolved.items() if k not in _HASH_EXCLUDE}
+    for group, key in _HASH_DERIVED:
+        if isinstance(core.get(group), dict) and key in core[group]:
+            core[group] = {k: v for k, v in core[group].items() if k != key}
     for (group, key), value in (_HASH_NEUTRAL.items() if neutral else ()):
         sub = core.get(group)
         if isinstance(sub, dict) and key in sub and sub[key] == value:

@@ -122,8 +122,11 @@ def test_planar_forward_kinematics_closed_form():
 
 
 def test_hole_files_equal_base_except_conditions(name):
+    """Figure 2's task is Figure 1's with other conditions; only peg3d's GMM stride default
+    (Figure 1's speed target; the holes tasks' GPS results were measured at stride 1) differs."""
     base = OmegaConf.to_container(load(name))
     fig2 = OmegaConf.to_container(load(f"{name}_holes"))
+    assert base.pop("prior_defaults", None) == ({"gmm": {"stride": 4}} if name == "peg3d" else None)
     strip = lambda c: {k: v for k, v in c.items() if k not in ("name", "conditions", "test_conditions")}
     assert strip(base) == strip(fig2)
     assert fig2["name"] == f"{name}_holes"

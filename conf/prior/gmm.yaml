@@ -15,5 +15,6 @@ shrinkage: null
 tol: 1.0e-4
 # EM runs on every stride-th time step of each buffered trajectory, each point weighted stride
 # (K, the regularization and the shrinkage stay those of the full buffer). 1 = every point, as
-# the paper; see the README's speed section for the measured trade-off.
-stride: 1
+# the paper; a task may set its own default (task.prior_defaults.gmm.stride: peg3d's is 4, its
+# 100 Hz neighbouring steps being nearly the same point); see the README's speed section.
+stride: ${oc.select:task.prior_defaults.gmm.stride,1}

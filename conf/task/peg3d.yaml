@@ -31,3 +31,8 @@ render: {width: 480, height: 360, camera: oblique}
 # Actions the dynamics fit and the cost see: commanded (what the controller outputs, before
 # MuJoCo's ctrlrange clamp) or applied (clamped); see gpsexp/sampling.py.
 actions: applied   # measured: octopus GMM/5 < 0.05 after 120-155 samples (commanded: 200-225), peg3d on par
+# The GMM prior's EM on every 4th time step of the buffered trajectories (prior.stride=1: every
+# step, the paper's). Measured (README, speed section): the same one-step prediction error
+# (0.2179 against 0.2173) and learning curve (3 seeds, 60 iterations: final 0.0006 / 0.0003 /
+# 0.0004 against 0.0004 / 0.0595 / 0.0001) at 0.6x the iteration time.
+prior_defaults: {gmm: {stride: 4}}

@@ -170,6 +170,9 @@ class MujocoTask:
         algo_defaults: {algo name: {key: value}}: this task's defaults for an algorithm's keys,
             read by that algorithm's config through an interpolation (e.g. ``conf/algo/ilqg.yaml``
             ``init_noise: ${oc.select:task.algo_defaults.ilqg.init_noise,0.0}``); unused here.
+        prior_defaults: {prior name: {key: value}}: the same for a prior's keys (e.g.
+            ``conf/prior/gmm.yaml`` ``stride: ${oc.select:task.prior_defaults.gmm.stride,1}``);
+            unused here.
         actions: which actions samples report for the dynamics fit and the cost: "commanded"
             (what the controller output) or "applied" (clamped to the actuators' ctrlrange by
             MuJoCo); see ``gpsexp.sampling``.
@@ -180,7 +183,7 @@ class MujocoTask:
                  conditions: list | None = None, test_conditions: list | None = None,
                  init: dict | None = None, obs_indices: list | None = None,
                  render: dict | None = None, actions: str = "applied", demo: dict | None = None,
-                 algo_defaults: dict | None = None, **unused):
+                 algo_defaults: dict | None = None, prior_defaults: dict | None = None, **unused):
         if unused:
             raise ValueError(f"task {name}: unknown task parameters {sorted(unused)}")
         self.name = name
