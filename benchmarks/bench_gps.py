@@ -1,13 +1,16 @@
 """One GPS iteration (Algorithm 1) and one MDGPS iteration on peg2d_holes next to one algo=lqr iteration on the same 4 conditions.
 
 4 conditions x 5 samples, T = 800, GMM prior; warm-up iterations first (numba compile, GMM cold
-start), then the median over the measured iterations of each phase: sampling, dynamics fit (prior
-update + fit), policy training (LBFGS), policy linearization (policy GMM prior + per-step fit),
-trajectory update (KL step with the policy term), policy evaluation (8 noise-free rollouts).
+start), then, with the three algorithms' iterations interleaved, the median over the measured
+iterations of the whole iteration's CPU time (the ratio to LQR) and of each phase (wall):
+sampling, dynamics fit (prior update + fit), policy training (LBFGS), policy linearization
+(policy GMM prior + per-step fit), trajectory update (KL step with the policy term), policy
+evaluation (8 noise-free rollouts).
 
     OMP_NUM_THREADS=1 python benchmarks/bench_gps.py [--iterations 6] [--warmup 2] [override ...]
 
-Overrides (e.g. ``prior.stride=4``) are applied to all three algorithms.
+Overrides (e.g. ``prior.stride=4``) are applied to all three algorithms; ``--policy-override``
+(e.g. ``algo.augment_stride=4``, repeatable) to GPS and MDGPS only.
 """
 from __future__ import annotations
 
@@ -32,36 +35,49 @@ from gpsexp.tasks import make_task  # noqa: E402
 PHASES = ["time/sample_s", "time/fit_s", "time/policy_s", "time/policy_fit_s", "time/opt_s", "time/eval_s"]
 
 
-def measure(algo: str, iterations: int, warmup: int, extra=()):
+def build(algo: str, extra=()):
     cfg = OmegaConf.to_container(compose([f"algo={algo}", "task=peg2d_holes", "prior=gmm", "samples=5", *extra]),
                                  resolve=True)
     task = make_task(cfg["task"])
-    alg = make_algorithm(task, cfg, np.random.default_rng(0))
-    rows = []
+    return make_algorithm(task, cfg, np.random.default_rng(0))
+
+
+def measure(algos: dict, iterations: int, warmup: int) -> dict:
+    """Iterations of the algorithms interleaved (one of each in turn), so that a drift of the
+    shared host's speed falls on all of them alike; per algorithm the median over the measured
+    iterations of each phase (wall seconds, as logged) and of the whole iteration in CPU seconds
+    (``total``, time.process_time) and wall seconds (``wall``)."""
+    rows = {a: [] for a in algos}
     for i in range(warmup + iterations):
-        t0 = time.perf_counter()
-        m = alg.iterate().metrics
-        m["total"] = time.perf_counter() - t0
-        if i >= warmup:
-            rows.append(m)
-    return {k: float(np.median([r.get(k, 0.0) for r in rows])) for k in PHASES + ["total"]}
+        for a, alg in algos.items():
+            c0, t0 = time.process_time(), time.perf_counter()
+            m = alg.iterate().metrics
+            m["total"], m["wall"] = time.process_time() - c0, time.perf_counter() - t0
+            if i >= warmup:
+                rows[a].append(m)
+    return {a: {k: float(np.median([r.get(k, 0.0) for r in rs])) for k in PHASES + ["total", "wall"]}
+            for a, rs in rows.items()}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=6)
     ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--policy-override", action="append", default=[],
+                    help="Hydra override for GPS and MDGPS only, e.g. algo.augment_stride=4 (repeatable)")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides for all algorithms, e.g. prior.stride=4")
     args = ap.parse_args()
     algos = ("lqr", "gps", "mdgps")
-    res = {a: measure(a, args.iterations, args.warmup, args.overrides) for a in algos}
-    print(f"peg2d_holes, 4 conditions x 5 samples, T = 800, GMM prior {' '.join(args.overrides)}; median of "
+    res = measure({a: build(a, args.overrides + ([] if a == "lqr" else args.policy_override)) for a in algos},
+                  args.iterations, args.warmup)
+    print(f"peg2d_holes, 4 conditions x 5 samples, T = 800, GMM prior {' '.join(args.overrides + args.policy_override)}; median of "
           f"{args.iterations} iterations after {args.warmup} warm-up (s)")
     print(f"{'phase':<22}" + "".join(f"{a:>10}" for a in algos))
-    for k in PHASES + ["total"]:
+    for k in PHASES + ["wall", "total"]:
         print(f"{k:<22}" + "".join(f"{res[a][k]:>10.3f}" for a in algos))
     for a in algos[1:]:
-        print(f"{a} / lqr iteration: {res[a]['total'] / res['lqr']['total']:.2f}x")
+        print(f"{a} / lqr iteration: {res[a]['total'] / res['lqr']['total']:.2f}x (CPU time; wall "
+              f"{res[a]['wall'] / res['lqr']['wall']:.2f}x)")
 
 if __name__ == "__main__":
     main()

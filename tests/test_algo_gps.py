@@ -83,6 +83,7 @@ def test_checkpoint_round_trip_is_bit_exact(variant):
     ("+algo.policy.width=40", "unknown option"),
     ("algo.policy.activation=sigmoid", "activation"),
     ("algo.lambda0=-0.1", "lambda0"),
+    ("algo.augment_stride=0", "augment_stride"),
     ("algo.policy.train_dtype=float16", "algo.policy.train_dtype: expected one of float32, float64, got 'float16'"),
 ])
 def test_bad_input_is_one_line(override, match):
@@ -112,6 +113,48 @@ def test_same_seed_same_noise_whatever_the_prior():
         none.fit(b2)
     other = LocalTrajectory(task, 0, cfg, {"name": "gmm"}, np.random.default_rng(7))
     assert not np.array_equal(other.sample(4).noise, gmm.sample(4).noise)  # conditions differ
+
+
+@pytest.mark.parametrize("stride", [1, 5])
+def test_augmented_training_set_thins_earlier_iterations_and_keeps_their_weight(monkeypatch, stride):
+    """Appendix A's augmentation: this iteration's samples at every step; the o-th earlier
+    iteration's states at steps o % stride, o % stride + stride, ..., weighted stride, with the
+    actions of the current controller (u = K_t x + k_t, its precision) at exactly those steps."""
+    import gpsexp.policy as policy_mod
+
+    task, algo, prior, N = _setup(f"algo.augment_stride={stride}", "algo.augment_iterations=2", samples=3)
+    alg = GPS(task, algo, prior, N, np.random.default_rng(0))
+    for _ in range(3):
+        alg.iterate()
+    assert [len(h) for h in alg.history] == [2, 2]
+    batches = [lt.sample(N) for lt in alg.trajs]
+    got = {}
+    monkeypatch.setattr(policy_mod, "train_policy",
+                        lambda pol, obs, mu, prec, wt, **kw: got.update(obs=obs, mu=mu, prec=prec, wt=wt)
+                        or {"loss_after": 0.0, "iterations": 0})
+    T, dU = task.T, task.dU
+    alg.lam[1] = 2.0 * alg.lam[0].mean()  # uniform in t for condition 1 (the total weight below)
+    alg._train_policy(batches)
+    rows = []  # (state, t, weight, condition) in the order the training set must have
+    for m, (lt, b) in enumerate(zip(alg.trajs, batches)):
+        rows += [(b.X[n, t], t, 1.0, m) for n in range(N) for t in range(T)]
+        for o, Xh in enumerate(alg.history[m]):
+            steps = list(range(o % stride, T, stride))
+            rows += [(Xh[n, t], t, float(stride), m) for n in range(len(Xh)) for t in steps]
+    assert len(got["wt"]) == len(rows)
+    for i in (0, len(rows) // 3, len(rows) // 2, len(rows) - 1, *range(N * T, N * T + 5)):
+        x, t, w, m = rows[i]
+        c = alg.trajs[m].ctrl
+        np.testing.assert_allclose(got["obs"][i], task.observe(x[None])[0])
+        np.testing.assert_allclose(got["mu"][i], c.K[t] @ x + c.k[t], rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(got["prec"][i], c.prec[t])
+        assert got["wt"][i] == pytest.approx(w * alg.lam[m, t])
+    # each earlier iteration keeps its total weight (condition 1: lambda uniform, stride x T / stride steps)
+    assert T % stride == 0
+    n1 = sum(r[3] == 1 for r in rows)
+    total = N * alg.lam[1].sum() * (1 + len(alg.history[1]))
+    assert got["wt"][-n1:].sum() == pytest.approx(total, rel=1e-12)
+    assert got["mu"].shape == (len(rows), dU)
 
 
 def test_spawn_depends_on_seed_and_key_only():

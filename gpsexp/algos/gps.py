@@ -31,7 +31,8 @@ log = logging.getLogger("gpsexp")
 __all__ = ["GPS", "MDGPS", "GPS_DEFAULTS", "MDGPS_DEFAULTS", "action_roughness"]
 
 GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "paper",
-                "augment_iterations": "auto", "policy_prior": "auto", "policy_prior_iterations": 20, "dual_update": "paper", "kl_inner_iterations": 30,
+                "augment_iterations": "auto", "augment_stride": 1, "policy_prior": "auto", "policy_prior_iterations": 20,
+                "dual_update": "paper", "kl_inner_iterations": 30,
                 "kl_passes": 3}
 _POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations", "tolerance",
                 "batch_size", "history", "linearization_regularization", "train_dtype"}
@@ -46,7 +47,7 @@ def action_roughness(U: np.ndarray) -> float:
     return float(np.mean(np.sum(np.diff(U, axis=1) ** 2, axis=-1)))
 
 
-MDGPS_DEFAULTS = {**LQR_DEFAULTS, "augment_iterations": "auto", "policy_prior": "auto", "policy_prior_iterations": 20}
+MDGPS_DEFAULTS = {**LQR_DEFAULTS, "augment_iterations": "auto", "augment_stride": 1, "policy_prior": "auto", "policy_prior_iterations": 20}
 
 
 def _check_common(cfg: dict, task, name: str = "mdgps") -> None:
@@ -58,6 +59,9 @@ def _check_common(cfg: dict, task, name: str = "mdgps") -> None:
     aug = cfg["augment_iterations"]
     if aug != "auto" and (isinstance(aug, bool) or not isinstance(aug, int) or aug < 0):
         raise ValueError(f"algo.augment_iterations={aug!r} is not allowed: use auto or an integer >= 0")
+    st = cfg["augment_stride"]
+    if isinstance(st, bool) or not isinstance(st, int) or st < 1:
+        raise ValueError(f"algo.augment_stride={st!r} is not allowed: use an integer >= 1")
     if not task.conditions:
         raise ValueError(f"algo={name}: task {task.name} has no training conditions to train the policy on")
 
@@ -120,6 +124,7 @@ class GPS:
         if aug == "auto":
             aug = 3 if prior_cfg.get("name", "none") != "none" or self.N <= 10 else 0
         self.augment = int(aug)
+        self.augment_stride = int(self.cfg["augment_stride"])
         pp = self.cfg["policy_prior"]
         if pp == "auto":
             pp = "gmm" if prior_cfg.get("name") == "gmm" else "none"
@@ -144,14 +149,20 @@ class GPS:
 
         task = self.task
         obs, mu, prec, wt = [], [], [], []
+        s = self.augment_stride
         for m, (lt, batch) in enumerate(zip(self.trajs, batches)):
-            X = np.concatenate([batch.X, *self.history[m]]) if self.history[m] else batch.X
             c = lt.ctrl
-            n = X.shape[0]
-            obs.append(task.observe(X).reshape(-1, task.dO))
-            mu.append((np.einsum("tux,ntx->ntu", c.K, X) + c.k).reshape(-1, task.dU))
-            prec.append(np.broadcast_to(c.prec, (n,) + c.prec.shape).reshape(-1, task.dU, task.dU))
-            wt.append(np.broadcast_to(self.lam[m], (n, task.T)).reshape(-1))
+            # this iteration's samples at every step; the o-th earlier iteration's states at steps
+            # o % s, o % s + s, ... weighted s (its total weight unchanged; s = 1: every step)
+            parts = [(batch.X, slice(None), 1.0)]
+            parts += [(Xh, slice(o % s, None, s), float(s)) for o, Xh in enumerate(self.history[m])]
+            for X, ts, w in parts:
+                X = X[:, ts]
+                n, Ts = X.shape[:2]
+                obs.append(task.observe(X).reshape(-1, task.dO))
+                mu.append((np.einsum("tux,ntx->ntu", c.K[ts], X) + c.k[ts]).reshape(-1, task.dU))
+                prec.append(np.broadcast_to(c.prec[ts], (n, Ts, task.dU, task.dU)).reshape(-1, task.dU, task.dU))
+                wt.append(np.broadcast_to(w * self.lam[m][ts], (n, Ts)).reshape(-1))
         p = self.pcfg
         return train_policy(self.policy, np.concatenate(obs), np.concatenate(mu), np.concatenate(prec),
                             np.concatenate(wt), ent_reg=p["ent_reg"],
