@@ -211,10 +211,8 @@ def moment_match(gp: GP, mu: torch.Tensor, Sigma: torch.Tensor, noise: bool = Tr
     one = torch.ones_like(u)[..., None]
     A = torch.cat([zP, u[..., None], one], -1)  # (p, n, E + 2)
     Bm = torch.cat([zb, one, v[..., None]], -1)
-    Q = torch.exp(A @ Bm.transpose(-1, -2))  # (p, n, n)
-    EHH = (gp.beta[ia] * (Q @ gp.beta[ib][..., None])[..., 0]).sum(-1)  # (p,): beta_a^T Q_ab beta_b
-    diag = ia == ib
-    tr = (gp.iK * Q[diag]).sum((-1, -2))  # (D,): tr(iK_a Q_aa), pairs (a, a) in order a = 0..D-1
+    # beta_a^T Q_ab beta_b (p,) and tr(iK_a Q_aa) (D,), Q = exp(A Bm^T), without keeping Q
+    EHH, tr = _QuadraticForms.apply(A, Bm, gp.beta[ia], gp.beta[ib], gp.iK, _diagonal_pairs(D))
     upper = torch.zeros(D, D, dtype=DTYPE)
     upper[ia, ib] = EHH
     S = upper + upper.T - torch.diag(torch.diagonal(upper))
@@ -225,7 +223,48 @@ def moment_match(gp: GP, mu: torch.Tensor, Sigma: torch.Tensor, noise: bool = Tr
     return M, S, C
 
 
+class _QuadraticForms(torch.autograd.Function):
+    """(E (p,), tr (D,)) with E_p = ba_p^T Q_p bb_p and tr_a = sum(iK_a * Q_{d_a}), where
+    Q_p = exp(A_p Bm_p^T) (n, n) for A, Bm (p, n, r), ba, bb (p, n), iK (D, n, n) and d (D,) the
+    indices of the pairs (a, a). The moment matching's O(p n^2) part: the (p, n, n) matrix Q is
+    formed in the forward pass and formed again in the backward pass instead of being kept, and
+    the gradients need no (p, n, n) array besides it: with g_p = gE_p ba_p,
+    dA_p = g_p * (Q_p (bb_p * Bm_p)), dBm_p = bb_p * (Q_p^T (g_p * A_p)), plus for the pairs
+    (a, a) the terms of G_a = gtr_a iK_a * Q: dA += G_a Bm, dBm += G_a^T A. ba, bb and iK are
+    constants of the GP (no gradient). First derivatives only."""
+
+    @staticmethod
+    def forward(ctx, A, Bm, ba, bb, iK, d):
+        Q = torch.bmm(A, Bm.transpose(1, 2)).exp_()
+        E = (ba * torch.bmm(Q, bb[..., None])[..., 0]).sum(-1)
+        tr = (iK * Q[d]).sum((-1, -2))
+        ctx.save_for_backward(A, Bm, ba, bb, iK, d)
+        return E, tr
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, gE, gtr):
+        A, Bm, ba, bb, iK, d = ctx.saved_tensors
+        Q = torch.bmm(A, Bm.transpose(1, 2)).exp_()
+        g = gE[:, None] * ba
+        dA = g[..., None] * torch.bmm(Q, bb[..., None] * Bm)
+        dB = bb[..., None] * torch.bmm(Q.transpose(1, 2), g[..., None] * A)
+        G = Q[d].mul_(gtr[:, None, None] * iK)  # (D, n, n)
+        dA[d] += torch.bmm(G, Bm[d])
+        dB[d] += torch.bmm(G.transpose(1, 2), A[d])
+        return dA, dB, None, None, None, None
+
+
 _PAIRS: dict = {}
+_DIAG: dict = {}
+
+
+def _diagonal_pairs(D: int) -> torch.Tensor:
+    """Positions of the pairs (a, a), a = 0..D-1, in ``_pairs(D)``' order."""
+    if D not in _DIAG:
+        ia, ib = _pairs(D)
+        _DIAG[D] = torch.nonzero(ia == ib)[:, 0]
+    return _DIAG[D]
 
 
 def _pairs(D: int) -> tuple[torch.Tensor, torch.Tensor]:

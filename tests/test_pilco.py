@@ -172,6 +172,32 @@ def test_checkpointed_rollout_gradient_matches_finite_differences(toy_gp):
     np.testing.assert_allclose(th.grad.numpy(), fd, rtol=1e-5, atol=1e-8)
 
 
+def test_quadratic_forms_of_q_match_the_explicit_matrix_and_its_gradient():
+    """The fused O(p n^2) part of the moment matching (Q formed again in the backward pass, never
+    kept): values against the explicit Q = exp(A Bm^T), and torch.autograd.gradcheck (central
+    differences) of both outputs with respect to both factors."""
+    torch.manual_seed(0)
+    D, n, r = 3, 7, 5
+    ia, ib = G._pairs(D)
+    p = len(ia)
+    A = (0.3 * torch.randn(p, n, r, dtype=torch.float64)).requires_grad_()
+    Bm = (0.3 * torch.randn(p, n, r, dtype=torch.float64)).requires_grad_()
+    beta = torch.randn(D, n, dtype=torch.float64)
+    M = torch.randn(D, n, n, dtype=torch.float64)
+    iK = M @ M.transpose(1, 2)
+    d = G._diagonal_pairs(D)
+    assert torch.equal(ia[d], torch.arange(D)) and torch.equal(ib[d], torch.arange(D))
+
+    def f(A, Bm):
+        return G._QuadraticForms.apply(A, Bm, beta[ia], beta[ib], iK, d)
+
+    Q = torch.exp(A @ Bm.transpose(1, 2))
+    E, tr = f(A, Bm)
+    torch.testing.assert_close(E, torch.einsum("pi,pij,pj->p", beta[ia], Q, beta[ib]), rtol=1e-12, atol=0)
+    torch.testing.assert_close(tr, torch.stack([(iK[a] * Q[d[a]]).sum() for a in range(D)]), rtol=1e-12, atol=0)
+    assert torch.autograd.gradcheck(f, (A, Bm))
+
+
 # -- a linear-quadratic problem: a double integrator driven to x = 1 -------------------------
 class LinearTask:
     """x' = A x + B u (double integrator, dt 0.1), target position 1: the saturating target is
