@@ -1,6 +1,6 @@
 # Figure 1 (budget): the grid of figure1.yaml cut to finish in under an hour on 2 cores:
 # 2 seeds, at most 30 iterations and 600 samples per seed, no PILCO (one of its iterations takes
-# 12-24 min). The report's title says "budget" (tag sweep=figure1_budget).
+# 12-32 CPU min). The report's title says "budget" (tag sweep=figure1_budget).
 #   gpsexp -m --config-dir sweeps --config-name figure1_budget
 #   gpsexp-report --figure 1
 defaults:

@@ -4,8 +4,11 @@
 # 5 rollouts per iteration: samples=5 (the default). See gpsexp/algos/pilco.py.
 name: pilco
 _target_: gpsexp.algos.pilco.PILCO
-gp_points: 200          # GP training set: this many transitions, uniformly at random without
-                        # replacement from all transitions so far (redrawn every iteration)
+gp_points: 100          # GP training set: this many transitions, uniformly at random without
+                        # replacement from all transitions so far (redrawn every iteration). The
+                        # moment matching costs O(n^2) per step: one iteration (policy_maxiter + 1
+                        # evaluations) takes 12 / 12 / 32 CPU min on swimmer / peg2d / peg3d at 100,
+                        # 39 / 24 / 81 at 200 (benchmarks/bench_pilco.py, 2026-12-22)
 gp_maxiter: 100         # L-BFGS-B iterations of the marginal likelihood
 policy_maxiter: 50      # L-BFGS-B iterations of the controller (each: one moment-matching rollout + gradient)
 controller: time_varying  # time_varying (K_t, k_t: the class of Figure 1) or time_invariant (one K, k)

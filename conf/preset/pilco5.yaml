@@ -4,4 +4,5 @@ defaults:
   - override /algo: pilco
   - override /prior: none
 samples: 5
-iterations: 8   # 12-24 min per iteration on 2 cores (the paper: about 50 min)
+iterations: 8   # 12 (peg2d, swimmer) or 32 (peg3d) CPU min per iteration at the default gp_points=100
+                # (benchmarks/bench_pilco.py; the paper: about 50 min)

@@ -42,7 +42,7 @@ __all__ = ["PILCO", "PILCO_DEFAULTS", "saturating_target", "trajectory_cost", "o
 
 GP_SUBSET = 20  # key of the GP-subset random stream (spawn(rng, GP_SUBSET, m)); local.py uses 0..3
 
-PILCO_DEFAULTS = {"gp_points": 200, "gp_maxiter": 100, "policy_maxiter": 50, "controller": "time_varying",
+PILCO_DEFAULTS = {"gp_points": 100, "gp_maxiter": 100, "policy_maxiter": 50, "controller": "time_varying",
                   "cost_width": 0.5, "joint_weight": 0.1, "ik_iterations": 200, "process_noise": True,
                   "noise_sigma": 2.0, "noise_renormalize": True, "max_state_dim": 20, "checkpoint_steps": True}
 CONTROLLERS = ("time_varying", "time_invariant")
