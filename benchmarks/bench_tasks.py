@@ -229,7 +229,9 @@ def run_task(name: str, iters: int, heldout: int, ref_iters: int, prior_over: di
         batch = lt.sample(algo.N)
         ev = lt.evaluate()
         c1 = _cpu()
-        cost = task.cost_expansion(batch.X, batch.U, lt.cond)
+        kin = getattr(batch, "kin", None)  # the sampler's kinematics pass (as LocalTrajectory.fit)
+        cost = (task.cost_expansion(batch.X, batch.U, lt.cond, kin=kin) if kin is not None
+                else task.cost_expansion(batch.X, batch.U, lt.cond))
         c2 = _cpu()
         prior.update(batch.X, batch.U)
         c3 = _cpu()

@@ -37,7 +37,9 @@ class SampleBatch:
     (clamped) actions according to the task option ``actions``; obs (N, T, dO) observations
     task.observe(X); cost (N, T) per-step cost of (X, U); metric (N,) the task metric;
     noise (N, T, dU) the unit noise that drove the actions; U_cmd (N, T, dU) the actions the
-    controller or policy commanded (before MuJoCo's clamp; equal to U under ``commanded``).
+    controller or policy commanded (before MuJoCo's clamp; equal to U under ``commanded``);
+    kin: the task's ``batch_kinematics(X, cond)`` when the sampler was asked to keep them (the
+    cost expansion's kinematics, computed once with the cost and metric), else None.
     """
 
     X: np.ndarray
@@ -47,6 +49,7 @@ class SampleBatch:
     metric: np.ndarray
     noise: np.ndarray
     U_cmd: np.ndarray | None = None
+    kin: dict | None = None
 
     def __post_init__(self):
         if self.U_cmd is None:
@@ -109,32 +112,42 @@ def _check_noise(task, noise) -> np.ndarray:
     return noise
 
 
-def _batch(task, cond, X: np.ndarray, U_cmd: np.ndarray, noise: np.ndarray) -> SampleBatch:
-    """Cost and metric of rollouts (X, U_cmd) on the actions the task's ``actions`` option picks."""
+def _batch(task, cond, X: np.ndarray, U_cmd: np.ndarray, noise: np.ndarray,
+           kinematics: bool = False) -> SampleBatch:
+    """Cost and metric of rollouts (X, U_cmd) on the actions the task's ``actions`` option picks;
+    ``kinematics``: keep the task's ``batch_kinematics`` (where it has them) in the batch."""
     if getattr(task, "actions", "commanded") == "applied":
         U = task.applied_actions(U_cmd)
     else:
         U = U_cmd
-    if hasattr(task, "evaluate"):  # one kinematics pass for both
+    kin = task.batch_kinematics(X, cond) if kinematics and hasattr(task, "batch_kinematics") else None
+    if kin is not None:
+        cost, metric = task.evaluate(X, U, cond, kin=kin)
+    elif hasattr(task, "evaluate"):  # one kinematics pass for both
         cost, metric = task.evaluate(X, U, cond)
     else:
         cost, metric = task.cost(X, U, cond), task.metric(X, cond)
-    return SampleBatch(X, U, task.observe(X), cost, metric, noise, U_cmd)
+    return SampleBatch(X, U, task.observe(X), cost, metric, noise, U_cmd, kin)
 
 
-def sample_controller(task, cond, ctrl: LinearGaussianController, noise: np.ndarray) -> SampleBatch:
+def sample_controller(task, cond, ctrl: LinearGaussianController, noise: np.ndarray,
+                      kinematics: bool = False) -> SampleBatch:
     """Rollouts of a linear-Gaussian controller, one per noise sequence in noise (N, T, dU)
-    (zeros give the noise-free mean rollout): u_t = K_t x_t + k_t + chol(C_t) xi_t."""
+    (zeros give the noise-free mean rollout): u_t = K_t x_t + k_t + chol(C_t) xi_t.
+    ``kinematics``: keep the cost expansion's kinematics in the batch (``SampleBatch.kin``)."""
     noise = _check_noise(task, noise)
     # precompute the open-loop part k_t + L_t xi_t per rollout.
     K = ctrl.K
     Xs, Us = [], []
     for xi in noise:
         ff = ctrl.k + np.einsum("tij,tj->ti", ctrl.chol, xi) if xi.any() else ctrl.k  # zeros: evaluation
-        X, U = rollout(task, cond, lambda t, x: K[t] @ x + ff[t])
+        if hasattr(task, "rollout_linear"):  # the same loop with the action formed in place
+            X, U = task.rollout_linear(cond, K, ff)
+        else:
+            X, U = rollout(task, cond, lambda t, x: K[t] @ x + ff[t])
         Xs.append(X)
         Us.append(U)
-    return _batch(task, cond, np.stack(Xs), np.stack(Us), noise)
+    return _batch(task, cond, np.stack(Xs), np.stack(Us), noise, kinematics)
 
 
 def sample_policy(task, cond, policy: Policy, noise: np.ndarray) -> SampleBatch:

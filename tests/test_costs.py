@@ -258,3 +258,32 @@ def test_bad_task_cost_config_raises(task):
     with pytest.raises(ValueError, match="expected X"):
         task.cost(X, U, task.conditions[0])
     assert isinstance(build_term({"type": "point_l12", "wp": 1.0}), PointL12Cost)
+
+
+def test_cost_terms_gradient_and_hessian_are_the_blocks_whether_views_or_not():
+    """``CostTerms.zeros`` keeps the blocks as views of one gradient and one Hessian array; the
+    full arrays equal the concatenated blocks (with lxu = lux^T), also after a term replaces a
+    block by a new array instead of adding in place."""
+    rng = np.random.default_rng(3)
+    N, T, dX, dU = 2, 3, 4, 2
+    acc = CostTerms.zeros(N, T, dX, dU)
+    acc.lx += rng.normal(size=acc.lx.shape)
+    acc.lu += rng.normal(size=acc.lu.shape)
+    acc.lxx += rng.normal(size=acc.lxx.shape)
+    acc.luu += rng.normal(size=acc.luu.shape)
+    acc.lux += rng.normal(size=acc.lux.shape)
+
+    def expected(a):
+        top = np.concatenate([a.lxx, np.swapaxes(a.lux, -1, -2)], axis=-1)
+        return (np.concatenate([a.lx, a.lu], -1),
+                np.concatenate([top, np.concatenate([a.lux, a.luu], -1)], -2))
+
+    g, H = expected(acc)
+    np.testing.assert_array_equal(acc.gradient(), g)
+    np.testing.assert_array_equal(acc.hessian(), H)
+    np.testing.assert_array_equal(acc.hessian(), H)  # idempotent
+    acc.lux = acc.lux + 1.0  # a new array: the views no longer hold the sum
+    acc.lx = acc.lx * 2.0
+    g, H = expected(acc)
+    np.testing.assert_array_equal(acc.gradient(), g)
+    np.testing.assert_array_equal(acc.hessian(), H)

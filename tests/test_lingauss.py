@@ -195,6 +195,23 @@ def test_dynamics_asymmetric_and_non_psd():
     assert LinearGaussianDynamics(**args).T == T
 
 
+@pytest.mark.parametrize("smallest, ok", [(0.0, True), (-1e-11, True), (-1e-7, False)])
+def test_dynamics_psd_tolerance_on_a_singular_step_among_definite_ones(smallest, ok):
+    """One step's covariance with eigenvalues (1, 0.5, smallest) among positive definite ones:
+    the Cholesky fast path fails on the batch, and the eigenvalue check accepts what is PSD up
+    to 1e-9 of the largest eigenvalue and names the step otherwise."""
+    args = dyn_args()
+    args["cov"] = random_spd(np.random.default_rng(5), T - 1, dX)
+    Q = np.linalg.qr(np.random.default_rng(6).normal(size=(dX, dX)))[0]
+    args["cov"][1] = Q @ np.diag([1.0, 0.5, smallest]) @ Q.T
+    args["cov"][1] = 0.5 * (args["cov"][1] + args["cov"][1].T)
+    if ok:
+        assert np.allclose(LinearGaussianDynamics(**args).cov[1], args["cov"][1], atol=1e-15)
+    else:
+        with pytest.raises(ValueError, match=r"^cov: not positive semi-definite at time step 1 "):
+            LinearGaussianDynamics(**args)
+
+
 # ---------------------------------------------------------------- cost
 @pytest.mark.parametrize("field,value,match", [
     ("Cm", np.zeros((T, n, n + 1)), r"Cm: expected shape \(T, dX\+dU, dX\+dU\)"),

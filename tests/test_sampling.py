@@ -130,6 +130,36 @@ def test_commanded_and_applied_actions(reach):
         np.testing.assert_array_equal(a, reach.step(reach.applied_actions(cmd.U_cmd[0, t])))
 
 
+def test_kept_kinematics_give_the_same_batch_and_cost_expansion(monkeypatch):
+    """``sample_controller(..., kinematics=True)`` keeps ``batch_kinematics`` in the batch: the
+    cost and metric equal those of the plain batch bit for bit, the cost expansion from the kept
+    kinematics equals the one that computes them, and with them it makes no kinematics pass of
+    its own; a task whose cost needs no kinematics keeps None."""
+    task = _task("peg2d")
+    cond = task.conditions[0]
+    ctrl = task.init_controller(cond)
+    noise = smooth_noise(np.random.default_rng(2), 2, task.T, task.dU)
+    plain = sample_controller(task, cond, ctrl, noise)
+    kept = sample_controller(task, cond, ctrl, noise, kinematics=True)
+    assert plain.kin is None and kept.kin["point_jac"].shape == (2, task.T, 3, task.dX // 2)
+    for f in ("X", "U", "cost", "metric"):
+        np.testing.assert_array_equal(getattr(kept, f), getattr(plain, f))
+    ref = task.cost_expansion(plain.X, plain.U, cond)
+    calls = []
+    monkeypatch.setattr(task, "kinematics", lambda *a, **k: calls.append(a) or None)
+    got = task.cost_expansion(kept.X, kept.U, cond, kin=kept.kin)
+    assert calls == []
+    for f in ("Cm", "cv", "cc"):
+        np.testing.assert_array_equal(getattr(got, f), getattr(ref, f))
+    monkeypatch.undo()
+    with pytest.raises(ValueError, match="needs kinematics with Jacobians"):
+        task.cost_expansion(kept.X, kept.U, cond, kin=task.kinematics(kept.X, cond, jacobian=False))
+    swim = _task("swimmer")
+    sc = swim.conditions[0]
+    b = sample_controller(swim, sc, swim.init_controller(sc), np.zeros((1, swim.T, swim.dU)), kinematics=True)
+    assert b.kin is None
+
+
 def test_bad_noise_shape_is_rejected(reach):
     ctrl = reach.init_controller(reach.conditions[0])
     with pytest.raises(ValueError, match="noise must have shape"):
@@ -214,6 +244,9 @@ def test_task_rollout_equals_the_reset_step_loop(reach):
     assert np.array_equal(reach.state(), X1[-1])  # the task is left at the last state of cond
     X0, U0 = _generic_rollout(reach, cond, act)
     assert np.array_equal(X1, X0) and np.array_equal(U1, U0)
+    X2, U2 = reach.rollout_linear(cond, ctrl.K, ff)  # the linear law formed in place
+    assert np.array_equal(X2, X0) and np.array_equal(U2, U0)
+    assert np.array_equal(reach.state(), X0[-1])
 
     def writes(t, x):
         x[0] = 1.0
@@ -232,3 +265,5 @@ def test_task_rollout_reports_an_unstable_simulation():
                    "model": O.build_mjcf(timestep=0.05, edge_modulus=3000.0), "dt": 0.05})
     with pytest.raises(SimulationError, match="unstable simulation"):
         rollout(t, t.conditions[0], lambda k, x: np.ones(t.dU))
+    with pytest.raises(SimulationError, match="unstable simulation"):
+        t.rollout_linear(t.conditions[0], np.zeros((t.T, t.dU, t.dX)), np.ones((t.T, t.dU)))

@@ -135,7 +135,7 @@ class LocalTrajectory:
         """N rollouts of the current controller with smoothed exploration noise (SampleBatch)."""
         task, cfg = self.task, self.cfg
         noise = smooth_noise(self.noise_rng, N, task.T, task.dU, cfg["noise_sigma"], cfg["noise_renormalize"])
-        return sample_controller(task, self.cond, self.ctrl, noise)
+        return sample_controller(task, self.cond, self.ctrl, noise, kinematics=True)
 
     def evaluate(self):
         """One noise-free rollout of the controller's mean (not a training sample)."""
@@ -143,7 +143,10 @@ class LocalTrajectory:
 
     def fit(self, batch) -> tuple[LinearGaussianDynamics, QuadraticCost]:
         """Quadratic cost expansion around the samples and the dynamics fit (Sec. 3.2)."""
-        cost = self.task.cost_expansion(batch.X, batch.U, self.cond)
+        if getattr(batch, "kin", None) is not None:  # the sampler's kinematics pass, reused
+            cost = self.task.cost_expansion(batch.X, batch.U, self.cond, kin=batch.kin)
+        else:
+            cost = self.task.cost_expansion(batch.X, batch.U, self.cond)
         if self.prior is not None:
             self.prior.update(batch.X, batch.U)
         dyn = dynamics.fit(batch.X, batch.U, prior=self.prior, regularization=self.cfg["regularization"],

@@ -6,9 +6,12 @@ A task (design.md section 4) exposes ``dX, dU, dO, T, dt``, ``metric_name``, ``m
 * simulation: ``reset(cond) -> x0``, ``set_state(cond, x) -> x``, ``step(u) -> x`` (the condition
   of the last reset/set_state), ``linearize(cond, x, u) -> (fx, fu)`` (known-model Jacobians of
   one control step, for iLQG on the true model), ``applied_actions(U)`` (MuJoCo's clamp);
-* cost and metric: ``cost(X, U, cond) -> (N, T)``, ``cost_expansion(X, U, cond) ->
-  QuadraticCost`` (analytic derivatives), ``metric(X, cond) -> (N,)``, ``evaluate(X, U, cond)
-  -> (cost, metric)`` (one kinematics pass), ``kinematics(X, cond, jacobian) -> dict``;
+* cost and metric: ``cost(X, U, cond) -> (N, T)``, ``cost_expansion(X, U, cond, kin=None) ->
+  QuadraticCost`` (analytic derivatives), ``metric(X, cond) -> (N,)``, ``evaluate(X, U, cond,
+  kin=None) -> (cost, metric)`` (one kinematics pass), ``kinematics(X, cond, jacobian) -> dict``
+  and ``batch_kinematics(X, cond) -> dict | None`` (the kinematics with Jacobians that the cost
+  needs, or None: the sampler keeps them in the batch so that ``evaluate`` and
+  ``cost_expansion`` share one pass; optional, like ``kin``);
 * ``observe(X) -> obs``, ``init_controller(cond) -> LinearGaussianController`` and
   ``render(x, cond, path) -> RGB array or None``.
 
@@ -95,9 +98,11 @@ class Task(Protocol):
     def applied_actions(self, U: np.ndarray) -> np.ndarray: ...
     def kinematics(self, X: np.ndarray, cond: Condition, jacobian: bool = True) -> dict: ...
     def cost(self, X: np.ndarray, U: np.ndarray, cond: Condition) -> np.ndarray: ...
-    def cost_expansion(self, X: np.ndarray, U: np.ndarray, cond: Condition) -> QuadraticCost: ...
+    def cost_expansion(self, X: np.ndarray, U: np.ndarray, cond: Condition,
+                       kin: dict | None = None) -> QuadraticCost: ...
     def metric(self, X: np.ndarray, cond: Condition) -> np.ndarray: ...
-    def evaluate(self, X: np.ndarray, U: np.ndarray, cond: Condition) -> tuple[np.ndarray, np.ndarray]: ...
+    def evaluate(self, X: np.ndarray, U: np.ndarray, cond: Condition,
+                 kin: dict | None = None) -> tuple[np.ndarray, np.ndarray]: ...
     def observe(self, X: np.ndarray) -> np.ndarray: ...
     def init_controller(self, cond: Condition) -> LinearGaussianController: ...
     def render(self, x: np.ndarray, cond: Condition, path: np.ndarray | None = None) -> np.ndarray | None: ...
@@ -367,6 +372,37 @@ class MujocoTask:
                     self._check_stable(d)
         return X, U
 
+    def rollout_linear(self, cond: Condition, K: np.ndarray, ff: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``rollout`` with the linear law u_t = K_t x_t + ff_t (K (T, dU, dX), ff (T, dU): a
+        controller's gains and its open-loop part k_t + chol(C_t) xi_t), bit for bit the same
+        as ``rollout(cond, lambda t, x: K[t] @ x + ff[t])``: the action is formed in place in
+        U[t] (no per-step closure, temporaries or read-only flags), 2.6 ms of a 12.6 ms peg3d
+        rollout."""
+        T, nq = self.T, self.nq
+        X = np.empty((T, self.dX))
+        U = np.empty((T, self.dU))
+        self.reset(cond)
+        phys = self._current
+        m, d = phys.model, phys.data
+        qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+        badqacc = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
+        step, fs, dot = mujoco.mj_step, self.frame_skip, np.dot
+        K = np.ascontiguousarray(K, dtype=np.float64)
+        ff = np.asarray(ff, dtype=np.float64)
+        for t in range(T):
+            x = X[t]
+            x[:nq] = qpos
+            x[nq:] = qvel
+            u = U[t]
+            dot(K[t], x, out=u)
+            u += ff[t]
+            if t < T - 1:
+                ctrl[:] = u
+                step(m, d, nstep=fs)
+                if badqacc.number > 0:
+                    self._check_stable(d)
+        return X, U
+
     def _check_stable(self, d: mujoco.MjData) -> None:
         w = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
         if w.number > 0:
@@ -458,6 +494,14 @@ class MujocoTask:
     def _needs_point(self) -> bool:
         return bool(self.point_sites) and self.target_site is not None
 
+    def batch_kinematics(self, X: np.ndarray, cond: Condition) -> dict | None:
+        """``kinematics(X, cond, jacobian=True)`` when the cost or the metric uses the point, else
+        None: what a training batch keeps so that its ``evaluate`` and ``cost_expansion`` share
+        one pass (the positions are those of ``jacobian=False``, bit for bit)."""
+        if self._needs_point() or any(t.needs_kinematics for t in self.cost_terms):
+            return self.kinematics(X, cond, jacobian=True)
+        return None
+
     def _terms(self, X, U, cond, derivatives: bool, kin: dict | None = None) -> CostTerms:
         X = np.asarray(X, dtype=np.float64)
         U = np.asarray(U, dtype=np.float64)
@@ -475,28 +519,37 @@ class MujocoTask:
         """Per-step cost (N, T) of Appendix B."""
         return self._terms(X, U, cond, derivatives=False).l
 
-    def evaluate(self, X: np.ndarray, U: np.ndarray, cond: Condition) -> tuple[np.ndarray, np.ndarray]:
-        """(cost (N, T), metric (N,)) from one kinematics pass over the rollouts."""
-        kin = self.kinematics(X, cond, jacobian=False) if self._needs_point() else None
+    def evaluate(self, X: np.ndarray, U: np.ndarray, cond: Condition,
+                 kin: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(cost (N, T), metric (N,)) from one kinematics pass over the rollouts (``kin``: that
+        pass already made, e.g. ``batch_kinematics(X, cond)``)."""
+        if kin is None and self._needs_point():
+            kin = self.kinematics(X, cond, jacobian=False)
         return self._terms(X, U, cond, derivatives=False, kin=kin).l, self._metric_from(X, cond, kin)
 
     def cost_terms_at(self, X, U, cond) -> CostTerms:
         """Per-sample values and analytic derivatives (for tests and expansions)."""
         return self._terms(X, U, cond, derivatives=True)
 
-    def cost_expansion(self, X: np.ndarray, U: np.ndarray, cond: Condition) -> QuadraticCost:
+    def cost_expansion(self, X: np.ndarray, U: np.ndarray, cond: Condition,
+                       kin: dict | None = None) -> QuadraticCost:
         """Quadratic expansion around each sample, averaged, in absolute coordinates.
 
         Samples are processed in chunks of about 32 MB of Hessians, so memory stays bounded
-        whatever N is.
+        whatever N is. ``kin``: the samples' kinematics with Jacobians (``batch_kinematics``),
+        computed here when not given.
         """
+        if kin is not None and kin.get("point_jac") is None:
+            raise ValueError(f"task {self.name}: cost_expansion needs kinematics with Jacobians (jacobian=True)")
         N, T = np.shape(X)[:2]
         n = self.dX + self.dU
         chunk = max(1, int(32e6 // (8 * T * n * n)))
         sums = None
         for s in range(0, N, chunk):
             Xc, Uc = X[s : s + chunk], U[s : s + chunk]
-            terms = self._terms(Xc, Uc, cond, derivatives=True)
+            kc = None if kin is None else {**kin, "point": kin["point"][s : s + chunk],
+                                           "point_jac": kin["point_jac"][s : s + chunk]}
+            terms = self._terms(Xc, Uc, cond, derivatives=True, kin=kc)
             part = expansion_sums(np.concatenate([Xc, Uc], axis=-1), terms.l, terms.gradient(), terms.hessian())
             sums = part if sums is None else tuple(a + b for a, b in zip(sums, part))
         return QuadraticCost(*(a / N for a in sums))

@@ -22,7 +22,7 @@ Terms (paper Appendix B):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -31,7 +31,12 @@ __all__ = ["CostTerms", "ActionCost", "PointL12Cost", "StateTargetCost", "l12", 
 
 @dataclass
 class CostTerms:
-    """Per-step cost values and derivatives; see the module docstring for shapes."""
+    """Per-step cost values and derivatives; see the module docstring for shapes.
+
+    ``zeros`` allocates the derivatives as blocks of one gradient (N, T, dX+dU) and one Hessian
+    (N, T, dX+dU, dX+dU) array (lx, lu, lxx, luu, lux are views into them), so ``gradient`` and
+    ``hessian`` return them without concatenating copies; terms add into the views in place.
+    """
 
     l: np.ndarray
     lx: np.ndarray | None
@@ -39,32 +44,37 @@ class CostTerms:
     lxx: np.ndarray | None
     luu: np.ndarray | None
     lux: np.ndarray | None
+    _lz: np.ndarray | None = field(default=None, repr=False)
+    _lzz: np.ndarray | None = field(default=None, repr=False)
 
     @staticmethod
     def zeros(N: int, T: int, dX: int, dU: int, derivatives: bool = True) -> "CostTerms":
         if not derivatives:
             return CostTerms(np.zeros((N, T)), None, None, None, None, None)
-        return CostTerms(
-            np.zeros((N, T)),
-            np.zeros((N, T, dX)),
-            np.zeros((N, T, dU)),
-            np.zeros((N, T, dX, dX)),
-            np.zeros((N, T, dU, dU)),
-            np.zeros((N, T, dU, dX)),
-        )
+        lz = np.zeros((N, T, dX + dU))
+        lzz = np.zeros((N, T, dX + dU, dX + dU))
+        return CostTerms(np.zeros((N, T)), lz[..., :dX], lz[..., dX:], lzz[..., :dX, :dX],
+                         lzz[..., dX:, dX:], lzz[..., dX:, :dX], lz, lzz)
 
     @property
     def has_derivatives(self) -> bool:
         return self.lx is not None
 
     def hessian(self) -> np.ndarray:
-        """Full (N, T, dX+dU, dX+dU) Hessian in z = [x; u]."""
+        """Full (N, T, dX+dU, dX+dU) Hessian in z = [x; u] (the block lxu = lux^T filled in;
+        from ``zeros``: the accumulator's own array, not a copy)."""
+        if self._lzz is not None and all(a.base is self._lzz for a in (self.lxx, self.luu, self.lux)):
+            dX = self.lxx.shape[-1]
+            self._lzz[..., :dX, dX:] = np.swapaxes(self.lux, -1, -2)
+            return self._lzz
         top = np.concatenate([self.lxx, np.swapaxes(self.lux, -1, -2)], axis=-1)
         bot = np.concatenate([self.lux, self.luu], axis=-1)
         return np.concatenate([top, bot], axis=-2)
 
     def gradient(self) -> np.ndarray:
-        """Full (N, T, dX+dU) gradient in z = [x; u]."""
+        """Full (N, T, dX+dU) gradient in z = [x; u] (from ``zeros``: the accumulator's array)."""
+        if self._lz is not None and self.lx.base is self._lz and self.lu.base is self._lz:
+            return self._lz
         return np.concatenate([self.lx, self.lu], axis=-1)
 
 
