@@ -336,7 +336,8 @@ def test_config_hash_ignores_run_control_and_neutral_new_keys(tmp_path):
 def test_config_hash_of_a_task_prior_default_is_that_of_the_prior_key(tmp_path):
     """peg3d's task.prior_defaults.gmm.stride (4) acts only through prior.stride: with
     prior.stride=1 the launch is the one made before the task default existed (same hash); the
-    default itself is a different experiment. The GPS key augment_stride is neutral at 1."""
+    default itself is a different experiment. The GPS key augment_stride is neutral at 1 (its
+    value before the key existed); its default, 4, is a different experiment."""
     resolved = OmegaConf.to_container(compose(["task=peg3d", "prior=gmm"]), resolve=True)
     assert resolved["prior"]["stride"] == 4 and resolved["task"]["prior_defaults"] == {"gmm": {"stride": 4}}
     one = OmegaConf.to_container(compose(["task=peg3d", "prior=gmm", "prior.stride=1"]), resolve=True)
@@ -344,12 +345,12 @@ def test_config_hash_of_a_task_prior_default_is_that_of_the_prior_key(tmp_path):
     del before["task"]["prior_defaults"], before["prior"]["stride"]  # as resolved before either existed
     assert runner.config_hash(one) == runner.config_hash(before) != runner.config_hash(resolved)
     gps = OmegaConf.to_container(compose(["task=reach2d", "algo=gps", "prior=gmm"]), resolve=True)
-    assert gps["algo"]["augment_stride"] == 1
+    assert gps["algo"]["augment_stride"] == 4
     old = json.loads(json.dumps(gps))
     del old["algo"]["augment_stride"]
-    assert runner.config_hash(gps) == runner.config_hash(old)
-    gps["algo"]["augment_stride"] = 4
     assert runner.config_hash(gps) != runner.config_hash(old)
+    gps["algo"]["augment_stride"] = 1
+    assert runner.config_hash(gps) == runner.config_hash(old)
 
 
 def test_resume_finds_a_launch_tagged_with_the_hash_that_kept_the_neutral_key(tmp_path):

@@ -18,8 +18,8 @@ regularization: 1.0e-6
 eta_min: 1.0e-8
 eta_max: 1.0e16
 augment_iterations: auto # as algo=gps: previous iterations' states relabelled by the current controllers
-augment_stride: 1        # the o-th earlier iteration's states enter at every augment_stride-th step (offset
-                         # o % augment_stride), weighted augment_stride; 1: every step
+augment_stride: 4        # the o-th earlier iteration's states enter at every augment_stride-th step (offset
+                         # o % augment_stride), weighted augment_stride; 1: every step (as algo=gps)
 policy_prior: auto       # policy linearization prior: gmm | none; auto: gmm when prior=gmm
 policy_prior_iterations: 20  # EM iterations (warm-started) of the policy prior per refit: a rough prior suffices,
                              # and EM on all points of 20 trajectories dominated the iteration (benchmarks/bench_gps.py)

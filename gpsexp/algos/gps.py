@@ -31,7 +31,7 @@ log = logging.getLogger("gpsexp")
 __all__ = ["GPS", "MDGPS", "GPS_DEFAULTS", "MDGPS_DEFAULTS", "action_roughness"]
 
 GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "paper",
-                "augment_iterations": "auto", "augment_stride": 1, "policy_prior": "auto", "policy_prior_iterations": 20,
+                "augment_iterations": "auto", "augment_stride": 4, "policy_prior": "auto", "policy_prior_iterations": 20,
                 "dual_update": "paper", "kl_inner_iterations": 30,
                 "kl_passes": 3}
 _POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations", "tolerance",
@@ -47,7 +47,7 @@ def action_roughness(U: np.ndarray) -> float:
     return float(np.mean(np.sum(np.diff(U, axis=1) ** 2, axis=-1)))
 
 
-MDGPS_DEFAULTS = {**LQR_DEFAULTS, "augment_iterations": "auto", "augment_stride": 1, "policy_prior": "auto", "policy_prior_iterations": 20}
+MDGPS_DEFAULTS = {**LQR_DEFAULTS, "augment_iterations": "auto", "augment_stride": 4, "policy_prior": "auto", "policy_prior_iterations": 20}
 
 
 def _check_common(cfg: dict, task, name: str = "mdgps") -> None:
@@ -86,7 +86,8 @@ class GPS:
     cfg: the LQR keys (``LQR_DEFAULTS``) for the trajectory optimization, and alpha (dual step),
     lambda0 (initial lambda_{i,t}), policy_kl ("paper" | "reference"), augment_iterations
     ("auto": 3 with a prior or at most 10 samples, else 0; or a count of previous iterations
-    whose states join the policy's training set), policy_prior ("auto": gmm when prior=gmm,
+    whose states join the policy's training set), augment_stride (those states at every s-th
+    time step, weighted s; default 4, 1: all), policy_prior ("auto": gmm when prior=gmm,
     else none), kl_inner_iterations, kl_passes (lqg.PolicyTerm), policy (conf/policy: the
     network and its LBFGS training).
     """
