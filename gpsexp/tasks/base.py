@@ -348,29 +348,7 @@ class MujocoTask:
         the per-step attribute lookups, state concatenation and warning-table indexing: the
         loop costs about 1.4x the simulation instead of 3x (peg: 50 -> ~25 us per step with
         2 substeps of 7.5 us).  act gets a read-only view of X[t]; it must not keep it."""
-        T, nq = self.T, self.nq
-        X = np.empty((T, self.dX))
-        U = np.empty((T, self.dU))
-        self.reset(cond)
-        phys = self._current
-        m, d = phys.model, phys.data
-        qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
-        badqacc = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
-        step, fs = mujoco.mj_step, self.frame_skip
-        for t in range(T):
-            x = X[t]
-            x[:nq] = qpos
-            x[nq:] = qvel
-            x.flags.writeable = False
-            u = act(t, x)
-            x.flags.writeable = True
-            U[t] = u
-            if t < T - 1:
-                ctrl[:] = u
-                step(m, d, nstep=fs)
-                if badqacc.number > 0:
-                    self._check_stable(d)
-        return X, U
+        return self._rollout(cond, act, None, None)
 
     def rollout_linear(self, cond: Condition, K: np.ndarray, ff: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``rollout`` with the linear law u_t = K_t x_t + ff_t (K (T, dU, dX), ff (T, dU): a
@@ -378,6 +356,10 @@ class MujocoTask:
         as ``rollout(cond, lambda t, x: K[t] @ x + ff[t])``: the action is formed in place in
         U[t] (no per-step closure, temporaries or read-only flags), 2.6 ms of a 12.6 ms peg3d
         rollout."""
+        return self._rollout(cond, None, np.ascontiguousarray(K, dtype=np.float64), np.asarray(ff, dtype=np.float64))
+
+    def _rollout(self, cond: Condition, act, K, ff) -> tuple[np.ndarray, np.ndarray]:
+        """The loop of ``rollout`` (act given) and ``rollout_linear`` (act None: K, ff)."""
         T, nq = self.T, self.nq
         X = np.empty((T, self.dX))
         U = np.empty((T, self.dU))
@@ -387,15 +369,18 @@ class MujocoTask:
         qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
         badqacc = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
         step, fs, dot = mujoco.mj_step, self.frame_skip, np.dot
-        K = np.ascontiguousarray(K, dtype=np.float64)
-        ff = np.asarray(ff, dtype=np.float64)
         for t in range(T):
             x = X[t]
             x[:nq] = qpos
             x[nq:] = qvel
             u = U[t]
-            dot(K[t], x, out=u)
-            u += ff[t]
+            if act is None:
+                dot(K[t], x, out=u)
+                u += ff[t]
+            else:
+                x.flags.writeable = False
+                u[:] = act(t, x)
+                x.flags.writeable = True
             if t < T - 1:
                 ctrl[:] = u
                 step(m, d, nstep=fs)
