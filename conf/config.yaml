@@ -19,6 +19,8 @@ resume: false       # true: continue the latest unfinished run of this config; o
 render_every: 5     # PNG of the last time step every k iterations (and at the last); 0: never
 checkpoint_every: 1 # controller checkpoint artifact every k iterations (resume state: every iteration)
 tags: {}            # extra MLflow tags
+objective: task     # what a tuning sweep (sweeps/tune_*.yaml) minimizes: task (the samples' task metric) or
+                    # policy (the noise-free policy on the held-out conditions, else the training ones)
 
 hydra:
   run:

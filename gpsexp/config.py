@@ -70,6 +70,9 @@ def validate(cfg: DictConfig) -> None:
     uri = cfg.get("tracking_uri")
     if uri is not None and not isinstance(uri, str):
         raise ConfigError(f"tracking_uri={uri!r} is not allowed: give a URI string or null")
+    obj = cfg.get("objective", "task")
+    if obj not in ("task", "policy"):
+        raise ConfigError(f"objective={obj!r} is not allowed; allowed: task, policy")
     res = cfg.get("resume")
     if not isinstance(res, (bool, str)):
         raise ConfigError(f"resume={res!r} is not allowed: use true, false or a parent run id")

@@ -304,9 +304,12 @@ class Launch:
     variant: str | None = None  # the run tag `variant`, if set: its own configuration and legend suffix
     sweep: str | None = None  # the run tag `sweep` (sweeps/*.yaml set it, e.g. figure1_budget), if set
     params: dict = field(default_factory=dict)  # the parent run's params ({} if it is gone)
+    objective_metric: str = ""  # what a tuning launch minimized (config ``objective``): the metric, or
+    #                             test_/policy_<metric> for objective=policy (runner.objective_metric)
 
     def __post_init__(self):
         self.method = self.method or self.algo
+        self.objective_metric = self.objective_metric or self.metric
 
     @property
     def uses_prior(self) -> bool:
@@ -393,13 +396,17 @@ def load_launches(client, exp_id: str, tasks: list[str] | None = None) -> list[L
         total = max(_int(pparams.get("seeds"), 0) or _int(params.get("seeds"), 0) or 0, len(rs))
         algo = t.get("algo", "?")
         method = method_of(algo, params)
+        objective = metric
+        if (pparams.get("objective") or params.get("objective")) == "policy":  # as runner.objective_metric
+            have = {k for r in rs for k in r.data.metrics}
+            objective = next((k for k in (f"test_{metric}", f"policy_{metric}") if k in have), f"policy_{metric}")
         la = Launch(pid, t.get("task", "?"), algo, prior, window, _int(t.get("samples"), 0),
                     metric, goal, total, int(start or 0), rs, method=method,
                     pseudo=_int(params.get("algo.pseudo_samples"), 500) if method == "reps_pseudo" else None,
                     figure_tag=t.get("figure"), variant=t.get("variant") or None,
-                    sweep=t.get("sweep") or None, params=dict(pparams))
+                    sweep=t.get("sweep") or None, params=dict(pparams), objective_metric=objective)
         for r in la.finished:
-            la.hist[r.info.run_id] = {k: _history(client, r.info.run_id, k) for k in ("samples", metric)
+            la.hist[r.info.run_id] = {k: _history(client, r.info.run_id, k) for k in ("samples", metric, objective)
                                       if k in r.data.metrics}
         launches.append(la)
     return launches

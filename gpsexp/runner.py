@@ -65,7 +65,8 @@ STATE_SLOTS = ("checkpoints/state_a.ckpt", "checkpoints/state_b.ckpt")  # odd / 
 RESULT_FILE = "gpsexp_result.json"  # one-line JSON result in a Hydra job directory
 SWEEP_FILE = "gpsexp_sweep.json"    # the swept keys of a multirun, in its sweep directory
 _STATE_FORMAT = "gpsexp-run-state"
-_HASH_EXCLUDE = ("resume", "n_jobs", "iterations", "max_samples", "tags", "render_every", "checkpoint_every")
+_HASH_EXCLUDE = ("resume", "n_jobs", "iterations", "max_samples", "tags", "render_every", "checkpoint_every",
+                 "objective")
 _RUN_CONTROL = _HASH_EXCLUDE + ("output_root", "tracking_uri", "experiment")
 _QUIET_LOGGERS = ("OpenGL", "absl")  # third-party INFO lines (OpenGL_accelerate, MUJOCO_GL) at import
 _TERMINAL = ("FINISHED", "FAILED", "KILLED")
@@ -721,10 +722,22 @@ def _open(cfg: DictConfig, launch: _Launch) -> None:
     _open_runs(client, launch.uri, exp_id, resolved, launch.seeds, parent, launch)
 
 
-def _label_metric(results: list[SeedResult], task) -> None:
-    """Each seed result names its task's metric and goal (for ``objective``)."""
+def objective_metric(task, which: str = "task") -> str:
+    """The logged metric a tuning sweep's ``objective`` reads (config ``objective``): "task", the
+    task metric of the samples (``task.metric_name``); "policy", the noise-free policy's on the
+    held-out conditions where the task has them (``test_<metric>``), else on the training ones
+    (``policy_<metric>``): what Figure 2 plots, for the algorithms that train a policy."""
+    if which == "task":
+        return task.metric_name
+    if which == "policy":
+        return f"{'test' if task.test_conditions else 'policy'}_{task.metric_name}"
+    raise ValueError(f"objective={which!r} is not allowed; allowed: task, policy")
+
+
+def _label_metric(results: list[SeedResult], task, which: str = "task") -> None:
+    """Each seed result names the metric ``objective`` reads and its goal (the task's)."""
     for r in results:
-        r.metric, r.goal = task.metric_name, task.metric_goal
+        r.metric, r.goal = objective_metric(task, which), task.metric_goal
 
 
 def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list[SeedResult]:
@@ -737,7 +750,7 @@ def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list
     status = _status(results)
     client.set_terminated(launch.parent_id, status)
     metric = launch.task.metric_name
-    _label_metric(results, launch.task)
+    _label_metric(results, launch.task, launch.resolved.get("objective") or "task")
     _print_summary(results, metric, launch.task.metric_goal, launch.uri, launch.parent_id, launch.experiment_id)
     _write_job_result(launch.resolved, results, metric, launch.parent_id, status)
     return results
@@ -749,7 +762,7 @@ def _finished_earlier(launch: _Launch) -> list[SeedResult]:
     for s, rid in sorted(launch.children.items()):
         curve = _curve(launch.client, rid)
         results.append(SeedResult(s, rid, launch.client.get_run(rid).info.status, [curve[k] for k in sorted(curve)]))
-    _label_metric(results, launch.task)
+    _label_metric(results, launch.task, launch.resolved.get("objective") or "task")
     _write_job_result(launch.resolved, results, launch.task.metric_name, launch.parent_id, _status(results))
     return results
 

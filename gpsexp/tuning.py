@@ -24,10 +24,13 @@ _SEARCHABLE = ("algo.", "policy.", "prior.")
 
 
 def _final(la) -> tuple[float, float, int]:
-    """(mean, std, n) over the used seeds of the metric at each seed's last logged step."""
+    """(mean, std, n) over the used seeds of the metric the launch minimized (``objective_metric``:
+    the task metric, or the policy's for ``objective=policy``) at each seed's last logged step."""
     vals = []
     for rid in la.used:
-        h = la.hist[rid][la.metric]
+        h = la.hist[rid].get(la.objective_metric)
+        if not h:
+            continue
         vals.append(h[max(h)])
     if not vals:
         return float("nan"), float("nan"), 0
@@ -62,7 +65,7 @@ def tuning_rows(launches) -> list[dict]:
             out.append({"task": la.task, "method": la.method, "prior": la.prior if la.uses_prior else "",
                         "samples": la.samples, "parameter": ", ".join(searched) if searched else "",
                         "value": value if value is not None else "", "role": "default" if la.variant == "default"
-                        else "trial", "best": False, "metric": la.metric, "goal": la.goal, "final": mean,
+                        else "trial", "best": False, "metric": la.objective_metric, "goal": la.goal, "final": mean,
                         "final_std": std, "seeds": n, "parent_run": la.parent_run})
         trials = [(r, la) for r, la in zip(out, group) if r["role"] == "trial" and np.isfinite(r["final"])]
         if trials:

@@ -128,3 +128,58 @@ def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
         {"figure": "1", "sweep": "figure1_tuned", "variant": "tuned"}
     assert float(parent.data.params["algo.kl_step"]) == pytest.approx(best["best_params"]["algo.kl_step"])
     assert parent.data.params["seed"] == "100"
+
+
+def test_objective_metric_of_a_policy_is_its_held_out_one_where_there_are_some():
+    from gpsexp.runner import objective_metric
+    from gpsexp.tasks import make_task
+
+    def task(name):
+        return make_task(OmegaConf.to_container(compose([f"task={name}"]), resolve=True)["task"])
+
+    holes, reach = task("peg2d_holes"), task("reach2d")
+    assert objective_metric(holes) == objective_metric(holes, "task") == "target_distance"
+    assert objective_metric(holes, "policy") == "test_target_distance"  # 4 held-out holes
+    assert objective_metric(reach, "policy") == "policy_target_distance"  # no held-out condition
+    with pytest.raises(ValueError, match=r"^objective='tests' is not allowed; allowed: task, policy$"):
+        objective_metric(reach, "tests")
+    from gpsexp.config import ConfigError, validate
+
+    with pytest.raises(ConfigError, match=r"^objective='best' is not allowed; allowed: task, policy$"):
+        validate(compose(["objective=best"]))
+
+
+@pytest.mark.skipif(importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is None,
+                    reason="hydra-optuna-sweeper not installed (pip install -e '.[tune]')")
+def test_figure2_study_minimizes_the_policy_metric(tmp_path):
+    """A real two-trial study of sweeps/tune_mdgps.yaml (objective=policy) on reach2d: the best
+    value is the lower of the trials' final noise-free policy metrics (policy_target_distance: no
+    held-out condition), not the samples' target_distance, and the tuning table reads the same."""
+    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"} | {"OMP_NUM_THREADS": "1"}
+    p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "-m", "--config-dir", str(ROOT / "sweeps"),
+                        "--config-name", "tune_mdgps", "task=reach2d", "seeds=1", "iterations=2",
+                        "hydra.sweeper.n_trials=2", f"output_root={tmp_path}"],
+                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=900)
+    assert p.returncode == 0, p.stderr[-2000:]
+    best = yaml.safe_load((tmp_path / "multirun/tune/reach2d-mdgps/optimization_results.yaml").read_text())
+    client = MlflowClient(f"sqlite:///{tmp_path}/mlflow.db")
+    exp = client.get_experiment_by_name("gpsexp")
+    finals, sample_finals = {}, {}
+    for r in client.search_runs([exp.experiment_id], "tags.sweep = 'tune'"):
+        if "mlflow.parentRunId" in r.data.tags:
+            continue
+        assert r.data.params["objective"] == "policy" and r.data.params["max_samples"] == "600"
+        (child,) = client.search_runs([exp.experiment_id], f"tags.mlflow.parentRunId = '{r.info.run_id}'")
+        last = lambda key: max(client.get_metric_history(child.info.run_id, key), key=lambda m: m.step).value  # noqa: E731
+        finals[float(r.data.params["algo.kl_step"])] = last("policy_target_distance")
+        sample_finals[float(r.data.params["algo.kl_step"])] = last("target_distance")
+    assert len(finals) == 2
+    assert finals != sample_finals  # the two metrics differ, so the check below can tell them apart
+    assert best["best_value"] == pytest.approx(min(finals.values()), rel=1e-12)
+    from gpsexp import report
+
+    report.main(["--figure", "tuning", "--output-root", str(tmp_path), "--out", str(tmp_path / "rep")])
+    rows = list(csv.DictReader((tmp_path / "rep/tuning_table.csv").open()))
+    assert len(rows) == 2 and {r["metric"] for r in rows} == {"policy_target_distance"}
+    for r in rows:
+        assert float(r["final"]) == pytest.approx(finals[float(r["value"])], rel=1e-12)
