@@ -27,8 +27,8 @@ augment_iterations: auto # previous iterations whose states are relabelled by th
                          # samples, else 0
 augment_stride: 4        # the o-th earlier iteration's states enter at every augment_stride-th step (offset
                          # o % augment_stride), weighted augment_stride; 1: every step (the default until
-                         # 2026-12-22; 4: the same policies on peg2d_holes, peg3d_holes and the swimmer at a
-                         # third of the policy training, README "Appendix A's augmentation")
+                         # 2026-12-22; 4: the same policies on peg2d_holes, peg3d_holes and the swimmer at
+                         # 0.4x the policy training, README "Appendix A's augmentation")
 policy_prior: auto       # policy linearization prior: gmm (Appendix A) | none; auto: gmm when prior=gmm
 policy_prior_iterations: 20  # EM iterations (warm-started) of the policy prior per refit: a rough prior suffices,
                              # and EM on all points of 20 trajectories dominated the iteration (benchmarks/bench_gps.py)
