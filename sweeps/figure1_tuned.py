@@ -1,7 +1,8 @@
-"""Figure 1 (budget) with every tuned method at the best setting its tuning study found.
+"""Figure 1 (budget) with every tuned method at the best setting its tuning study found (Figure 2
+with ``--figure 2``).
 
     gpsexp-report --figure tuning --out outputs/tuning              # tuning_table.csv of sweeps/tune_*.yaml
-    python sweeps/figure1_tuned.py outputs/tuning/tuning_table.csv [--dry-run] [override ...]
+    python sweeps/figure1_tuned.py outputs/tuning/tuning_table.csv [--figure 2] [--dry-run] [override ...]
     gpsexp-report --figure 1
 
 For the best trial of each study in the table (one per task and method) this runs one launch at
@@ -11,6 +12,9 @@ rwr, cem with 20 samples: reps20, rwr20, cem20) with the best value of the searc
 tagged ``figure=1``, ``sweep=figure1_tuned`` and ``variant=tuned`` (its own configuration and
 legend entry, beside the default launches of the same store). Extra arguments are passed to every
 ``gpsexp`` command (e.g. ``output_root=...``). ``--dry-run`` prints the commands only.
+``--figure 2``: the studies of Figure 2's methods (gps, mdgps: presets gps_gmm5, mdgps_gmm5; rwr_nn,
+cem_nn with 20 samples), each at ``figure2_budget.yaml``'s budget (2 seeds, at most 30 iterations
+and 600 samples, renders every 5), tagged ``figure=2``, ``sweep=figure2_tuned``, ``variant=tuned``.
 """
 from __future__ import annotations
 
@@ -26,42 +30,54 @@ PRESETS = Path(__file__).resolve().parent.parent / "conf" / "preset"
 # result is biased towards luck (the best of 8 noisy trials); fresh seeds measure it without that.
 BUDGET = ["seed=100", "seeds=2", "iterations=30", "max_samples=600", "render_every=10",
           "+tags.figure=1", "+tags.sweep=figure1_tuned", "+tags.variant=tuned"]
+BUDGETS = {1: BUDGET, 2: ["seed=100", "seeds=2", "iterations=30", "max_samples=600", "render_every=5",
+                          "+tags.figure=2", "+tags.sweep=figure2_tuned", "+tags.variant=tuned"]}
+METHODS = {1: ("lqr", "reps", "reps_pseudo", "rwr", "cem"), 2: ("gps", "mdgps", "rwr_nn", "cem_nn")}
 
 
 def preset_of(row: dict) -> str:
-    """The conf/preset name of a study row: ours (lqr) by prior and samples (gmm5, none20), the
-    others by method and samples (reps20, rwr20, cem20)."""
-    name = f"{row['prior']}{row['samples']}" if row["method"] == "lqr" else f"{row['method']}{row['samples']}"
+    """The conf/preset name of a study row: ours (lqr) by prior and samples (gmm5, none20), GPS
+    and MDGPS by method, prior and samples (mdgps_gmm5), the others by method and samples
+    (reps20, rwr20, cem20, rwr_nn20)."""
+    if row["method"] == "lqr":
+        name = f"{row['prior']}{row['samples']}"
+    elif row["method"] in ("gps", "mdgps"):
+        name = f"{row['method']}_{row['prior']}{row['samples']}"
+    else:
+        name = f"{row['method']}{row['samples']}"
     if not (PRESETS / f"{name}.yaml").exists():
         raise SystemExit(f"figure1_tuned: no preset {name!r} in {PRESETS} for the study "
                          f"{row['task']} / {row['method']} ({row['samples']} samples)")
     return name
 
 
-def commands(table: Path, extra: list[str]) -> list[list[str]]:
-    """One gpsexp command per study's best trial in the tuning table (tuning_table.csv)."""
-    rows = [r for r in csv.DictReader(table.open()) if r["best"] == "True"]
+def commands(table: Path, extra: list[str], figure: int = 1) -> list[list[str]]:
+    """One gpsexp command per best trial of a study of Figure ``figure``'s methods in the tuning
+    table (tuning_table.csv)."""
+    rows = [r for r in csv.DictReader(table.open()) if r["best"] == "True" and r["method"] in METHODS[figure]]
     if not rows:
-        raise SystemExit(f"figure1_tuned: no best trial in {table} (is it gpsexp-report's tuning_table.csv?)")
+        raise SystemExit(f"figure1_tuned: no best trial of Figure {figure}'s methods ({', '.join(METHODS[figure])}) "
+                         f"in {table} (is it gpsexp-report's tuning_table.csv?)")
     out = []
     for r in rows:
         if "," in r["parameter"] or not r["parameter"]:
             raise SystemExit(f"figure1_tuned: the study {r['task']} / {r['method']} searched "
                              f"{r['parameter'] or 'no parameter'!r}; one parameter per study is supported")
         out.append(["gpsexp", f"task={r['task']}", f"+preset={preset_of(r)}", f"{r['parameter']}={r['value']}",
-                    *BUDGET, *extra])
+                    *BUDGETS[figure], *extra])
     return out
 
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("table", type=Path, help="tuning_table.csv written by gpsexp-report --figure tuning")
+    p.add_argument("--figure", type=int, choices=(1, 2), default=1, help="the figure whose methods' studies to run")
     p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     p.add_argument("overrides", nargs="*", help="extra overrides for every gpsexp command")
     a = p.parse_intermixed_args(argv)
     if not a.table.is_file():
         raise SystemExit(f"figure1_tuned: {a.table} is not a file (run gpsexp-report --figure tuning first)")
-    for cmd in commands(a.table, a.overrides):
+    for cmd in commands(a.table, a.overrides, a.figure):
         print(shlex.join(cmd), flush=True)
         if not a.dry_run:
             rc = subprocess.run(cmd).returncode

@@ -183,3 +183,13 @@ def test_figure2_study_minimizes_the_policy_metric(tmp_path):
     assert len(rows) == 2 and {r["metric"] for r in rows} == {"policy_target_distance"}
     for r in rows:
         assert float(r["final"]) == pytest.approx(finals[float(r["value"])], rel=1e-12)
+    # the tuned launch for Figure 2 (sweeps/figure1_tuned.py --figure 2); Figure 1 has no such study
+    spec = importlib.util.spec_from_file_location("figure1_tuned", ROOT / "sweeps/figure1_tuned.py")
+    ft = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ft)
+    (cmd,) = ft.commands(tmp_path / "rep/tuning_table.csv", [], figure=2)
+    assert cmd[:3] == ["gpsexp", "task=reach2d", "+preset=mdgps_gmm5"]
+    assert float(cmd[3].split("=")[1]) == pytest.approx(best["best_params"]["algo.kl_step"])
+    assert "+tags.figure=2" in cmd and "+tags.sweep=figure2_tuned" in cmd and "render_every=5" in cmd
+    with pytest.raises(SystemExit, match="no best trial of Figure 1's methods"):
+        ft.commands(tmp_path / "rep/tuning_table.csv", [], figure=1)
