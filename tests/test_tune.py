@@ -55,18 +55,28 @@ def test_tune_configs_search_keys_that_exist(path):
     assert len(TUNE) >= 4  # ours (kl_step), REPS, RWR, CEM
 
 
+def _study(tmp_path, config: str, *overrides: str) -> tuple[dict, MlflowClient, str]:
+    """A real two-trial Optuna study of sweeps/<config>.yaml on reach2d (1 seed, 2 iterations):
+    (its optimization_results.yaml, a client of its store, the experiment id)."""
+    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"} | {"OMP_NUM_THREADS": "1"}
+    p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "-m", "--config-dir", str(ROOT / "sweeps"),
+                        "--config-name", config, "task=reach2d", "seeds=1", *overrides, "iterations=2",
+                        "hydra.sweeper.n_trials=2", f"output_root={tmp_path}"],
+                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=900)
+    assert p.returncode == 0, p.stderr[-2000:]
+    algo = yaml.safe_load((ROOT / "sweeps" / f"{config}.yaml").read_text())["defaults"][1]["/preset"]
+    name = {"gmm5": "lqr", "mdgps_gmm5": "mdgps"}[algo]
+    best = yaml.safe_load((tmp_path / f"multirun/tune/reach2d-{name}/optimization_results.yaml").read_text())
+    client = MlflowClient(f"sqlite:///{tmp_path}/mlflow.db")
+    return best, client, client.get_experiment_by_name("gpsexp").experiment_id
+
+
 @pytest.mark.skipif(importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is None,
                     reason="hydra-optuna-sweeper not installed (pip install -e '.[tune]')")
 def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"} | {"OMP_NUM_THREADS": "1"}
-    p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "-m", "--config-dir", str(ROOT / "sweeps"),
-                        "--config-name", "tune_lqr", "task=reach2d", "seeds=1", "max_samples=10", "iterations=2",
-                        "hydra.sweeper.n_trials=2", f"output_root={tmp_path}"],
-                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
-    assert p.returncode == 0, p.stderr[-2000:]
-    best = yaml.safe_load((tmp_path / "multirun/tune/reach2d-lqr/optimization_results.yaml").read_text())
-    client = MlflowClient(f"sqlite:///{tmp_path}/mlflow.db")
-    exp = client.get_experiment_by_name("gpsexp")
+    best, client, eid = _study(tmp_path, "tune_lqr", "max_samples=10")
+    exp = client.get_experiment(eid)
     parents = [r for r in client.search_runs([exp.experiment_id], "tags.sweep = 'tune'")
                if "mlflow.parentRunId" not in r.data.tags]
     assert len(parents) == 2 and all(r.info.status == "FINISHED" for r in parents)
@@ -155,15 +165,8 @@ def test_figure2_study_minimizes_the_policy_metric(tmp_path):
     """A real two-trial study of sweeps/tune_mdgps.yaml (objective=policy) on reach2d: the best
     value is the lower of the trials' final noise-free policy metrics (policy_target_distance: no
     held-out condition), not the samples' target_distance, and the tuning table reads the same."""
-    env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"} | {"OMP_NUM_THREADS": "1"}
-    p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "-m", "--config-dir", str(ROOT / "sweeps"),
-                        "--config-name", "tune_mdgps", "task=reach2d", "seeds=1", "iterations=2",
-                        "hydra.sweeper.n_trials=2", f"output_root={tmp_path}"],
-                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=900)
-    assert p.returncode == 0, p.stderr[-2000:]
-    best = yaml.safe_load((tmp_path / "multirun/tune/reach2d-mdgps/optimization_results.yaml").read_text())
-    client = MlflowClient(f"sqlite:///{tmp_path}/mlflow.db")
-    exp = client.get_experiment_by_name("gpsexp")
+    best, client, eid = _study(tmp_path, "tune_mdgps")
+    exp = client.get_experiment(eid)
     finals, sample_finals = {}, {}
     for r in client.search_runs([exp.experiment_id], "tags.sweep = 'tune'"):
         if "mlflow.parentRunId" in r.data.tags:
