@@ -33,9 +33,8 @@ from omegaconf import OmegaConf  # noqa: E402
 
 from gpsexp import gp as gplib  # noqa: E402
 from gpsexp.algos import make_algorithm  # noqa: E402
-from gpsexp.algos.pilco import select_subset, trajectory_cost, transitions  # noqa: E402
+from gpsexp.algos.pilco import trajectory_cost  # noqa: E402
 from gpsexp.config import compose  # noqa: E402
-from gpsexp.sampling import sample_controller, smooth_noise  # noqa: E402
 from gpsexp.tasks import make_task  # noqa: E402
 
 
@@ -64,14 +63,9 @@ def measure(task_name: str, gp_points: int, evals: int) -> dict:
     acfg = alg.cfg
     c = alg.conds[0]
     c0 = time.process_time()
-    noise = smooth_noise(c.noise_rng, alg.N, task.T, task.dU, acfg["noise_sigma"], acfg["noise_renormalize"])
-    batch = sample_controller(task, c.cond, c.ctrl, noise)
-    sample_controller(task, c.cond, c.ctrl, np.zeros((1, task.T, task.dU)))
+    c.collect(alg.N, acfg)  # the first iteration's steps of PILCO.iterate, one condition
     c1 = time.process_time()
-    inp, out = transitions(batch.X, batch.U)
-    idx = select_subset(len(inp), gp_points, c.subset_rng)
-    hyp, _ = gplib.fit_hyperparameters(inp[idx], out[idx], maxiter=acfg["gp_maxiter"])
-    model = gplib.GP(inp[idx], out[idx], hyp)
+    model, _ = c.fit_model(acfg)
     c2 = time.process_time()
     x0, tgt, W = gplib._t(c.cond.x0), gplib._t(c.target), gplib._t(c.W)
     cov = gplib._t(c.ctrl.cov)
@@ -85,7 +79,7 @@ def measure(task_name: str, gp_points: int, evals: int) -> dict:
         times.append(time.process_time() - e0)
     ev = float(np.median(times))
     n_eval = acfg["policy_maxiter"] + 1
-    return {"task": task_name, "T": task.T, "dX": task.dX, "dU": task.dU, "n": len(idx),
+    return {"task": task_name, "T": task.T, "dX": task.dX, "dU": task.dU, "n": model.X.shape[0],
             "sample_s": c1 - c0, "fit_s": c2 - c1, "eval_s": ev, "step_ms": ev / (task.T - 1) * 1e3,
             "n_eval": n_eval, "iter_s": (c1 - c0) + (c2 - c1) + n_eval * ev}
 

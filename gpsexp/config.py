@@ -40,6 +40,21 @@ def _nonneg_int(cfg, key: str) -> None:
         raise ConfigError(f"{key}={v!r} is not allowed: {key} must be an integer >= 0")
 
 
+OBJECTIVES = ("task", "policy")  # config ``objective``: what a tuning sweep minimizes
+
+
+def objective_key(metric: str, which: str, has_test: bool) -> str:
+    """The logged key a tuning sweep's ``objective`` reads for a task metric ``metric``: "task",
+    the samples' ``metric``; "policy", the noise-free policy's on the held-out conditions
+    (``test_<metric>``) when there are some (``has_test``), else on the training ones
+    (``policy_<metric>``)."""
+    if which not in OBJECTIVES:
+        raise ValueError(f"objective={which!r} is not allowed; allowed: {', '.join(OBJECTIVES)}")
+    if which == "task":
+        return metric
+    return f"{'test' if has_test else 'policy'}_{metric}"
+
+
 def validate(cfg: DictConfig) -> None:
     """Raise ConfigError for values no experiment could run with."""
     for key in ("samples", "seeds", "iterations"):
@@ -71,8 +86,8 @@ def validate(cfg: DictConfig) -> None:
     if uri is not None and not isinstance(uri, str):
         raise ConfigError(f"tracking_uri={uri!r} is not allowed: give a URI string or null")
     obj = cfg.get("objective", "task")
-    if obj not in ("task", "policy"):
-        raise ConfigError(f"objective={obj!r} is not allowed; allowed: task, policy")
+    if obj not in OBJECTIVES:
+        raise ConfigError(f"objective={obj!r} is not allowed; allowed: {', '.join(OBJECTIVES)}")
     res = cfg.get("resume")
     if not isinstance(res, (bool, str)):
         raise ConfigError(f"resume={res!r} is not allowed: use true, false or a parent run id")

@@ -97,6 +97,7 @@ from pathlib import Path
 import numpy as np
 
 from gpsexp import tracking, tuning
+from gpsexp.config import OBJECTIVES, objective_key
 
 __all__ = ["ReportError", "THRESHOLDS", "LOG_DECADES", "Launch", "Curve", "check_store", "load_launches",
            "choose_launch", "align", "collect", "curve_label", "use_log_scale", "figure", "summary_rows",
@@ -396,10 +397,9 @@ def load_launches(client, exp_id: str, tasks: list[str] | None = None) -> list[L
         total = max(_int(pparams.get("seeds"), 0) or _int(params.get("seeds"), 0) or 0, len(rs))
         algo = t.get("algo", "?")
         method = method_of(algo, params)
-        objective = metric
-        if (pparams.get("objective") or params.get("objective")) == "policy":  # as runner.objective_metric
-            have = {k for r in rs for k in r.data.metrics}
-            objective = next((k for k in (f"test_{metric}", f"policy_{metric}") if k in have), f"policy_{metric}")
+        which = pparams.get("objective") or params.get("objective") or "task"
+        objective = objective_key(metric, which if which in OBJECTIVES else "task",
+                                  any(f"test_{metric}" in r.data.metrics for r in rs))
         la = Launch(pid, t.get("task", "?"), algo, prior, window, _int(t.get("samples"), 0),
                     metric, goal, total, int(start or 0), rs, method=method,
                     pseudo=_int(params.get("algo.pseudo_samples"), 500) if method == "reps_pseudo" else None,

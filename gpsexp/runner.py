@@ -727,11 +727,9 @@ def objective_metric(task, which: str = "task") -> str:
     task metric of the samples (``task.metric_name``); "policy", the noise-free policy's on the
     held-out conditions where the task has them (``test_<metric>``), else on the training ones
     (``policy_<metric>``): what Figure 2 plots, for the algorithms that train a policy."""
-    if which == "task":
-        return task.metric_name
-    if which == "policy":
-        return f"{'test' if task.test_conditions else 'policy'}_{task.metric_name}"
-    raise ValueError(f"objective={which!r} is not allowed; allowed: task, policy")
+    from gpsexp.config import objective_key
+
+    return objective_key(task.metric_name, which, bool(task.test_conditions))
 
 
 def _label_metric(results: list[SeedResult], task, which: str = "task") -> None:

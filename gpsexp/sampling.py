@@ -121,10 +121,8 @@ def _batch(task, cond, X: np.ndarray, U_cmd: np.ndarray, noise: np.ndarray,
     else:
         U = U_cmd
     kin = task.batch_kinematics(X, cond) if kinematics and hasattr(task, "batch_kinematics") else None
-    if kin is not None:
-        cost, metric = task.evaluate(X, U, cond, kin=kin)
-    elif hasattr(task, "evaluate"):  # one kinematics pass for both
-        cost, metric = task.evaluate(X, U, cond)
+    if hasattr(task, "evaluate"):  # one kinematics pass for both (kin: the one already made)
+        cost, metric = task.evaluate(X, U, cond) if kin is None else task.evaluate(X, U, cond, kin=kin)
     else:
         cost, metric = task.cost(X, U, cond), task.metric(X, cond)
     return SampleBatch(X, U, task.observe(X), cost, metric, noise, U_cmd, kin)

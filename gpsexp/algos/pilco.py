@@ -253,6 +253,25 @@ class _Condition:
         self.X = np.zeros((0, task.T, task.dX))
         self.U = np.zeros((0, task.T, task.dU))
 
+    def collect(self, N: int, cfg: dict):
+        """N rollouts of the controller with smoothed exploration noise, added to the condition's
+        data, and one noise-free rollout: (batch, evaluation batch)."""
+        task = self.task
+        noise = smooth_noise(self.noise_rng, N, task.T, task.dU, cfg["noise_sigma"], cfg["noise_renormalize"])
+        batch = sample_controller(task, self.cond, self.ctrl, noise)
+        ev = sample_controller(task, self.cond, self.ctrl, np.zeros((1, task.T, task.dU)))
+        self.X = np.concatenate([self.X, batch.X])
+        self.U = np.concatenate([self.U, batch.U])
+        return batch, ev
+
+    def fit_model(self, cfg: dict) -> tuple[gplib.GP, float]:
+        """The GP dynamics model on ``gp_points`` of all transitions so far: (model, negative log
+        marginal likelihood)."""
+        inp, out = transitions(self.X, self.U)
+        idx = select_subset(len(inp), cfg["gp_points"], self.subset_rng)
+        hyp, nlml = gplib.fit_hyperparameters(inp[idx], out[idx], maxiter=cfg["gp_maxiter"])
+        return gplib.GP(inp[idx], out[idx], hyp), nlml
+
     def state_dict(self) -> dict:
         return {"ctrl": self.ctrl.state_dict(), "X": self.X, "U": self.U,
                 "noise_rng": self.noise_rng.bit_generator.state, "subset_rng": self.subset_rng.bit_generator.state}
@@ -292,17 +311,11 @@ class PILCO:
         for c in self.conds:
             label = c.cond.label
             t0 = time.perf_counter()
-            noise = smooth_noise(c.noise_rng, self.N, task.T, task.dU, cfg["noise_sigma"], cfg["noise_renormalize"])
-            batches[label] = batch = sample_controller(task, c.cond, c.ctrl, noise)
-            evals[label] = sample_controller(task, c.cond, c.ctrl, np.zeros((1, task.T, task.dU)))
+            batch, evals[label] = c.collect(self.N, cfg)
+            batches[label] = batch
             J_act = float(gplib.saturating_cost(batch.X[:, 1:], c.target, c.W).mean())
-            c.X = np.concatenate([c.X, batch.X])
-            c.U = np.concatenate([c.U, batch.U])
             t1 = time.perf_counter()
-            inp, out = transitions(c.X, c.U)
-            idx = select_subset(len(inp), cfg["gp_points"], c.subset_rng)
-            hyp, nlml = gplib.fit_hyperparameters(inp[idx], out[idx], maxiter=cfg["gp_maxiter"])
-            model = gplib.GP(inp[idx], out[idx], hyp)
+            model, nlml = c.fit_model(cfg)
             t2 = time.perf_counter()
             c.ctrl, J_prev, J_pred, res = optimize_controller(
                 model, c.cond.x0, c.ctrl, c.target, c.W, cfg["policy_maxiter"],
@@ -312,8 +325,9 @@ class PILCO:
             times["time/sample_s"] += t1 - t0
             times["time/fit_s"] += t2 - t1
             times["time/opt_s"] += t3 - t2
-            diags.append({"J_prev": J_prev, "J_pred": J_pred, "J_act": J_act, "gp_points": len(idx),
-                          "gp_nlml": nlml / (len(idx) * task.dX), "lbfgs_iterations": res.nit,
+            n = model.X.shape[0]  # the GP's training points
+            diags.append({"J_prev": J_prev, "J_pred": J_pred, "J_act": J_act, "gp_points": n,
+                          "gp_nlml": nlml / (n * task.dX), "lbfgs_iterations": res.nit,
                           "lbfgs_evaluations": res.nfev})
         name = task.metric_name
         metrics = sample_metrics(name, batches, evals)
