@@ -143,7 +143,7 @@ class LocalTrajectory:
 
     def fit(self, batch) -> tuple[LinearGaussianDynamics, QuadraticCost]:
         """Quadratic cost expansion around the samples and the dynamics fit (Sec. 3.2)."""
-        if batch.kin is not None:  # the sampler's kinematics pass, reused
+        if getattr(batch, "kin", None) is not None:  # the sampler's kinematics pass (any object with X, U fits)
             cost = self.task.cost_expansion(batch.X, batch.U, self.cond, kin=batch.kin)
         else:
             cost = self.task.cost_expansion(batch.X, batch.U, self.cond)
