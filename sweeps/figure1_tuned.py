@@ -2,19 +2,24 @@
 with ``--figure 2``).
 
     gpsexp-report --figure tuning --out outputs/tuning              # tuning_table.csv of sweeps/tune_*.yaml
-    python sweeps/figure1_tuned.py outputs/tuning/tuning_table.csv [--figure 2] [--dry-run] [override ...]
+    python sweeps/figure1_tuned.py outputs/tuning/tuning_table.csv [--figure 2] [--defaults] [--dry-run] [override ...]
     gpsexp-report --figure 1
 
-For the best trial of each study in the table (one per task and method) this runs one launch at
-the budget of ``figure1_budget.yaml`` (2 seeds, at most 30 iterations and 600 samples per seed,
-renders every 10 iterations), on held-out seeds 100 and 101 (the studies ran seeds 0 and 1), of the study's preset (lqr with the GMM and 5 samples: gmm5; reps,
-rwr, cem with 20 samples: reps20, rwr20, cem20) with the best value of the searched parameter,
-tagged ``figure=1``, ``sweep=figure1_tuned`` and ``variant=tuned`` (its own configuration and
-legend entry, beside the default launches of the same store). Extra arguments are passed to every
+For each study in the table (one per task and method) this runs one launch at the budget of
+``figure1_budget.yaml`` (2 seeds, at most 30 iterations and 600 samples per seed, renders every
+10 iterations), on held-out seeds 100 and 101 (the studies ran seeds 0 and 1), of the study's
+preset (lqr with the GMM and 5 samples: gmm5; reps, rwr, cem with 20 samples: reps20, rwr20,
+cem20) at the study's tuned value, tagged ``figure=1``, ``sweep=figure1_tuned`` and
+``variant=tuned`` (its own configuration and legend entry, beside the default launches of the
+same store). The tuned value is the best of the study's trials and of its default launch (tag
+``variant=default``, same seeds and budget): where the default beat every trial, the tuned launch
+runs the default value. ``--defaults`` also runs each study's default setting on the same held-out
+seeds (tag ``variant=default_heldout``), so that tuned and default compare on seeds neither was
+chosen on; it is skipped where the tuned value is the default. Extra arguments are passed to every
 ``gpsexp`` command (e.g. ``output_root=...``). ``--dry-run`` prints the commands only.
 ``--figure 2``: the studies of Figure 2's methods (gps, mdgps: presets gps_gmm5, mdgps_gmm5; rwr_nn,
 cem_nn with 20 samples), each at ``figure2_budget.yaml``'s budget (2 seeds, at most 30 iterations
-and 600 samples, renders every 5), tagged ``figure=2``, ``sweep=figure2_tuned``, ``variant=tuned``.
+and 600 samples, renders every 5), tagged ``figure=2``, ``sweep=figure2_tuned``.
 """
 from __future__ import annotations
 
@@ -28,10 +33,10 @@ from pathlib import Path
 PRESETS = Path(__file__).resolve().parent.parent / "conf" / "preset"
 # seed=100: held-out seeds (100, 101). The studies chose each value on seeds 0 and 1, where its
 # result is biased towards luck (the best of 8 noisy trials); fresh seeds measure it without that.
-BUDGET = ["seed=100", "seeds=2", "iterations=30", "max_samples=600", "render_every=10",
-          "+tags.figure=1", "+tags.sweep=figure1_tuned", "+tags.variant=tuned"]
-BUDGETS = {1: BUDGET, 2: ["seed=100", "seeds=2", "iterations=30", "max_samples=600", "render_every=5",
-                          "+tags.figure=2", "+tags.sweep=figure2_tuned", "+tags.variant=tuned"]}
+BUDGETS = {1: ["seed=100", "seeds=2", "iterations=30", "max_samples=600", "render_every=10",
+              "+tags.figure=1", "+tags.sweep=figure1_tuned"],
+           2: ["seed=100", "seeds=2", "iterations=30", "max_samples=600", "render_every=5",
+               "+tags.figure=2", "+tags.sweep=figure2_tuned"]}
 METHODS = {1: ("lqr", "reps", "reps_pseudo", "rwr", "cem"), 2: ("gps", "mdgps", "rwr_nn", "cem_nn")}
 
 
@@ -51,20 +56,46 @@ def preset_of(row: dict) -> str:
     return name
 
 
-def commands(table: Path, extra: list[str], figure: int = 1) -> list[list[str]]:
-    """One gpsexp command per best trial of a study of Figure ``figure``'s methods in the tuning
-    table (tuning_table.csv)."""
-    rows = [r for r in csv.DictReader(table.open()) if r["best"] == "True" and r["method"] in METHODS[figure]]
-    if not rows:
+def tuned_rows(table: Path, figure: int = 1) -> list[tuple[dict, dict | None]]:
+    """Per study of Figure ``figure``'s methods in the tuning table (tuning_table.csv): (the row
+    whose value the tuned launch runs, the study's default row or None). The tuned row is the
+    better of the best trial and the default launch by the study's goal (min or max of ``final``)."""
+    rows = list(csv.DictReader(table.open()))
+    studies: dict[tuple, dict] = {}
+    for r in rows:
+        if r["method"] in METHODS[figure]:
+            studies.setdefault((r["task"], r["method"], r["prior"], r["samples"], r["parameter"]), {})
+            if r["best"] == "True" or r["role"] == "default":
+                studies[(r["task"], r["method"], r["prior"], r["samples"], r["parameter"])][
+                    "best" if r["best"] == "True" else "default"] = r
+    out = []
+    for (task, method, *_), s in studies.items():
+        if "best" not in s:
+            continue
+        best, default = s["best"], s.get("default")
+        sign = -1.0 if best["goal"] == "max" else 1.0
+        if default is not None and sign * float(default["final"]) < sign * float(best["final"]):
+            best = default
+        out.append((best, default))
+    if not out:
         raise SystemExit(f"figure1_tuned: no best trial of Figure {figure}'s methods ({', '.join(METHODS[figure])}) "
                          f"in {table} (is it gpsexp-report's tuning_table.csv?)")
+    return out
+
+
+def commands(table: Path, extra: list[str], figure: int = 1, defaults: bool = False) -> list[list[str]]:
+    """The gpsexp commands of Figure ``figure``'s tuned launches (tuned_rows), one per study, each
+    followed with ``defaults`` by the study's default setting on the same seeds (unless the tuned
+    value is the default)."""
     out = []
-    for r in rows:
+    for r, default in tuned_rows(table, figure):
         if "," in r["parameter"] or not r["parameter"]:
             raise SystemExit(f"figure1_tuned: the study {r['task']} / {r['method']} searched "
                              f"{r['parameter'] or 'no parameter'!r}; one parameter per study is supported")
-        out.append(["gpsexp", f"task={r['task']}", f"+preset={preset_of(r)}", f"{r['parameter']}={r['value']}",
-                    *BUDGETS[figure], *extra])
+        head = ["gpsexp", f"task={r['task']}", f"+preset={preset_of(r)}"]
+        out.append([*head, f"{r['parameter']}={r['value']}", *BUDGETS[figure], "+tags.variant=tuned", *extra])
+        if defaults and r["role"] != "default":
+            out.append([*head, *BUDGETS[figure], "+tags.variant=default_heldout", *extra])
     return out
 
 
@@ -72,12 +103,14 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("table", type=Path, help="tuning_table.csv written by gpsexp-report --figure tuning")
     p.add_argument("--figure", type=int, choices=(1, 2), default=1, help="the figure whose methods' studies to run")
+    p.add_argument("--defaults", action="store_true",
+                   help="also run each study's default setting on the held-out seeds (variant=default_heldout)")
     p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     p.add_argument("overrides", nargs="*", help="extra overrides for every gpsexp command")
     a = p.parse_intermixed_args(argv)
     if not a.table.is_file():
         raise SystemExit(f"figure1_tuned: {a.table} is not a file (run gpsexp-report --figure tuning first)")
-    for cmd in commands(a.table, a.overrides, a.figure):
+    for cmd in commands(a.table, a.overrides, a.figure, a.defaults):
         print(shlex.join(cmd), flush=True)
         if not a.dry_run:
             rc = subprocess.run(cmd).returncode

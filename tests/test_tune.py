@@ -117,14 +117,14 @@ def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
     assert len(reports) == 1
     assert {f.path for f in client.list_artifacts(reports[0].info.run_id)} >= {"tuning_table.md", "tuning_table.csv"}
 
-    # sweeps/figure1_tuned.py turns the table into one launch per study at its best value
-    spec = importlib.util.spec_from_file_location("figure1_tuned", ROOT / "sweeps/figure1_tuned.py")
-    ft = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ft)
+    # sweeps/figure1_tuned.py turns the table into one launch per study at its best value (the
+    # best trial's, or the default's where the default's final is lower)
+    ft = _figure1_tuned()
     (cmd,) = ft.commands(tmp_path / "rep/tuning_table.csv", ["output_root=x"])
     assert cmd[:3] == ["gpsexp", "task=reach2d", "+preset=gmm5"]
     key, val = cmd[3].split("=")
-    assert key == "algo.kl_step" and float(val) == pytest.approx(best["best_params"]["algo.kl_step"])
+    tuned = 0.2 if float(dflt["final"]) < best["best_value"] else best["best_params"]["algo.kl_step"]
+    assert key == "algo.kl_step" and float(val) == pytest.approx(tuned)
     assert "iterations=30" in cmd and "max_samples=600" in cmd and cmd[-1] == "output_root=x"
     # the command runs (shortened by later overrides) and its runs carry the tuned tags
     run = [sys.executable, "-m", "gpsexp.cli", *cmd[1:-1], "iterations=1", "seeds=1", "render_every=0",
@@ -136,7 +136,7 @@ def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
                  if "mlflow.parentRunId" not in r.data.tags]
     assert {k: parent.data.tags.get(k) for k in ("figure", "sweep", "variant")} == \
         {"figure": "1", "sweep": "figure1_tuned", "variant": "tuned"}
-    assert float(parent.data.params["algo.kl_step"]) == pytest.approx(best["best_params"]["algo.kl_step"])
+    assert float(parent.data.params["algo.kl_step"]) == pytest.approx(tuned)
     assert parent.data.params["seed"] == "100"
 
 
@@ -187,12 +187,56 @@ def test_figure2_study_minimizes_the_policy_metric(tmp_path):
     for r in rows:
         assert float(r["final"]) == pytest.approx(finals[float(r["value"])], rel=1e-12)
     # the tuned launch for Figure 2 (sweeps/figure1_tuned.py --figure 2); Figure 1 has no such study
-    spec = importlib.util.spec_from_file_location("figure1_tuned", ROOT / "sweeps/figure1_tuned.py")
-    ft = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ft)
+    ft = _figure1_tuned()
     (cmd,) = ft.commands(tmp_path / "rep/tuning_table.csv", [], figure=2)
     assert cmd[:3] == ["gpsexp", "task=reach2d", "+preset=mdgps_gmm5"]
     assert float(cmd[3].split("=")[1]) == pytest.approx(best["best_params"]["algo.kl_step"])
     assert "+tags.figure=2" in cmd and "+tags.sweep=figure2_tuned" in cmd and "render_every=5" in cmd
     with pytest.raises(SystemExit, match="no best trial of Figure 1's methods"):
         ft.commands(tmp_path / "rep/tuning_table.csv", [], figure=1)
+
+
+def _figure1_tuned():
+    spec = importlib.util.spec_from_file_location("figure1_tuned", ROOT / "sweeps/figure1_tuned.py")
+    ft = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ft)
+    return ft
+
+
+def test_tuned_value_is_the_better_of_the_best_trial_and_the_default(tmp_path):
+    """sweeps/figure1_tuned.py on a hand-written tuning table: a study whose best trial beats its
+    default runs the trial's value (and, with --defaults, the default on the same held-out seeds);
+    one whose default beats every trial runs the default once; a goal of max (the swimmer's
+    distance) ranks the larger final first; a study without a default launch runs its best trial
+    (and the preset's default beside it)."""
+    head = "task,method,prior,samples,parameter,value,role,best,metric,goal,final,final_std,seeds,parent_run"
+    rows = ["peg2d_holes,rwr_nn,,20,algo.beta,1.0,default,False,test_target_distance,min,0.96,0,2,a",
+            "peg2d_holes,rwr_nn,,20,algo.beta,6.07,trial,True,test_target_distance,min,0.64,0,2,b",
+            "peg2d_holes,rwr_nn,,20,algo.beta,2.69,trial,False,test_target_distance,min,0.89,0,2,c",
+            "peg2d_holes,cem_nn,,20,algo.elite_fraction,0.2,default,False,test_target_distance,min,0.954,0,2,d",
+            "peg2d_holes,cem_nn,,20,algo.elite_fraction,0.27,trial,True,test_target_distance,min,0.960,0,2,e",
+            "swimmer,mdgps,gmm,5,algo.kl_step,1.0,default,False,policy_distance_travelled,max,0.30,0,2,f",
+            "swimmer,mdgps,gmm,5,algo.kl_step,2.5,trial,True,policy_distance_travelled,max,0.20,0,2,g",
+            "swimmer,cem_nn,,20,algo.elite_fraction,0.4,trial,True,policy_distance_travelled,max,0.5,0,2,h",
+            "swimmer,lqr,gmm,5,algo.kl_step,3.0,trial,True,distance_travelled,max,2.0,0,2,i"]  # a Figure 1 study
+    table = tmp_path / "tuning_table.csv"
+    table.write_text("\n".join([head, *rows]) + "\n")
+    ft = _figure1_tuned()
+    picked = {(r["task"], r["method"]): (r["value"], r["role"], d is not None) for r, d in ft.tuned_rows(table, 2)}
+    assert picked == {("peg2d_holes", "rwr_nn"): ("6.07", "trial", True),
+                      ("peg2d_holes", "cem_nn"): ("0.2", "default", True),
+                      ("swimmer", "mdgps"): ("1.0", "default", True),
+                      ("swimmer", "cem_nn"): ("0.4", "trial", False)}
+    cmds = [" ".join(c) for c in ft.commands(table, ["output_root=x"], figure=2, defaults=True)]
+    budget = ("seed=100 seeds=2 iterations=30 max_samples=600 render_every=5 +tags.figure=2 "
+              "+tags.sweep=figure2_tuned")
+    assert cmds == [
+        f"gpsexp task=peg2d_holes +preset=rwr_nn20 algo.beta=6.07 {budget} +tags.variant=tuned output_root=x",
+        f"gpsexp task=peg2d_holes +preset=rwr_nn20 {budget} +tags.variant=default_heldout output_root=x",
+        f"gpsexp task=peg2d_holes +preset=cem_nn20 algo.elite_fraction=0.2 {budget} +tags.variant=tuned output_root=x",
+        f"gpsexp task=swimmer +preset=mdgps_gmm5 algo.kl_step=1.0 {budget} +tags.variant=tuned output_root=x",
+        f"gpsexp task=swimmer +preset=cem_nn20 algo.elite_fraction=0.4 {budget} +tags.variant=tuned output_root=x",
+        f"gpsexp task=swimmer +preset=cem_nn20 {budget} +tags.variant=default_heldout output_root=x"]
+    assert len(ft.commands(table, [], figure=2)) == 4  # without --defaults: the tuned launches only
+    (lqr,) = ft.commands(table, [], figure=1)
+    assert lqr[:4] == ["gpsexp", "task=swimmer", "+preset=gmm5", "algo.kl_step=3.0"]
