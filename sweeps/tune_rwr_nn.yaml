@@ -5,7 +5,8 @@
 # Figure 2 the objective is the noise-free policy's final metric on the held-out conditions (on
 # the training ones where a task has none: objective=policy), and the budget is figure2_budget's
 # 600 rollouts per seed (all conditions) for every Figure 2 method, since 300 would leave the
-# 20-sample baselines 3 iterations on the 4-hole tasks.
+# 20-sample baselines 3 iterations on the 4-hole tasks, and figure2_budget's 30 iterations (on the
+# one-condition swimmer and walker ours then gets 150 rollouts, as in the figure).
 defaults:
   - config
   - /preset: rwr_nn20
@@ -15,6 +16,7 @@ defaults:
 
 objective: policy
 max_samples: 600
+iterations: 30
 
 hydra:
   sweeper:
