@@ -403,7 +403,7 @@ def load_launches(client, exp_id: str, tasks: list[str] | None = None) -> list[L
         la = Launch(pid, t.get("task", "?"), algo, prior, window, _int(t.get("samples"), 0),
                     metric, goal, total, int(start or 0), rs, method=method,
                     pseudo=_int(params.get("algo.pseudo_samples"), 500) if method == "reps_pseudo" else None,
-                    figure_tag=t.get("figure"), variant=t.get("variant") or None,
+                    figure_tag=t.get("figure"), variant=variant_of(t, params, pparams),
                     sweep=t.get("sweep") or None, params=dict(pparams), objective_metric=objective)
         for r in la.finished:
             la.hist[r.info.run_id] = {k: _history(client, r.info.run_id, k) for k in ("samples", metric, objective)
@@ -488,6 +488,21 @@ def prior_text(prior: str, window: int | None) -> str:
     if prior == "window":
         return "window prior" if window is None else f"window prior, window {window}"
     return f"prior {prior}"
+
+
+def variant_of(tags: dict, params: dict, parent_params: dict) -> str | None:
+    """A launch's variant: its run tag ``variant``, followed where the tag ``tuned`` names the
+    parameter a tuning study chose (sweeps/figure1_tuned.py) by that parameter's value, e.g.
+    "tuned, kl_step 1.23" or "default_heldout, beta 1"; None without a variant tag."""
+    variant, key = tags.get("variant") or None, tags.get("tuned")
+    if not variant or not key:
+        return variant
+    value = params.get(key, parent_params.get(key))
+    try:
+        value = f"{float(value):.3g}"
+    except (TypeError, ValueError):
+        pass
+    return f"{variant}, {key.rsplit('.', 1)[-1]} {value}" if value is not None else f"{variant}, {key}"
 
 
 def variant_text(variant: str | None) -> str:

@@ -11,7 +11,7 @@ For each study in the table (one per task and method) this runs one launch at th
 preset (lqr with the GMM and 5 samples: gmm5; reps, rwr, cem with 20 samples: reps20, rwr20,
 cem20) at the study's tuned value, tagged ``figure=1``, ``sweep=figure1_tuned`` and
 ``variant=tuned`` (its own configuration and legend entry, beside the default launches of the
-same store). The tuned value is the best of the study's trials and of its default launch (tag
+same store) and ``tuned=<parameter>`` (the legend shows its value: "[tuned, beta 2.69]"). The tuned value is the best of the study's trials and of its default launch (tag
 ``variant=default``, same seeds and budget): where the default beat every trial, the tuned launch
 runs the default value. ``--defaults`` also runs each study's default setting on the same held-out
 seeds (tag ``variant=default_heldout``), so that tuned and default compare on seeds neither was
@@ -93,9 +93,10 @@ def commands(table: Path, extra: list[str], figure: int = 1, defaults: bool = Fa
             raise SystemExit(f"figure1_tuned: the study {r['task']} / {r['method']} searched "
                              f"{r['parameter'] or 'no parameter'!r}; one parameter per study is supported")
         head = ["gpsexp", f"task={r['task']}", f"+preset={preset_of(r)}"]
-        out.append([*head, f"{r['parameter']}={r['value']}", *BUDGETS[figure], "+tags.variant=tuned", *extra])
+        tag = f"+tags.tuned={r['parameter']}"  # the report's legend gives the parameter's value
+        out.append([*head, f"{r['parameter']}={r['value']}", *BUDGETS[figure], "+tags.variant=tuned", tag, *extra])
         if defaults and r["role"] != "default":
-            out.append([*head, *BUDGETS[figure], "+tags.variant=default_heldout", *extra])
+            out.append([*head, *BUDGETS[figure], "+tags.variant=default_heldout", tag, *extra])
     return out
 
 

@@ -134,9 +134,13 @@ def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
     tc = MlflowClient(f"sqlite:///{tmp_path}/tuned/mlflow.db")
     (parent,) = [r for r in tc.search_runs([tc.get_experiment_by_name("gpsexp").experiment_id])
                  if "mlflow.parentRunId" not in r.data.tags]
-    assert {k: parent.data.tags.get(k) for k in ("figure", "sweep", "variant")} == \
-        {"figure": "1", "sweep": "figure1_tuned", "variant": "tuned"}
+    assert {k: parent.data.tags.get(k) for k in ("figure", "sweep", "variant", "tuned")} == \
+        {"figure": "1", "sweep": "figure1_tuned", "variant": "tuned", "tuned": "algo.kl_step"}
     assert float(parent.data.params["algo.kl_step"]) == pytest.approx(tuned)
+    # the report's legend names the tuned value
+    (la,) = report.load_launches(tc, tc.get_experiment_by_name("gpsexp").experiment_id)
+    assert la.variant == f"tuned, kl_step {tuned:.3g}"
+    assert report.paper_label(report.curves_of(tc, [la], log=lambda *a: None)["reach2d"][0]).endswith(f"[tuned, kl_step {tuned:.3g}] (1 seed)")
     assert parent.data.params["seed"] == "100"
 
 
@@ -191,7 +195,7 @@ def test_figure2_study_minimizes_the_policy_metric(tmp_path):
     (cmd,) = ft.commands(tmp_path / "rep/tuning_table.csv", [], figure=2)
     assert cmd[:3] == ["gpsexp", "task=reach2d", "+preset=mdgps_gmm5"]
     assert float(cmd[3].split("=")[1]) == pytest.approx(best["best_params"]["algo.kl_step"])
-    assert "+tags.figure=2" in cmd and "+tags.sweep=figure2_tuned" in cmd and "render_every=5" in cmd
+    assert "+tags.tuned=algo.kl_step" in cmd and "+tags.figure=2" in cmd and "+tags.sweep=figure2_tuned" in cmd and "render_every=5" in cmd
     with pytest.raises(SystemExit, match="no best trial of Figure 1's methods"):
         ft.commands(tmp_path / "rep/tuning_table.csv", [], figure=1)
 
@@ -231,12 +235,23 @@ def test_tuned_value_is_the_better_of_the_best_trial_and_the_default(tmp_path):
     budget = ("seed=100 seeds=2 iterations=30 max_samples=600 render_every=5 +tags.figure=2 "
               "+tags.sweep=figure2_tuned")
     assert cmds == [
-        f"gpsexp task=peg2d_holes +preset=rwr_nn20 algo.beta=6.07 {budget} +tags.variant=tuned output_root=x",
-        f"gpsexp task=peg2d_holes +preset=rwr_nn20 {budget} +tags.variant=default_heldout output_root=x",
-        f"gpsexp task=peg2d_holes +preset=cem_nn20 algo.elite_fraction=0.2 {budget} +tags.variant=tuned output_root=x",
-        f"gpsexp task=swimmer +preset=mdgps_gmm5 algo.kl_step=1.0 {budget} +tags.variant=tuned output_root=x",
-        f"gpsexp task=swimmer +preset=cem_nn20 algo.elite_fraction=0.4 {budget} +tags.variant=tuned output_root=x",
-        f"gpsexp task=swimmer +preset=cem_nn20 {budget} +tags.variant=default_heldout output_root=x"]
+        f"gpsexp task=peg2d_holes +preset=rwr_nn20 algo.beta=6.07 {budget} +tags.variant=tuned +tags.tuned=algo.beta output_root=x",
+        f"gpsexp task=peg2d_holes +preset=rwr_nn20 {budget} +tags.variant=default_heldout +tags.tuned=algo.beta output_root=x",
+        f"gpsexp task=peg2d_holes +preset=cem_nn20 algo.elite_fraction=0.2 {budget} +tags.variant=tuned +tags.tuned=algo.elite_fraction output_root=x",
+        f"gpsexp task=swimmer +preset=mdgps_gmm5 algo.kl_step=1.0 {budget} +tags.variant=tuned +tags.tuned=algo.kl_step output_root=x",
+        f"gpsexp task=swimmer +preset=cem_nn20 algo.elite_fraction=0.4 {budget} +tags.variant=tuned +tags.tuned=algo.elite_fraction output_root=x",
+        f"gpsexp task=swimmer +preset=cem_nn20 {budget} +tags.variant=default_heldout +tags.tuned=algo.elite_fraction output_root=x"]
     assert len(ft.commands(table, [], figure=2)) == 4  # without --defaults: the tuned launches only
     (lqr,) = ft.commands(table, [], figure=1)
     assert lqr[:4] == ["gpsexp", "task=swimmer", "+preset=gmm5", "algo.kl_step=3.0"]
+    # the legend's variant text: the tag, and with the tag `tuned` the parameter's value
+    from gpsexp.report import variant_of
+
+    assert variant_of({"variant": "tuned", "tuned": "algo.beta"}, {"algo.beta": "6.074996073425697"}, {}) == \
+        "tuned, beta 6.07"
+    assert variant_of({"variant": "default_heldout", "tuned": "algo.beta"}, {}, {"algo.beta": "1.0"}) == \
+        "default_heldout, beta 1"
+    assert variant_of({"variant": "tuned", "tuned": "algo.policy"}, {"algo.policy": "nn"}, {}) == "tuned, policy nn"
+    assert variant_of({"variant": "tuned", "tuned": "algo.gone"}, {}, {}) == "tuned, algo.gone"
+    assert variant_of({"variant": "tuned"}, {}, {}) == "tuned"
+    assert variant_of({"tuned": "algo.beta"}, {"algo.beta": "2"}, {}) is None
