@@ -855,10 +855,21 @@ def paper_figure(fig: PaperFigure, data: dict[str, list[Curve]], yscale: str = "
             if any(ln.get_linestyle() == "--" for ln in ax.get_lines()):
                 handles.append(Line2D([], [], color="0.3", ls="--", label="test conditions"))
         if handles:
-            lax.legend(handles=handles, loc="upper center", ncol=2, fontsize=7.5, frameon=False)
+            lax.legend(handles=handles, loc="upper center", ncol=legend_columns(handles, width / n_cols),
+                       fontsize=7.5, frameon=False)
         if with_strip:
             _draw_strip(sub, gs[2], gs[3], strips.get(task))
     return out
+
+
+def legend_columns(handles, panel_width: float, fontsize: float = 7.5) -> int:
+    """Columns of a panel's legend: 2 where two columns of its longest label fit the panel's width
+    (inches), else 1 (long labels, such as a tuned variant's "[default_heldout, kl_step 1]", in
+    two columns would be wider than the panel: constrained layout would shrink the panel to make
+    room, and the legend would run off the figure). A character is taken as half the font size
+    wide, a column's handle and padding as 0.6 in."""
+    longest = max((len(h.get_label()) for h in handles), default=0)
+    return 2 if 2 * (0.5 * fontsize / 72 * longest + 0.6) <= panel_width else 1
 
 
 def _sweep_note(data: dict[str, list[Curve]]) -> str:

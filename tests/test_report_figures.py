@@ -440,3 +440,49 @@ def test_task_option_keeps_only_those_panels(paper, tmp_path, capsys):
     assert err[0] == ("gpsexp-report: error: Figure 1 has no panel for task walker (its tasks: peg2d, peg3d, "
                       "octopus, swimmer)")
     assert not (tmp_path / "w").exists()
+
+
+def test_long_legend_labels_get_one_column_and_stay_inside_the_figure(tmp_path):
+    """Figure 2 with tuned and default_heldout launches (labels of 50-70 characters): each
+    panel's legend is one column (two would be wider than the panel) and, drawn, lies inside the
+    figure; the drawn panel keeps the width of the empty ones but for its y label. Short labels: two columns."""
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    c = MlflowClient(uri)
+    e = c.create_experiment("paper", artifact_location=(tmp_path / "art").as_uri())
+    td = "target_distance"
+    hist = [{td: _decay(0.5, 0.6), f"policy_{td}": _decay(0.5, 0.6), f"test_{td}": _decay(0.6, 0.8)}]
+    for variant, kl in (("default_heldout", "1.0"), ("tuned", "1.2296071107325712")):
+        _launch(c, e, tmp_path, "peg2d_holes", "mdgps", "gmm", 5, hist, conditions=4,
+                params={"algo.kl_step": kl}, tags={"variant": variant, "tuned": "algo.kl_step"})
+    for variant, beta in (("default_heldout", "1.0"), ("tuned", "6.074996073425697")):
+        _launch(c, e, tmp_path, "peg2d_holes", "rwr_nn", "none", 20, hist, conditions=4,
+                params={"algo.beta": beta, "algo.policy": "nn"}, tags={"variant": variant, "tuned": "algo.beta"})
+    for variant, frac in (("default_heldout", "0.2"), ("tuned", "0.2694619197355619")):
+        _launch(c, e, tmp_path, "peg2d_holes", "cem_nn", "none", 20, hist, conditions=4,
+                params={"algo.elite_fraction": frac, "algo.policy": "nn"},
+                tags={"variant": variant, "tuned": "algo.elite_fraction"})
+    fig = report.paper_figure(report.FIGURES["2"], _fig(uri, "2"))
+    ax = fig.panel_axes["peg2d_holes"]
+    labels = _legend(ax)
+    assert "ours (MDGPS), GMM, 5 samples [default_heldout, kl_step 1] (1 seed)" in labels
+    assert "ours (MDGPS), GMM, 5 samples [tuned, kl_step 1.23] (1 seed)" in labels
+    assert "RWR, 20 samples [default_heldout, beta 1] (1 seed)" in labels
+    assert "CEM, 20 samples [default_heldout, elite_fraction 0.2] (1 seed)" in labels
+    sub = ax.get_figure(root=False)
+    legend = next(a.get_legend() for a in sub.axes if a.get_legend() is not None)
+    assert legend._ncols == 1
+    fig.canvas = None  # a fresh Agg canvas
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    box, whole = legend.get_window_extent(renderer), fig.bbox
+    assert whole.x0 <= box.x0 and box.x1 <= whole.x1 and whole.y0 <= box.y0 and box.y1 <= whole.y1, (box, whole)
+    widths = [a.get_window_extent(renderer).width for a in fig.panel_axes.values()]
+    assert min(widths) > 0.8 * max(widths), widths  # the y label's and ticks' room only
+    from matplotlib.lines import Line2D
+
+    short = [Line2D([], [], label="RWR, 20 samples (2 seeds)") for _ in range(4)]
+    assert report.legend_columns(short, 6.5) == 2
+    assert report.legend_columns([Line2D([], [], label="x" * 75)], 6.5) == 1
