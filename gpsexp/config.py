@@ -40,6 +40,9 @@ def _nonneg_int(cfg, key: str) -> None:
         raise ConfigError(f"{key}={v!r} is not allowed: {key} must be an integer >= 0")
 
 
+# task metric types whose value is maximized (distances travelled); the others are distances to a
+# target, minimized (tasks.base.Task.metric_goal; the report reads the logged task.metric.type)
+MAXIMIZED_METRIC_TYPES = ("displacement", "upright_displacement")
 OBJECTIVES = ("task", "policy")  # config ``objective``: what a tuning sweep minimizes
 
 

@@ -97,7 +97,7 @@ from pathlib import Path
 import numpy as np
 
 from gpsexp import tracking, tuning
-from gpsexp.config import OBJECTIVES, objective_key
+from gpsexp.config import MAXIMIZED_METRIC_TYPES, OBJECTIVES, objective_key
 
 __all__ = ["ReportError", "THRESHOLDS", "LOG_DECADES", "Launch", "Curve", "check_store", "load_launches",
            "choose_launch", "align", "collect", "curve_label", "use_log_scale", "figure", "summary_rows",
@@ -390,7 +390,7 @@ def load_launches(client, exp_id: str, tasks: list[str] | None = None) -> list[L
             pparams, start = {}, max(r.info.start_time for r in rs)
         metric = params.get("task.metric.name") or next(
             (m for m in _METRICS if any(m in r.data.metrics for r in rs)), _METRICS[0])
-        goal = ("max" if params.get("task.metric.type") == "displacement" else "min") \
+        goal = ("max" if params.get("task.metric.type") in MAXIMIZED_METRIC_TYPES else "min") \
             if "task.metric.type" in params else THRESHOLDS.get(metric, ("min", None))[0]
         prior = t.get("prior", "?")
         window = _int(params.get("prior.window")) if prior in ("none", "window") else None

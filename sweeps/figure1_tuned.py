@@ -12,8 +12,8 @@ preset (lqr with the GMM and 5 samples: gmm5; reps, rwr, cem with 20 samples: re
 cem20) at the study's tuned value, tagged ``figure=1``, ``sweep=figure1_tuned`` and
 ``variant=tuned`` (its own configuration and legend entry, beside the default launches of the
 same store) and ``tuned=<parameter>`` (the legend shows its value: "[tuned, beta 2.69]"). The tuned value is the best of the study's trials and of its default launch (tag
-``variant=default``, same seeds and budget): where the default beat every trial, the tuned launch
-runs the default value. ``--defaults`` also runs each study's default setting on the same held-out
+``variant=default``, same seeds and budget): where no trial beat the default (a tie keeps the
+default), the tuned launch runs the default value. ``--defaults`` also runs each study's default setting on the same held-out
 seeds (tag ``variant=default_heldout``), so that tuned and default compare on seeds neither was
 chosen on; it is skipped where the tuned value is the default. Extra arguments are passed to every
 ``gpsexp`` command (e.g. ``output_root=...``). ``--dry-run`` prints the commands only.
@@ -59,7 +59,9 @@ def preset_of(row: dict) -> str:
 def tuned_rows(table: Path, figure: int = 1) -> list[tuple[dict, dict | None]]:
     """Per study of Figure ``figure``'s methods in the tuning table (tuning_table.csv): (the row
     whose value the tuned launch runs, the study's default row or None). The tuned row is the
-    better of the best trial and the default launch by the study's goal (min or max of ``final``)."""
+    better of the best trial and the default launch by the study's goal (min or max of ``final``);
+    a trial must beat the default to replace it: on a tie (the walker's trials, all fallen at 0 m)
+    the default is kept."""
     rows = list(csv.DictReader(table.open()))
     studies: dict[tuple, dict] = {}
     for r in rows:
@@ -74,7 +76,7 @@ def tuned_rows(table: Path, figure: int = 1) -> list[tuple[dict, dict | None]]:
             continue
         best, default = s["best"], s.get("default")
         sign = -1.0 if best["goal"] == "max" else 1.0
-        if default is not None and sign * float(default["final"]) < sign * float(best["final"]):
+        if default is not None and sign * float(default["final"]) <= sign * float(best["final"]):
             best = default
         out.append((best, default))
     if not out:

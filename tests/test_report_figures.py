@@ -486,3 +486,25 @@ def test_long_legend_labels_get_one_column_and_stay_inside_the_figure(tmp_path):
     short = [Line2D([], [], label="RWR, 20 samples (2 seeds)") for _ in range(4)]
     assert report.legend_columns(short, 6.5) == 2
     assert report.legend_columns([Line2D([], [], label="x" * 75)], 6.5) == 1
+
+
+def test_the_walkers_upright_distance_is_maximized(tmp_path):
+    """A launch whose metric type is upright_displacement (the walker's) has goal max, like the
+    swimmer's displacement: its Figure 2 row counts the samples to 1 m travelled (>= 1.0); it
+    was read as a distance to minimize, with no threshold."""
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    c = MlflowClient(uri)
+    e = c.create_experiment("paper", artifact_location=(tmp_path / "art").as_uri())
+    m = "distance_travelled"
+    up = [0.0, 0.4, 1.2, 1.5]
+    hist = [{m: up, f"policy_{m}": up}, {m: up, f"policy_{m}": [0.0, 0.2, 0.6, 1.1]}]
+    _launch(c, e, tmp_path, "walker", "mdgps", "gmm", 5, hist, metric=m,
+            params={"task.metric.type": "upright_displacement"})
+    _, _, launches = report.open_launches(uri, "paper")
+    assert [la.goal for la in launches] == ["max"]
+    rows = report.figure_rows(report.FIGURES["2"], _fig(uri, "2"))
+    (row,) = [r for r in rows if r["task"] == "walker"]
+    assert row["goal"] == "max" and float(row["threshold"]) == 1.0
+    from gpsexp.config import MAXIMIZED_METRIC_TYPES
+
+    assert set(MAXIMIZED_METRIC_TYPES) == {"displacement", "upright_displacement"}

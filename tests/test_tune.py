@@ -210,7 +210,7 @@ def _figure1_tuned():
 def test_tuned_value_is_the_better_of_the_best_trial_and_the_default(tmp_path):
     """sweeps/figure1_tuned.py on a hand-written tuning table: a study whose best trial beats its
     default runs the trial's value (and, with --defaults, the default on the same held-out seeds);
-    one whose default beats every trial runs the default once; a goal of max (the swimmer's
+    one whose default beats or ties every trial runs the default once; a goal of max (the swimmer's
     distance) ranks the larger final first; a study without a default launch runs its best trial
     (and the preset's default beside it)."""
     head = "task,method,prior,samples,parameter,value,role,best,metric,goal,final,final_std,seeds,parent_run"
@@ -222,7 +222,10 @@ def test_tuned_value_is_the_better_of_the_best_trial_and_the_default(tmp_path):
             "swimmer,mdgps,gmm,5,algo.kl_step,1.0,default,False,policy_distance_travelled,max,0.30,0,2,f",
             "swimmer,mdgps,gmm,5,algo.kl_step,2.5,trial,True,policy_distance_travelled,max,0.20,0,2,g",
             "swimmer,cem_nn,,20,algo.elite_fraction,0.4,trial,True,policy_distance_travelled,max,0.5,0,2,h",
-            "swimmer,lqr,gmm,5,algo.kl_step,3.0,trial,True,distance_travelled,max,2.0,0,2,i"]  # a Figure 1 study
+            "swimmer,lqr,gmm,5,algo.kl_step,3.0,trial,True,distance_travelled,max,2.0,0,2,i",  # a Figure 1 study
+            # a tie (every walker trial fell: 0 m) keeps the default
+            "walker,rwr_nn,,20,algo.beta,1.0,default,False,policy_distance_travelled,max,0.0,0,2,j",
+            "walker,rwr_nn,,20,algo.beta,1.25,trial,True,policy_distance_travelled,max,0.0,0,2,k"]
     table = tmp_path / "tuning_table.csv"
     table.write_text("\n".join([head, *rows]) + "\n")
     ft = _figure1_tuned()
@@ -230,7 +233,8 @@ def test_tuned_value_is_the_better_of_the_best_trial_and_the_default(tmp_path):
     assert picked == {("peg2d_holes", "rwr_nn"): ("6.07", "trial", True),
                       ("peg2d_holes", "cem_nn"): ("0.2", "default", True),
                       ("swimmer", "mdgps"): ("1.0", "default", True),
-                      ("swimmer", "cem_nn"): ("0.4", "trial", False)}
+                      ("swimmer", "cem_nn"): ("0.4", "trial", False),
+                      ("walker", "rwr_nn"): ("1.0", "default", True)}
     cmds = [" ".join(c) for c in ft.commands(table, ["output_root=x"], figure=2, defaults=True)]
     budget = ("seed=100 seeds=2 iterations=30 max_samples=600 render_every=5 +tags.figure=2 "
               "+tags.sweep=figure2_tuned")
@@ -240,8 +244,9 @@ def test_tuned_value_is_the_better_of_the_best_trial_and_the_default(tmp_path):
         f"gpsexp task=peg2d_holes +preset=cem_nn20 algo.elite_fraction=0.2 {budget} +tags.variant=tuned +tags.tuned=algo.elite_fraction output_root=x",
         f"gpsexp task=swimmer +preset=mdgps_gmm5 algo.kl_step=1.0 {budget} +tags.variant=tuned +tags.tuned=algo.kl_step output_root=x",
         f"gpsexp task=swimmer +preset=cem_nn20 algo.elite_fraction=0.4 {budget} +tags.variant=tuned +tags.tuned=algo.elite_fraction output_root=x",
-        f"gpsexp task=swimmer +preset=cem_nn20 {budget} +tags.variant=default_heldout +tags.tuned=algo.elite_fraction output_root=x"]
-    assert len(ft.commands(table, [], figure=2)) == 4  # without --defaults: the tuned launches only
+        f"gpsexp task=swimmer +preset=cem_nn20 {budget} +tags.variant=default_heldout +tags.tuned=algo.elite_fraction output_root=x",
+        f"gpsexp task=walker +preset=rwr_nn20 algo.beta=1.0 {budget} +tags.variant=tuned +tags.tuned=algo.beta output_root=x"]
+    assert len(ft.commands(table, [], figure=2)) == 5  # without --defaults: the tuned launches only
     (lqr,) = ft.commands(table, [], figure=1)
     assert lqr[:4] == ["gpsexp", "task=swimmer", "+preset=gmm5", "algo.kl_step=3.0"]
     # the legend's variant text: the tag, and with the tag `tuned` the parameter's value

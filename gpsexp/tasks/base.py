@@ -43,6 +43,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede th
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from gpsexp.config import MAXIMIZED_METRIC_TYPES  # noqa: E402
 from gpsexp.lingauss import LinearGaussianController, QuadraticCost, expansion_sums  # noqa: E402
 from gpsexp.tasks.costs import CostTerms, build_term  # noqa: E402
 
@@ -216,7 +217,7 @@ class MujocoTask:
         if self._metric.get("type") not in _METRICS:
             raise ValueError(f"task {name}: unknown metric type {self._metric.get('type')!r}; allowed: {list(_METRICS)}")
         self.metric_name = self._metric.get("name", "target_distance")
-        displacement = self._metric["type"] in ("displacement", "upright_displacement")
+        displacement = self._metric["type"] in MAXIMIZED_METRIC_TYPES
         # displacements are to be maximized, distances minimized (used for "best" in summaries)
         self.metric_goal = "max" if displacement else "min"
         self._fall = _check_fall(name, self._metric) if self._metric["type"] == "upright_displacement" else None
