@@ -302,7 +302,9 @@ class Launch:
     method: str = ""  # algo, or <algo>_nn for algo=reps|rwr|cem with algo.policy=nn (see method_of)
     pseudo: int | None = None  # algo=reps_pseudo: algo.pseudo_samples
     figure_tag: str | None = None  # the run tag `figure` (e.g. "1", "2", "1,2", "none"), if set
-    variant: str | None = None  # the run tag `variant`, if set: its own configuration and legend suffix
+    variant: str | None = None  # the run tag `variant` with a tuned value (variant_of), if set: its own
+    #                             configuration and legend suffix
+    variant_tag: str | None = None  # the run tag `variant` itself (tuning's role "default" reads it)
     sweep: str | None = None  # the run tag `sweep` (sweeps/*.yaml set it, e.g. figure1_budget), if set
     params: dict = field(default_factory=dict)  # the parent run's params ({} if it is gone)
     objective_metric: str = ""  # what a tuning launch minimized (config ``objective``): the metric, or
@@ -404,6 +406,7 @@ def load_launches(client, exp_id: str, tasks: list[str] | None = None) -> list[L
                     metric, goal, total, int(start or 0), rs, method=method,
                     pseudo=_int(params.get("algo.pseudo_samples"), 500) if method == "reps_pseudo" else None,
                     figure_tag=t.get("figure"), variant=variant_of(t, params, pparams),
+                    variant_tag=t.get("variant") or None,
                     sweep=t.get("sweep") or None, params=dict(pparams), objective_metric=objective)
         for r in la.finished:
             la.hist[r.info.run_id] = {k: _history(client, r.info.run_id, k) for k in ("samples", metric, objective)

@@ -64,7 +64,7 @@ def tuning_rows(launches) -> list[dict]:
             value = ", ".join(f"{k}={p.get(k)}" for k in searched) if len(searched) != 1 else p.get(searched[0])
             out.append({"task": la.task, "method": la.method, "prior": la.prior if la.uses_prior else "",
                         "samples": la.samples, "parameter": ", ".join(searched) if searched else "",
-                        "value": value if value is not None else "", "role": "default" if la.variant == "default"
+                        "value": value if value is not None else "", "role": "default" if la.variant_tag == "default"
                         else "trial", "best": False, "metric": la.objective_metric, "goal": la.goal, "final": mean,
                         "final_std": std, "seeds": n, "parent_run": la.parent_run})
         trials = [(r, la) for r, la in zip(out, group) if r["role"] == "trial" and np.isfinite(r["final"])]

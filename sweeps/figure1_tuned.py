@@ -62,16 +62,13 @@ def tuned_rows(table: Path, figure: int = 1) -> list[tuple[dict, dict | None]]:
     better of the best trial and the default launch by the study's goal (min or max of ``final``);
     a trial must beat the default to replace it: on a tie (the walker's trials, all fallen at 0 m)
     the default is kept."""
-    rows = list(csv.DictReader(table.open()))
-    studies: dict[tuple, dict] = {}
-    for r in rows:
-        if r["method"] in METHODS[figure]:
-            studies.setdefault((r["task"], r["method"], r["prior"], r["samples"], r["parameter"]), {})
-            if r["best"] == "True" or r["role"] == "default":
-                studies[(r["task"], r["method"], r["prior"], r["samples"], r["parameter"])][
-                    "best" if r["best"] == "True" else "default"] = r
+    studies: dict[tuple, dict] = {}  # (task, method, prior, samples, parameter) -> {"best": row, "default": row}
+    for r in csv.DictReader(table.open()):
+        role = "best" if r["best"] == "True" else r["role"]
+        if r["method"] in METHODS[figure] and role in ("best", "default"):
+            studies.setdefault(tuple(r[k] for k in ("task", "method", "prior", "samples", "parameter")), {})[role] = r
     out = []
-    for (task, method, *_), s in studies.items():
+    for s in studies.values():
         if "best" not in s:
             continue
         best, default = s["best"], s.get("default")
