@@ -56,12 +56,19 @@ def preset_of(row: dict) -> str:
     return name
 
 
+def _score(row: dict) -> float:
+    """What a study's rows are ranked by: ``score`` (the value pooled with a confirmation on fresh
+    seeds, sweeps/tune_confirm.py; NaN where a confirmed study's row was not confirmed), or
+    ``final`` in tables without it."""
+    return float(row.get("score") or row["final"])
+
+
 def tuned_rows(table: Path, figure: int = 1) -> list[tuple[dict, dict | None]]:
     """Per study of Figure ``figure``'s methods in the tuning table (tuning_table.csv): (the row
     whose value the tuned launch runs, the study's default row or None). The tuned row is the
-    better of the best trial and the default launch by the study's goal (min or max of ``final``);
-    a trial must beat the default to replace it: on a tie (the walker's trials, all fallen at 0 m)
-    the default is kept."""
+    better of the best trial and the default launch by the study's goal (min or max of ``final``,
+    or of ``score`` where the study was confirmed on fresh seeds: _score); a trial must beat the
+    default to replace it: on a tie (the walker's trials, all fallen at 0 m) the default is kept."""
     studies: dict[tuple, dict] = {}  # (task, method, prior, samples, parameter) -> {"best": row, "default": row}
     for r in csv.DictReader(table.open()):
         role = "best" if r["best"] == "True" else r["role"]
@@ -73,7 +80,7 @@ def tuned_rows(table: Path, figure: int = 1) -> list[tuple[dict, dict | None]]:
             continue
         best, default = s["best"], s.get("default")
         sign = -1.0 if best["goal"] == "max" else 1.0
-        if default is not None and sign * float(default["final"]) <= sign * float(best["final"]):
+        if default is not None and sign * _score(default) <= sign * _score(best):
             best = default
         out.append((best, default))
     if not out:

@@ -143,6 +143,35 @@ def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
     assert report.paper_label(report.curves_of(tc, [la], log=lambda *a: None)["reach2d"][0]).endswith(f"[tuned, kl_step {tuned:.3g}] (1 seed)")
     assert parent.data.params["seed"] == "100"
 
+    # sweeps/tune_confirm.py re-runs the best trial and the default on fresh seeds (200) into the
+    # study's store; the table then pools each with its confirmation, matched by the logged value
+    spec = importlib.util.spec_from_file_location("tune_confirm", ROOT / "sweeps/tune_confirm.py")
+    tcm = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tcm)
+    confirm = tcm.commands(tmp_path / "rep/tuning_table.csv", ["seeds=1", "max_samples=10", "iterations=2",
+                                                               f"output_root={tmp_path}"], top=1)
+    assert len(confirm) == 2
+    for cmd in confirm:
+        p = subprocess.run([sys.executable, "-m", "gpsexp.cli", *cmd[1:]], capture_output=True, text=True,
+                           env=env, cwd=tmp_path, timeout=600)
+        assert p.returncode == 0, p.stderr[-2000:]
+    report.main(["--figure", "tuning", "--output-root", str(tmp_path), "--out", str(tmp_path / "rep2")])
+    rows2 = list(csv.DictReader((tmp_path / "rep2/tuning_table.csv").open()))
+    confirms = [r for r in rows2 if r["role"] == "confirm"]
+    assert len(confirms) == 2 and len(rows2) == 5
+    for c in confirms:
+        (run,) = [r for r in client.search_runs([eid], f"tags.mlflow.parentRunId = '{c['parent_run']}'")]
+        assert run.data.params["seed"] == "200"
+        hist = client.get_metric_history(run.info.run_id, "target_distance")
+        assert float(c["final"]) == pytest.approx(max(hist, key=lambda m: m.step).value, rel=1e-12)
+        (orig,) = [r for r in rows2 if r["role"] != "confirm" and float(r["value"]) == pytest.approx(float(c["value"]))]
+        assert int(orig["confirm_seeds"]) == 1
+        assert float(orig["score"]) == pytest.approx((float(orig["final"]) + float(c["final"])) / 2, rel=1e-12)
+    (b2,) = [r for r in rows2 if r["best"] == "True"]
+    assert float(b2["value"]) == pytest.approx(float(b["value"]))  # the only confirmed trial
+    (other,) = [r for r in rows2 if r["role"] == "trial" and r is not b2]
+    assert other["score"] == "nan"  # not confirmed: out of the running
+
 
 def test_objective_metric_of_a_policy_is_its_held_out_one_where_there_are_some():
     from gpsexp.runner import objective_metric
@@ -260,3 +289,110 @@ def test_tuned_value_is_the_better_of_the_best_trial_and_the_default(tmp_path):
     assert variant_of({"variant": "tuned", "tuned": "algo.gone"}, {}, {}) == "tuned, algo.gone"
     assert variant_of({"variant": "tuned"}, {}, {}) == "tuned"
     assert variant_of({"tuned": "algo.beta"}, {"algo.beta": "2"}, {}) is None
+
+
+def _launch(run: str, value: float, finals: list[float], variant: str | None, start: int, goal: str = "min"):
+    """A report.Launch of a tuning study on peg2d_holes (rwr_nn, algo.beta = value) whose seeds end at
+    ``finals`` (its only logged step)."""
+    from types import SimpleNamespace
+
+    from gpsexp.report import Launch
+
+    metric = "test_target_distance" if goal == "min" else "policy_distance_travelled"
+    seeds = [SimpleNamespace(info=SimpleNamespace(status="FINISHED", run_id=f"{run}{i}")) for i in range(len(finals))]
+    hist = {s.info.run_id: {"samples": {3: 80.0}, metric: {3: f}} for s, f in zip(seeds, finals)}
+    return Launch(parent_run=run, task="peg2d_holes", algo="rwr", method="rwr_nn", prior="gmm", window=None,
+                  samples=20, metric=metric, goal=goal, seeds_total=len(finals), start_time=start,
+                  seed_runs=seeds, hist=hist, variant=variant, variant_tag=variant, sweep="tune",
+                  params={"algo.beta": repr(value), "seed": "200" if variant == "confirm" else "0"})
+
+
+def test_confirmation_on_fresh_seeds_ranks_the_study_by_the_pooled_value():
+    """gpsexp.tuning: a study's trials and default are ranked by their value pooled over the study's
+    and the confirmation's seeds once it has confirmation launches (tag variant=confirm, the same
+    value), and a row without one does not compete; the lucky trial of the study (best on its 2
+    seeds, bad on the fresh ones) loses to the steadier one, and sweeps/figure1_tuned.py then runs
+    the pooled winner, or the default where it pools better."""
+    from gpsexp import tuning
+
+    study = [_launch("d", 1.0, [0.90, 0.92], "default", 0), _launch("a", 6.07, [0.30, 0.80], None, 1),
+             _launch("b", 2.69, [0.60, 0.62], None, 2), _launch("c", 0.5, [0.95, 0.97], None, 3)]
+    rows = tuning.tuning_rows(study)
+    assert [r["value"] for r in rows if r["best"]] == ["6.07"]  # unconfirmed: the study's best
+    assert all(r["score"] == r["final"] for r in rows)
+    assert {r["value"] for r in tuning.confirm_candidates(rows, 2)} == {"1.0", "6.07", "2.69"}
+    assert [r["value"] for r in tuning.confirm_candidates(rows, 1)] == ["1.0", "6.07"]
+    with pytest.raises(ValueError, match="k=0"):
+        tuning.confirm_candidates(rows, 0)
+
+    # the confirmations of 6.07 (lucky: 0.90 and 0.94 on the fresh seeds), 2.69 and the default
+    # (the value as the command line gives it: 6.07 == "6.07", 1 == "1.0")
+    confirmed = study + [_launch("A", 6.07, [0.90, 0.94], "confirm", 4), _launch("B", 2.69, [0.58, 0.70], "confirm", 5),
+                         _launch("D", 1, [0.88, 0.90], "confirm", 6)]
+    rows = tuning.tuning_rows(confirmed)
+    by = {(r["role"], r["value"]): r for r in rows}
+    assert [r["role"] for r in rows] == ["default", "trial", "trial", "trial", "confirm", "confirm", "confirm"]
+    a, b = by["trial", "6.07"], by["trial", "2.69"]
+    assert a["score"] == pytest.approx((0.30 + 0.80 + 0.90 + 0.94) / 4)
+    assert a["confirm_final"] == pytest.approx(0.92) and a["confirm_seeds"] == 2
+    assert b["score"] == pytest.approx((0.60 + 0.62 + 0.58 + 0.70) / 4)
+    assert np.isnan(by["trial", "0.5"]["score"]) and by["trial", "0.5"]["confirm_seeds"] == 0
+    assert [r["value"] for r in rows if r["best"]] == ["2.69"]
+    assert by["default", "1.0"]["score"] == pytest.approx((0.90 + 0.92 + 0.88 + 0.90) / 4)
+    md = tuning.tuning_markdown(rows).splitlines()[2]
+    assert "2.69: 0.6100 ± 0.0100 (fresh seeds: 0.6400; pooled: 0.6250)" in md
+    assert "(fresh seeds: 0.8900; pooled: 0.9000)" in md  # the default's
+
+    # figure1_tuned.py on the table written from these rows runs the pooled winner, 2.69
+    import tempfile
+
+    from gpsexp.tracking import csv_text
+
+    ft = _figure1_tuned()
+    with tempfile.TemporaryDirectory() as d:
+        table = Path(d) / "tuning_table.csv"
+        table.write_text(csv_text(rows))
+        ((tuned, _),) = ft.tuned_rows(table, 2)
+        assert (tuned["value"], tuned["role"]) == ("2.69", "trial")
+        # a default that pools better than every confirmed trial is kept, though its study value lost
+        rows2 = tuning.tuning_rows(confirmed[:-1] + [_launch("D", 1.0, [0.20, 0.30], "confirm", 6)])
+        table.write_text(csv_text(rows2))
+        ((tuned, _),) = ft.tuned_rows(table, 2)
+        assert (tuned["value"], tuned["role"]) == ("1.0", "default")
+
+
+def test_tune_confirm_runs_the_top_trials_and_the_default_on_fresh_seeds(tmp_path):
+    """sweeps/tune_confirm.py's commands: per study its --top best trials by their study value
+    (largest first for a maximized metric) and its default, each with the study's own config at
+    that value on the confirmation seeds; a bad --top, --task or table is a one-line error."""
+    spec = importlib.util.spec_from_file_location("tune_confirm", ROOT / "sweeps/tune_confirm.py")
+    tc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tc)
+    head = "task,method,prior,samples,parameter,value,role,best,metric,goal,final,final_std,seeds,parent_run"
+    rows = ["peg2d_holes,rwr_nn,,20,algo.beta,1.0,default,False,test_target_distance,min,0.96,0,2,a",
+            "peg2d_holes,rwr_nn,,20,algo.beta,0.5,trial,False,test_target_distance,min,0.97,0,2,b",
+            "peg2d_holes,rwr_nn,,20,algo.beta,2.69,trial,False,test_target_distance,min,0.89,0,2,c",
+            "peg2d_holes,rwr_nn,,20,algo.beta,6.07,trial,True,test_target_distance,min,0.64,0,2,d",
+            "swimmer,mdgps,gmm,5,algo.kl_step,1.0,default,False,policy_distance_travelled,max,0.04,0,2,e",
+            "swimmer,mdgps,gmm,5,algo.kl_step,0.3,trial,False,policy_distance_travelled,max,0.20,0,2,f",
+            "swimmer,mdgps,gmm,5,algo.kl_step,6.07,trial,True,policy_distance_travelled,max,0.51,0,2,g",
+            "swimmer,mdgps,gmm,5,algo.kl_step,6.07,confirm,False,policy_distance_travelled,max,0.30,0,2,h"]
+    table = tmp_path / "tuning_table.csv"
+    table.write_text("\n".join([head, *rows]) + "\n")
+    cmds = [" ".join(c[5:]) for c in tc.commands(table, ["output_root=x"], top=2)]
+    assert cmds == ["task=peg2d_holes seed=200 +tags.variant=confirm output_root=x",
+                    "task=peg2d_holes algo.beta=2.69 seed=200 +tags.variant=confirm output_root=x",
+                    "task=peg2d_holes algo.beta=6.07 seed=200 +tags.variant=confirm output_root=x",
+                    "task=swimmer seed=200 +tags.variant=confirm output_root=x",
+                    "task=swimmer algo.kl_step=0.3 seed=200 +tags.variant=confirm output_root=x",
+                    "task=swimmer algo.kl_step=6.07 seed=200 +tags.variant=confirm output_root=x"]
+    configs = [c[4] for c in tc.commands(table, [], top=1, seed=300)]
+    assert configs == ["tune_rwr_nn", "tune_rwr_nn", "tune_mdgps", "tune_mdgps"]
+    assert all(c[1:3] == ["--config-dir", str(ROOT / "sweeps")] for c in tc.commands(table, [], top=1))
+    assert [c[-2] for c in tc.commands(table, [], top=1, seed=300)] == ["seed=300"] * 4
+    assert len(tc.commands(table, [], top=1, tasks=["swimmer"])) == 2
+    assert len(tc.commands(table, [], top=5, methods=["rwr_nn"])) == 4
+    for argv, msg in (([str(table), "--top", "0"], "--top 0"), ([str(table), "--task", "octopus"], "--task octopus"),
+                      ([str(table), "--seed", "-1"], "--seed -1"), ([str(tmp_path / "none.csv")], "is not a file")):
+        with pytest.raises(SystemExit, match=msg):
+            tc.main([*argv, "--dry-run"])
