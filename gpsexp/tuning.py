@@ -20,11 +20,14 @@ one line per study: the default and its value, the best trial and its value, and
 """
 from __future__ import annotations
 
+import shlex
+import subprocess
+import sys
 from collections import defaultdict
 
 import numpy as np
 
-__all__ = ["TUNE_SWEEP", "CONFIRM_VARIANT", "tuning_rows", "tuning_markdown", "confirm_candidates"]
+__all__ = ["TUNE_SWEEP", "CONFIRM_VARIANT", "tuning_rows", "tuning_markdown", "confirm_candidates", "run_commands"]
 
 TUNE_SWEEP = "tune"  # the `sweep` tag of sweeps/tune/common.yaml
 CONFIRM_VARIANT = "confirm"  # the `variant` tag of a confirmation launch (sweeps/tune_confirm.py)
@@ -175,3 +178,14 @@ def tuning_markdown(rows: list[dict]) -> str:
         lines.append(f"| {task} | {name} | {rs[0]['metric']} ({arrow} is better) | `{rs[0]['parameter']}` | "
                      f"{dtext} | {btext} | {trials} |")
     return "\n".join(lines) + "\n"
+
+
+def run_commands(cmds: list[list[str]], dry_run: bool, prog: str) -> None:
+    """Print each command of a tuning script (sweeps/figure1_tuned.py, sweeps/tune_confirm.py) and,
+    unless ``dry_run``, run it; the first that fails stops the script with its exit code named."""
+    for cmd in cmds:
+        print(shlex.join(cmd), flush=True)
+        if not dry_run:
+            rc = subprocess.run(cmd).returncode
+            if rc:
+                sys.exit(f"{prog}: {shlex.join(cmd)} failed (exit code {rc})")

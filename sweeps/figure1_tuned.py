@@ -25,10 +25,9 @@ from __future__ import annotations
 
 import argparse
 import csv
-import shlex
-import subprocess
-import sys
 from pathlib import Path
+
+from gpsexp.tuning import run_commands
 
 PRESETS = Path(__file__).resolve().parent.parent / "conf" / "preset"
 # seed=100: held-out seeds (100, 101). The studies chose each value on seeds 0 and 1, where its
@@ -117,12 +116,7 @@ def main(argv: list[str] | None = None) -> None:
     a = p.parse_intermixed_args(argv)
     if not a.table.is_file():
         raise SystemExit(f"figure1_tuned: {a.table} is not a file (run gpsexp-report --figure tuning first)")
-    for cmd in commands(a.table, a.overrides, a.figure, a.defaults):
-        print(shlex.join(cmd), flush=True)
-        if not a.dry_run:
-            rc = subprocess.run(cmd).returncode
-            if rc:
-                sys.exit(f"figure1_tuned: {shlex.join(cmd)} failed (exit code {rc})")
+    run_commands(commands(a.table, a.overrides, a.figure, a.defaults), a.dry_run, "figure1_tuned")
 
 
 if __name__ == "__main__":

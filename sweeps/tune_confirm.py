@@ -21,12 +21,9 @@ from __future__ import annotations
 
 import argparse
 import csv
-import shlex
-import subprocess
-import sys
 from pathlib import Path
 
-from gpsexp.tuning import CONFIRM_VARIANT, confirm_candidates
+from gpsexp.tuning import CONFIRM_VARIANT, confirm_candidates, run_commands
 
 SWEEPS = Path(__file__).resolve().parent
 
@@ -85,13 +82,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"tune_confirm: {a.table} is not a file (run gpsexp-report --figure tuning first)")
     if a.seed < 0:
         raise SystemExit(f"tune_confirm: --seed {a.seed}: seeds are >= 0")
-    split = lambda v: [x for x in v.split(",") if x]  # noqa: E731
-    for cmd in commands(a.table, a.overrides, a.top, a.seed, split(a.task), split(a.method)):
-        print(shlex.join(cmd), flush=True)
-        if not a.dry_run:
-            rc = subprocess.run(cmd).returncode
-            if rc:
-                sys.exit(f"tune_confirm: {shlex.join(cmd)} failed (exit code {rc})")
+    tasks, methods = ([x for x in v.split(",") if x] for v in (a.task, a.method))
+    run_commands(commands(a.table, a.overrides, a.top, a.seed, tasks, methods), a.dry_run, "tune_confirm")
 
 
 if __name__ == "__main__":
