@@ -133,6 +133,26 @@ class _Problem:
                 lqg._forward_arrays(self.dyn, self.Kzero, prev.k, prev.cov, mu0, sigma0)
                 self.mu0, self.sigma0 = mu0, sigma0
 
+    def diagnosis(self, eta: float) -> str:
+        """Why a pass fails at ``eta`` when the cause is the paper form's state marginals, else "".
+
+        The paper form's C-step weighs M_t = Sigma_pi + E_x[(u(x) - pi(x))(.)^T] by w = lambda_t / eta;
+        where prev's marginals under the fitted dynamics diverge (the walker's dynamics fitted from
+        20 samples without a prior: state variances of 1e56 by T = 500), w M_t stays large at any
+        eta and the C-step fails in floating point, whatever Quu_t."""
+        if self.sigma0 is None:
+            return ""
+        dX = self.dyn.dX
+        var = np.diagonal(self.sigma0[:, :dX, :dX], axis1=1, axis2=2).max(axis=1)  # (T,)
+        bad = ~np.isfinite(var) | (self.policy.lam / eta * var > 1.0)
+        if not bad.any():
+            return ""
+        t = int(np.argmax(bad))
+        return (f"; the paper form's policy term uses the state marginals under the fitted dynamics, which "
+                f"diverge: state variance {var[t]:.3g} at step {t} (largest {np.max(var):.3g}); fit the dynamics "
+                f"from more samples or with a prior (prior=gmm), or use algo.policy_kl=reference, which needs no "
+                f"marginals")
+
     def solve(self, nu: float):
         """(K', k, cov, chol, mu', sigma', kl) at eta = exp(nu) in feedback coordinates (K' =
         K - K_prev; ``original`` converts), or the int t where Quu_t is not PD."""
@@ -247,7 +267,7 @@ def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: Q
         if isinstance(sol, int):  # Quu_t not PD: eta too small
             trace.append((float(np.exp(nu)), float("inf")))
             if nu >= nu_max:
-                raise lqg.NotPositiveDefinite(sol, f"even at eta_max = {eta_max:g}")
+                raise lqg.NotPositiveDefinite(sol, f"even at eta_max = {eta_max:g}{problem.diagnosis(eta_max)}")
             if lo is None or nu > lo:
                 lo, lo_not_pd = nu, True
             if hi is None:

@@ -352,3 +352,25 @@ def test_small_symmetric_eigh_matches_lapack(m):
         np.testing.assert_allclose((V * g) @ V.T, A, atol=1e-13 * scale)
         np.testing.assert_allclose(V.T @ V, np.eye(m), atol=1e-13)
         np.testing.assert_allclose(np.sort(g), np.linalg.eigvalsh(A), atol=1e-13 * scale)
+
+
+def test_diverging_marginals_of_the_paper_form_are_named_in_the_error():
+    """The paper form's C-step uses prev's state marginals under the dynamics; where those diverge
+    (closed-loop spectral radius 1.6 over 400 steps: variances far beyond 1e30, as the walker's
+    dynamics fitted from 20 samples without a prior), w M_t stays large at every eta and the step
+    fails: the error says so and what to do. The reference form needs no marginals and converges;
+    stable dynamics (radius 1.05) converge in the paper form too."""
+    from tests.test_trajopt import _unstable_problem
+
+    prev, dyn, cost = _unstable_problem(1.6)
+    rng = np.random.default_rng(1)
+    lin = LinearGaussianController(prev.K + rng.normal(size=prev.K.shape), prev.k, prev.cov)
+    with pytest.raises(lqg.NotPositiveDefinite, match=r"state marginals under the fitted dynamics.*diverge.*"
+                                                      r"prior=gmm.*algo.policy_kl=reference"):
+        trajopt.kl_step(prev, dyn, cost, 1.0, policy=lqg.PolicyTerm(lin, np.full(dyn.T, 0.01), form="paper"))
+    ref = trajopt.kl_step(prev, dyn, cost, 1.0, policy=lqg.PolicyTerm(lin, np.full(dyn.T, 0.01), form="reference"))
+    assert np.isfinite(ref.ctrl.K).all()
+    prev, dyn, cost = _unstable_problem(1.05)
+    lin = LinearGaussianController(prev.K + rng.normal(size=prev.K.shape), prev.k, prev.cov)
+    res = trajopt.kl_step(prev, dyn, cost, 1.0, policy=lqg.PolicyTerm(lin, np.full(dyn.T, 0.01), form="paper"))
+    assert np.isfinite(res.ctrl.K).all()
