@@ -92,8 +92,9 @@ class ResumeError(RuntimeError):
 # the behaviour from before they existed: a run launched before is still found by resume=true.
 _HASH_NEUTRAL = {("prior", "stride"): 1, ("algo", "augment_stride"): 1}
 # Keys whose whole effect is already in other resolved keys (a task's defaults for the prior's
-# keys: the prior group interpolates them), left out of the hash.
-_HASH_DERIVED = (("task", "prior_defaults"),)
+# keys and for a preset's samples: the prior group and the preset interpolate them), left out of
+# the hash.
+_HASH_DERIVED = (("task", "prior_defaults"), ("task", "samples_defaults"))
 
 
 def config_hash(resolved: dict, neutral: bool = True) -> str:

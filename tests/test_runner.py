@@ -353,6 +353,30 @@ def test_config_hash_of_a_task_prior_default_is_that_of_the_prior_key(tmp_path):
     assert runner.config_hash(gps) == runner.config_hash(old)
 
 
+def test_a_tasks_samples_default_acts_through_samples_only():
+    """The walker's task.samples_defaults.none (40, the paper's count without a prior) gives the
+    presets gps_none and mdgps_none 40 samples there and 20 elsewhere; the key itself is left out
+    of the hash, so gps_none on peg2d_holes is the launch gps_none20 made, and the walker's
+    gps_none20 launches keep the hash they had before the key existed."""
+    def resolved(*ov):
+        return OmegaConf.to_container(compose(list(ov)), resolve=True)
+
+    walker = resolved("task=walker", "+preset=gps_none")
+    assert walker["samples"] == 40 and walker["task"]["samples_defaults"] == {"none": 40}
+    assert resolved("task=walker", "+preset=mdgps_none")["samples"] == 40
+    assert resolved("task=walker", "+preset=gps_none", "samples=40") == walker
+    assert resolved("task=walker", "+preset=gps_none20")["samples"] == 20
+    holes = resolved("task=peg2d_holes", "+preset=gps_none")
+    assert holes["samples"] == 20 and runner.config_hash(holes) == runner.config_hash(resolved("task=peg2d_holes", "+preset=gps_none20"))
+    w20 = resolved("task=walker", "+preset=gps_none20")
+    before = json.loads(json.dumps(w20))
+    del before["task"]["samples_defaults"]  # as resolved before the key existed
+    assert runner.config_hash(w20) == runner.config_hash(before) != runner.config_hash(walker)
+    from gpsexp.runner import make_task
+
+    assert make_task(walker["task"]).T == 500  # the task accepts the key
+
+
 def test_resume_finds_a_launch_tagged_with_the_hash_that_kept_the_neutral_key(tmp_path):
     """Launches made between prior.stride's introduction and its neutral hashing carry the hash
     with prior.stride = 1 kept; resume=true finds them too (the newest of either)."""

@@ -31,6 +31,16 @@ FIG2 = {"gps_gmm5": ("gps", "gmm", 5), "gps_none20": ("gps", "none", 20), "mdgps
         "mdgps_none20": ("mdgps", "none", 20), "rwr_nn20": ("rwr_nn", "none", 20),
         "rwr_nn100": ("rwr_nn", "none", 100), "cem_nn20": ("cem_nn", "none", 20),
         "cem_nn100": ("cem_nn", "none", 100)}
+# the full Figure 2 grid: ours without a prior at the paper's samples per iteration of each task
+# (task.samples_defaults.none: the walker 40, the others 20)
+FIG2_FULL = {k: v for k, v in FIG2.items() if not k.endswith("_none20")} | {
+    "gps_none": ("gps", "none", {"walker": 40}), "mdgps_none": ("mdgps", "none", {"walker": 40})}
+
+
+def _expected(methods: dict, preset: str, task: str) -> tuple:
+    """(algo, prior, samples) of a preset on a task: samples is a number, or {task: samples} (20 elsewhere)."""
+    algo, prior, samples = methods[preset]
+    return algo, prior, samples.get(task, 20) if isinstance(samples, dict) else samples
 
 
 def _cli(args, **kw):
@@ -57,34 +67,36 @@ def _sweep_jobs(name: str) -> list[dict]:
     with initialize_config_dir(config_dir=str(SWEEPS), version_base="1.3"):
         base = compose(config_name=name, overrides=search, return_hydra_config=True)
         params = {k: str(v).split(",") for k, v in base.hydra.sweeper.params.items()}
-        # one composition per value of the method axis (+preset), on the first task: the grid is
-        # the product of the axes (BasicSweeper), and a preset does not depend on the task
+        # one composition per job: the grid is the product of the axes (BasicSweeper); samples is
+        # resolved (a preset may take it from the task: task.samples_defaults)
         tasks = params.pop("task")
         jobs = []
-        for combo in itertools.product(*params.values()):
-            ov = [f"task={tasks[0]}"] + [f"{k}={v}" for k, v in zip(params, combo)]
-            cfg = OmegaConf.to_container(compose(config_name=name, overrides=search + ov), resolve=False)
-            for t in tasks:
-                jobs.append({"overrides": [f"task={t}", *ov[1:]], **cfg, "task": {**cfg["task"], "name": t}})
+        for t in tasks:
+            for combo in itertools.product(*params.values()):
+                ov = [f"task={t}"] + [f"{k}={v}" for k, v in zip(params, combo)]
+                dc = compose(config_name=name, overrides=search + ov)
+                cfg = OmegaConf.to_container(dc, resolve=False)
+                jobs.append({"overrides": ov, **cfg, "samples": dc.samples})
     GlobalHydra.instance().clear()
     return jobs
 
 
 @pytest.mark.parametrize("name,presets,seeds", [
     ("figure1", set(FIG1), 3), ("figure1_budget", set(FIG1) - {"pilco5"}, 2),
-    ("figure2", set(FIG2), 3), ("figure2_budget", set(FIG2) - {"gps_none20", "mdgps_none20"}, 2)])
+    ("figure2", set(FIG2_FULL), 3), ("figure2_budget", set(FIG2) - {"gps_none20", "mdgps_none20"}, 2)])
 def test_figure_sweeps_are_the_papers_grids(name, presets, seeds):
-    """Every task x method of Figures 1 and 2, each method with its algo, prior and sample count;
-    the budget variants drop the slowest methods and have fewer seeds; iLQG runs one seed."""
+    """Every task x method of Figures 1 and 2, each method with its algo, prior and sample count
+    (ours without a prior in Figure 2: the walker's 40, the paper's); the budget variants drop the
+    slowest methods and have fewer seeds; iLQG runs one seed."""
     figure = name[len("figure")]
     methods, tasks = (FIG1, ("peg2d", "peg3d", "octopus", "swimmer")) if figure == "1" else \
-        (FIG2, ("peg2d_holes", "peg3d_holes", "swimmer", "walker"))
+        ({**FIG2, **FIG2_FULL}, ("peg2d_holes", "peg3d_holes", "swimmer", "walker"))
     jobs = _sweep_jobs(name)
     seen = {}
     for j in jobs:
         preset = next(o.split("=", 1)[1] for o in j["overrides"] if o.startswith("+preset="))
         seen.setdefault(j["task"]["name"], set()).add(preset)
-        assert (j["algo"]["name"], j["prior"]["name"], j["samples"]) == methods[preset], preset
+        assert (j["algo"]["name"], j["prior"]["name"], j["samples"]) == _expected(methods, preset, j["task"]["name"]), preset
         assert j["seeds"] == (1 if preset == "ilqg" else seeds)
         assert j["tags"]["figure"] == figure and j["tags"]["sweep"] == name
     assert seen == {t: presets for t in tasks}
@@ -99,7 +111,7 @@ def test_presets_compose_with_the_package_config():
             cfg = compose(config_name="config", overrides=[f"+preset={n}"])
             assert cfg.samples >= 1 and cfg.algo.name and cfg.prior.name in ("gmm", "none", "window"), n
     GlobalHydra.instance().clear()
-    assert {"gmm5", "none20", *FIG1, *FIG2} <= set(names)
+    assert {"gmm5", "none20", *FIG1, *FIG2, *FIG2_FULL} <= set(names)
 
 
 def test_max_samples_stops_each_seed_at_the_sample_budget(tmp_path):

@@ -37,6 +37,11 @@ test_conditions: []
 # 16 of 20; the planner's own executed feedback (track: 0, the previous file) fell in 17 / 18 / 20
 # of 20 at 1e-5 / 1e-4 / 1e-3 (0.70 / 0.49 / 0.00 m).
 init: {from: walker_demo.npz}
+# The paper's samples per iteration without a prior for this task (Figure 2's walker: 40, where the
+# other tasks take 20), read by conf/preset/gps_none.yaml and mdgps_none.yaml. With 20 samples the
+# per-step dynamics fit of the 18 + 6 dimensional walker, without a prior, is underdetermined and its
+# forward marginals diverge (state variances of 1e56 by step 499): GPS and MDGPS fail every seed.
+samples_defaults: {none: 40}
 # gpsexp-demo task=walker (gpsexp/demo.py): (1) receding-horizon iLQG on the true model makes the
 # gait. The planner's cost is the task's with these edits (plan.<path> in this config): control
 # weight 0.1 (not 1e-4: with 1e-4 the plans bang the actuators and fall), target speed 1.0 m/s

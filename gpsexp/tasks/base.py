@@ -179,6 +179,9 @@ class MujocoTask:
         prior_defaults: {prior name: {key: value}}: the same for a prior's keys (e.g.
             ``conf/prior/gmm.yaml`` ``stride: ${oc.select:task.prior_defaults.gmm.stride,1}``);
             unused here.
+        samples_defaults: {prior name: samples per iteration}: the paper's sample count of this
+            task for presets that take it (``conf/preset/gps_none.yaml`` ``samples:
+            ${oc.select:task.samples_defaults.none,20}``: the walker's 40); unused here.
         actions: which actions samples report for the dynamics fit and the cost: "commanded"
             (what the controller output) or "applied" (clamped to the actuators' ctrlrange by
             MuJoCo); see ``gpsexp.sampling``.
@@ -189,7 +192,8 @@ class MujocoTask:
                  conditions: list | None = None, test_conditions: list | None = None,
                  init: dict | None = None, obs_indices: list | None = None,
                  render: dict | None = None, actions: str = "applied", demo: dict | None = None,
-                 algo_defaults: dict | None = None, prior_defaults: dict | None = None, **unused):
+                 algo_defaults: dict | None = None, prior_defaults: dict | None = None,
+                 samples_defaults: dict | None = None, **unused):
         if unused:
             raise ValueError(f"task {name}: unknown task parameters {sorted(unused)}")
         self.name = name
