@@ -134,24 +134,34 @@ class _Problem:
                 self.mu0, self.sigma0 = mu0, sigma0
 
     def diagnosis(self, eta: float) -> str:
-        """Why a pass fails at ``eta`` when the cause is the paper form's state marginals, else "".
+        """Why the passes fail at ``eta`` when the cause is that prev's state marginals under the
+        fitted dynamics diverge, else "" (a detail for lqg.NotPositiveDefinite).
 
-        The paper form's C-step weighs M_t = Sigma_pi + E_x[(u(x) - pi(x))(.)^T] by w = lambda_t / eta;
-        where prev's marginals under the fitted dynamics diverge (the walker's dynamics fitted from
-        20 samples without a prior: state variances of 1e56 by T = 500), w M_t stays large at any
-        eta and the C-step fails in floating point, whatever Quu_t."""
-        if self.sigma0 is None:
-            return ""
+        Under dynamics fitted from too few samples without a prior (the walker's 18 + 6 dimensions
+        from 20 samples) the closed loop's state variances grow to 1e56 by T = 500: the value
+        function grows with them, and so does the paper form's M_t = Sigma_pi + E_x[(u(x) -
+        pi(x))(.)^T], weighed by w = lambda_t / eta, at any eta; the passes fail in floating point
+        whatever Quu_t would be in exact arithmetic. Diverged: a state variance above 1e12 (the
+        tasks' states are of order 1) or not finite, or, in the paper form, w times it above 1."""
+        T, n = self.dyn.T, self.dyn.dX + self.dyn.dU
+        sigma = self.sigma0
+        if sigma is None:
+            mu, sigma = np.empty((T, n)), np.empty((T, n, n))
+            with np.errstate(all="ignore"):
+                lqg._forward_arrays(self.dyn, self.Kzero, self.prev.k, self.prev.cov, mu, sigma)
         dX = self.dyn.dX
-        var = np.diagonal(self.sigma0[:, :dX, :dX], axis1=1, axis2=2).max(axis=1)  # (T,)
-        bad = ~np.isfinite(var) | (self.policy.lam / eta * var > 1.0)
+        var = np.diagonal(sigma[:, :dX, :dX], axis1=1, axis2=2).max(axis=1)  # (T,)
+        bad = ~np.isfinite(var) | (var > 1e12)
+        if self.sigma0 is not None:
+            bad |= self.policy.lam / eta * var > 1.0
         if not bad.any():
             return ""
         t = int(np.argmax(bad))
-        return (f"; the paper form's policy term uses the state marginals under the fitted dynamics, which "
-                f"diverge: state variance {var[t]:.3g} at step {t} (largest {np.max(var):.3g}); fit the dynamics "
-                f"from more samples or with a prior (prior=gmm), or use algo.policy_kl=reference, which needs no "
-                f"marginals")
+        what = "the paper form's policy term uses the state marginals under the fitted dynamics, which" \
+            if self.sigma0 is not None else "the state marginals under the fitted dynamics"
+        return (f"; {what} diverge: state variance {var[t]:.3g} at step {t} (largest {np.nanmax(var):.3g}); fit the "
+                f"dynamics from more samples or with a prior (prior=gmm)"
+                + (", or use algo.policy_kl=reference, which needs no marginals" if self.sigma0 is not None else ""))
 
     def solve(self, nu: float):
         """(K', k, cov, chol, mu', sigma', kl) at eta = exp(nu) in feedback coordinates (K' =

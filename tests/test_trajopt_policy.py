@@ -374,3 +374,22 @@ def test_diverging_marginals_of_the_paper_form_are_named_in_the_error():
     lin = LinearGaussianController(prev.K + rng.normal(size=prev.K.shape), prev.k, prev.cov)
     res = trajopt.kl_step(prev, dyn, cost, 1.0, policy=lqg.PolicyTerm(lin, np.full(dyn.T, 0.01), form="paper"))
     assert np.isfinite(res.ctrl.K).all()
+
+
+def test_the_diagnosis_of_a_failed_step_names_diverging_marginals_without_a_policy_term_too():
+    """trajopt._Problem.diagnosis (the detail of a step that fails at eta_max, e.g. MDGPS's on the
+    walker without a prior): prev's state marginals under dynamics whose closed loop has spectral
+    radius 1.6 over 400 steps diverge and are named, with the advice; under a stable closed loop
+    (radius 0.95) nothing is said."""
+    from tests.test_trajopt import _unstable_problem
+
+    prev, dyn, cost = _unstable_problem(1.6)
+    text = trajopt._Problem(prev, dyn, cost).diagnosis(1e16)
+    assert text.startswith("; the state marginals under the fitted dynamics diverge: state variance")
+    assert "prior=gmm" in text and "policy_kl" not in text
+    t = int(text.split(" at step ")[1].split(" ")[0])
+    mu, sigma = lqg.forward(dyn, prev)
+    var = np.diagonal(sigma[:, :dyn.dX, :dyn.dX], axis1=1, axis2=2).max(axis=1)
+    assert var[t] > 1e12 >= var[t - 1]  # the first step past 1e12, from an independent forward pass
+    prev, dyn, cost = _unstable_problem(0.95)
+    assert trajopt._Problem(prev, dyn, cost).diagnosis(1e16) == ""
