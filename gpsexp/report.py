@@ -103,7 +103,7 @@ __all__ = ["ReportError", "THRESHOLDS", "LOG_DECADES", "Launch", "Curve", "check
            "choose_launch", "align", "collect", "curve_label", "use_log_scale", "figure", "summary_rows",
            "main", "PRIOR_ALGOS", "FIGURES", "PaperFigure", "PEG_LENGTH", "method_of", "open_launches",
            "forced_launches", "curves_of", "in_figure", "figure_data", "figure_curves", "paper_label", "paper_figure",
-           "ours_for_strip", "fetch_renders", "figure_rows", "figure_markdown", "log_report_run"]
+           "ours_for_strip", "fetch_renders", "figure_rows", "figure_markdown", "not_drawn", "log_report_run"]
 
 _METRICS = ("target_distance", "distance_travelled")
 
@@ -721,6 +721,31 @@ def figure_data(uri: str, experiment: str, number: str, tasks: list[str] | None 
     return client, figure_curves(client, launches, forced, number, log)
 
 
+def not_drawn(launches: list[Launch], number: str) -> dict[str, list[str]]:
+    """{task: [line]}: the configurations of paper figure ``number`` (in_figure) none of whose
+    launches has a finished seed, so they are in neither the figure nor its table: each with its
+    seed runs' statuses and the first one's error (tag ``gpsexp.error``), e.g. every seed of ours
+    without a prior on the walker at 20 samples failed (its fitted dynamics diverge)."""
+    fig = FIGURES[number]
+    by_config: dict = defaultdict(list)
+    for la in launches:
+        if in_figure(la, fig):
+            by_config[la.config].append(la)
+    out: dict = defaultdict(list)
+    for cfg, group in sorted(by_config.items(), key=lambda kv: tuple(map(str, kv[0]))):
+        if any(la.used for la in group):
+            continue
+        runs = [r for la in group for r in la.seed_runs]
+        counts = defaultdict(int)
+        for r in runs:
+            counts[r.info.status] += 1
+        status = ", ".join(f"{n} {st}" for st, n in sorted(counts.items())) or "no seed runs"
+        error = next((r.data.tags.get("gpsexp.error") for r in runs if r.data.tags.get("gpsexp.error")), None)
+        out[cfg[0]].append(f"{_config_text(cfg)}: {len(group)} launch(es), seed runs {status}"
+                           + (f"; first error: {error}" if error else ""))
+    return dict(out)
+
+
 def figure_curves(client, launches: list[Launch], forced: dict, number: str, log=print) -> dict[str, list[Curve]]:
     """{task: [Curve]} of paper figure `number` among these launches: those in_figure, per
     configuration the chosen (or forced) one, those that log what the figure draws."""
@@ -1106,8 +1131,10 @@ def figure_rows(fig: PaperFigure, data: dict[str, list[Curve]], thresholds: dict
     return [{k: r.get(k, "") for k in keys} for r in rows]
 
 
-def figure_markdown(fig: PaperFigure, rows: list[dict]) -> str:
-    """The figure's table as Markdown, one table per panel."""
+def figure_markdown(fig: PaperFigure, rows: list[dict], missing: dict[str, list[str]] | None = None) -> str:
+    """The figure's table as Markdown, one table per panel; below it the panel's configurations
+    without a finished seed (``missing``, from not_drawn), which the table cannot show."""
+    missing = missing or {}
     lines = [f"# {fig.title}", "", "Final value: mean ± std over seeds at the last iteration; samples: cumulative "
              "rollouts at which the mean curve first reaches the threshold (seeds reaching it); "
              "s / iteration: wall time per iteration.", ""]
@@ -1115,8 +1142,10 @@ def figure_markdown(fig: PaperFigure, rows: list[dict]) -> str:
         rs = [r for r in rows if r["task"] == task]
         lines.append(f"## {title} ({task})")
         lines.append("")
+        gone = [f"- {m}" for m in missing.get(task, [])]
+        gone = ["Not drawn (no finished seed run):", "", *gone, ""] if gone else []
         if not rs:
-            lines += ["no runs", ""]
+            lines += ["no runs", "", *gone]
             continue
         r0 = rs[0]
         op = "<=" if r0["goal"] == "min" else ">="
@@ -1147,6 +1176,7 @@ def figure_markdown(fig: PaperFigure, rows: list[dict]) -> str:
         for r in rs:
             lines.append("| " + " | ".join(str(f(r)) for _, f in cols) + " |")
         lines.append("")
+        lines += gone
     return "\n".join(lines)
 
 
@@ -1293,7 +1323,7 @@ def main(argv: list[str] | None = None) -> None:
         rows = figure_rows(fig, fdata, thresholds)
         (out / f"figure{n}_table.csv").write_text(tracking.csv_text(rows))
         wrote(out / f"figure{n}_table.csv")
-        md = figure_markdown(fig, rows)
+        md = figure_markdown(fig, rows, not_drawn([la for la in launches if la.task in dict(fig.panels)], n))
         (out / f"figure{n}_table.md").write_text(md)
         wrote(out / f"figure{n}_table.md")
         print(md)

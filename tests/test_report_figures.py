@@ -508,3 +508,50 @@ def test_the_walkers_upright_distance_is_maximized(tmp_path):
     from gpsexp.config import MAXIMIZED_METRIC_TYPES
 
     assert set(MAXIMIZED_METRIC_TYPES) == {"displacement", "upright_displacement"}
+
+
+def test_a_configuration_without_a_finished_seed_is_named_under_its_panel(tmp_path):
+    """Figure 2's table lists, under the walker's panel, the configuration whose seeds all failed
+    (ours without a prior at 20 samples: its fitted dynamics diverge), with the seeds' statuses
+    and the first error, since neither the figure nor the table can show it; a panel whose only
+    launch failed says "no runs" and names it too."""
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    c = MlflowClient(uri)
+    e = c.create_experiment("gpsexp", artifact_location=(tmp_path / "art").as_uri())
+    _launch(c, e, tmp_path, "walker", "gps", "gmm", 5, [{"distance_travelled": [3.0, 3.1, 3.2],
+                                                          "policy_distance_travelled": [0.0, 0.5, 1.2]}],
+            metric="distance_travelled")
+
+    def failed(task, algo, error, statuses):
+        t = {"task": task, "algo": algo, "prior": "none", "samples": "20"}
+        ps = {"seeds": str(len(statuses)), "task.metric.name": "distance_travelled", "algo.name": algo,
+              "prior.name": "none", "task.metric.type": "upright_displacement"}
+        parent = c.create_run(e, start_time=5000, tags={**t, "gpsexp.role": "parent"})
+        c.log_batch(parent.info.run_id, params=[Param(k, v) for k, v in ps.items()])
+        for seed, status in enumerate(statuses):
+            r = c.create_run(e, start_time=5001 + seed, tags={**t, "seed": str(seed), "gpsexp.role": "seed",
+                                                               "mlflow.parentRunId": parent.info.run_id})
+            c.log_batch(r.info.run_id, params=[Param(k, v) for k, v in {**ps, "seed": str(seed)}.items()])
+            if status == "FAILED":
+                c.set_tag(r.info.run_id, "gpsexp.error", f"run {r.info.run_id} failed at iteration 1: {error}")
+            c.set_terminated(r.info.run_id, status)
+        c.set_terminated(parent.info.run_id, "FAILED")
+
+    failed("walker", "gps", "NotPositiveDefinite: Quu not positive definite at time step 499", ["FAILED", "FAILED"])
+    failed("swimmer", "mdgps", "ValueError: boom", ["FAILED", "KILLED"])
+    launches = report.open_launches(uri, "gpsexp")[2]
+    gone = report.not_drawn(launches, "2")
+    assert set(gone) == {"walker", "swimmer"}
+    (w,) = gone["walker"]
+    assert w.startswith("gps: no prior, 20 samples: 1 launch(es), seed runs 2 FAILED; first error: run ")
+    assert w.endswith("failed at iteration 1: NotPositiveDefinite: Quu not positive definite at time step 499")
+    assert "seed runs 1 FAILED, 1 KILLED; first error:" in gone["swimmer"][0]
+    out = tmp_path / "rep"
+    report.main(["--tracking-uri", uri, "--out", str(out), "--figure", "2", "--no-log"])
+    md = (out / "figure2_table.md").read_text()
+    walker = md.split("## walking (walker)")[1]
+    assert "| ours (GPS), GMM, 5 samples (1 seed) |" in walker
+    assert "Not drawn (no finished seed run):\n\n- gps: no prior, 20 samples: 1 launch(es), seed runs 2 FAILED" in walker
+    swim = md.split("## swimming (swimmer)")[1].split("## walking")[0]
+    assert swim.startswith("\n\nno runs\n\nNot drawn (no finished seed run):\n\n- mdgps: no prior, 20 samples")
+    assert "Not drawn" not in md.split("## swimming")[0]  # the insertion panels: nothing failed there
