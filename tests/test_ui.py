@@ -84,7 +84,10 @@ class Browser:
             except OSError:
                 pass
             time.sleep(0.2)
-        self.ws = connect(pages[0]["webSocketDebuggerUrl"], max_size=None, open_timeout=WAIT_S)
+        # entered as a context manager (websockets 17 deprecates a bare connect(); older versions
+        # return the same connection from __enter__), left in close()
+        self._connection = connect(pages[0]["webSocketDebuggerUrl"], max_size=None, open_timeout=WAIT_S)
+        self.ws = self._connection.__enter__()
         self.ids = itertools.count(1)
         self.send("Page.enable")
         self.send("Runtime.enable")
@@ -169,7 +172,7 @@ class Browser:
 
     def close(self):
         try:
-            self.ws.close()
+            self._connection.__exit__(None, None, None)
         finally:
             _stop(self.proc)
 
