@@ -721,12 +721,11 @@ def figure_data(uri: str, experiment: str, number: str, tasks: list[str] | None 
     return client, figure_curves(client, launches, forced, number, log)
 
 
-def not_drawn(launches: list[Launch], number: str) -> dict[str, list[str]]:
-    """{task: [line]}: the configurations of paper figure ``number`` (in_figure) none of whose
-    launches has a finished seed, so they are in neither the figure nor its table: each with its
-    seed runs' statuses and the first one's error (tag ``gpsexp.error``), e.g. every seed of ours
-    without a prior on the walker at 20 samples failed (its fitted dynamics diverge)."""
-    fig = FIGURES[number]
+def not_drawn(launches: list[Launch], fig: PaperFigure) -> dict[str, list[str]]:
+    """{task: [line]}: the configurations of the paper figure (in_figure: its panels' tasks) none of
+    whose launches has a finished seed, so they are in neither the figure nor its table: each with
+    its seed runs' statuses and the first one's error (tag ``gpsexp.error``), e.g. every seed of
+    ours without a prior on the walker at 20 samples failed (its fitted dynamics diverge)."""
     by_config: dict = defaultdict(list)
     for la in launches:
         if in_figure(la, fig):
@@ -1323,7 +1322,7 @@ def main(argv: list[str] | None = None) -> None:
         rows = figure_rows(fig, fdata, thresholds)
         (out / f"figure{n}_table.csv").write_text(tracking.csv_text(rows))
         wrote(out / f"figure{n}_table.csv")
-        md = figure_markdown(fig, rows, not_drawn([la for la in launches if la.task in dict(fig.panels)], n))
+        md = figure_markdown(fig, rows, not_drawn(launches, fig))
         (out / f"figure{n}_table.md").write_text(md)
         wrote(out / f"figure{n}_table.md")
         print(md)

@@ -129,9 +129,15 @@ class _Problem:
             lin = policy.lin
             self.policy = replace(policy, lin=LinearGaussianController(lin.K - Kp, lin.k, lin.cov, _chol=lin.chol))
             if policy.form == "paper":  # the paper form's passes start from prev's marginals
-                mu0, sigma0 = np.empty((T, n)), np.empty((T, n, n))
-                lqg._forward_arrays(self.dyn, self.Kzero, prev.k, prev.cov, mu0, sigma0)
-                self.mu0, self.sigma0 = mu0, sigma0
+                self.mu0, self.sigma0 = self._prev_marginals()
+
+    def _prev_marginals(self) -> tuple[np.ndarray, np.ndarray]:
+        """prev's state-action marginals (mu (T, n), sigma (T, n, n)) under the dynamics, in
+        feedback coordinates (prev's gains are zero there)."""
+        T, n = self.dyn.T, self.dyn.dX + self.dyn.dU
+        mu, sigma = np.empty((T, n)), np.empty((T, n, n))
+        lqg._forward_arrays(self.dyn, self.Kzero, self.prev.k, self.prev.cov, mu, sigma)
+        return mu, sigma
 
     def diagnosis(self, eta: float) -> str:
         """Why the passes fail at ``eta`` when the cause is that prev's state marginals under the
@@ -143,25 +149,21 @@ class _Problem:
         pi(x))(.)^T], weighed by w = lambda_t / eta, at any eta; the passes fail in floating point
         whatever Quu_t would be in exact arithmetic. Diverged: a state variance above 1e12 (the
         tasks' states are of order 1) or not finite, or, in the paper form, w times it above 1."""
-        T, n = self.dyn.T, self.dyn.dX + self.dyn.dU
-        sigma = self.sigma0
-        if sigma is None:
-            mu, sigma = np.empty((T, n)), np.empty((T, n, n))
-            with np.errstate(all="ignore"):
-                lqg._forward_arrays(self.dyn, self.Kzero, self.prev.k, self.prev.cov, mu, sigma)
+        paper = self.sigma0 is not None  # the paper form: its marginals are at hand
+        sigma = self.sigma0 if paper else self._prev_marginals()[1]
         dX = self.dyn.dX
         var = np.diagonal(sigma[:, :dX, :dX], axis1=1, axis2=2).max(axis=1)  # (T,)
         bad = ~np.isfinite(var) | (var > 1e12)
-        if self.sigma0 is not None:
+        if paper:
             bad |= self.policy.lam / eta * var > 1.0
         if not bad.any():
             return ""
         t = int(np.argmax(bad))
-        what = "the paper form's policy term uses the state marginals under the fitted dynamics, which" \
-            if self.sigma0 is not None else "the state marginals under the fitted dynamics"
+        what = ("the paper form's policy term uses the state marginals under the fitted dynamics, which" if paper
+                else "the state marginals under the fitted dynamics")
         return (f"; {what} diverge: state variance {var[t]:.3g} at step {t} (largest {np.nanmax(var):.3g}); fit the "
                 f"dynamics from more samples or with a prior (prior=gmm)"
-                + (", or use algo.policy_kl=reference, which needs no marginals" if self.sigma0 is not None else ""))
+                + (", or use algo.policy_kl=reference, which needs no marginals" if paper else ""))
 
     def solve(self, nu: float):
         """(K', k, cov, chol, mu', sigma', kl) at eta = exp(nu) in feedback coordinates (K' =

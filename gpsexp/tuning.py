@@ -27,7 +27,8 @@ from collections import defaultdict
 
 import numpy as np
 
-__all__ = ["TUNE_SWEEP", "CONFIRM_VARIANT", "tuning_rows", "tuning_markdown", "confirm_candidates", "run_commands"]
+__all__ = ["TUNE_SWEEP", "CONFIRM_VARIANT", "tuning_rows", "tuning_markdown", "confirm_candidates", "run_commands",
+           "study_key", "goal_sign"]
 
 TUNE_SWEEP = "tune"  # the `sweep` tag of sweeps/tune/common.yaml
 CONFIRM_VARIANT = "confirm"  # the `variant` tag of a confirmation launch (sweeps/tune_confirm.py)
@@ -52,6 +53,17 @@ def _searched(params: list[dict]) -> list[str]:
     """Searchable parent params whose value differs between the launches of one study."""
     keys = sorted({k for p in params for k in p if k.startswith(_SEARCHABLE)})
     return [k for k in keys if len({p.get(k) for p in params}) > 1]
+
+
+def study_key(row: dict) -> tuple:
+    """The study of a tuning row (``tuning_rows``, or its CSV read back): (task, method, prior,
+    samples, parameter)."""
+    return tuple(row[k] for k in ("task", "method", "prior", "samples", "parameter"))
+
+
+def goal_sign(goal: str) -> float:
+    """-1 for a maximized metric, +1 for a minimized one: sign * value is smaller for the better."""
+    return -1.0 if goal == "max" else 1.0
 
 
 def _same_value(a, b) -> bool:
@@ -110,7 +122,7 @@ def tuning_rows(launches) -> list[dict]:
                     _pool(r, c)
         trials = [(r, la) for r, la in zip(out, group) if r["role"] == "trial" and np.isfinite(r["score"])]
         if trials:
-            sign = -1.0 if group[0].goal == "max" else 1.0
+            sign = goal_sign(group[0].goal)
             # ties go to the earliest trial, as Optuna's best_trial
             min(trials, key=lambda t: (sign * t[0]["score"], t[1].start_time))[0]["best"] = True
 
@@ -134,10 +146,10 @@ def confirm_candidates(rows: list[dict], k: int) -> list[dict]:
     studies = defaultdict(list)
     for r in rows:
         if r["role"] in ("default", "trial"):
-            studies[(r["task"], r["method"], r["prior"], r["samples"], r["parameter"])].append(r)
+            studies[study_key(r)].append(r)
     out = []
     for rs in studies.values():
-        sign = -1.0 if rs[0]["goal"] == "max" else 1.0
+        sign = goal_sign(rs[0]["goal"])
         ranked = sorted((r for r in rs if r["role"] == "trial" and np.isfinite(float(r["final"]))),
                         key=lambda r: sign * float(r["final"]))
         top = {id(r) for r in ranked[:k]}
@@ -164,10 +176,10 @@ def tuning_markdown(rows: list[dict]) -> str:
     their confirmation where they have one (``_confirmed``)."""
     studies = defaultdict(list)
     for r in rows:
-        studies[(r["task"], r["method"], r["prior"], r["samples"])].append(r)
+        studies[study_key(r)].append(r)
     lines = ["| task | method | metric | parameter | default: value | best trial: value | trials (value: final) |",
              "|---|---|---|---|---|---|---|"]
-    for (task, method, prior, samples), rs in studies.items():
+    for (task, method, prior, samples, _), rs in studies.items():
         name = f"{method}{', ' + prior if prior else ''}, {samples} samples"
         arrow = "lower" if rs[0]["goal"] == "min" else "higher"
         d = next((r for r in rs if r["role"] == "default"), None)

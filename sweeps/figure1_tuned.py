@@ -27,7 +27,7 @@ import argparse
 import csv
 from pathlib import Path
 
-from gpsexp.tuning import run_commands
+from gpsexp.tuning import goal_sign, run_commands, study_key
 
 PRESETS = Path(__file__).resolve().parent.parent / "conf" / "preset"
 # seed=100: held-out seeds (100, 101). The studies chose each value on seeds 0 and 1, where its
@@ -72,13 +72,13 @@ def tuned_rows(table: Path, figure: int = 1) -> list[tuple[dict, dict | None]]:
     for r in csv.DictReader(table.open()):
         role = "best" if r["best"] == "True" else r["role"]
         if r["method"] in METHODS[figure] and role in ("best", "default"):
-            studies.setdefault(tuple(r[k] for k in ("task", "method", "prior", "samples", "parameter")), {})[role] = r
+            studies.setdefault(study_key(r), {})[role] = r
     out = []
     for s in studies.values():
         if "best" not in s:
             continue
         best, default = s["best"], s.get("default")
-        sign = -1.0 if best["goal"] == "max" else 1.0
+        sign = goal_sign(best["goal"])
         if default is not None and sign * _score(default) <= sign * _score(best):
             best = default
         out.append((best, default))

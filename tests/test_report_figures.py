@@ -540,7 +540,7 @@ def test_a_configuration_without_a_finished_seed_is_named_under_its_panel(tmp_pa
     failed("walker", "gps", "NotPositiveDefinite: Quu not positive definite at time step 499", ["FAILED", "FAILED"])
     failed("swimmer", "mdgps", "ValueError: boom", ["FAILED", "KILLED"])
     launches = report.open_launches(uri, "gpsexp")[2]
-    gone = report.not_drawn(launches, "2")
+    gone = report.not_drawn(launches, report.FIGURES["2"])
     assert set(gone) == {"walker", "swimmer"}
     (w,) = gone["walker"]
     assert w.startswith("gps: no prior, 20 samples: 1 launch(es), seed runs 2 FAILED; first error: run ")
