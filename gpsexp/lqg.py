@@ -84,7 +84,10 @@ class PolicyTerm:
     (KL(p || pi), the public reference's C-step, which keeps the step quadratic);
     inner_iterations, tol: the per-step fixed point between C and the mean (paper form);
     passes: backward/forward passes per solve, each using the previous pass's state marginals
-    p(x_t) in the paper form's M_t (the first uses the marginals given to the solver).
+    p(x_t) in the paper form's M_t (the first uses the marginals given to the solver);
+    relative: False (the paper): the term is lam_t KL in cost units, weighed lam_t / eta in the
+    backward pass; True: lam_t is relative to the trust region, the term is eta lam_t KL and the
+    backward pass weighs it lam_t at every eta (``dual_update=relative``).
     """
 
     lin: LinearGaussianController
@@ -93,6 +96,7 @@ class PolicyTerm:
     inner_iterations: int = 30
     tol: float = 1e-10
     passes: int = 3
+    relative: bool = False
 
     def __post_init__(self):
         lam = np.asarray(self.lam, dtype=np.float64)
@@ -113,6 +117,10 @@ class PolicyTerm:
     @property
     def active(self) -> bool:
         return bool(np.any(self.lam > 0))
+
+    def weights(self, eta: float) -> np.ndarray:
+        """The term's weights in cost units at the trust region's eta: lam, or eta lam if relative."""
+        return self.lam * float(eta) if self.relative else self.lam
 
     def kl(self, ctrl: LinearGaussianController, mu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
         """Per-step E_{x_t ~ p}[KL(pi(u|x_t) || ctrl(u|x_t))] (T,) under ctrl's marginals (mu, sigma)
@@ -150,7 +158,8 @@ def _backward_arrays(dyn: LinearGaussianDynamics, Cm: np.ndarray, cv: np.ndarray
         psig = _EMPTY3 if sigma is None else c(sigma)
         if policy.form == "paper":
             _check_marginals(T, n, pmu, psig)
-        pol = (c(policy.lam), c(lin.K), c(lin.k), c(lin.cov), pmu, psig, _FORMS[policy.form],
+        lam = policy.lam / float(scale) if policy.relative else policy.lam  # the kernel weighs it by scale
+        pol = (c(lam), c(lin.K), c(lin.k), c(lin.cov), pmu, psig, _FORMS[policy.form],
                int(policy.inner_iterations), float(policy.tol))
     fail = backward_kernel(c(dyn.Fm), c(dyn.fv), c(Cm), c(cv), float(scale), c(Mp), c(vp), *pol,
                            Cw, Pw, bool(start), K, k, cov, chol, Vxx, Vx)

@@ -155,7 +155,7 @@ class _Problem:
         var = np.diagonal(sigma[:, :dX, :dX], axis1=1, axis2=2).max(axis=1)  # (T,)
         bad = ~np.isfinite(var) | (var > 1e12)
         if paper:
-            bad |= self.policy.lam / eta * var > 1.0
+            bad |= self.policy.weights(eta) / eta * var > 1.0
         if not bad.any():
             return ""
         t = int(np.argmax(bad))

@@ -37,8 +37,27 @@ def test_policy_cost_falls_and_metrics_are_logged(run):
                 "policy_kl", "diag/lambda", "time/policy_s", "time/policy_fit_s", "policy_target_distance/train1",
                 "test_target_distance/test0", "target_distance/train0"):
         assert key in last and np.isfinite(last[key]), key
+    for key in ("diag/policy_fit_r2", "diag/policy_fit_error", "diag/policy_error_on_policy"):
+        assert key in last and np.isfinite(last[key]), key
     assert all(log.samples == 2 * 5 for log in logs)  # policy evaluations are not samples
     assert set(logs[0].eval) == {"train0", "train1", "test0"}
+
+
+def test_fit_diagnostics_are_the_policy_against_its_targets_on_the_controllers_rollouts(run):
+    """diag/policy_fit_*: the policy after the S-step against the controllers it fitted, at the
+    states of those controllers' noise-free rollouts (never in its training set)."""
+    task, alg, logs = run
+    npol = alg.policy.numpy_policy()
+    err, sq, n = 0.0, 0.0, 0
+    for lt, c in zip(alg.trajs, alg.targets):
+        X = logs[-1].eval[lt.cond.label].X[0]  # (T, dX): the controller's rollout
+        mu = np.einsum("tux,tx->tu", c.K, X) + c.k
+        d = mu - npol.mean(task.observe(X))
+        err += sum(d[t] @ c.prec[t] @ d[t] for t in range(task.T))
+        sq += (d ** 2).sum()
+        n += task.T
+    assert logs[-1].metrics["diag/policy_fit_error"] == pytest.approx(err / n, rel=1e-9)
+    assert logs[-1].metrics["diag/policy_fit_rms"] == pytest.approx(np.sqrt(sq / (n * task.dU)), rel=1e-9)
 
 
 def test_lambda_is_incremented_by_alpha_times_the_policy_kl():
@@ -134,7 +153,7 @@ def test_augmented_training_set_thins_earlier_iterations_and_keeps_their_weight(
                         or {"loss_after": 0.0, "iterations": 0})
     T, dU = task.T, task.dU
     alg.lam[1] = 2.0 * alg.lam[0].mean()  # uniform in t for condition 1 (the total weight below)
-    alg._train_policy(batches)
+    alg._train_policy(batches, [lt.ctrl for lt in alg.trajs], first=False)
     rows = []  # (state, t, weight, condition) in the order the training set must have
     for m, (lt, b) in enumerate(zip(alg.trajs, batches)):
         rows += [(b.X[n, t], t, 1.0, m) for n in range(N) for t in range(T)]

@@ -523,3 +523,28 @@ def test_conf_policy_mlp_matches_the_api():
                      regularization=cfg["linearization_regularization"])
     assert set(cfg) == {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations",
                         "tolerance", "batch_size", "history", "linearization_regularization", "train_dtype"}
+
+
+# -- fit-quality diagnostics (gpsexp.policy.diagnostics) ------------------------------------------
+def test_fit_quality_against_a_hand_computation():
+    from gpsexp.policy.diagnostics import controller_targets, fit_quality
+
+    mu = np.array([[1.0, 0.0], [3.0, 0.0], [5.0, 0.0]])  # dimension 1 is constant: left out of r2
+    pred = np.array([[2.0, 1.0], [3.0, -1.0], [4.0, 0.0]])
+    prec = np.array([np.diag([1.0, 4.0]), np.diag([2.0, 1.0]), [[2.0, 1.0], [1.0, 2.0]]])
+    q = fit_quality(pred, mu, prec)
+    # dim 0: SSE 1 + 0 + 1 = 2, SST 4 + 0 + 4 = 8 -> r2 0.75
+    assert q["r2"] == pytest.approx(0.75)
+    # d = mu - pred: (-1, -1), (0, 1), (1, 0): d^T P d = 1 + 4 = 5, 1, 2 -> mean 8/3
+    assert q["error"] == pytest.approx(8.0 / 3.0)
+    assert q["rms"] == pytest.approx(np.sqrt(4.0 / 6.0))
+    assert np.isnan(fit_quality(pred, np.ones((3, 2)), prec)["r2"])  # no target varies
+
+    from gpsexp.lingauss import LinearGaussianController
+
+    K = np.array([[[1.0, 2.0]], [[0.0, -1.0]]])  # T = 2, dU = 1, dX = 2
+    ctrl = LinearGaussianController(K, np.array([[0.5], [1.0]]), np.array([[[0.25]], [[4.0]]]))
+    X = np.array([[[1.0, 1.0], [2.0, 3.0]]])  # N = 1
+    m, p = controller_targets(ctrl, X)
+    np.testing.assert_allclose(m[0, :, 0], [1 + 2 + 0.5, -3 + 1.0])
+    np.testing.assert_allclose(p[0, :, 0, 0], [4.0, 0.25])

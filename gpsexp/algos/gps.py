@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from gpsexp import lqg
+from gpsexp.algos import dual
 from gpsexp.algos.base import IterationLog, conditions_by_label, extras_summary, policy_metrics, sample_metrics
 from gpsexp.algos.local import (LQR_DEFAULTS, POLICY_INIT, POLICY_PRIOR, LocalTrajectory, spawn,
                                 step_metrics)
@@ -33,7 +34,8 @@ __all__ = ["GPS", "MDGPS", "GPS_DEFAULTS", "MDGPS_DEFAULTS", "action_roughness"]
 GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "paper",
                 "augment_iterations": "auto", "augment_stride": 4, "policy_prior": "auto", "policy_prior_iterations": 20,
                 "dual_update": "paper", "kl_inner_iterations": 30,
-                "kl_passes": 3}
+                "kl_passes": 3, "inner_iterations": 1, "lg_step_schedule": [1e-4, 1e-3, 1e-2, 1e-2],
+                "schedule_iterations": 20}
 _POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations", "tolerance",
                 "batch_size", "history", "linearization_regularization", "train_dtype"}
 _POLICY_DEFAULTS = {"hidden": [40], "activation": "softplus", "init_std": 1.0, "ent_reg": 0.0,
@@ -75,8 +77,17 @@ def _check_cfg(cfg: dict, task) -> None:
         raise ValueError(f"algo.lambda0={lam0!r} is not allowed: the initial lambda must be a number >= 0")
     if cfg["policy_kl"] not in ("paper", "reference"):
         raise ValueError(f"algo.policy_kl={cfg['policy_kl']!r} is not allowed; allowed: paper, reference")
-    if cfg["dual_update"] not in ("paper", "before_update"):
-        raise ValueError(f"algo.dual_update={cfg['dual_update']!r} is not allowed; allowed: paper, before_update")
+    if cfg["dual_update"] not in dual.RULES:
+        raise ValueError(f"algo.dual_update={cfg['dual_update']!r} is not allowed; allowed: {', '.join(dual.RULES)}")
+    for key in ("inner_iterations", "schedule_iterations"):
+        v = cfg[key]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"algo.{key}={v!r} is not allowed: use an integer >= 1")
+    sch = cfg["lg_step_schedule"]
+    vals = list(sch) if isinstance(sch, (list, tuple)) else [sch]
+    if not vals or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0
+                       for v in vals):
+        raise ValueError(f"algo.lg_step_schedule={sch!r} is not allowed: use a number > 0 or a list of them")
     _check_common(cfg, task, "gps")
 
 
@@ -143,16 +154,17 @@ class GPS:
         self.history: list[list[np.ndarray]] = [[] for _ in range(M)]  # states of previous iterations
 
     # -- Algorithm 1 ---------------------------------------------------------------------
-    def _train_policy(self, batches: list, first: bool | None = None) -> dict:
-        """Step 4: the Appendix A objective on the samples (and relabelled earlier states);
-        ``first`` (default: the first iteration) selects the policy's init_iterations budget."""
+    def _train_policy(self, batches: list, targets: list, first: bool) -> dict:
+        """Step 4: the Appendix A objective on the samples (and relabelled earlier states), with
+        targets[m] (a controller per condition) as condition m's trajectory distribution;
+        ``first`` selects the policy's init_iterations budget. Records the targets
+        (``self.targets``: the controllers the policy was last fitted to)."""
         from gpsexp.policy import train_policy
 
         task = self.task
         obs, mu, prec, wt = [], [], [], []
         s = self.augment_stride
-        for m, (lt, batch) in enumerate(zip(self.trajs, batches)):
-            c = lt.ctrl
+        for m, (c, batch) in enumerate(zip(targets, batches)):
             # this iteration's samples at every step; the o-th earlier iteration's states at steps
             # o % s, o % s + s, ... weighted s (its total weight unchanged; s = 1: every step)
             parts = [(batch.X, slice(None), 1.0)]
@@ -164,10 +176,11 @@ class GPS:
                 mu.append((np.einsum("tux,ntx->ntu", c.K[ts], X) + c.k[ts]).reshape(-1, task.dU))
                 prec.append(np.broadcast_to(c.prec[ts], (n, Ts, task.dU, task.dU)).reshape(-1, task.dU, task.dU))
                 wt.append(np.broadcast_to(w * self.lam[m][ts], (n, Ts)).reshape(-1))
+        self.targets = list(targets)
         p = self.pcfg
         return train_policy(self.policy, np.concatenate(obs), np.concatenate(mu), np.concatenate(prec),
                             np.concatenate(wt), ent_reg=p["ent_reg"],
-                            iterations=p["init_iterations"] if (self.iteration == 0 if first is None else first) else p["iterations"],
+                            iterations=p["init_iterations"] if first else p["iterations"],
                             tolerance=p["tolerance"], batch_size=p["batch_size"], history=p["history"],
                             seed=self.iteration, train_dtype=p["train_dtype"])
 
@@ -208,36 +221,83 @@ class GPS:
         times["time/eval_s"] = time.perf_counter() - t0
         for m, b in enumerate(batches):  # the states that later iterations relabel
             self.history[m] = ([b.X] + self.history[m])[: self.augment]
-        return self._log(batches, evals, pevals, results, diags, policy_kl, info, times)
+        return self._log(npol, batches, evals, pevals, results, diags, policy_kl, info, times)
+
+    def _dual_step(self, m: int, kl_t: np.ndarray, eps_t: float) -> None:
+        """lambda_{m,t} by the configured rule (gpsexp.algos.dual)."""
+        cfg, rule = self.cfg, self.cfg["dual_update"]
+        if rule in ("paper", "before_update", "relative"):
+            self.lam[m] = dual.paper_step(self.lam[m], kl_t, cfg["alpha"])
+        elif rule == "excess":
+            self.lam[m] = dual.excess_step(self.lam[m], kl_t, cfg["alpha"], eps_t)
+        else:  # reference: the scheduled additive step, then (from the 2nd iteration) doubling / halving
+            lg = dual.schedule(cfg["lg_step_schedule"], self.iteration, cfg["schedule_iterations"])
+            new = dual.reference_step(self.lam[m], kl_t, lg)
+            self.lam[m] = new if self.iteration >= 1 else dual.paper_step(self.lam[m], kl_t, lg)
 
     def iterate(self) -> IterationLog:
         cfg = self.cfg
         batches, evals, models, times = self._sample_and_fit()
-        t2 = time.perf_counter()
-        info = self._train_policy(batches)
-        npol = self.policy.numpy_policy()
-        t3 = time.perf_counter()
-        lins = self._linearize(batches, npol)
-        t4 = time.perf_counter()
-        diags = [lt.adapt(dyn, cost) for lt, (dyn, cost) in zip(self.trajs, models)]
-        results, policy_kl = [], []
-        before = cfg["dual_update"] == "before_update"
-        for m, (lt, (dyn, cost), lin) in enumerate(zip(self.trajs, models, lins)):
-            if before:  # the violation left after step 4: the new policy against the controller it fitted
-                kl_t = lqg.PolicyTerm(lin, self.lam[m]).kl(lt.ctrl, *lqg.forward(dyn, lt.ctrl))
-                self.lam[m] += cfg["alpha"] * kl_t
-            term = lqg.PolicyTerm(lin, self.lam[m].copy(), form=cfg["policy_kl"],
-                                  inner_iterations=cfg["kl_inner_iterations"], passes=cfg["kl_passes"])
-            res = lt.update(dyn, cost, term)
-            if not before:  # step 6 as ordered in Algorithm 1: KL(pi || p_i) per step, new controller
+        before = dual.RULES[cfg["dual_update"]] == "before"
+        n_inner = int(cfg["inner_iterations"])
+        targets = [lt.ctrl for lt in self.trajs]  # the S-step first fits the controllers that sampled
+        t_pol = t_lin = t_opt = 0.0
+        for inner in range(n_inner):
+            last = inner == n_inner - 1
+            t2 = time.perf_counter()
+            info = self._train_policy(batches, targets, first=self.iteration == 0 and inner == 0)
+            npol = self.policy.numpy_policy()
+            t3 = time.perf_counter()
+            lins = self._linearize(batches, npol)
+            t4 = time.perf_counter()
+            if inner == 0:
+                diags = [lt.adapt(dyn, cost) for lt, (dyn, cost) in zip(self.trajs, models)]
+            results, policy_kl = [], []
+            for m, (lt, (dyn, cost), lin) in enumerate(zip(self.trajs, models, lins)):
+                if before and last:  # the violation left after step 4: the new policy against its targets
+                    c = targets[m]
+                    self._dual_step(m, lqg.PolicyTerm(lin, self.lam[m]).kl(c, *lqg.forward(dyn, c)),
+                                    lt.epsilon / self.task.T)
+                term = lqg.PolicyTerm(lin, self.lam[m].copy(), form=cfg["policy_kl"],
+                                      inner_iterations=cfg["kl_inner_iterations"], passes=cfg["kl_passes"],
+                                      relative=cfg["dual_update"] == "relative")
+                res = lt.step(dyn, cost, term)  # from the controller that sampled, in every inner iteration
                 kl_t = term.kl(res.ctrl, res.mu, res.sigma)
-                self.lam[m] += cfg["alpha"] * kl_t
-            results.append(res)
-            policy_kl.append(kl_t)
-        times.update({"time/policy_s": t3 - t2, "time/policy_fit_s": t4 - t3, "time/opt_s": time.perf_counter() - t4})
-        return self._evaluate_and_log(npol, batches, evals, results, diags, policy_kl, info, times)
+                if not before and last:  # step 6 as ordered in Algorithm 1: KL(pi || p_i) per step, new controller
+                    self._dual_step(m, kl_t, res.epsilon / self.task.T)
+                results.append((res, term))
+                policy_kl.append(kl_t)
+            targets = [r.ctrl for r, _ in results]  # a later inner S-step fits the new controllers
+            t_pol, t_lin, t_opt = t_pol + t3 - t2, t_lin + t4 - t3, t_opt + time.perf_counter() - t4
+        for lt, (dyn, cost), (res, term) in zip(self.trajs, models, results):
+            lt.commit(res, dyn, cost, term)
+        times.update({"time/policy_s": t_pol, "time/policy_fit_s": t_lin, "time/opt_s": t_opt})
+        return self._evaluate_and_log(npol, batches, evals, [r for r, _ in results], diags, policy_kl, info, times)
 
-    def _log(self, batches, evals, pevals, results, diags, policy_kl, info, times) -> IterationLog:
+    def _diagnostics(self, npol, evals: dict, pevals: dict) -> dict:
+        """The S-step's fit on states it never saw (the noise-free rollouts of the controllers that
+        produced its training states), and the policy's error on its own noise-free rollouts
+        (covariate shift), both against the controllers it was fitted to (``self.targets``)."""
+        from gpsexp.policy.diagnostics import controller_targets, fit_quality
+
+        out = {}
+        for key, rollouts in (("policy_fit", evals), ("policy_on_policy", pevals)):
+            pred, mu, prec = [], [], []
+            for lt, c in zip(self.trajs, self.targets):
+                X = rollouts[lt.cond.label].X
+                m_, p_ = controller_targets(c, X)
+                pred.append(npol.mean(self.task.observe(X)).reshape(-1, self.task.dU))
+                mu.append(m_.reshape(-1, self.task.dU))
+                prec.append(p_.reshape(-1, self.task.dU, self.task.dU))
+            q = fit_quality(np.concatenate(pred), np.concatenate(mu), np.concatenate(prec))
+            if key == "policy_fit":
+                out.update({"diag/policy_fit_r2": q["r2"], "diag/policy_fit_error": q["error"],
+                            "diag/policy_fit_rms": q["rms"]})
+            else:
+                out.update({"diag/policy_error_on_policy": q["rms"], "diag/policy_fit_error_on_policy": q["error"]})
+        return out
+
+    def _log(self, npol, batches, evals, pevals, results, diags, policy_kl, info, times) -> IterationLog:
         task = self.task
         name = task.metric_name
         labels = [lt.cond.label for lt in self.trajs]
@@ -253,6 +313,7 @@ class GPS:
                         "diag/policy_std": float(np.mean(np.exp(self.policy.log_std.detach().numpy()))),
                         "diag/eval_action_roughness": action_roughness(np.concatenate([b.U for b in evals.values()])),
                         "diag/policy_action_roughness": action_roughness(np.concatenate([pevals[k].U for k in labels]))})
+        metrics.update(self._diagnostics(npol, evals, pevals))
         metrics.update(times)
         # renders: the controllers' mean rollouts on the train conditions, the policy's on the test ones
         shown = {**evals, **{k: v for k, v in pevals.items() if k not in labels}}
@@ -317,7 +378,7 @@ class MDGPS(GPS):
         batches, evals, models, times = self._sample_and_fit()
         t2 = time.perf_counter()
         if self.iteration == 0:  # the policy first imitates the initial controllers
-            self._train_policy(batches, first=True)
+            self._train_policy(batches, [lt.ctrl for lt in self.trajs], first=True)
         npol = self.policy.numpy_policy()
         t3 = time.perf_counter()
         lins = self._linearize(batches, npol)
@@ -335,7 +396,7 @@ class MDGPS(GPS):
             results.append(res)
             policy_kl.append(lqg.PolicyTerm(lin, np.ones(self.task.T)).kl(res.ctrl, res.mu, res.sigma))
         t5 = time.perf_counter()
-        info = self._train_policy(batches, first=False)  # S-step: fit the policy to the new p_i
+        info = self._train_policy(batches, [r.ctrl for r in results], first=False)  # S-step: the new p_i
         npol = self.policy.numpy_policy()
         times.update({"time/policy_s": (t3 - t2) + (time.perf_counter() - t5), "time/policy_fit_s": t4 - t3,
                       "time/opt_s": t5 - t4})

@@ -14,7 +14,7 @@ exploration noise whatever else they draw (e.g. a GMM prior's initialization).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -98,7 +98,7 @@ class _Model:
         if self.policy is not None:
             d["policy"] = {"lin": self.policy.lin.state_dict(), "lam": self.policy.lam,
                            "form": self.policy.form, "inner_iterations": self.policy.inner_iterations,
-                           "tol": self.policy.tol, "passes": self.policy.passes}
+                           "tol": self.policy.tol, "passes": self.policy.passes}  # absolute: see commit
         return d
 
     @classmethod
@@ -191,16 +191,31 @@ class LocalTrajectory:
                anchor: LinearGaussianController | None = None) -> trajopt.StepResult:
         """The KL-constrained step (Sec. 3.1; with the policy term of Appendix A if given):
         KL(p || anchor) <= epsilon, anchor = the current controller unless given (MDGPS: the
-        policy linearization)."""
+        policy linearization). ``step`` then ``commit``."""
+        res = self.step(dyn, cost, policy, anchor)
+        self.commit(res, dyn, cost, policy, anchor)
+        return res
+
+    def step(self, dyn: LinearGaussianDynamics, cost: QuadraticCost, policy: lqg.PolicyTerm | None = None,
+             anchor: LinearGaussianController | None = None) -> trajopt.StepResult:
+        """The KL step of ``update`` without changing this trajectory's state (inner S/C
+        iterations try several before one is kept)."""
         cfg = self.cfg
         anchor = self.ctrl if anchor is None else anchor
-        res = trajopt.kl_step(anchor, dyn, cost, self.epsilon, self.eta, eta_min=cfg["eta_min"],
-                              eta_max=cfg["eta_max"], policy=policy)
+        return trajopt.kl_step(anchor, dyn, cost, self.epsilon, self.eta, eta_min=cfg["eta_min"],
+                               eta_max=cfg["eta_max"], policy=policy)
+
+    def commit(self, res: trajopt.StepResult, dyn: LinearGaussianDynamics, cost: QuadraticCost,
+               policy: lqg.PolicyTerm | None = None, anchor: LinearGaussianController | None = None) -> None:
+        """Keep a ``step``'s result: the new controller and eta, and the model for the next
+        step adaptation (anchor: what the step was constrained to, default the current controller)."""
+        anchor = self.ctrl if anchor is None else anchor
+        if policy is not None and policy.relative:  # the step adaptation compares objectives in cost units
+            policy = replace(policy, lam=policy.weights(res.eta), relative=False)
         with np.errstate(over="ignore", invalid="ignore"):  # non-finite: adapt() handles it
             J_pred = trajectory_objective(res.ctrl, dyn, cost, policy, marginals=(res.mu, res.sigma))
         self.prev = _Model(anchor, dyn, cost, J_pred, policy)
         self.ctrl, self.eta = res.ctrl, res.eta
-        return res
 
     # -- checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict:

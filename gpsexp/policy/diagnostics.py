@@ -1,0 +1,44 @@
+"""How well the policy matches its controllers: fit quality on given states (pure numpy).
+
+``fit_quality(pred, mu, prec)`` compares the policy's mean actions ``pred`` (M, dU) with the
+controllers' ``mu`` (M, dU) = K_t x + k_t at the same M states, where the controllers' precisions
+are ``prec`` (M, dU, dU) = C_t^-1:
+
+- ``r2``: 1 - sum_i (mu_ij - pred_ij)^2 / sum_i (mu_ij - mean_i mu_ij)^2, averaged over the action
+  dimensions j (dimensions whose target does not vary are left out; nan if none varies);
+- ``error``: mean_i (mu_i - pred_i)^T P_i (mu_i - pred_i), the precision-weighted squared error
+  (twice the mean term of Appendix A's objective per point; about dU when the policy misses by
+  the controllers' own noise);
+- ``rms``: sqrt(mean_i |mu_i - pred_i|^2 / dU), the action error in action units.
+
+``controller_targets(ctrl, X)`` gives (mu, prec) of a linear-Gaussian controller at states X.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["fit_quality", "controller_targets"]
+
+
+def controller_targets(ctrl, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """mu (N, T, dU) = K_t x_nt + k_t and prec (N, T, dU, dU) = C_t^-1 of ``ctrl`` at X (N, T, dX)."""
+    X = np.asarray(X, dtype=np.float64)
+    mu = np.einsum("tux,ntx->ntu", ctrl.K, X) + ctrl.k
+    prec = np.broadcast_to(ctrl.prec, X.shape[:2] + ctrl.prec.shape[1:])
+    return mu, prec
+
+
+def fit_quality(pred: np.ndarray, mu: np.ndarray, prec: np.ndarray) -> dict:
+    """{"r2", "error", "rms"} of predictions pred (M, dU) against targets mu (M, dU) with
+    precisions prec (M, dU, dU) (module docstring)."""
+    pred = np.asarray(pred, dtype=np.float64).reshape(-1, np.shape(mu)[-1])
+    mu = np.asarray(mu, dtype=np.float64).reshape(pred.shape)
+    prec = np.asarray(prec, dtype=np.float64).reshape(pred.shape + pred.shape[-1:])
+    d = mu - pred
+    sse = (d ** 2).sum(axis=0)
+    sst = ((mu - mu.mean(axis=0)) ** 2).sum(axis=0)
+    varies = sst > 1e-12 * max(float(sst.max()), 1e-300) if sst.size else sst > 0
+    r2 = float(np.mean(1.0 - sse[varies] / sst[varies])) if varies.any() else float("nan")
+    error = float(np.einsum("mi,mij,mj->m", d, prec, d).mean())
+    rms = float(np.sqrt(np.mean(d ** 2)))
+    return {"r2": r2, "error": error, "rms": rms}
