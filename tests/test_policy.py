@@ -407,6 +407,84 @@ def test_training_keeps_existing_normalization_and_bad_arguments():
         train_policy(lambda o: o, X, mu, P, np.ones(50))
 
 
+@pytest.mark.parametrize("optimizer", ["lbfgs", "adam"])
+def test_both_optimizers_reach_the_closed_form_optimum_on_a_realizable_toy(optimizer):
+    """A linear policy class contains the linear-Gaussian controller: the optimum of Appendix A's
+    objective is its mean exactly, and sigma_j^2 = 1 / Pbar_jj (closed form), for two groups of
+    points with different precisions and weights 1 and 3."""
+    rng = np.random.default_rng(21)
+    X, mu, P1, K, k, _ = _linear_gaussian_data(rng, M=400, C=_spd(rng, 2, 0.2))
+    P = P1.copy()
+    P[200:] = np.linalg.inv(_spd(rng, 2, 0.5))
+    w = np.where(np.arange(400) < 200, 1.0, 3.0)
+    pol = GaussianMLP(4, 2, (), seed=0)
+    if optimizer == "lbfgs":
+        train_policy(pol, X, mu, P, w, iterations=300, tolerance=1e-12, train_dtype="float64")
+        atol = 1e-6
+    else:  # minibatch noise vanishes at the optimum (the toy is realizable): Adam converges to it
+        train_policy(pol, X, mu, P, w, iterations=6000, optimizer="adam", lr=3e-3, batch_size=50,
+                     train_dtype="float64")
+        atol = 2e-3
+    m = pol.numpy_policy()
+    Xt = rng.normal(size=(50, 4))
+    np.testing.assert_allclose(m.mean(Xt), Xt @ K.T + k, atol=atol * 5)
+    np.testing.assert_allclose(m.mean(X), mu, atol=atol)
+    pbar = (np.diagonal(P1[0]) * 1.0 + np.diagonal(P[-1]) * 3.0) / 4.0
+    np.testing.assert_allclose(m.std ** 2, 1.0 / pbar, rtol=1e-9)
+
+
+def test_adam_fits_a_nonlinear_target_and_weight_decay_shrinks_the_weights():
+    rng = np.random.default_rng(22)
+    X = rng.normal(size=(2000, 3))
+    mu = np.stack([np.sin(2 * X[:, 0]) + X[:, 1] ** 2, np.tanh(X[:, 2] - X[:, 0])], axis=1)
+    P = np.broadcast_to(np.eye(2) * 10, (2000, 2, 2))
+    out = {}
+    for name, kw in (("lbfgs", dict(iterations=500)), ("adam", dict(iterations=4000, optimizer="adam", lr=3e-3)),
+                     ("adam_wd", dict(iterations=4000, optimizer="adam", lr=3e-3, weight_decay=0.5))):
+        pol = GaussianMLP(3, 2, (64,), activation="relu", seed=1)
+        info = train_policy(pol, X, mu, P, np.ones(2000), **kw)
+        out[name] = (info["loss_before"], info["loss_after"],
+                     sum(float((l.weight.detach() ** 2).sum()) for l in pol.layers))
+    const = 0.5 * (2 + np.log(100.0))  # the objective at a perfect fit (KL = 0)
+    for name in ("lbfgs", "adam"):  # both remove almost all of the initial misfit
+        assert out[name][1] - const < 0.05 * (out[name][0] - const), name
+    assert out["adam_wd"][2] < 0.7 * out["adam"][2]
+
+
+def test_normalization_refit_keeps_the_function_and_follows_the_data():
+    rng = np.random.default_rng(23)
+    pol = GaussianMLP(5, 2, (16, 8), seed=3)
+    O1 = rng.normal(size=(100, 5)) * 2 + 1
+    pol.set_normalization(O1)
+    O2 = rng.normal(size=(100, 5)) * [50, 1, 0.01, 3, 7] + [40, -3, 0, 2, -9]  # states far from O1's
+    x = torch.from_numpy(rng.normal(size=(30, 5)) * 20)
+    before = pol(x).detach().numpy()
+    pol.refit_normalization(O2)
+    np.testing.assert_allclose(pol(x).detach().numpy(), before, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(pol.obs_mean.numpy(), O2.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(pol.obs_scale.numpy(), 1 / np.maximum(O2.std(axis=0), 1e-3), rtol=1e-12)
+    # train_policy refits it when asked, before loss_before: the objective of the unchanged function
+    X, mu, P, *_ = _linear_gaussian_data(rng, M=50, dX=5)
+    pol2 = GaussianMLP(5, 2, (4,), seed=0)
+    pol2.set_normalization(O1)
+    want = float(policy_objective(copy.deepcopy(pol2), X, mu, P, np.ones(50)).detach())
+    info = train_policy(pol2, X, mu, P, np.ones(50), iterations=1, refit_normalization=True)
+    np.testing.assert_allclose(pol2.obs_mean.numpy(), X.mean(axis=0), rtol=1e-12)
+    assert info["loss_before"] == pytest.approx(want, rel=1e-10)
+
+
+def test_optimizer_bad_values_are_one_line():
+    rng = np.random.default_rng(24)
+    X, mu, P, *_ = _linear_gaussian_data(rng, M=20)
+    pol = GaussianMLP(4, 2, ())
+    for kwargs, match in (({"optimizer": "sgd"}, "optimizer='sgd' is not allowed; allowed: lbfgs, adam"),
+                          ({"optimizer": "adam", "lr": 0.0}, r"lr=0.0 is not allowed: use a number > 0"),
+                          ({"optimizer": "adam", "weight_decay": -1.0}, "weight_decay=-1.0 is not allowed"),
+                          ({"optimizer": "adam", "batch_size": 21}, "batch_size=21 is above the 20 training points")):
+        with pytest.raises(ValueError, match=match):
+            train_policy(pol, X, mu, P, np.ones(20), **kwargs)
+
+
 # ---------------------------------------------------------------------------------- linearization
 def _time_varying_linear(rng, N, T=6, dX=3, dU=2):
     K = rng.normal(size=(T, dU, dX))
@@ -517,12 +595,15 @@ def test_conf_policy_mlp_matches_the_api():
     rng = np.random.default_rng(17)
     X, mu, P, *_ = _linear_gaussian_data(rng, M=30, dX=3)
     train_policy(pol, X, mu, P, np.ones(30), **{k: cfg[k] for k in ("ent_reg", "iterations", "tolerance",
-                                                                     "batch_size", "history", "train_dtype")})
+                                                                     "batch_size", "history", "train_dtype",
+                                                                     "optimizer", "lr", "weight_decay")})
     Xs = X.reshape(3, 10, 3)
     linearize_policy(Xs, pol.numpy_policy().mean(Xs), pol.numpy_policy().cov,
                      regularization=cfg["linearization_regularization"])
-    assert set(cfg) == {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations",
-                        "tolerance", "batch_size", "history", "linearization_regularization", "train_dtype"}
+    from gpsexp.algos.gps import _POLICY_DEFAULTS, _POLICY_KEYS
+
+    assert set(cfg) == _POLICY_KEYS
+    assert {k: v for k, v in cfg.items() if k != "name"} == _POLICY_DEFAULTS  # one set of defaults
 
 
 # -- fit-quality diagnostics (gpsexp.policy.diagnostics) ------------------------------------------

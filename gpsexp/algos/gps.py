@@ -37,10 +37,29 @@ GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "pa
                 "kl_passes": 3, "inner_iterations": 1, "lg_step_schedule": [1e-4, 1e-3, 1e-2, 1e-2],
                 "schedule_iterations": 20}
 _POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations", "tolerance",
-                "batch_size", "history", "linearization_regularization", "train_dtype"}
+                "batch_size", "history", "linearization_regularization", "train_dtype", "optimizer", "lr",
+                "weight_decay", "steps", "init_steps", "normalization"}
 _POLICY_DEFAULTS = {"hidden": [40], "activation": "softplus", "init_std": 1.0, "ent_reg": 0.0,
                     "iterations": 25, "init_iterations": 100, "tolerance": 1e-7, "batch_size": None, "history": 10,
-                    "linearization_regularization": 1e-6, "train_dtype": "float32"}
+                    "linearization_regularization": 1e-6, "train_dtype": "float32", "optimizer": "lbfgs",
+                    "lr": 1e-3, "weight_decay": 0.0, "steps": 2000, "init_steps": 4000, "normalization": "refit"}
+
+
+def _check_policy_cfg(p: dict) -> None:
+    """One-line errors for algo.policy (before any task is built)."""
+    from gpsexp.policy.train import check_optimizer, check_train_dtype
+
+    check_train_dtype(p["train_dtype"], "algo.policy.train_dtype")
+    check_optimizer(p["optimizer"], p["lr"], p["weight_decay"], "algo.policy.")
+    for key in ("steps", "init_steps", "iterations", "init_iterations"):
+        v = p[key]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"algo.policy.{key}={v!r} is not allowed: use an integer >= 1")
+    b = p["batch_size"]
+    if b is not None and (isinstance(b, bool) or not isinstance(b, int) or b < 1):
+        raise ValueError(f"algo.policy.batch_size={b!r} is not allowed: use null or an integer >= 1")
+    if p["normalization"] not in ("refit", "frozen"):
+        raise ValueError(f"algo.policy.normalization={p['normalization']!r} is not allowed; allowed: refit, frozen")
 
 
 def action_roughness(U: np.ndarray) -> float:
@@ -118,9 +137,7 @@ class GPS:
         if bad:
             raise ValueError(f"algo.policy: unknown option(s) {bad}; allowed: {', '.join(sorted(_POLICY_KEYS - {'name'}))}")
         self.pcfg = {**_POLICY_DEFAULTS, **{k: v for k, v in pcfg.items() if k != "name"}}
-        from gpsexp.policy.train import check_train_dtype
-
-        check_train_dtype(self.pcfg["train_dtype"], "algo.policy.train_dtype")
+        _check_policy_cfg(self.pcfg)
         bad = sorted(set(cfg) - set(self.DEFAULTS))
         if bad:
             raise ValueError(f"algo={self.NAME}: unknown option(s) {bad}; allowed: {', '.join(sorted(self.DEFAULTS))}, policy")
@@ -178,11 +195,18 @@ class GPS:
                 wt.append(np.broadcast_to(w * self.lam[m][ts], (n, Ts)).reshape(-1))
         self.targets = list(targets)
         p = self.pcfg
-        return train_policy(self.policy, np.concatenate(obs), np.concatenate(mu), np.concatenate(prec),
-                            np.concatenate(wt), ent_reg=p["ent_reg"],
-                            iterations=p["init_iterations"] if first else p["iterations"],
+        adam = p["optimizer"] == "adam"
+        budget = (p["init_steps"] if first else p["steps"]) if adam else (p["init_iterations"] if first else p["iterations"])
+        obs = np.concatenate(obs)
+        if adam and p["batch_size"] is not None and p["batch_size"] > len(obs):
+            raise ValueError(f"algo.policy.batch_size={p['batch_size']} is above the {len(obs)} points of the "
+                             "policy's training set")
+        return train_policy(self.policy, obs, np.concatenate(mu), np.concatenate(prec),
+                            np.concatenate(wt), ent_reg=p["ent_reg"], iterations=budget,
                             tolerance=p["tolerance"], batch_size=p["batch_size"], history=p["history"],
-                            seed=self.iteration, train_dtype=p["train_dtype"])
+                            seed=self.iteration, train_dtype=p["train_dtype"], optimizer=p["optimizer"],
+                            lr=p["lr"], weight_decay=p["weight_decay"],
+                            refit_normalization=p["normalization"] == "refit")
 
     def _linearize(self, batches: list, npol) -> list:
         """Step 5 (first half): the policy's linear-Gaussian fit around each condition's samples,

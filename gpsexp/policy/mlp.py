@@ -135,6 +135,21 @@ class GaussianMLP(nn.Module):
             self.obs_scale.copy_(torch.from_numpy(1.0 / np.maximum(o.std(axis=0), NORMALIZATION_STD_FLOOR)))
             self.normalized.fill_(1.0)
 
+    def refit_normalization(self, obs) -> None:
+        """Set the normalization from obs (as ``set_normalization``) and fold the change into the
+        first layer, so that the network computes the same function: with the old (m, s) and the
+        new (m', s'), h = (o - m) s = h' s / s' + (m' - m) s, so W1' = W1 diag(s / s') and
+        b1' = b1 + W1 ((m' - m) s). A never normalized module is just normalized."""
+        if not self.is_normalized:
+            self.set_normalization(obs)
+            return
+        with torch.no_grad():
+            m_old, s_old = self.obs_mean.clone(), self.obs_scale.clone()
+            self.set_normalization(obs)
+            first = self.layers[0]
+            first.bias.add_(first.weight @ ((self.obs_mean - m_old) * s_old))
+            first.weight.mul_((s_old / self.obs_scale)[None, :])
+
     # ------------------------------------------------------------------ policy
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Mean action mu(o): obs (B, dO) float64 tensor -> (B, dU)."""

@@ -44,9 +44,10 @@ from torch.autograd.function import once_differentiable
 
 from gpsexp.policy.mlp import GaussianMLP
 
-__all__ = ["policy_objective", "train_policy", "PolicyTargets", "optimal_variance"]
+__all__ = ["policy_objective", "train_policy", "PolicyTargets", "optimal_variance", "OPTIMIZERS", "check_optimizer"]
 
 _LOG_2PIE = math.log(2.0 * math.pi * math.e)
+OPTIMIZERS = ("lbfgs", "adam")
 _TRAIN_DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
@@ -234,6 +235,51 @@ def optimal_variance(prec, weight, ent_reg: float = 0.0) -> np.ndarray:
     return (1.0 - ent_reg) / pbar
 
 
+def check_optimizer(optimizer, lr, weight_decay, prefix: str = "") -> None:
+    """One-line errors for the optimizer options (``prefix``: the config path, e.g. "algo.policy.")."""
+    if optimizer not in OPTIMIZERS:
+        raise ValueError(f"{prefix}optimizer={optimizer!r} is not allowed; allowed: {', '.join(OPTIMIZERS)}")
+    for name, v, lo_ok in (("lr", lr, False), ("weight_decay", weight_decay, True)):
+        ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and (v >= 0 if lo_ok else v > 0)
+        if not ok:
+            raise ValueError(f"{prefix}{name}={v!r} is not allowed: use a number {'>= 0' if lo_ok else '> 0'}")
+
+
+def _adam(work: GaussianMLP, params: list, tg: "PolicyTargets", h: torch.Tensor, ent_reg: float, steps: int,
+          lr: float, batch_size: int, weight_decay: float, seed: int) -> int:
+    """``steps`` Adam steps on minibatches of ``batch_size`` points (cycling through shuffled
+    permutations) of the objective's mean term, each an unbiased estimate of the full-data term
+    (M / B times the batch's share of sum_i (w_i / W) q_i), plus weight_decay |W|^2 / 2 on the
+    layers' weights (not biases, not log_std). h: the normalized observations in work's dtype."""
+    dtype = h.dtype
+    mu = torch.from_numpy(tg.mu_np).to(dtype)
+    P = torch.from_numpy(tg.prec_w * (tg.M / batch_size)).to(dtype)
+    weights = [l.weight for l in work.layers]
+    train_std = any(p is work.log_std for p in params)
+    pbar = tg.pbar_diag.to(dtype)
+    opt = torch.optim.Adam(params, lr=lr)
+    gen = np.random.default_rng(seed)
+    perm, pos = gen.permutation(tg.M), 0
+    for _ in range(steps):
+        if pos + batch_size > tg.M:
+            perm, pos = gen.permutation(tg.M), 0
+        idx = torch.from_numpy(perm[pos:pos + batch_size])
+        pos += batch_size
+        d = mu[idx] - work.forward_normalized(h[idx])
+        loss = 0.5 * torch.einsum("bi,bij,bj->", d, P[idx], d)
+        if train_std:  # the covariance terms of the objective (exact: they do not depend on the batch)
+            logdet = 2.0 * work.log_std.sum()
+            loss = loss + 0.5 * ((torch.exp(2.0 * work.log_std) * pbar).sum() - logdet)
+            if ent_reg:
+                loss = loss + ent_reg * 0.5 * logdet
+        if weight_decay:
+            loss = loss + 0.5 * weight_decay * sum((w * w).sum() for w in weights)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    return steps
+
+
 def _check_positive_int(name: str, v, allow_none: bool = False):
     if v is None and allow_none:
         return None
@@ -258,12 +304,21 @@ def train_policy(
     seed: int = 0,
     closed_form_std: bool = True,
     train_dtype: str = "float32",
+    optimizer: str = "lbfgs",
+    lr: float = 1e-3,
+    weight_decay: float = 0.0,
+    refit_normalization: bool = False,
 ) -> dict:
-    """Minimise ``policy_objective`` over the policy's parameters with LBFGS (in place).
+    """Minimise ``policy_objective`` over the policy's parameters with LBFGS or Adam (in place).
 
     obs (M, dO), mu (M, dU), prec (M, dU, dU), weight (M,) as in ``policy_objective``.
-    Sets the policy's observation normalization from obs if it was never set (before
-    ``loss_before`` is evaluated).
+    Sets the policy's observation normalization from obs if it was never set, or, with
+    ``refit_normalization``, at every call, folding the change into the first layer
+    (``GaussianMLP.refit_normalization``: the function is unchanged), before ``loss_before``.
+    optimizer "adam": ``iterations`` Adam steps (lr ``lr``) on minibatches of ``batch_size``
+    points (default 25), with weight_decay |W|^2 / 2 on the weight matrices (``_adam``), the
+    objective otherwise as for LBFGS (log_std in closed form unless closed_form_std=False, in
+    which case Adam trains it too).
     iterations: the LBFGS iteration budget (torch ``max_iter``; at most 1.25x as many
     objective evaluations, torch's default ``max_eval``); tolerance: torch's
     ``tolerance_grad`` (max |gradient|) and ``tolerance_change`` (change of the loss or the
@@ -300,8 +355,11 @@ def train_policy(
     if not (math.isfinite(tolerance) and tolerance >= 0):
         raise ValueError(f"tolerance: must be a finite number >= 0, got {tolerance!r}")
     check_train_dtype(train_dtype)
+    check_optimizer(optimizer, lr, weight_decay)
     tg = PolicyTargets(obs, mu, prec, weight, dO=policy.dO, dU=policy.dU)
-    if not policy.is_normalized:
+    if refit_normalization:
+        policy.refit_normalization(tg.obs_np)
+    elif not policy.is_normalized:
         policy.set_normalization(tg.obs_np)
     with torch.no_grad():
         loss_before = float(_objective(policy, tg, ent_reg))
@@ -313,18 +371,29 @@ def train_policy(
         with torch.no_grad():
             policy.log_std.copy_(0.5 * torch.log((1.0 - ent_reg) / tg.pbar_diag))
 
-    if batch_size is None or batch_size >= tg.M:
+    dtype = _TRAIN_DTYPES[train_dtype]
+    if optimizer == "adam":
+        if batch_size is not None and batch_size > tg.M:
+            raise ValueError(f"batch_size={batch_size} is above the {tg.M} training points")
+        work = policy if dtype == torch.float64 else copy.deepcopy(policy).to(dtype)
+        wparams = trained(work)
+        with torch.no_grad():
+            h = policy.normalize(tg.obs).to(dtype)
+        n_iter = n_eval = _adam(work, wparams, tg, h, ent_reg, iterations, float(lr), batch_size or min(25, tg.M),
+                                float(weight_decay), seed)
+        batches = []
+    elif batch_size is None or batch_size >= tg.M:
         batches = [tg]
     else:
         perm = np.random.default_rng(seed).permutation(tg.M)
         chunks = [perm[s:s + batch_size] for s in range(0, tg.M, batch_size)]
         batches = [tg.subset(c) for c in chunks if tg._wn[c].sum() > 0]
-    per_batch = math.ceil(iterations / len(batches))
-    dtype = _TRAIN_DTYPES[train_dtype]
-    # the module LBFGS trains: the policy itself, or a float32 copy whose weights go back at the end
-    work = policy if dtype == torch.float64 else copy.deepcopy(policy).to(dtype)
-    wparams = trained(work)
-    n_iter = n_eval = 0
+    if batches:
+        per_batch = math.ceil(iterations / len(batches))
+        # the module LBFGS trains: the policy itself, or a float32 copy whose weights go back at the end
+        work = policy if dtype == torch.float64 else copy.deepcopy(policy).to(dtype)
+        wparams = trained(work)
+        n_iter = n_eval = 0
     for b in batches:
         with torch.no_grad():  # the normalization is not trained: normalize once per batch
             h = policy.normalize(b.obs).to(dtype)
