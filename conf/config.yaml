@@ -17,6 +17,8 @@ output_root: outputs
 n_jobs: null        # parallel seed workers; null: min(seeds, CPU count); an integer: that many (at most seeds)
 resume: false       # true: continue the latest unfinished run of this config; or a parent run id
 render_every: 5     # PNG of the last time step every k iterations (and at the last); 0: never
+stall_iterations: 10 # a policy run warns (once per seed, and in the summary) when its policy's metric has not
+                     # improved by the task's metric.stall_margin in this many iterations; 0: never
 checkpoint_every: 1 # controller checkpoint artifact every k iterations (resume state: every iteration)
 tags: {}            # extra MLflow tags
 objective: task     # what a tuning sweep (sweeps/tune_*.yaml) minimizes: task (the samples' task metric) or

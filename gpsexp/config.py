@@ -62,7 +62,7 @@ def validate(cfg: DictConfig) -> None:
     """Raise ConfigError for values no experiment could run with."""
     for key in ("samples", "seeds", "iterations"):
         _positive_int(cfg, key)
-    for key in ("seed", "render_every", "checkpoint_every"):
+    for key in ("seed", "render_every", "checkpoint_every", "stall_iterations"):
         _nonneg_int(cfg, key)
     for key in ("n_jobs", "max_samples"):
         if cfg.get(key) is not None:

@@ -40,7 +40,7 @@ from omegaconf import DictConfig, OmegaConf
 for _name in ("OpenGL", "absl"):  # third-party INFO lines at import (before gpsexp.tasks loads them)
     logging.getLogger(_name).setLevel(logging.WARNING)
 
-from gpsexp import checkpoint, provenance, tracking  # noqa: E402
+from gpsexp import checkpoint, provenance, tracking, watch  # noqa: E402
 from gpsexp.config import ConfigError, validate  # noqa: E402
 from gpsexp.algos import make_algorithm  # noqa: E402
 from gpsexp.algos.base import conditions_by_label  # noqa: E402
@@ -66,7 +66,7 @@ RESULT_FILE = "gpsexp_result.json"  # one-line JSON result in a Hydra job direct
 SWEEP_FILE = "gpsexp_sweep.json"    # the swept keys of a multirun, in its sweep directory
 _STATE_FORMAT = "gpsexp-run-state"
 _HASH_EXCLUDE = ("resume", "n_jobs", "iterations", "max_samples", "tags", "render_every", "checkpoint_every",
-                 "objective")
+                 "objective", "stall_iterations")
 _RUN_CONTROL = _HASH_EXCLUDE + ("output_root", "tracking_uri", "experiment")
 _QUIET_LOGGERS = ("OpenGL", "absl")  # third-party INFO lines (OpenGL_accelerate, MUJOCO_GL) at import
 _TERMINAL = ("FINISHED", "FAILED", "KILLED")
@@ -90,11 +90,32 @@ class ResumeError(RuntimeError):
 
 # Keys added after runs existed, left out of the hash while they have the value that reproduces
 # the behaviour from before they existed: a run launched before is still found by resume=true.
-_HASH_NEUTRAL = {("prior", "stride"): 1, ("algo", "augment_stride"): 1}
+# A key is its path in the resolved config.
+_HASH_NEUTRAL = {("prior", "stride"): 1, ("algo", "augment_stride"): 1, ("algo", "inner_iterations"): 1,
+                 ("algo", "lg_step_schedule"): [1e-4, 1e-3, 1e-2, 1e-2],
+                 ("algo", "policy", "optimizer"): "lbfgs", ("algo", "policy", "normalization"): "frozen",
+                 ("algo", "policy", "lr"): 1e-3, ("algo", "policy", "weight_decay"): 0.0,
+                 ("algo", "policy", "steps"): 2000, ("algo", "policy", "init_steps"): 4000}
 # Keys whose whole effect is already in other resolved keys (a task's defaults for the prior's
-# keys and for a preset's samples: the prior group and the preset interpolate them), left out of
-# the hash.
-_HASH_DERIVED = (("task", "prior_defaults"), ("task", "samples_defaults"))
+# keys and for a preset's samples: the prior group and the preset interpolate them; a schedule's
+# length: the iterations), or that only change what the console says (a metric's success and
+# stall margin), left out of the hash.
+_HASH_DERIVED = (("task", "prior_defaults"), ("task", "samples_defaults"), ("algo", "schedule_iterations"),
+                 ("task", "metric", "success"), ("task", "metric", "stall_margin"))
+
+
+def _without(d: dict, path: tuple, value=None, only_if: bool = False) -> dict:
+    """d without the key at ``path`` (copies along the path; unchanged if it is not there, or,
+    with only_if, if its value is not ``value``)."""
+    head, *rest = path
+    if not isinstance(d, dict) or head not in d:
+        return d
+    if rest:
+        sub = _without(d[head], tuple(rest), value, only_if)
+        return d if sub is d[head] else {**d, head: sub}
+    if only_if and d[head] != value:
+        return d
+    return {k: v for k, v in d.items() if k != head}
 
 
 def config_hash(resolved: dict, neutral: bool = True) -> str:
@@ -102,13 +123,10 @@ def config_hash(resolved: dict, neutral: bool = True) -> str:
     ``_HASH_DERIVED`` keys (and, with ``neutral``, without the ``_HASH_NEUTRAL`` keys at their
     neutral value)."""
     core = {k: v for k, v in resolved.items() if k not in _HASH_EXCLUDE}
-    for group, key in _HASH_DERIVED:
-        if isinstance(core.get(group), dict) and key in core[group]:
-            core[group] = {k: v for k, v in core[group].items() if k != key}
-    for (group, key), value in (_HASH_NEUTRAL.items() if neutral else ()):
-        sub = core.get(group)
-        if isinstance(sub, dict) and key in sub and sub[key] == value:
-            core[group] = {k: v for k, v in sub.items() if k != key}
+    for path in _HASH_DERIVED:
+        core = _without(core, path)
+    for path, value in (_HASH_NEUTRAL.items() if neutral else ()):
+        core = _without(core, path, value, only_if=True)
     return hashlib.sha1(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -373,6 +391,10 @@ def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, t
     max_samples = resolved.get("max_samples")
     spent = (lambda n: False) if max_samples is None else (lambda n: n >= int(max_samples))  # the sample budget
     metric = task.metric_name
+    window = int(resolved.get("stall_iterations") or 0)
+    margin, success = getattr(task, "metric_stall_margin", None), getattr(task, "metric_success", None)
+    key = f"policy_{metric}"
+    warned = False
     for it in range(len(rows) + 1, iterations + 1):
         if rows and spent(int(rows[-1]["samples"])):
             log.info(f"[{tag}] stopped after iteration {it - 1}: {rows[-1]['samples']} samples >= max_samples={max_samples}")
@@ -393,6 +415,12 @@ def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, t
         if render_every and (it % render_every == 0 or last):
             _render(task, rlog, ilog, it)
         log.info(progress_line(tag, it, iterations, row, metric))
+        if window and margin and not warned and key in row:
+            curve = [r[key] for r in rows if key in r]
+            if watch.stalled(curve, task.metric_goal, margin, window, success):
+                log.warning(f"[{tag}] " + watch.stall_message(metric, curve, task.metric_goal, margin, window, success,
+                                                               row.get(f"eval_{metric}")))
+                warned = True
 
 
 def _log_models(rlog: tracking.RunLog, algo) -> None:
@@ -750,7 +778,10 @@ def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list
     client.set_terminated(launch.parent_id, status)
     metric = launch.task.metric_name
     _label_metric(results, launch.task, launch.resolved.get("objective") or "task")
-    _print_summary(results, metric, launch.task.metric_goal, launch.uri, launch.parent_id, launch.experiment_id)
+    task = launch.task
+    stall = {"margin": getattr(task, "metric_stall_margin", None), "success": getattr(task, "metric_success", None),
+             "window": int(launch.resolved.get("stall_iterations") or 0)}
+    _print_summary(results, metric, task.metric_goal, launch.uri, launch.parent_id, launch.experiment_id, stall)
     _write_job_result(launch.resolved, results, metric, launch.parent_id, status)
     return results
 
@@ -852,16 +883,37 @@ def run(cfg: DictConfig) -> list[SeedResult]:
         raise SystemExit(143 if isinstance(exc, Terminated) else 130) from None
 
 
-def _print_summary(results: list[SeedResult], metric: str, goal: str, uri: str, parent_id: str,
-                   experiment_id: str | None = None) -> None:
-    """Per-seed table (errors were printed once, when they happened, and are in the runs)."""
-    lines = ["", f"{'seed':>5}  {'status':<9} {'run id':<34} {'final ' + metric:>22} {'best':>10} {'samples':>8}"]
+def summary_lines(results: list[SeedResult], metric: str, goal: str, stall: dict | None = None) -> list[str]:
+    """The per-seed table: final and best of the samples' metric, and, for a policy run, the
+    policy's final noise-free metric on the training (``policy``) and test (``test``) conditions;
+    then one line per seed whose policy stalled (``stall``: {"margin", "window", "success"},
+    gpsexp.watch)."""
+    extra = [(k, label) for k, label in ((f"policy_{metric}", "policy"), (f"test_{metric}", "test"))
+             if any(k in row for r in results for row in r.rows)]
+    head = f"{'seed':>5}  {'status':<9} {'run id':<34} {'final ' + metric:>22} {'best':>10}"
+    head += "".join(f" {label:>10}" for _, label in extra) + f" {'samples':>8}"
+    lines = [head]
+    notes = []
     for r in results:
         vals = [row[metric] for row in r.rows if metric in row]
         final = f"{vals[-1]:.4f}" if vals else "-"
         best = f"{(max if goal == 'max' else min)(vals):.4f}" if vals else "-"
         samples = int(r.rows[-1]["samples"]) if r.rows else 0
-        lines.append(f"{r.seed:>5}  {r.status:<9} {r.run_id:<34} {final:>22} {best:>10} {samples:>8}")
+        cols = "".join(f" {r.rows[-1][k]:>10.4f}" if r.rows and k in r.rows[-1] else f" {'-':>10}" for k, _ in extra)
+        lines.append(f"{r.seed:>5}  {r.status:<9} {r.run_id:<34} {final:>22} {best:>10}{cols} {samples:>8}")
+        curve = [row[f"policy_{metric}"] for row in r.rows if f"policy_{metric}" in row]
+        if stall and stall.get("margin") and stall.get("window") and curve and watch.stalled(
+                curve, goal, stall["margin"], stall["window"], stall.get("success")):
+            notes.append(f"seed {r.seed}: " + watch.stall_message(metric, curve, goal, stall["margin"], stall["window"],
+                                                                   stall.get("success"),
+                                                                   r.rows[-1].get(f"eval_{metric}")))
+    return lines + notes
+
+
+def _print_summary(results: list[SeedResult], metric: str, goal: str, uri: str, parent_id: str,
+                   experiment_id: str | None = None, stall: dict | None = None) -> None:
+    """Per-seed table (errors were printed once, when they happened, and are in the runs)."""
+    lines = ["", *summary_lines(results, metric, goal, stall)]
     lines += ["", f"parent run {parent_id}; browse with: {tracking.ui_command(uri, experiment_id)}"]
     for line in lines:
         log.info(line)

@@ -12,7 +12,7 @@ dt: 0.01          # 100 Hz: timestep 0.005 x frame_skip 2 (set in the MJCF)
 cost:
   - {type: action, wu: 1.0e-6}
   - {type: point_l12, wp: 1.0, alpha: 1.0e-5}
-metric: {type: min_distance, name: target_distance}
+metric: {type: min_distance, name: target_distance, success: 0.1, stall_margin: 0.02}
 point: {sites: [tip]}
 target_site: target
 # Initial pose: arm raised and turned to +y, peg tilted ~20 deg from vertical, tip ~0.15 above the

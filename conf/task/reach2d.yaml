@@ -6,7 +6,7 @@ dt: 0.02
 cost:
   - {type: action, wu: 1.0e-3}
   - {type: point_l12, wp: 1.0, alpha: 1.0e-5}
-metric: {type: min_distance, name: target_distance}
+metric: {type: min_distance, name: target_distance, success: 0.01, stall_margin: 0.01}
 point: {sites: [tip]}
 target_site: target
 conditions:

@@ -10,7 +10,7 @@ cost:
   # 1/2 wu |u|^2 + 1/2 wv (v_x - v*)^2 with wu = 2e-5, wv = 1, v* = 2.0 m/s; v_x = qvel[0] = x[5].
   - {type: action, wu: 2.0e-5}
   - {type: state_target, index: 5, target: 2.0, weight: 1.0}
-metric: {type: displacement, index: 0, name: distance_travelled}
+metric: {type: displacement, index: 0, name: distance_travelled, success: 1, stall_margin: 0.1}
 conditions:
   - {qpos: [0.0, 0.0, 0.0, 0.0, 0.0], qvel: [0.0, 0.0, 0.0, 0.0, 0.0]}
 test_conditions: []

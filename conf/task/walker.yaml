@@ -24,6 +24,8 @@ metric:
   type: upright_displacement
   index: 1
   name: distance_travelled
+  success: 3.0       # walks 3 m (of the demonstration's 4.86) in the 5 s
+  stall_margin: 0.2
   fall: {height_index: 0, height_offset: 1.3, min_height: 0.9, tilt_index: 2, max_tilt: 1.0, fallen_value: 0.0}
 conditions:
   - {qpos: [0, 0, 0, 0, 0, 0, 0, 0, 0], qvel: [0, 0, 0, 0, 0, 0, 0, 0, 0]}

@@ -224,6 +224,16 @@ class MujocoTask:
         displacement = self._metric["type"] in MAXIMIZED_METRIC_TYPES
         # displacements are to be maximized, distances minimized (used for "best" in summaries)
         self.metric_goal = "max" if displacement else "min"
+        # the console's reading of a policy's curve (gpsexp.watch): success: the value that counts
+        # as solved; stall_margin: the least improvement that counts as learning
+        for key in ("success", "stall_margin"):
+            v = self._metric.get(key)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v)
+                                  or (key == "stall_margin" and v <= 0)):
+                raise ValueError(f"task.metric.{key}={v!r} is not allowed: use a finite number"
+                                 f"{' > 0' if key == 'stall_margin' else ''} or null")
+        self.metric_success = self._metric.get("success")
+        self.metric_stall_margin = self._metric.get("stall_margin")
         self._fall = _check_fall(name, self._metric) if self._metric["type"] == "upright_displacement" else None
         self.point_sites = [self._id("site", s) for s in (point or {}).get("sites", [])]
         self.target_site = None if target_site is None else self._id("site", target_site)
