@@ -91,7 +91,7 @@ class ResumeError(RuntimeError):
 # Keys added after runs existed, left out of the hash while they have the value that reproduces
 # the behaviour from before they existed: a run launched before is still found by resume=true.
 # A key is its path in the resolved config.
-_HASH_NEUTRAL = {("prior", "stride"): 1, ("algo", "augment_stride"): 1, ("algo", "inner_iterations"): 1,
+_HASH_NEUTRAL = {("prior", "stride"): 1, ("algo", "augment_stride"): 1, ("algo", "inner_iterations"): 1, ("algo", "relative_lambda"): False,
                  ("algo", "lg_step_schedule"): [1e-4, 1e-3, 1e-2, 1e-2],
                  ("algo", "policy", "optimizer"): "lbfgs", ("algo", "policy", "normalization"): "frozen",
                  ("algo", "policy", "lr"): 1e-3, ("algo", "policy", "weight_decay"): 0.0,

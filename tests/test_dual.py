@@ -90,10 +90,13 @@ def _before_kl(lt):
     return _expected_kl_steps(lt.prev.policy.lin, lt.prev.ctrl, mu, sigma)
 
 
-@pytest.mark.parametrize("rule", ["paper", "excess", "relative", "before_update", "reference"])
+@pytest.mark.parametrize("rule", ["paper", "excess", "relative", "before_update", "reference", "relative_before"])
 def test_lambda_sequence_of_each_rule_matches_a_hand_computation(rule):
-    task, algo, prior = _setup(f"algo.dual_update={rule}", "algo.alpha=3.0", "algo.lambda0=0.5",
-                               "algo.policy_kl=reference")
+    """relative: the paper's rule with relative_lambda=true; relative_before: before_update with it."""
+    relative = rule.startswith("relative")
+    name = {"relative": "paper", "relative_before": "before_update"}.get(rule, rule)
+    task, algo, prior = _setup(f"algo.dual_update={name}", "algo.alpha=3.0", "algo.lambda0=0.5",
+                               "algo.policy_kl=reference", f"algo.relative_lambda={str(relative).lower()}")
     alg = GPS(task, algo, prior, 5, np.random.default_rng(1))
     sch = algo["lg_step_schedule"]
     changed = []
@@ -105,6 +108,8 @@ def test_lambda_sequence_of_each_rule_matches_a_hand_computation(rule):
             if rule == "relative":  # stored in cost units: eta lambda, eta of the step
                 np.testing.assert_allclose(term.lam, lt.eta * lam0[m], rtol=1e-12)
                 assert lt.eta > alg.cfg["eta_min"]
+            elif rule == "relative_before":
+                np.testing.assert_allclose(term.lam, lt.eta * alg.lam[m], rtol=1e-12)
             elif rule in ("before_update", "reference"):
                 np.testing.assert_array_equal(term.lam, alg.lam[m])  # the C-step already saw the new lambda
             else:
@@ -114,7 +119,7 @@ def test_lambda_sequence_of_each_rule_matches_a_hand_computation(rule):
             elif rule == "excess":
                 eps_t = lt.epsilon / task.T  # the epsilon of this step (adapted at the start of the next)
                 want = lam0[m] + 3.0 * np.maximum(_after_kl(lt) - eps_t, 0.0)
-            elif rule == "before_update":
+            elif rule in ("before_update", "relative_before"):
                 want = lam0[m] + 3.0 * _before_kl(lt)
             else:
                 kl = _before_kl(lt)
@@ -134,8 +139,8 @@ def test_relative_rule_spends_the_trust_region_where_the_paper_rule_stalls():
     with eta, still takes a step of size epsilon."""
     out = {}
     for rule in ("paper", "relative"):
-        task, algo, prior = _setup(f"algo.dual_update={rule}", "algo.lambda0=50.0", "algo.alpha=0.0",
-                                   "algo.policy_kl=reference")
+        task, algo, prior = _setup(f"algo.relative_lambda={str(rule == 'relative').lower()}", "algo.lambda0=50.0",
+                                   "algo.alpha=0.0", "algo.policy_kl=reference")
         alg = GPS(task, algo, prior, 5, np.random.default_rng(0))
         logs = [alg.iterate() for _ in range(2)]
         out[rule] = logs[-1].metrics
@@ -177,6 +182,7 @@ def test_s_step_targets_are_the_controllers_the_algorithm_names(cls):
 @pytest.mark.parametrize("bad, msg", [
     ("algo.dual_update=sideways", "algo.dual_update='sideways' is not allowed; allowed: paper"),
     ("algo.inner_iterations=0", "algo.inner_iterations=0 is not allowed"),
+    ("algo.relative_lambda=3", "algo.relative_lambda=3 is not allowed: use true or false"),
     ("algo.lg_step_schedule=[0.1,-1]", "algo.lg_step_schedule=[0.1, -1] is not allowed"),
 ])
 def test_bad_dual_options_are_one_line(bad, msg):

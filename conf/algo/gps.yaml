@@ -36,9 +36,10 @@ dual_update: paper       # paper: step 6 after the trajectory update, KL(pi || n
                          # before_update: after step 4, the new policy against the controller it was fitted to
                          # (the violation left by the policy step; the reference's BADMM order), then step 5;
                          # excess: step 6 with only the KL beyond one trust-region step (epsilon / T);
-                         # relative: step 6, lambda relative to the trust region (the C-step weighs the
-                         # policy term eta lambda_t); reference: the reference's BADMM rule
+                         # reference: the reference's BADMM rule
                          # (lg_step_schedule, doubling / halving by each step's KL, gpsexp/algos/dual.py)
+relative_lambda: false   # true: lambda relative to the trust region (the C-step's policy term is
+                         # eta lambda_t KL_t, weighed lambda_t in the backward pass at every eta)
 inner_iterations: 1      # S-step / C-step passes per iteration on the same samples (the reference's 4);
                          # the dual step runs once, in the last
 lg_step_schedule: [1.0e-4, 1.0e-3, 1.0e-2, 1.0e-2]  # dual_update=reference: its additive step, log-linear

@@ -16,8 +16,8 @@ All functions are pure: lam (M, T) or (T,) >= 0 and kl of the same shape in, new
   log-linear schedule, then ``fixed_lg_step`` 3: each step's weight doubled where its KL is at or
   above mean + upper std of the condition's KLs, halved below mean - lower std;
   ``dual_update=reference``);
-- ``dual_update=relative`` takes ``paper_step``, but lambda is relative to the trust region: the
-  C-step's policy term is eta lambda_t KL_t, so the backward pass weighs it lambda_t at every eta
+- ``relative_lambda=true`` (with any rule): lambda is relative to the trust region: the C-step's
+  policy term is eta lambda_t KL_t, so the backward pass weighs it lambda_t at every eta
   (lqg.PolicyTerm.relative) and the dual search can always spend its epsilon;
 - ``schedule``: the reference's log-linear interpolation of a schedule over the iterations.
 """
@@ -29,8 +29,7 @@ __all__ = ["RULES", "paper_step", "excess_step", "reference_step", "schedule"]
 
 # dual_update values: when the rule runs (after the S-step, before the C-step: "before"; after
 # the C-step: "after") and which step it takes
-RULES = {"paper": "after", "before_update": "before", "excess": "after", "reference": "before",
-         "relative": "after"}
+RULES = {"paper": "after", "before_update": "before", "excess": "after", "reference": "before"}
 
 
 def paper_step(lam: np.ndarray, kl: np.ndarray, alpha: float) -> np.ndarray:

@@ -35,7 +35,7 @@ GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "pa
                 "augment_iterations": "auto", "augment_stride": 4, "policy_prior": "auto", "policy_prior_iterations": 20,
                 "dual_update": "paper", "kl_inner_iterations": 30,
                 "kl_passes": 3, "inner_iterations": 1, "lg_step_schedule": [1e-4, 1e-3, 1e-2, 1e-2],
-                "schedule_iterations": 20}
+                "schedule_iterations": 20, "relative_lambda": False}
 _POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations", "tolerance",
                 "batch_size", "history", "linearization_regularization", "train_dtype", "optimizer", "lr",
                 "weight_decay", "steps", "init_steps", "normalization"}
@@ -98,6 +98,8 @@ def _check_cfg(cfg: dict, task) -> None:
         raise ValueError(f"algo.policy_kl={cfg['policy_kl']!r} is not allowed; allowed: paper, reference")
     if cfg["dual_update"] not in dual.RULES:
         raise ValueError(f"algo.dual_update={cfg['dual_update']!r} is not allowed; allowed: {', '.join(dual.RULES)}")
+    if not isinstance(cfg["relative_lambda"], bool):
+        raise ValueError(f"algo.relative_lambda={cfg['relative_lambda']!r} is not allowed: use true or false")
     for key in ("inner_iterations", "schedule_iterations"):
         v = cfg[key]
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -250,7 +252,7 @@ class GPS:
     def _dual_step(self, m: int, kl_t: np.ndarray, eps_t: float) -> None:
         """lambda_{m,t} by the configured rule (gpsexp.algos.dual)."""
         cfg, rule = self.cfg, self.cfg["dual_update"]
-        if rule in ("paper", "before_update", "relative"):
+        if rule in ("paper", "before_update"):
             self.lam[m] = dual.paper_step(self.lam[m], kl_t, cfg["alpha"])
         elif rule == "excess":
             self.lam[m] = dual.excess_step(self.lam[m], kl_t, cfg["alpha"], eps_t)
@@ -284,7 +286,7 @@ class GPS:
                                     lt.epsilon / self.task.T)
                 term = lqg.PolicyTerm(lin, self.lam[m].copy(), form=cfg["policy_kl"],
                                       inner_iterations=cfg["kl_inner_iterations"], passes=cfg["kl_passes"],
-                                      relative=cfg["dual_update"] == "relative")
+                                      relative=bool(cfg["relative_lambda"]))
                 res = lt.step(dyn, cost, term)  # from the controller that sampled, in every inner iteration
                 kl_t = term.kl(res.ctrl, res.mu, res.sigma)
                 if not before and last:  # step 6 as ordered in Algorithm 1: KL(pi || p_i) per step, new controller
