@@ -92,6 +92,7 @@ class ResumeError(RuntimeError):
 # the behaviour from before they existed: a run launched before is still found by resume=true.
 # A key is its path in the resolved config.
 _HASH_NEUTRAL = {("prior", "stride"): 1, ("algo", "augment_stride"): 1, ("algo", "inner_iterations"): 1, ("algo", "relative_lambda"): False,
+                 ("algo", "sample_on_policy"): False,
                  ("algo", "lg_step_schedule"): [1e-4, 1e-3, 1e-2, 1e-2],
                  ("algo", "policy", "optimizer"): "lbfgs", ("algo", "policy", "normalization"): "frozen",
                  ("algo", "policy", "lr"): 1e-3, ("algo", "policy", "weight_decay"): 0.0,

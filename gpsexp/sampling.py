@@ -148,13 +148,14 @@ def sample_controller(task, cond, ctrl: LinearGaussianController, noise: np.ndar
     return _batch(task, cond, np.stack(Xs), np.stack(Us), noise, kinematics)
 
 
-def sample_policy(task, cond, policy: Policy, noise: np.ndarray) -> SampleBatch:
+def sample_policy(task, cond, policy: Policy, noise: np.ndarray, kinematics: bool = False) -> SampleBatch:
     """Rollouts of a stationary policy: u_t = policy.act(task.observe(x_t), xi_t), one per noise
-    sequence in noise (N, T, dU) (zeros: noise-free evaluation rollouts)."""
+    sequence in noise (N, T, dU) (zeros: noise-free evaluation rollouts); ``kinematics`` as in
+    ``sample_controller``."""
     noise = _check_noise(task, noise)
     Xs, Us = [], []
     for xi in noise:
         X, U = rollout(task, cond, lambda t, x: np.asarray(policy.act(task.observe(x), xi[t]), dtype=np.float64))
         Xs.append(X)
         Us.append(U)
-    return _batch(task, cond, np.stack(Xs), np.stack(Us), noise)
+    return _batch(task, cond, np.stack(Xs), np.stack(Us), noise, kinematics)

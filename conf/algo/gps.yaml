@@ -45,3 +45,4 @@ inner_iterations: 1      # S-step / C-step passes per iteration on the same samp
 lg_step_schedule: [1.0e-4, 1.0e-3, 1.0e-2, 1.0e-2]  # dual_update=reference: its additive step, log-linear
                                                      # over schedule_iterations
 schedule_iterations: ${iterations}
+sample_on_policy: false  # algo=gps samples from its controllers (Algorithm 1); on-policy: algo=mdgps

@@ -23,3 +23,7 @@ augment_stride: 4        # the o-th earlier iteration's states enter at every au
 policy_prior: auto       # policy linearization prior: gmm | none; auto: gmm when prior=gmm
 policy_prior_iterations: 20  # EM iterations (warm-started) of the policy prior per refit: a rough prior suffices,
                              # and EM on all points of 20 trajectories dominated the iteration (benchmarks/bench_gps.py)
+sample_on_policy: false  # true: on-policy MDGPS (the reference's variant): from the second iteration the policy,
+                         # with its own (smoothed) noise, collects the N rollouts of each condition; the
+                         # dynamics are fitted on them, the C-step is anchored at the policy's linearization
+                         # around them, and the S-step trains on the policy's states

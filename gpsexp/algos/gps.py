@@ -35,7 +35,7 @@ GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "pa
                 "augment_iterations": "auto", "augment_stride": 4, "policy_prior": "auto", "policy_prior_iterations": 20,
                 "dual_update": "paper", "kl_inner_iterations": 30,
                 "kl_passes": 3, "inner_iterations": 1, "lg_step_schedule": [1e-4, 1e-3, 1e-2, 1e-2],
-                "schedule_iterations": 20, "relative_lambda": False}
+                "schedule_iterations": 20, "relative_lambda": False, "sample_on_policy": False}
 _POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations", "tolerance",
                 "batch_size", "history", "linearization_regularization", "train_dtype", "optimizer", "lr",
                 "weight_decay", "steps", "init_steps", "normalization"}
@@ -68,10 +68,17 @@ def action_roughness(U: np.ndarray) -> float:
     return float(np.mean(np.sum(np.diff(U, axis=1) ** 2, axis=-1)))
 
 
-MDGPS_DEFAULTS = {**LQR_DEFAULTS, "augment_iterations": "auto", "augment_stride": 4, "policy_prior": "auto", "policy_prior_iterations": 20}
+MDGPS_DEFAULTS = {**LQR_DEFAULTS, "augment_iterations": "auto", "augment_stride": 4, "policy_prior": "auto",
+                  "policy_prior_iterations": 20, "sample_on_policy": False}
 
 
 def _check_common(cfg: dict, task, name: str = "mdgps") -> None:
+    sop = cfg.get("sample_on_policy", False)
+    if not isinstance(sop, bool):
+        raise ValueError(f"algo.sample_on_policy={sop!r} is not allowed: use true or false")
+    if sop and name == "gps":
+        raise ValueError("algo.sample_on_policy=true is not supported by algo=gps (Algorithm 1 samples from its "
+                         "controllers); on-policy sampling is algo=mdgps algo.sample_on_policy=true")
     if cfg["policy_prior"] not in ("auto", "gmm", "none"):
         raise ValueError(f"algo.policy_prior={cfg['policy_prior']!r} is not allowed; allowed: auto, gmm, none")
     it = cfg["policy_prior_iterations"]
@@ -230,10 +237,15 @@ class GPS:
         return {label: sample_policy(task, c, npol, zeros) for label, c in conditions_by_label(task).items()}
 
     def _sample_and_fit(self):
-        """Steps 2-3: N rollouts and one noise-free evaluation of every controller, then each
-        condition's cost expansion and dynamics fit. Returns (batches, evals, models, times)."""
+        """Steps 2-3: N rollouts of every controller (on-policy MDGPS after its first iteration:
+        of the policy, with its own noise) and one noise-free evaluation of every controller, then
+        each condition's cost expansion and dynamics fit. Returns (batches, evals, models, times)."""
         t0 = time.perf_counter()
-        batches = [lt.sample(self.N) for lt in self.trajs]
+        if self.cfg.get("sample_on_policy") and self.iteration > 0:
+            npol = self.policy.numpy_policy()
+            batches = [lt.sample_policy(npol, self.N) for lt in self.trajs]
+        else:
+            batches = [lt.sample(self.N) for lt in self.trajs]
         evals = {lt.cond.label: lt.evaluate() for lt in self.trajs}
         t1 = time.perf_counter()
         models = [lt.fit(b) for lt, b in zip(self.trajs, batches)]

@@ -137,6 +137,15 @@ class LocalTrajectory:
         noise = smooth_noise(self.noise_rng, N, task.T, task.dU, cfg["noise_sigma"], cfg["noise_renormalize"])
         return sample_controller(task, self.cond, self.ctrl, noise, kinematics=True)
 
+    def sample_policy(self, policy, N: int):
+        """N rollouts of a stationary policy (``NumpyPolicy``) with its own noise, smoothed as the
+        controller's (on-policy sampling: these are then the condition's samples)."""
+        from gpsexp.sampling import sample_policy
+
+        task, cfg = self.task, self.cfg
+        noise = smooth_noise(self.noise_rng, N, task.T, task.dU, cfg["noise_sigma"], cfg["noise_renormalize"])
+        return sample_policy(task, self.cond, policy, noise, kinematics=True)
+
     def evaluate(self):
         """One noise-free rollout of the controller's mean (not a training sample)."""
         return sample_controller(self.task, self.cond, self.ctrl, np.zeros((1, self.task.T, self.task.dU)))
