@@ -38,7 +38,8 @@ EPISODIC_DEFAULTS = {"policy": "lingauss", "noise_sigma": 0.0, "noise_renormaliz
                      "ridge": 1e-6, "cov_floor": 1e-8, "gain_ess": 2.0, "dof_correction": True, "network": None, "fit_iterations": 50,
                      "min_std": 1e-4}
 _NETWORK_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations",
-                 "tolerance", "batch_size", "history", "linearization_regularization", "train_dtype"}
+                 "tolerance", "batch_size", "history", "linearization_regularization", "train_dtype",
+                 "optimizer", "lr", "weight_decay", "steps", "init_steps", "normalization"}
 
 
 # ----------------------------------------------------------------------------- weights
@@ -139,7 +140,7 @@ def weighted_controller_fit(X: np.ndarray, U: np.ndarray, w: np.ndarray, prev: L
 # ----------------------------------------------------------------------------- network refit
 def fit_policy_weighted(policy, obs: np.ndarray, U: np.ndarray, w: np.ndarray, iterations: int = 50,
                         tolerance: float = 1e-7, history: int = 10, min_std: float = 1e-4,
-                        train_dtype: str = "float32") -> dict:
+                        train_dtype: str = "float32", **train_kw) -> dict:
     """Weighted maximum likelihood refit of a ``GaussianMLP`` (in place), warm-started.
 
     obs (P, dO) observations, U (P, dU) the actions the policy (or the controller that
@@ -149,8 +150,9 @@ def fit_policy_weighted(policy, obs: np.ndarray, U: np.ndarray, w: np.ndarray, i
     objective is then the weighted squared error in sigma^-2 units plus a sigma-only constant, and
     its closed-form std leaves sigma as it is), then the closed form
     sigma_j^2 = sum_i w_i (u_ij - mu_j(o_i))^2 / sum_i w_i (floored at min_std). The observation
-    normalization is set from the data at the first fit. train_dtype: train_policy's. Returns {loss_before, loss_after,
-    iterations} of train_policy's objective.
+    normalization is set from the data at the first fit. train_dtype and ``train_kw`` (optimizer,
+    lr, weight_decay, batch_size, refit_normalization): train_policy's. Returns {loss_before,
+    loss_after, iterations} of train_policy's objective.
     """
     import torch
 
@@ -168,7 +170,7 @@ def fit_policy_weighted(policy, obs: np.ndarray, U: np.ndarray, w: np.ndarray, i
     prec = np.diag(np.exp(-2.0 * policy.log_std.detach().numpy()))
     info = train_policy(policy, obs, U, np.broadcast_to(prec, (len(q),) + prec.shape), q,
                         iterations=int(iterations), tolerance=tolerance, history=int(history),
-                        train_dtype=train_dtype)
+                        train_dtype=train_dtype, **train_kw)
     d = U - policy.numpy_policy().mean(obs)
     var = np.maximum(q @ (d * d), min_std**2)
     with torch.no_grad():
@@ -267,6 +269,17 @@ class Episodic:
         from gpsexp.policy.train import check_train_dtype
 
         self.fit_dtype = check_train_dtype(net.get("train_dtype", "float32"), "algo.network.train_dtype")
+        from gpsexp.policy.train import check_optimizer
+
+        opt = net.get("optimizer", "lbfgs")
+        check_optimizer(opt, net.get("lr", 1e-3), net.get("weight_decay", 0.0), "algo.network.")
+        if net.get("normalization", "refit") not in ("refit", "frozen"):
+            raise ValueError(f"algo.network.normalization={net['normalization']!r} is not allowed; allowed: refit, frozen")
+        # the optimizer's budget: LBFGS iterations (fit_iterations, init_iterations) or Adam steps
+        self.fit_steps = (int(net.get("init_steps", 4000)), int(net.get("steps", 2000))) if opt == "adam" else None
+        self.fit_kw = {"optimizer": opt, "lr": float(net.get("lr", 1e-3)),
+                       "weight_decay": float(net.get("weight_decay", 0.0)), "batch_size": net.get("batch_size"),
+                       "refit_normalization": net.get("normalization", "refit") == "refit"}
 
     # -- one iteration -----------------------------------------------------------------------
     def _noise(self, m: int) -> np.ndarray:
@@ -312,9 +325,11 @@ class Episodic:
             t0 = time.perf_counter()
             obs, U, w = (np.concatenate(a) for a in zip(*fit_data))
             its = max(c["fit_iterations"], self.init_fit_iterations) if self.iteration == 0 else c["fit_iterations"]
+            if self.fit_steps is not None:
+                its = self.fit_steps[0] if self.iteration == 0 else self.fit_steps[1]
             info = fit_policy_weighted(self.policy, obs, U, w, iterations=its,
                                        tolerance=self.fit_tolerance, history=self.fit_history,
-                                       min_std=c["min_std"], train_dtype=self.fit_dtype)
+                                       min_std=c["min_std"], train_dtype=self.fit_dtype, **self.fit_kw)
             t1 = time.perf_counter()
             npol = self.policy.numpy_policy()
             zeros = np.zeros((1, task.T, task.dU))
