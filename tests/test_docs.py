@@ -45,3 +45,12 @@ def test_every_claim_has_a_verdict():
         verdict = re.sub(r"\*\*([^*]+)\*\*.*", r"\1", cells[2]).strip()
         assert verdict in VERDICTS, f"claim {cells[0]}: verdict {cells[2]!r} not one of {VERDICTS}"
         assert cells[3], f"claim {cells[0]}: no measurement"
+
+
+@pytest.mark.parametrize("doc", DOCS + sorted((ROOT / "docs" / "experiments").glob("*.md")),
+                         ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_absolute_machine_paths(doc):
+    """Files are named relative to the repository or to the outputs folder: a reader has none of
+    the machine's folders."""
+    hits = re.findall(r"(?<![\w.:/])/(?:work|tmp|root|home|check|Users|mnt)/[^\s`)]*", doc.read_text())
+    assert not hits, f"{doc.name}: absolute paths {hits[:5]}"
