@@ -87,7 +87,7 @@ class PolicyTerm:
     p(x_t) in the paper form's M_t (the first uses the marginals given to the solver);
     relative: False (the paper): the term is lam_t KL in cost units, weighed lam_t / eta in the
     backward pass; True: lam_t is relative to the trust region, the term is eta lam_t KL and the
-    backward pass weighs it lam_t at every eta (``dual_update=relative``).
+    backward pass weighs it lam_t at every eta (``algo.relative_lambda=true``).
     """
 
     lin: LinearGaussianController

@@ -392,9 +392,7 @@ def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, t
     max_samples = resolved.get("max_samples")
     spent = (lambda n: False) if max_samples is None else (lambda n: n >= int(max_samples))  # the sample budget
     metric = task.metric_name
-    window = int(resolved.get("stall_iterations") or 0)
-    margin, success = getattr(task, "metric_stall_margin", None), getattr(task, "metric_success", None)
-    key = f"policy_{metric}"
+    stall = watch.settings(task, resolved)
     warned = False
     for it in range(len(rows) + 1, iterations + 1):
         if rows and spent(int(rows[-1]["samples"])):
@@ -416,11 +414,10 @@ def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, t
         if render_every and (it % render_every == 0 or last):
             _render(task, rlog, ilog, it)
         log.info(progress_line(tag, it, iterations, row, metric))
-        if window and margin and not warned and key in row:
-            curve = [r[key] for r in rows if key in r]
-            if watch.stalled(curve, task.metric_goal, margin, window, success):
-                log.warning(f"[{tag}] " + watch.stall_message(metric, curve, task.metric_goal, margin, window, success,
-                                                               row.get(f"eval_{metric}")))
+        if not warned:
+            msg = watch.check_rows(rows, metric, task.metric_goal, stall)
+            if msg:
+                log.warning(f"[{tag}] {msg}")
                 warned = True
 
 
@@ -780,9 +777,8 @@ def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list
     metric = launch.task.metric_name
     _label_metric(results, launch.task, launch.resolved.get("objective") or "task")
     task = launch.task
-    stall = {"margin": getattr(task, "metric_stall_margin", None), "success": getattr(task, "metric_success", None),
-             "window": int(launch.resolved.get("stall_iterations") or 0)}
-    _print_summary(results, metric, task.metric_goal, launch.uri, launch.parent_id, launch.experiment_id, stall)
+    _print_summary(results, metric, task.metric_goal, launch.uri, launch.parent_id, launch.experiment_id,
+                   watch.settings(task, launch.resolved))
     _write_job_result(launch.resolved, results, metric, launch.parent_id, status)
     return results
 
@@ -902,12 +898,9 @@ def summary_lines(results: list[SeedResult], metric: str, goal: str, stall: dict
         samples = int(r.rows[-1]["samples"]) if r.rows else 0
         cols = "".join(f" {r.rows[-1][k]:>10.4f}" if r.rows and k in r.rows[-1] else f" {'-':>10}" for k, _ in extra)
         lines.append(f"{r.seed:>5}  {r.status:<9} {r.run_id:<34} {final:>22} {best:>10}{cols} {samples:>8}")
-        curve = [row[f"policy_{metric}"] for row in r.rows if f"policy_{metric}" in row]
-        if stall and stall.get("margin") and stall.get("window") and curve and watch.stalled(
-                curve, goal, stall["margin"], stall["window"], stall.get("success")):
-            notes.append(f"seed {r.seed}: " + watch.stall_message(metric, curve, goal, stall["margin"], stall["window"],
-                                                                   stall.get("success"),
-                                                                   r.rows[-1].get(f"eval_{metric}")))
+        msg = watch.check_rows(r.rows, metric, goal, stall)
+        if msg:
+            notes.append(f"seed {r.seed}: {msg}")
     return lines + notes
 
 

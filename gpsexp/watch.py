@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["stalled", "stall_message"]
+__all__ = ["stalled", "stall_message", "settings", "check_rows"]
 
 
 def _better(a: float, b: float, goal: str) -> bool:
@@ -43,3 +43,24 @@ def stall_message(metric: str, values, goal: str, margin: float, window: int, su
     return (f"policy_{metric} has not improved by {margin:g} in {window} iterations: {v[0]:.4g} at the start, "
             f"best {best:.4g}, now {v[-1]:.4g}{goal_txt}{ctrl}; the policy is not learning what its "
             "controllers do (see diag/policy_fit_r2 and diag/policy_error_on_policy)")
+
+
+def settings(task, resolved: dict) -> dict:
+    """{"margin", "success", "window"} of a task (its metric's stall_margin and success) and a
+    resolved config (stall_iterations)."""
+    return {"margin": getattr(task, "metric_stall_margin", None), "success": getattr(task, "metric_success", None),
+            "window": int(resolved.get("stall_iterations") or 0)}
+
+
+def check_rows(rows: list[dict], metric: str, goal: str, stall: dict | None) -> str | None:
+    """The stall message of a run's rows (one dict of metrics per iteration) if its policy's curve
+    ``policy_<metric>`` has stalled at the last row, else None (also without a policy, or when
+    ``stall`` has no margin or window)."""
+    if not stall or not stall.get("margin") or not stall.get("window"):
+        return None
+    key = f"policy_{metric}"
+    curve = [r[key] for r in rows if key in r]
+    if not curve or not stalled(curve, goal, stall["margin"], stall["window"], stall.get("success")):
+        return None
+    return stall_message(metric, curve, goal, stall["margin"], stall["window"], stall.get("success"),
+                         rows[-1].get(f"eval_{metric}"))

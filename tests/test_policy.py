@@ -600,10 +600,10 @@ def test_conf_policy_mlp_matches_the_api():
     Xs = X.reshape(3, 10, 3)
     linearize_policy(Xs, pol.numpy_policy().mean(Xs), pol.numpy_policy().cov,
                      regularization=cfg["linearization_regularization"])
-    from gpsexp.algos.gps import _POLICY_DEFAULTS, _POLICY_KEYS
+    from gpsexp.policy.options import POLICY_DEFAULTS, POLICY_KEYS
 
-    assert set(cfg) == _POLICY_KEYS
-    assert {k: v for k, v in cfg.items() if k != "name"} == _POLICY_DEFAULTS  # one set of defaults
+    assert set(cfg) == POLICY_KEYS
+    assert {k: v for k, v in cfg.items() if k != "name"} == POLICY_DEFAULTS  # one set of defaults
 
 
 # -- fit-quality diagnostics (gpsexp.policy.diagnostics) ------------------------------------------

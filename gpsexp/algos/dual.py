@@ -45,12 +45,16 @@ def excess_step(lam: np.ndarray, kl: np.ndarray, alpha: float, eps_t: float) -> 
 
 
 def reference_step(lam: np.ndarray, kl: np.ndarray, lg_step: float, increase: float = 2.0,
-                   decrease: float = 0.5, upper: float = 0.5, lower: float = 1.0) -> np.ndarray:
+                   decrease: float = 0.5, upper: float = 0.5, lower: float = 1.0,
+                   rescale: bool = True) -> np.ndarray:
     """The reference's BADMM weight update, per condition (row of lam, kl (M, T) or one (T,)):
-    lam + lg_step kl, then times ``increase`` where kl >= mean + upper std and times ``decrease``
-    where kl < mean - lower std (mean, std over that condition's time steps). Stays >= 0."""
+    lam + lg_step kl, then (if ``rescale``; the reference: once a previous KL exists) times
+    ``increase`` where kl >= mean + upper std and times ``decrease`` where kl < mean - lower std
+    (mean, std over that condition's time steps). Stays >= 0."""
     kl = np.asarray(kl, dtype=np.float64)
     out = np.maximum(np.asarray(lam, dtype=np.float64) + float(lg_step) * kl, 0.0)
+    if not rescale:
+        return out
     mean = kl.mean(axis=-1, keepdims=True)
     std = kl.std(axis=-1, keepdims=True)
     return np.where(kl >= mean + upper * std, out * increase, np.where(kl < mean - lower * std, out * decrease, out))

@@ -37,9 +37,6 @@ EPISODIC_NOISE, PSEUDO_NOISE = 10, 11
 EPISODIC_DEFAULTS = {"policy": "lingauss", "noise_sigma": 0.0, "noise_renormalize": True,
                      "ridge": 1e-6, "cov_floor": 1e-8, "gain_ess": 2.0, "dof_correction": True, "network": None, "fit_iterations": 50,
                      "min_std": 1e-4}
-_NETWORK_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations",
-                 "tolerance", "batch_size", "history", "linearization_regularization", "train_dtype",
-                 "optimizer", "lr", "weight_decay", "steps", "init_steps", "normalization"}
 
 
 # ----------------------------------------------------------------------------- weights
@@ -150,8 +147,9 @@ def fit_policy_weighted(policy, obs: np.ndarray, U: np.ndarray, w: np.ndarray, i
     objective is then the weighted squared error in sigma^-2 units plus a sigma-only constant, and
     its closed-form std leaves sigma as it is), then the closed form
     sigma_j^2 = sum_i w_i (u_ij - mu_j(o_i))^2 / sum_i w_i (floored at min_std). The observation
-    normalization is set from the data at the first fit. train_dtype and ``train_kw`` (optimizer,
-    lr, weight_decay, batch_size, refit_normalization): train_policy's. Returns {loss_before,
+    normalization is set from the data at the first fit (or refitted, per ``train_kw``).
+    train_dtype and ``train_kw`` (optimizer, lr, weight_decay, batch_size, refit_normalization):
+    train_policy's. Returns {loss_before,
     loss_after, iterations} of train_policy's objective.
     """
     import torch
@@ -254,32 +252,13 @@ class Episodic:
     def _make_policy(self, rng) -> None:
         from gpsexp.policy import GaussianMLP
 
-        net = dict(self.cfg["network"] or {})
-        bad = sorted(set(net) - _NETWORK_KEYS)
-        if bad:
-            raise ValueError(f"algo.network: unknown option(s) {bad}; allowed: {', '.join(sorted(_NETWORK_KEYS - {'name'}))}")
+        from gpsexp.policy.options import policy_options
+
+        self.net = net = policy_options(self.cfg["network"], "algo.network.")
         seed = int(spawn(rng, POLICY_INIT).integers(2**62))
         t = self.task
-        self.policy = GaussianMLP(t.dO, t.dU, hidden=tuple(net.get("hidden", (40,))),
-                                  activation=net.get("activation", "softplus"),
-                                  init_std=net.get("init_std", 1.0), seed=seed)
-        self.fit_tolerance = float(net.get("tolerance", 1e-7))
-        self.init_fit_iterations = int(net.get("init_iterations", 100))
-        self.fit_history = int(net.get("history", 10))
-        from gpsexp.policy.train import check_train_dtype
-
-        self.fit_dtype = check_train_dtype(net.get("train_dtype", "float32"), "algo.network.train_dtype")
-        from gpsexp.policy.train import check_optimizer
-
-        opt = net.get("optimizer", "lbfgs")
-        check_optimizer(opt, net.get("lr", 1e-3), net.get("weight_decay", 0.0), "algo.network.")
-        if net.get("normalization", "refit") not in ("refit", "frozen"):
-            raise ValueError(f"algo.network.normalization={net['normalization']!r} is not allowed; allowed: refit, frozen")
-        # the optimizer's budget: LBFGS iterations (fit_iterations, init_iterations) or Adam steps
-        self.fit_steps = (int(net.get("init_steps", 4000)), int(net.get("steps", 2000))) if opt == "adam" else None
-        self.fit_kw = {"optimizer": opt, "lr": float(net.get("lr", 1e-3)),
-                       "weight_decay": float(net.get("weight_decay", 0.0)), "batch_size": net.get("batch_size"),
-                       "refit_normalization": net.get("normalization", "refit") == "refit"}
+        self.policy = GaussianMLP(t.dO, t.dU, hidden=tuple(net["hidden"]), activation=net["activation"],
+                                  init_std=net["init_std"], seed=seed)
 
     # -- one iteration -----------------------------------------------------------------------
     def _noise(self, m: int) -> np.ndarray:
@@ -324,12 +303,13 @@ class Episodic:
         if nn:
             t0 = time.perf_counter()
             obs, U, w = (np.concatenate(a) for a in zip(*fit_data))
-            its = max(c["fit_iterations"], self.init_fit_iterations) if self.iteration == 0 else c["fit_iterations"]
-            if self.fit_steps is not None:
-                its = self.fit_steps[0] if self.iteration == 0 else self.fit_steps[1]
-            info = fit_policy_weighted(self.policy, obs, U, w, iterations=its,
-                                       tolerance=self.fit_tolerance, history=self.fit_history,
-                                       min_std=c["min_std"], train_dtype=self.fit_dtype, **self.fit_kw)
+            from gpsexp.policy.options import train_kwargs
+
+            kw = train_kwargs(self.net, first=self.iteration == 0)
+            if self.net["optimizer"] == "lbfgs":  # the LBFGS budget is fit_iterations (init_iterations at least, first)
+                kw["iterations"] = (max(c["fit_iterations"], self.net["init_iterations"]) if self.iteration == 0
+                                    else c["fit_iterations"])
+            info = fit_policy_weighted(self.policy, obs, U, w, min_std=c["min_std"], **kw)
             t1 = time.perf_counter()
             npol = self.policy.numpy_policy()
             zeros = np.zeros((1, task.T, task.dU))

@@ -26,6 +26,8 @@ from gpsexp.algos import dual
 from gpsexp.algos.base import IterationLog, conditions_by_label, extras_summary, policy_metrics, sample_metrics
 from gpsexp.algos.local import (LQR_DEFAULTS, POLICY_INIT, POLICY_PRIOR, LocalTrajectory, spawn,
                                 step_metrics)
+from gpsexp.policy.diagnostics import controller_targets, fit_quality
+from gpsexp.policy.options import policy_options, train_kwargs
 
 log = logging.getLogger("gpsexp")
 
@@ -36,32 +38,6 @@ GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "pa
                 "dual_update": "paper", "kl_inner_iterations": 30,
                 "kl_passes": 3, "inner_iterations": 1, "lg_step_schedule": [1e-4, 1e-3, 1e-2, 1e-2],
                 "schedule_iterations": 20, "relative_lambda": False, "sample_on_policy": False}
-_POLICY_KEYS = {"name", "hidden", "activation", "init_std", "ent_reg", "iterations", "init_iterations", "tolerance",
-                "batch_size", "history", "linearization_regularization", "train_dtype", "optimizer", "lr",
-                "weight_decay", "steps", "init_steps", "normalization"}
-_POLICY_DEFAULTS = {"hidden": [40], "activation": "softplus", "init_std": 1.0, "ent_reg": 0.0,
-                    "iterations": 25, "init_iterations": 100, "tolerance": 1e-7, "batch_size": None, "history": 10,
-                    "linearization_regularization": 1e-6, "train_dtype": "float32", "optimizer": "lbfgs",
-                    "lr": 1e-3, "weight_decay": 0.0, "steps": 2000, "init_steps": 4000, "normalization": "refit"}
-
-
-def _check_policy_cfg(p: dict) -> None:
-    """One-line errors for algo.policy (before any task is built)."""
-    from gpsexp.policy.train import check_optimizer, check_train_dtype
-
-    check_train_dtype(p["train_dtype"], "algo.policy.train_dtype")
-    check_optimizer(p["optimizer"], p["lr"], p["weight_decay"], "algo.policy.")
-    for key in ("steps", "init_steps", "iterations", "init_iterations"):
-        v = p[key]
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"algo.policy.{key}={v!r} is not allowed: use an integer >= 1")
-    b = p["batch_size"]
-    if b is not None and (isinstance(b, bool) or not isinstance(b, int) or b < 1):
-        raise ValueError(f"algo.policy.batch_size={b!r} is not allowed: use null or an integer >= 1")
-    if p["normalization"] not in ("refit", "frozen"):
-        raise ValueError(f"algo.policy.normalization={p['normalization']!r} is not allowed; allowed: refit, frozen")
-
-
 def action_roughness(U: np.ndarray) -> float:
     """Mean squared change of the action between consecutive steps, U (N, T, dU) -> float
     (how smooth a gait is: Section 5.2's claim about the stationary policy)."""
@@ -141,12 +117,7 @@ class GPS:
         from gpsexp.policy import GaussianMLP, PolicyPrior
 
         cfg = {k: v for k, v in dict(cfg).items() if k not in ("name", "_target_")}
-        pcfg = dict(cfg.pop("policy", None) or {})
-        bad = sorted(set(pcfg) - _POLICY_KEYS)
-        if bad:
-            raise ValueError(f"algo.policy: unknown option(s) {bad}; allowed: {', '.join(sorted(_POLICY_KEYS - {'name'}))}")
-        self.pcfg = {**_POLICY_DEFAULTS, **{k: v for k, v in pcfg.items() if k != "name"}}
-        _check_policy_cfg(self.pcfg)
+        self.pcfg = policy_options(cfg.pop("policy", None), "algo.policy.")
         bad = sorted(set(cfg) - set(self.DEFAULTS))
         if bad:
             raise ValueError(f"algo={self.NAME}: unknown option(s) {bad}; allowed: {', '.join(sorted(self.DEFAULTS))}, policy")
@@ -197,25 +168,15 @@ class GPS:
             parts += [(Xh, slice(o % s, None, s), float(s)) for o, Xh in enumerate(self.history[m])]
             for X, ts, w in parts:
                 X = X[:, ts]
-                n, Ts = X.shape[:2]
+                m_, p_ = controller_targets(c, X, ts)
                 obs.append(task.observe(X).reshape(-1, task.dO))
-                mu.append((np.einsum("tux,ntx->ntu", c.K[ts], X) + c.k[ts]).reshape(-1, task.dU))
-                prec.append(np.broadcast_to(c.prec[ts], (n, Ts, task.dU, task.dU)).reshape(-1, task.dU, task.dU))
-                wt.append(np.broadcast_to(w * self.lam[m][ts], (n, Ts)).reshape(-1))
+                mu.append(m_.reshape(-1, task.dU))
+                prec.append(p_.reshape(-1, task.dU, task.dU))
+                wt.append(np.broadcast_to(w * self.lam[m][ts], X.shape[:2]).reshape(-1))
         self.targets = list(targets)
-        p = self.pcfg
-        adam = p["optimizer"] == "adam"
-        budget = (p["init_steps"] if first else p["steps"]) if adam else (p["init_iterations"] if first else p["iterations"])
-        obs = np.concatenate(obs)
-        if adam and p["batch_size"] is not None and p["batch_size"] > len(obs):
-            raise ValueError(f"algo.policy.batch_size={p['batch_size']} is above the {len(obs)} points of the "
-                             "policy's training set")
-        return train_policy(self.policy, obs, np.concatenate(mu), np.concatenate(prec),
-                            np.concatenate(wt), ent_reg=p["ent_reg"], iterations=budget,
-                            tolerance=p["tolerance"], batch_size=p["batch_size"], history=p["history"],
-                            seed=self.iteration, train_dtype=p["train_dtype"], optimizer=p["optimizer"],
-                            lr=p["lr"], weight_decay=p["weight_decay"],
-                            refit_normalization=p["normalization"] == "refit")
+        return train_policy(self.policy, np.concatenate(obs), np.concatenate(mu), np.concatenate(prec),
+                            np.concatenate(wt), ent_reg=self.pcfg["ent_reg"], seed=self.iteration,
+                            **train_kwargs(self.pcfg, first))
 
     def _linearize(self, batches: list, npol) -> list:
         """Step 5 (first half): the policy's linear-Gaussian fit around each condition's samples,
@@ -270,8 +231,7 @@ class GPS:
             self.lam[m] = dual.excess_step(self.lam[m], kl_t, cfg["alpha"], eps_t)
         else:  # reference: the scheduled additive step, then (from the 2nd iteration) doubling / halving
             lg = dual.schedule(cfg["lg_step_schedule"], self.iteration, cfg["schedule_iterations"])
-            new = dual.reference_step(self.lam[m], kl_t, lg)
-            self.lam[m] = new if self.iteration >= 1 else dual.paper_step(self.lam[m], kl_t, lg)
+            self.lam[m] = dual.reference_step(self.lam[m], kl_t, lg, rescale=self.iteration >= 1)
 
     def iterate(self) -> IterationLog:
         cfg = self.cfg
@@ -316,24 +276,14 @@ class GPS:
         """The S-step's fit on states it never saw (the noise-free rollouts of the controllers that
         produced its training states), and the policy's error on its own noise-free rollouts
         (covariate shift), both against the controllers it was fitted to (``self.targets``)."""
-        from gpsexp.policy.diagnostics import controller_targets, fit_quality
+        def quality(rollouts):
+            X = np.concatenate([rollouts[lt.cond.label].X for lt in self.trajs])  # (M, T, dX), one per condition
+            mu, prec = zip(*(controller_targets(c, rollouts[lt.cond.label].X) for lt, c in zip(self.trajs, self.targets)))
+            return fit_quality(npol.mean(self.task.observe(X)), np.concatenate(mu), np.concatenate(prec))
 
-        out = {}
-        for key, rollouts in (("policy_fit", evals), ("policy_on_policy", pevals)):
-            pred, mu, prec = [], [], []
-            for lt, c in zip(self.trajs, self.targets):
-                X = rollouts[lt.cond.label].X
-                m_, p_ = controller_targets(c, X)
-                pred.append(npol.mean(self.task.observe(X)).reshape(-1, self.task.dU))
-                mu.append(m_.reshape(-1, self.task.dU))
-                prec.append(p_.reshape(-1, self.task.dU, self.task.dU))
-            q = fit_quality(np.concatenate(pred), np.concatenate(mu), np.concatenate(prec))
-            if key == "policy_fit":
-                out.update({"diag/policy_fit_r2": q["r2"], "diag/policy_fit_error": q["error"],
-                            "diag/policy_fit_rms": q["rms"]})
-            else:
-                out.update({"diag/policy_error_on_policy": q["rms"], "diag/policy_fit_error_on_policy": q["error"]})
-        return out
+        fit, on = quality(evals), quality(pevals)
+        return {"diag/policy_fit_r2": fit["r2"], "diag/policy_fit_error": fit["error"], "diag/policy_fit_rms": fit["rms"],
+                "diag/policy_error_on_policy": on["rms"], "diag/policy_fit_error_on_policy": on["error"]}
 
     def _log(self, npol, batches, evals, pevals, results, diags, policy_kl, info, times) -> IterationLog:
         task = self.task

@@ -20,7 +20,7 @@ import numpy as np
 
 from gpsexp import dynamics, lqg, trajopt
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
-from gpsexp.sampling import sample_controller, smooth_noise
+from gpsexp.sampling import sample_controller, sample_policy, smooth_noise
 
 __all__ = ["LocalTrajectory", "make_dynamics_prior", "spawn", "LQR_DEFAULTS", "trajectory_objective"]
 
@@ -98,7 +98,7 @@ class _Model:
         if self.policy is not None:
             d["policy"] = {"lin": self.policy.lin.state_dict(), "lam": self.policy.lam,
                            "form": self.policy.form, "inner_iterations": self.policy.inner_iterations,
-                           "tol": self.policy.tol, "passes": self.policy.passes}  # absolute: see commit
+                           "tol": self.policy.tol, "passes": self.policy.passes}  # commit keeps it in cost units
         return d
 
     @classmethod
@@ -131,20 +131,19 @@ class LocalTrajectory:
         self.prev: _Model | None = None
 
     # -- the steps of an iteration -------------------------------------------------------
+    def _noise(self, N: int) -> np.ndarray:
+        """N smoothed standard-normal exploration sequences (N, T, dU) from this condition's stream."""
+        task, cfg = self.task, self.cfg
+        return smooth_noise(self.noise_rng, N, task.T, task.dU, cfg["noise_sigma"], cfg["noise_renormalize"])
+
     def sample(self, N: int):
         """N rollouts of the current controller with smoothed exploration noise (SampleBatch)."""
-        task, cfg = self.task, self.cfg
-        noise = smooth_noise(self.noise_rng, N, task.T, task.dU, cfg["noise_sigma"], cfg["noise_renormalize"])
-        return sample_controller(task, self.cond, self.ctrl, noise, kinematics=True)
+        return sample_controller(self.task, self.cond, self.ctrl, self._noise(N), kinematics=True)
 
     def sample_policy(self, policy, N: int):
         """N rollouts of a stationary policy (``NumpyPolicy``) with its own noise, smoothed as the
         controller's (on-policy sampling: these are then the condition's samples)."""
-        from gpsexp.sampling import sample_policy
-
-        task, cfg = self.task, self.cfg
-        noise = smooth_noise(self.noise_rng, N, task.T, task.dU, cfg["noise_sigma"], cfg["noise_renormalize"])
-        return sample_policy(task, self.cond, policy, noise, kinematics=True)
+        return sample_policy(self.task, self.cond, policy, self._noise(N), kinematics=True)
 
     def evaluate(self):
         """One noise-free rollout of the controller's mean (not a training sample)."""

@@ -20,12 +20,13 @@ import numpy as np
 __all__ = ["fit_quality", "controller_targets"]
 
 
-def controller_targets(ctrl, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """mu (N, T, dU) = K_t x_nt + k_t and prec (N, T, dU, dU) = C_t^-1 of ``ctrl`` at X (N, T, dX)."""
+def controller_targets(ctrl, X: np.ndarray, steps=slice(None)) -> tuple[np.ndarray, np.ndarray]:
+    """mu (N, T', dU) = K_t x_nt + k_t and prec (N, T', dU, dU) = C_t^-1 of ``ctrl`` at the states
+    X (N, T', dX) of its time steps ``steps`` (a slice of 0..T-1; default all, T' = T)."""
     X = np.asarray(X, dtype=np.float64)
-    mu = np.einsum("tux,ntx->ntu", ctrl.K, X) + ctrl.k
-    prec = np.broadcast_to(ctrl.prec, X.shape[:2] + ctrl.prec.shape[1:])
-    return mu, prec
+    mu = np.einsum("tux,ntx->ntu", ctrl.K[steps], X) + ctrl.k[steps]
+    P = ctrl.prec[steps]
+    return mu, np.broadcast_to(P, X.shape[:2] + P.shape[1:])
 
 
 def fit_quality(pred: np.ndarray, mu: np.ndarray, prec: np.ndarray) -> dict:
@@ -37,7 +38,7 @@ def fit_quality(pred: np.ndarray, mu: np.ndarray, prec: np.ndarray) -> dict:
     d = mu - pred
     sse = (d ** 2).sum(axis=0)
     sst = ((mu - mu.mean(axis=0)) ** 2).sum(axis=0)
-    varies = sst > 1e-12 * max(float(sst.max()), 1e-300) if sst.size else sst > 0
+    varies = sst > 1e-12 * max(float(sst.max()), 1e-300)
     r2 = float(np.mean(1.0 - sse[varies] / sst[varies])) if varies.any() else float("nan")
     error = float(np.einsum("mi,mij,mj->m", d, prec, d).mean())
     rms = float(np.sqrt(np.mean(d ** 2)))
