@@ -6,6 +6,12 @@ x0, init_var 1), the dynamics a stable, noisy, slightly time-varying discretized
 system, the cost a quadratic target-reaching cost; epsilon = 0.2 T, eta0 = 1.
 
     python benchmarks/bench_lqg.py            # table of medians (ms) after warm-up
+    python benchmarks/bench_lqg.py --vs 15cdd1f [--rounds 3]
+        # kl_step on (T, dX, dU) = (100, 26, 7), this worktree's gpsexp against revision 15cdd1f's
+        # (the last before the policy term and the feedback coordinates), alternating child
+        # processes; prints each side's median and the ratio
+
+Default ``--vs``: ``BASELINE_REV``, so that a regression of the plain KL step shows.
 """
 from __future__ import annotations
 
@@ -13,14 +19,20 @@ import os
 import sys
 import time
 
-import numpy as np
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # small matrices: threads only cost
+    os.environ.setdefault(_v, "1")
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # benchmarks/revs.py
+# the gpsexp package: this checkout's, or another revision's in a child of compare()
+sys.path.insert(0, os.environ.get("GPSEXP_FROM", os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")))
 
 from gpsexp import lqg, trajopt  # noqa: E402
 from gpsexp.lingauss import LinearGaussianDynamics, QuadraticCost  # noqa: E402
 
 SHAPES = [(100, 26, 7), (500, 18, 6), (800, 12, 6), (400, 10, 2)]
+BASELINE_REV = "15cdd1f"
 REFERENCE_MS = {(100, 26, 7): 179, (500, 18, 6): 601, (800, 12, 6): 1596, (400, 10, 2): 443}
 
 
@@ -174,7 +186,55 @@ def rows(reps: int = 21) -> list[dict]:
     return out
 
 
+def kl_step_median_ms(reps: int = 101, shape=(100, 26, 7), clock=time.thread_time) -> float:
+    """Median time of one kl_step (epsilon 0.2 T, eta0 1) after 5 warm-up calls; default clock: this
+    thread's CPU time (steadier than wall time on a shared host)."""
+    prev, dyn, cost = make_problem(*shape)
+    eps = 0.2 * shape[0]
+    for _ in range(5):
+        trajopt.kl_step(prev, dyn, cost, eps, eta=1.0)
+    return float(np.median(_times_ms(lambda: trajopt.kl_step(prev, dyn, cost, eps, eta=1.0), reps, clock)))
+
+
+def compare(rev: str, rounds: int = 3) -> None:
+    """kl_step on (100, 26, 7): this worktree's gpsexp against revision ``rev``'s, in alternating
+    child processes (the same problem, built by this script)."""
+    import subprocess
+    import tempfile
+
+    import revs
+
+    here = os.path.abspath(__file__)
+    with tempfile.TemporaryDirectory(prefix="bench-rev-") as tmp:
+        sides = {"worktree": revs.child_env(revs.ROOT), rev: revs.child_env(revs.package_at(rev, tmp))}
+        got = {k: [] for k in sides}
+        for _ in range(rounds):
+            for name, env in sides.items():
+                out = subprocess.run([sys.executable, here, "--_kl-step"], env=env, check=True,
+                                     capture_output=True, text=True).stdout
+                got[name].append(float(out.split()[-1]))
+    med = {k: float(np.median(v)) for k, v in got.items()}
+    for k, v in got.items():
+        print(f"kl_step (100, 26, 7) {k:>10}: median {med[k]:.2f} CPU ms over {rounds} processes "
+              f"({', '.join(f'{x:.2f}' for x in v)})")
+    print(f"worktree / {rev}: {med['worktree'] / med[rev]:.2f}x")
+
+
 def main() -> None:
+    if "--_kl-step" in sys.argv:  # a child of compare(): one number
+        import gpsexp
+
+        want = os.environ.get("GPSEXP_FROM")
+        if want and not os.path.abspath(gpsexp.__file__).startswith(os.path.abspath(want)):
+            raise SystemExit(f"imported gpsexp from {gpsexp.__file__}, not {want}")
+        print(f"{kl_step_median_ms():.4f}")
+        return
+    if "--vs" in sys.argv:
+        i = sys.argv.index("--vs")
+        rev = sys.argv[i + 1] if i + 1 < len(sys.argv) else BASELINE_REV
+        rounds = int(sys.argv[sys.argv.index("--rounds") + 1]) if "--rounds" in sys.argv else 3
+        compare(rev, rounds)
+        return
     print(f"first backward+forward call (numba cache load / compile): {first_call_s():.2f} s; "
           f"load average {os.getloadavg()[0]:.2f}")
     table = rows()

@@ -45,6 +45,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # benchmarks/revs.py
 TASKS = ("peg2d", "peg3d", "octopus", "swimmer")
 
 
@@ -337,14 +338,12 @@ def main(argv=None) -> None:
     ap.add_argument("--_child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.rev and not a._child:
+        import revs
+
         with tempfile.TemporaryDirectory(prefix="bench-rev-") as tmp:
-            arch = subprocess.run(["git", "-C", ROOT, "archive", a.rev, "gpsexp"], check=True,
-                                  capture_output=True).stdout
-            subprocess.run(["tar", "-x", "-C", tmp], input=arch, check=True)
-            env = dict(os.environ, PYTHONPATH=tmp)
             args = [x for x in (argv if argv is not None else sys.argv[1:])]
-            subprocess.run([sys.executable, os.path.abspath(__file__), *args, "--_child"], env=env,
-                           cwd=tmp, check=True)
+            subprocess.run([sys.executable, os.path.abspath(__file__), *args, "--_child"],
+                           env=revs.child_env(revs.package_at(a.rev, tmp)), cwd=tmp, check=True)
         return
     if a._child:
         sys.path.insert(0, os.environ["PYTHONPATH"])

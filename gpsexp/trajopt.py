@@ -106,22 +106,29 @@ class _Problem:
         Kp = prev.K
         T, dU, dX = Kp.shape
         n = dX + dU
-        S = np.zeros((T, n, n))
-        S[:, np.arange(n), np.arange(n)] = 1.0
-        S[:, dX:, :dX] = Kp
-        self.S = S
+        # z = S z' with S = [[I, 0], [K_prev, I]], applied by blocks (dU << dX: no (n, n) products)
         Tm = dyn.Fm.shape[0]
-        self.dyn = _Dyn(dyn.T, dX, dU, np.matmul(dyn.Fm, S[:Tm]), dyn.fv, dyn.cov, dyn.x0mu, dyn.x0cov)
-        St = np.swapaxes(S, 1, 2)
-        Cm = St @ cost.Cm @ S
+        Fm = dyn.Fm.copy()
+        Fm[:, :, :dX] += dyn.Fm[:, :, dX:] @ Kp[:Tm]                  # F_x + F_u K_prev
+        self.dyn = _Dyn(dyn.T, dX, dU, Fm, dyn.fv, dyn.cov, dyn.x0mu, dyn.x0cov)
+        C = cost.Cm
+        Kt = np.swapaxes(Kp, 1, 2)
+        Cxu = C[:, :dX, dX:] + Kt @ C[:, dX:, dX:]                      # C_xu + K^T C_uu
+        Cm = np.empty_like(C)
+        Cm[:, :dX, :dX] = C[:, :dX, :dX] + Cxu @ Kp + Kt @ C[:, dX:, :dX]  # S^T C S, x-block
+        Cm[:, :dX, dX:] = Cxu
+        Cm[:, dX:, :dX] = np.swapaxes(Cxu, 1, 2)
+        Cm[:, dX:, dX:] = C[:, dX:, dX:]
         self.Cm = 0.5 * (Cm + np.swapaxes(Cm, 1, 2))
-        self.cv = np.einsum("tji,tj->ti", S, cost.cv)
+        cv = cost.cv.copy()
+        cv[:, :dX] += np.einsum("tux,tu->tx", Kp, cost.cv[:, dX:])      # S^T cv
+        self.cv = cv
         M, v, _ = _neg_log_policy(prev)  # keep only the v-blocks: P and -P k
-        self.M = np.zeros_like(M)
+        self.M = np.zeros(M.shape)  # calloc: no write pass over the (T, n, n) array
         self.M[:, dX:, dX:] = M[:, dX:, dX:]
-        self.v = np.zeros_like(v)
+        self.v = np.zeros(v.shape)
         self.v[:, dX:] = v[:, dX:]
-        self.Kzero = np.zeros_like(Kp)
+        self.Kzero = np.zeros(Kp.shape)
         active = policy is not None and policy.active
         self.policy = None
         self.mu0 = self.sigma0 = None
@@ -176,12 +183,22 @@ class _Problem:
         return (K, k, cov, chol, mu, sigma, float(kl))
 
     def original(self, sol):
-        """A solution of ``solve`` in the original coordinates: K = K' + K_prev, z = S z'."""
+        """A solution of ``solve`` in the original coordinates: K = K' + K_prev, z = S z' (by
+        blocks: u = K_prev x + v, so Sigma_xu = Sigma_xx K_prev^T + Sigma_xv and Sigma_uu =
+        K_prev Sigma_xu + Sigma_vx K_prev^T + Sigma_vv)."""
         K, k, cov, chol, mu, sigma, kl = sol
-        S = self.S
-        mu = np.einsum("tij,tj->ti", S, mu)
-        sigma = S @ sigma @ np.swapaxes(S, 1, 2)
-        return K + self.prev.K, k, cov, chol, mu, 0.5 * (sigma + np.swapaxes(sigma, 1, 2)), kl
+        Kp = self.prev.K
+        dX = Kp.shape[2]
+        Kt = np.swapaxes(Kp, 1, 2)
+        mu = mu.copy()
+        mu[:, dX:] += np.einsum("tux,tx->tu", Kp, mu[:, :dX])
+        out = sigma.copy()
+        Sxu = sigma[:, :dX, :dX] @ Kt + sigma[:, :dX, dX:]
+        out[:, :dX, dX:] = Sxu
+        Suu = Kp @ Sxu + sigma[:, dX:, :dX] @ Kt + sigma[:, dX:, dX:]
+        out[:, dX:, dX:] = 0.5 * (Suu + np.swapaxes(Suu, 1, 2))
+        out[:, dX:, :dX] = np.swapaxes(Sxu, 1, 2)
+        return K + Kp, k, cov, chol, mu, out, kl
 
 
 @dataclass(frozen=True)
