@@ -189,3 +189,12 @@ def test_bad_dual_options_are_one_line(bad, msg):
     task, algo, prior = _setup(bad)
     with pytest.raises(ValueError, match=msg.replace("[", r"\[").replace("]", r"\]")):
         GPS(task, algo, prior, 5, np.random.default_rng(0))
+
+
+def test_default_alpha_and_the_papers_presets():
+    """algo=gps defaults to alpha = 0.01; the paper's 10 is one preset away, and Figure 2's GPS lines
+    (gps_gmm5, gps_none, gps_none20) keep it."""
+    assert compose(["algo=gps"]).algo.alpha == 0.01
+    for preset in ("gps_paper", "gps_gmm5", "gps_none", "gps_none20"):
+        cfg = compose([f"+preset={preset}", "task=octopus"])
+        assert cfg.algo.name == "gps" and cfg.algo.alpha == 10.0, preset

@@ -17,7 +17,9 @@ regularization: 1.0e-6
 eta_min: 1.0e-8
 eta_max: 1.0e16
 # the policy constraint (Section 4)
-alpha: 10.0              # lambda_{i,t} += alpha * KL_t(pi || p_i) each iteration (paper: "alpha = 10 works well")
+alpha: 0.01              # lambda_{i,t} += alpha * KL_t(pi || p_i) each iteration. The paper's "alpha = 10 works
+                         # well" stalls the controllers on our costs (eta falls to its floor from the second
+                         # iteration): +preset=gps_paper restores it. Measured: docs/experiments/gps_dual_rules.md
 lambda0: 0.01            # initial lambda_{i,t} (not given in the paper; the reference's init_pol_wt is 0.01)
 policy_kl: paper         # paper: KL(pi || p) as in Appendix A; reference: KL(p || pi) (the reference's C-step)
 kl_inner_iterations: 30  # per-step fixed point between C_t and the mean (paper form)

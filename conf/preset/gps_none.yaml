@@ -6,3 +6,5 @@ defaults:
   - override /algo: gps
   - override /prior: none
 samples: ${oc.select:task.samples_defaults.none,20}
+algo:
+  alpha: 10.0   # the paper's dual step (Figure 2 reproduces the paper's GPS); the algo=gps default is 0.01

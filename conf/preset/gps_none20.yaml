@@ -4,3 +4,5 @@ defaults:
   - override /algo: gps
   - override /prior: none
 samples: 20
+algo:
+  alpha: 10.0   # the paper's dual step (Figure 2 reproduces the paper's GPS); the algo=gps default is 0.01

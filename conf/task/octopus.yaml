@@ -19,7 +19,7 @@ dt: 0.05
 cost:
   - {type: action, wu: 1.0e-3}
   - {type: point_l12, wp: 1.0, alpha: 1.0e-5}
-metric: {type: final_distance, name: target_distance, success: 0.1, stall_margin: 0.05}
+metric: {type: final_distance, name: target_distance, success: 0.1, stall_margin: 0.2}  # the paper's alpha = 10 creeps 0.12 per 10 iterations
 point: {sites: [p6a, p6b]}
 target_site: target
 conditions:

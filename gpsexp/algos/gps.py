@@ -11,7 +11,8 @@ controller p_i per training condition. Per iteration k:
   5. linearize pi around each condition's samples (GMM prior over (x, pi(x)) if configured) and
      update p_i by the KL step of Sec. 3.1 with the policy term lambda_t KL(p(x_t) pi || p(x_t, u_t))
      (lqg.PolicyTerm, the paper's KL(pi || p) or the reference's KL(p || pi));
-  6. lambda_{i,t} += alpha KL_t(pi || p_i) (the penalty method of Sec. 4, alpha = 10);
+  6. lambda_{i,t} += alpha KL_t(pi || p_i) (the penalty method of Sec. 4; the paper's alpha = 10,
+     our default 0.01, gpsexp.algos.dual for the other rules);
   then the policy is evaluated noise-free on every train and test condition (not samples).
 """
 from __future__ import annotations
@@ -33,7 +34,7 @@ log = logging.getLogger("gpsexp")
 
 __all__ = ["GPS", "MDGPS", "GPS_DEFAULTS", "MDGPS_DEFAULTS", "action_roughness"]
 
-GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 10.0, "lambda0": 1e-2, "policy_kl": "paper",
+GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 0.01, "lambda0": 1e-2, "policy_kl": "paper",
                 "augment_iterations": "auto", "augment_stride": 4, "policy_prior": "auto", "policy_prior_iterations": 20,
                 "dual_update": "paper", "kl_inner_iterations": 30,
                 "kl_passes": 3, "inner_iterations": 1, "lg_step_schedule": [1e-4, 1e-3, 1e-2, 1e-2],
