@@ -24,6 +24,9 @@ command makes one without outside data, reproducibly (deterministic simulation, 
    deviations exploration noise produces) instead of 1e-6 gives secant Jacobians across contact
    onsets, where the 1e-6 ones reach |A| ~ 1e5 and make the gains explode; ``nominal=<file>``
    restabilizes the nominal of a saved demonstration without planning again;
+   ``tune=N`` first searches the tracking weights (Q, r and lin_eps) over N random settings on
+   the fall count of ``tune_n`` noisy rollouts at ``var`` (seed ``tune_seed``, other noise than
+   the robustness check's), :func:`tune_tracking`; info.tune records the chosen settings;
 5. saved with covariance ``var`` I: K (T, dU, dX), k (T, dU), cov (T, dU, dU), X (T, dX) and
    U (T, dU) (the nominal), ``command`` and ``commit`` (strings) and ``info`` (JSON: the command,
    the git commit, the settings, and with ``check_n`` > 0 the fall fraction and distance of
@@ -47,7 +50,7 @@ import numpy as np
 from gpsexp import provenance
 
 __all__ = ["DEFAULTS", "mpc_gait", "make_demo", "save_demo", "main", "tvlqr_gains", "tracking_weights",
-           "linearize_along", "tracking_controller", "noise_robustness"]
+           "linearize_along", "tracking_controller", "noise_robustness", "tune_tracking", "TUNED_KEYS"]
 
 DEFAULTS = {"task": "walker", "out": None, "horizon": 50, "replan": 2, "iters": 1, "mu": 1e-3,
             "w_pitch": 0.0, "pitch_index": 2, "refine": 0, "var": 1e-4, "init_iters": 10,
@@ -55,7 +58,9 @@ DEFAULTS = {"task": "walker", "out": None, "horizon": 50, "replan": 2, "iters": 
             # step 4, the tracking stabilizer (track=0: ship the planner's executed law)
             "nominal": None, "track": 0, "lin_eps": 1e-6, "q_pos": 1.0, "q_vel": 0.1, "q_height": 1.0,
             "q_pitch": 1.0, "q_x": 0.0, "r": 1.0, "height_index": 0, "x_index": 1,
-            "check_n": 0, "check_seed": 0}
+            "check_n": 0, "check_seed": 0,
+            # step 4b: a random search of the tracking weights on the fall count (tune=0: none)
+            "tune": 0, "tune_seed": 1, "tune_n": 60}
 _STRINGS = ("task", "out", "nominal")
 CHECK_VARS = (1e-5, 1e-4, 1e-3)  # noise covariances of the robustness check (and the saved var)
 
@@ -257,6 +262,49 @@ def noise_robustness(task, cond, ctrl, variances, n: int = 20, seed: int = 0, si
     return out
 
 
+TUNED_KEYS = ("q_pos", "q_vel", "q_pitch", "q_height", "q_x", "r", "lin_eps")
+# log10 ranges of the search (q_height and q_x are also tried at 0, half of the time each)
+_TUNE_RANGES = {"q_pos": (-2, 1), "q_vel": (-3, 0), "q_pitch": (-1, 2), "q_height": (-2, 2), "q_x": (-3, 0),
+                "r": (-0.7, 0.7)}
+
+
+def tune_tracking(task, cond, X, U, cfg: dict, candidates: int, seed: int, n: int = 20):
+    """Random search of the tracking weights (step 4b): the TVLQR tracking controller of (X, U)
+    for ``candidates`` settings of TUNED_KEYS, the first the configured one, the others drawn
+    log-uniformly (_TUNE_RANGES; lin_eps one of cfg's lin_eps x 1/3, 1, 3), each scored by how many
+    of ``n`` rollouts with smoothed noise (seed ``seed``, covariance cfg["var"] I: the noise training
+    samples with) fall, ties broken by the mean task metric. The Jacobians are computed once per
+    lin_eps. Returns (best settings {key: value}, {"falls": f, "n": n, "metric": m, "tried": k})."""
+    from gpsexp.sampling import sample_controller, smooth_noise
+
+    rng = np.random.default_rng(seed)
+    xi = smooth_noise(rng, int(n), task.T, task.dU, 2.0)
+    eps_choices = [cfg["lin_eps"] / 3, cfg["lin_eps"], cfg["lin_eps"] * 3]
+    lin = {}
+    best, best_key, tried = None, None, 0
+    for i in range(int(candidates)):
+        c = {k: cfg[k] for k in TUNED_KEYS}
+        if i > 0:
+            for k, (lo, hi) in _TUNE_RANGES.items():
+                c[k] = float(10 ** rng.uniform(lo, hi))
+            for k in ("q_height", "q_x"):
+                c[k] *= float(rng.integers(0, 2))
+            c["lin_eps"] = float(eps_choices[rng.integers(0, 3)])
+        if c["lin_eps"] not in lin:
+            lin[c["lin_eps"]] = linearize_along(task, cond, X, U, eps=c["lin_eps"])
+        Q, r = tracking_weights(task.dX, task.nq, {**cfg, **c})
+        try:
+            K = tvlqr_gains(*lin[c["lin_eps"]], Q, r * np.eye(task.dU))
+        except ValueError:
+            continue
+        tried += 1
+        b = sample_controller(task, cond, tracking_controller(X, U, K, cfg["var"]), xi)
+        key = (int(task.fallen(b.X).sum()), -float(b.metric.mean()))
+        if best_key is None or key < best_key:
+            best, best_key = c, key
+    return best, {"falls": best_key[0], "n": int(n), "metric": -best_key[1], "tried": tried}
+
+
 def coarsen(task, substeps: int):
     """Make ``task`` (a separate instance) simulate each control step with ``substeps`` physics
     steps of dt / substeps (the planner's cheaper model); returns it."""
@@ -305,6 +353,13 @@ def make_demo(task, cond, cfg: dict, progress=None, plan=None):
             for _ in range(int(cfg["refine"])):
                 algo.iterate()
             X, U, K = c.X, c.U, c.K
+    if cfg["tune"] and not cfg["track"]:
+        raise ValueError("gpsexp-demo: tune=... needs track=1 (it searches the tracking weights)")
+    if cfg["track"] and cfg["tune"]:  # step 4b: the tracking weights searched on the fall count
+        t1 = time.perf_counter()
+        chosen, score = tune_tracking(task, cond, X, U, cfg, cfg["tune"], cfg["tune_seed"], cfg["tune_n"])
+        cfg = {**cfg, **chosen}
+        info["tune"] = {**score, "seed": cfg["tune_seed"], "chosen": chosen, "tune_s": time.perf_counter() - t1}
     if cfg["track"]:  # step 4: full-horizon TVLQR tracking of (X, U)
         t1 = time.perf_counter()
         fx, fu = linearize_along(task, cond, X, U, eps=cfg["lin_eps"])
@@ -363,6 +418,9 @@ def parse_args(argv: list[str], base: dict | None = None) -> dict:
             cfg[key] = type(DEFAULTS[key])(float(val)) if isinstance(DEFAULTS[key], int) else float(val)
         except ValueError:
             raise ValueError(f"gpsexp-demo: {key}={val!r} is not a number") from None
+    for key in ("tune", "tune_n"):
+        if cfg[key] < 0 or (key == "tune_n" and cfg[key] < 1):
+            raise ValueError(f"gpsexp-demo: {key}={cfg[key]} must be >= {0 if key == 'tune' else 1}")
     for key in ("horizon", "replan", "iters"):
         if cfg[key] < 1:
             raise ValueError(f"gpsexp-demo: {key}={cfg[key]} must be >= 1")
@@ -421,6 +479,11 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if "tune" in info:
+        t = info["tune"]
+        print(f"tracking weights searched ({t['tried']} settings, {t['n']} rollouts at var {cfg['var']:g}, seed "
+              f"{t['seed']}): {t['falls']} of {t['n']} fall with " + ", ".join(f"{k}={v:.4g}" for k, v in t["chosen"].items()),
+              flush=True)
     fell = bool(task.fallen(X[None])[0])
     info.update(command="gpsexp-demo " + " ".join(argv), commit=commit, settings=cfg,
                 distance=float(X[-1, 1] - X[0, 1]), fell=fell,

@@ -32,12 +32,11 @@ conditions:
 test_conditions: []
 # Initial controller: the demonstration (gpsexp/data/walker_demo.npz, made by `gpsexp-demo task=walker`
 # with the settings below): a time-varying LQR tracking controller around the demonstrated gait
-# (u_t = U_t + K_t (x_t - X_t)) and its covariance; add `var: v` to replace the covariance by v * I.
-# Its noise-free rollout is the gait (4.86 m in 5 s, upright). Measured (the file's info.robustness:
-# 20 rollouts, smoothed noise of sigma 2 steps, seed 0): at var 1e-5 / 1e-4 / 1e-3 (the file's)
-# 4 / 5 / 4 of 20 fall (mean distance_travelled 3.90 / 3.66 / 3.94 m, a fall counting 0), at 1e-2
-# 16 of 20; the planner's own executed feedback (track: 0, the previous file) fell in 17 / 18 / 20
-# of 20 at 1e-5 / 1e-4 / 1e-3 (0.70 / 0.49 / 0.00 m).
+# (u_t = U_t + K_t (x_t - X_t)) and its covariance 1e-3 I, the noise algo=lqr / gps / mdgps sample
+# with; add `var: v` to replace the covariance by v * I. Its noise-free rollout is the gait (4.86 m
+# in 5 s, upright). Falls of its noisy rollouts (smoothed noise of sigma 2 steps; the file's
+# info.robustness has 20 at seed 0: none fall at 1e-5, 1e-4 or 1e-3): at var 1e-3, 1 of 200
+# (seeds 11 and 12, 100 each); at 3e-3, 9 of 200. tests/test_demo.py counts them.
 init: {from: walker_demo.npz}
 # The paper's samples per iteration without a prior for this task (Figure 2's walker: 40, where the
 # other tasks take 20), read by conf/preset/gps_none.yaml and mdgps_none.yaml. With 20 samples the
@@ -50,12 +49,12 @@ samples_defaults: {none: 40}
 # (not 2.1), height weight 10, plus 1/2 w_pitch pitch^2. The saved demonstration and its reported
 # cost use the task's cost. (2) track: 1 replaces the planner's short-horizon gains by full-horizon
 # TVLQR tracking gains around the gait: dynamics linearized along it with finite-difference step
-# lin_eps (1e-2: secant Jacobians across contact onsets; 1e-6 gives |A| ~ 1e5 there, gains up to
-# 1e4 and 2 of 6 falls at var 1e-3 where 1e-2 had none), cost 1/2 dx^T Q dx + 1/2 r |du|^2, Q = diag(q_pos joint angles,
-# q_height, q_pitch, q_x forward position, q_vel velocities). Soft gains (max |K| ~ 100) were
-# measured best: stiffer ones (r 0.3, q_pos 0.3, q_height 100) saturate the motors and fall more.
-# The optimum is narrow (fall fraction at var 1e-3, same 20 noise sequences: lin_eps 3e-3 0.30,
-# 1e-2 0.20, 3e-2 0.85; 10 rollouts: r 0.6 0.3, r 1 0.1, r 2 0.7), tuned on this one gait.
+# lin_eps (1e-2 - 3e-2: secant Jacobians across contact onsets; 1e-6 gives |A| ~ 1e5 there and gains
+# up to 1e4), cost 1/2 dx^T Q dx + 1/2 r |du|^2, Q = diag(q_pos joint angles, q_height, q_pitch, q_x
+# forward position, q_vel velocities). The fall count is a narrow function of these weights (hand-set
+# ones, lin_eps 1e-2, q_pos 0.1, q_pitch 10, r 1: 4 of 20 fall at var 1e-5, 1e-4 and 1e-3 alike), so
+# they are searched: tune=N (gpsexp/demo.py tune_tracking) tries N random settings on the fall count
+# of tune_n rollouts at var, on other noise than the robustness check's.
 # `gpsexp-demo task=walker nominal=walker_demo.npz` restabilizes the saved gait without planning.
 demo:
   horizon: 35          # planning horizon, control steps (0.35 s)
@@ -69,13 +68,15 @@ demo:
   plan: {cost.0.wu: 0.1, cost.1.target: 1.0, cost.2.weight: 10.0}
   init: {kp: 100.0, kd: 10.0, var: 0.01, u0: 0.0, gravity_comp: true}   # where the planner starts: PD hold of the standing pose
   track: 1             # ship the TVLQR tracking controller (0: the planner's executed feedback)
-  lin_eps: 1.0e-2
-  q_pos: 0.1
-  q_vel: 0.01
+  # the tracking weights below were found by `gpsexp-demo task=walker nominal=walker_demo.npz tune=100`
+  # (100 random settings, each scored by the falls of 60 rollouts at var 1e-3, noise seed 1: 0 of 60)
+  lin_eps: 3.0e-2
+  q_pos: 7.806
+  q_vel: 0.01646
   q_height: 0.0
-  q_pitch: 10.0
-  q_x: 0.0
-  r: 1.0
+  q_pitch: 0.6776
+  q_x: 0.1658
+  r: 0.2849
   height_index: 0
   x_index: 1
   check_n: 20          # noisy rollouts per covariance for info.robustness (seed check_seed)
