@@ -325,6 +325,8 @@ def make_demo(task, cond, cfg: dict, progress=None, plan=None):
     from gpsexp.sampling import rollout
     from gpsexp.tasks.base import resolve_data_file
 
+    if cfg.get("tune") and not cfg["track"]:
+        raise ValueError("gpsexp-demo: tune=... needs track=1 (it searches the tracking weights)")
     t0 = time.perf_counter()
     plan = task if plan is None else plan
     info = {}
@@ -353,8 +355,6 @@ def make_demo(task, cond, cfg: dict, progress=None, plan=None):
             for _ in range(int(cfg["refine"])):
                 algo.iterate()
             X, U, K = c.X, c.U, c.K
-    if cfg["tune"] and not cfg["track"]:
-        raise ValueError("gpsexp-demo: tune=... needs track=1 (it searches the tracking weights)")
     if cfg["track"] and cfg["tune"]:  # step 4b: the tracking weights searched on the fall count
         t1 = time.perf_counter()
         chosen, score = tune_tracking(task, cond, X, U, cfg, cfg["tune"], cfg["tune_seed"], cfg["tune_n"])

@@ -19,7 +19,7 @@ import scipy.linalg
 from omegaconf import OmegaConf
 
 from gpsexp import demo
-from gpsexp.sampling import sample_controller
+from gpsexp.sampling import sample_controller, smooth_noise
 from gpsexp.tasks import make_task
 from gpsexp.tasks.base import DATA
 
@@ -140,7 +140,7 @@ def test_restabilizing_a_saved_nominal_keeps_it(tmp_path):
 @pytest.mark.parametrize("args,match", [
     (["horizon"], "key=value"), (["bogus=1"], "bogus"), (["horizon=x"], "not a number"),
     (["replan=40", "horizon=35"], "below horizon"), (["plan.cost.0.wu=abc"], "not a number"),
-    (["var=0"], "var=0.0 must be > 0"), (["r=-1"], "r=-1.0 must be > 0"), (["q_pitch=-2"], "q_pitch"),
+    (["var=0"], "var=0.0 must be > 0"), (["tune=-1"], "tune=-1 must be >= 0"), (["tune_n=0"], "tune_n=0 must be >= 1"), (["r=-1"], "r=-1.0 must be > 0"), (["q_pitch=-2"], "q_pitch"),
 ])
 def test_bad_arguments_one_line(args, match):
     with pytest.raises(ValueError, match=match) as exc:
@@ -151,3 +151,51 @@ def test_bad_arguments_one_line(args, match):
 def test_main_reports_a_bad_task(capsys):
     assert demo.main(["task=nosuchtask"]) == 2
     assert "unknown task" in capsys.readouterr().err
+
+
+def test_shipped_demo_survives_its_own_noise(walker):
+    """At most 1 fall in 20 rollouts at the noise training samples with (the file's covariance),
+    on noise (seed 2) that neither the weight search (seed 1) nor info.robustness (seed 0) saw;
+    the hand-set weights the search replaced let several of the same 20 fall (the count can fail)."""
+    cond = walker.conditions[0]
+    ctrl = walker.init_controller(cond)
+    with np.load(DATA / "walker_demo.npz", allow_pickle=False) as z:
+        X, U = z["X"], z["U"]
+    var = float(ctrl.cov[0, 0, 0])
+    dcfg = demo.parse_args([], OmegaConf.to_container(OmegaConf.load(CONF / "walker.yaml"))["demo"])
+    assert var == dcfg["var"] == 1e-3
+    xi = smooth_noise(np.random.default_rng(2), 20, walker.T, walker.dU, 2.0)
+    falls = int(walker.fallen(sample_controller(walker, cond, ctrl, xi).X).sum())
+    assert falls <= 1
+    hand = {**dcfg, "q_pos": 0.1, "q_vel": 0.01, "q_pitch": 10.0, "q_height": 0.0, "q_x": 0.0, "r": 1.0}
+    Q, r = demo.tracking_weights(walker.dX, walker.nq, hand)
+    K = demo.tvlqr_gains(*demo.linearize_along(walker, cond, X, U, eps=1e-2), Q, r * np.eye(walker.dU))
+    hand_falls = int(walker.fallen(sample_controller(walker, cond, demo.tracking_controller(X, U, K, var), xi).X).sum())
+    assert hand_falls >= falls + 2
+
+
+def test_tune_tracking_keeps_the_best_setting(walker):
+    """The search's first setting is the configured one; with more settings it never ends with more
+    falls than that one, its score is the fall count of the chosen weights' own rollouts, and
+    make_demo records it (a short horizon, noisy enough to fall)."""
+    from gpsexp.sampling import smooth_noise as sn
+
+    cfg = OmegaConf.to_container(OmegaConf.load(CONF / "walker.yaml"))
+    cfg["T"] = 120
+    task = make_task(cfg)
+    cond = task.conditions[0]
+    with np.load(DATA / "walker_demo.npz", allow_pickle=False) as z:
+        X, U = z["X"][:120], z["U"][:120]
+    dcfg = {**demo.parse_args([], cfg["demo"]), "var": 0.05}
+    one, s1 = demo.tune_tracking(task, cond, X, U, dcfg, 1, seed=3, n=12)
+    assert one == {k: dcfg[k] for k in demo.TUNED_KEYS} and s1["tried"] == 1
+    best, s6 = demo.tune_tracking(task, cond, X, U, dcfg, 6, seed=3, n=12)
+    assert s6["falls"] <= s1["falls"] and s6["tried"] == 6 and set(best) == set(demo.TUNED_KEYS)
+    Q, r = demo.tracking_weights(task.dX, task.nq, {**dcfg, **best})
+    K = demo.tvlqr_gains(*demo.linearize_along(task, cond, X, U, eps=best["lin_eps"]), Q, r * np.eye(task.dU))
+    xi = sn(np.random.default_rng(3), 12, task.T, task.dU, 2.0)
+    b = sample_controller(task, cond, demo.tracking_controller(X, U, K, dcfg["var"]), xi)
+    assert int(task.fallen(b.X).sum()) == s6["falls"]
+    assert float(b.metric.mean()) == pytest.approx(s6["metric"], rel=1e-12)
+    with pytest.raises(ValueError, match="tune=... needs track=1"):
+        demo.make_demo(task, cond, {**dcfg, "tune": 2, "track": 0, "nominal": None})

@@ -36,7 +36,7 @@ test_conditions: []
 # with; add `var: v` to replace the covariance by v * I. Its noise-free rollout is the gait (4.86 m
 # in 5 s, upright). Falls of its noisy rollouts (smoothed noise of sigma 2 steps; the file's
 # info.robustness has 20 at seed 0: none fall at 1e-5, 1e-4 or 1e-3): at var 1e-3, 1 of 200
-# (seeds 11 and 12, 100 each); at 3e-3, 9 of 200. tests/test_demo.py counts them.
+# (seeds 11 and 12, 100 each); at 3e-3, 10 of 200. tests/test_demo.py counts them.
 init: {from: walker_demo.npz}
 # The paper's samples per iteration without a prior for this task (Figure 2's walker: 40, where the
 # other tasks take 20), read by conf/preset/gps_none.yaml and mdgps_none.yaml. With 20 samples the
