@@ -306,8 +306,9 @@ def _resume_hint(parent_id: str) -> str:
 # -- one seed (runs in a worker process) -----------------------------------------------------
 def _render(task, rlog: tracking.RunLog, ilog, it: int) -> None:
     conds = conditions_by_label(task)
-    for label, batch in ilog.eval.items():
-        cond = conds[label]
+    shown = {**ilog.eval, **{f"policy_{k}": v for k, v in getattr(ilog, "policy_eval", {}).items()}}
+    for label, batch in shown.items():
+        cond = conds[label.removeprefix("policy_")]
         X = batch.X[:1]
         path = task.kinematics(X, cond, jacobian=False)["point"][0] if getattr(task, "point_sites", None) else None
         img = task.render(X[0, -1], cond, path)

@@ -60,6 +60,18 @@ def test_fit_diagnostics_are_the_policy_against_its_targets_on_the_controllers_r
     assert logs[-1].metrics["diag/policy_fit_rms"] == pytest.approx(np.sqrt(sq / (n * task.dU)), rel=1e-9)
 
 
+def test_spread_diagnostics_are_the_conditions_apart_in_what_the_policy_sees(run):
+    """diag/spread_q1..q4 (the controllers' noise-free rollouts) and diag/policy_spread_q* (the
+    policy's): per step the std across the training conditions of each observed dimension, rms over
+    the dimensions, averaged over each quarter of the horizon."""
+    task, alg, logs = run
+    for name, rollouts in (("spread", logs[-1].eval), ("policy_spread", logs[-1].policy_eval)):
+        O = np.stack([task.observe(rollouts[lt.cond.label].X[0]) for lt in alg.trajs])  # (2, T, dO)
+        sd = np.sqrt(((O[0] - O[1]) ** 2 / 4).mean(axis=1))  # the std of two values is |a - b| / 2
+        for q, part in enumerate(np.array_split(sd, 4), 1):
+            assert logs[-1].metrics[f"diag/{name}_q{q}"] == pytest.approx(part.mean(), rel=1e-9)
+
+
 def test_lambda_is_incremented_by_alpha_times_the_policy_kl():
     task, algo, prior, N = _setup("algo.alpha=3.0", "algo.lambda0=0.5")
     alg = GPS(task, algo, prior, N, np.random.default_rng(1))

@@ -607,6 +607,17 @@ def test_conf_policy_mlp_matches_the_api():
 
 
 # -- fit-quality diagnostics (gpsexp.policy.diagnostics) ------------------------------------------
+def test_condition_spread_against_a_hand_computation():
+    from gpsexp.policy.diagnostics import condition_spread
+
+    O = np.zeros((2, 4, 2))  # two conditions, T = 4, dO = 2: apart only in the second half
+    O[1, 2:, 0] = 2.0        # std across the two: 1 in dimension 0, 0 in dimension 1 -> rms sqrt(1/2)
+    O[1, 3, 1] = 2.0         # at t = 3 also 1 in dimension 1 -> rms 1
+    np.testing.assert_allclose(condition_spread(O, 2), [0.0, (np.sqrt(0.5) + 1.0) / 2])
+    np.testing.assert_allclose(condition_spread(O, 4), [0.0, 0.0, np.sqrt(0.5), 1.0])
+    np.testing.assert_array_equal(condition_spread(O[:1], 2), [0.0, 0.0])
+
+
 def test_fit_quality_against_a_hand_computation():
     from gpsexp.policy.diagnostics import controller_targets, fit_quality
 

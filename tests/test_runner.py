@@ -391,3 +391,30 @@ def test_resume_finds_a_launch_tagged_with_the_hash_that_kept_the_neutral_key(tm
     newer = client.create_run(exp, tags={"gpsexp.config_hash": new, "gpsexp.role": "parent"})
     assert runner._find_resumable(client, exp, True, runner.config_hashes(resolved)).info.run_id == newer.info.run_id
     assert runner.config_hashes({**resolved, "prior": {**resolved["prior"], "stride": 4}})[1:] == ()
+
+
+def test_renders_show_the_controllers_and_the_policy_on_each_training_condition():
+    """A GPS iteration's log holds the controllers' rollouts (eval) and the policy's on the training
+    conditions (policy_eval): the runner renders both, the policy's under renders/policy_<label>/,
+    each from its own final state."""
+    from types import SimpleNamespace
+
+    from gpsexp.algos.base import IterationLog
+    from gpsexp.runner import _render
+
+    conds = [SimpleNamespace(label="train0"), SimpleNamespace(label="train1")]
+    drawn = []
+    task = SimpleNamespace(conditions=conds, test_conditions=[SimpleNamespace(label="test0")], point_sites=None,
+                           render=lambda x, cond, path: drawn.append((float(x[0]), cond.label)) or np.zeros((2, 2, 3)))
+    logged = []
+    rlog = SimpleNamespace(image=lambda img, name: logged.append(name))
+
+    def batch(v):
+        return SimpleNamespace(X=np.full((1, 5, 2), v))
+
+    ilog = IterationLog(0, 2, {}, {"train0": batch(1.0), "train1": batch(2.0), "test0": batch(3.0)},
+                        {"train0": batch(4.0), "train1": batch(5.0)})
+    _render(task, rlog, ilog, 7)
+    assert sorted(logged) == sorted(f"renders/{k}/iter_0007.png" for k in
+                                    ("train0", "train1", "test0", "policy_train0", "policy_train1"))
+    assert sorted(drawn) == [(1.0, "train0"), (2.0, "train1"), (3.0, "test0"), (4.0, "train0"), (5.0, "train1")]

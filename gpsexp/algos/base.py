@@ -24,13 +24,15 @@ class IterationLog:
     iteration: 0-based index; samples: real rollouts used this iteration (all conditions);
     metrics: scalar curves for MLflow (e.g. target_distance, cost, kl, eta, epsilon, time_*_s);
     eval: noise-free evaluation rollouts per condition label (not counted as samples), used by the
-    runner for renders.
+    runner for renders; policy_eval: the network policy's noise-free rollouts per training
+    condition label (GPS / MDGPS; rendered as policy_<label>).
     """
 
     iteration: int
     samples: int
     metrics: dict
     eval: dict = field(default_factory=dict)
+    policy_eval: dict = field(default_factory=dict)
 
 
 class Algorithm(Protocol):

@@ -27,7 +27,7 @@ from gpsexp.algos import dual
 from gpsexp.algos.base import IterationLog, conditions_by_label, extras_summary, policy_metrics, sample_metrics
 from gpsexp.algos.local import (LQR_DEFAULTS, POLICY_INIT, POLICY_PRIOR, LocalTrajectory, spawn,
                                 step_metrics)
-from gpsexp.policy.diagnostics import controller_targets, fit_quality
+from gpsexp.policy.diagnostics import condition_spread, controller_targets, fit_quality
 from gpsexp.policy.options import policy_options, train_kwargs
 
 log = logging.getLogger("gpsexp")
@@ -283,8 +283,14 @@ class GPS:
             return fit_quality(npol.mean(self.task.observe(X)), np.concatenate(mu), np.concatenate(prec))
 
         fit, on = quality(evals), quality(pevals)
-        return {"diag/policy_fit_r2": fit["r2"], "diag/policy_fit_error": fit["error"], "diag/policy_fit_rms": fit["rms"],
-                "diag/policy_error_on_policy": on["rms"], "diag/policy_fit_error_on_policy": on["error"]}
+        out = {"diag/policy_fit_r2": fit["r2"], "diag/policy_fit_error": fit["error"], "diag/policy_fit_rms": fit["rms"],
+               "diag/policy_error_on_policy": on["rms"], "diag/policy_fit_error_on_policy": on["error"]}
+        if len(self.trajs) > 1:  # do the controllers share a path the policy can follow (the quarters of T)?
+            for name, rollouts in (("spread", evals), ("policy_spread", pevals)):
+                O = self.task.observe(np.concatenate([rollouts[lt.cond.label].X for lt in self.trajs]))
+                for q, v in enumerate(condition_spread(O, 4), 1):
+                    out[f"diag/{name}_q{q}"] = float(v)
+        return out
 
     def _log(self, npol, batches, evals, pevals, results, diags, policy_kl, info, times) -> IterationLog:
         task = self.task
@@ -306,7 +312,8 @@ class GPS:
         metrics.update(times)
         # renders: the controllers' mean rollouts on the train conditions, the policy's on the test ones
         shown = {**evals, **{k: v for k, v in pevals.items() if k not in labels}}
-        log = IterationLog(self.iteration, self.N * len(self.trajs), metrics, shown)
+        log = IterationLog(self.iteration, self.N * len(self.trajs), metrics, shown,
+                           {k: pevals[k] for k in labels})
         self.iteration += 1
         return log
 

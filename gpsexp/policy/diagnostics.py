@@ -12,12 +12,18 @@ are ``prec`` (M, dU, dU) = C_t^-1:
 - ``rms``: sqrt(mean_i |mu_i - pred_i|^2 / dU), the action error in action units.
 
 ``controller_targets(ctrl, X)`` gives (mu, prec) of a linear-Gaussian controller at states X.
+
+``condition_spread(O, parts)`` measures whether rollouts of different conditions share a path in
+what the policy sees: O (M, T, dO) holds one rollout per condition; per time step the standard
+deviation across the M rollouts of each observation dimension, rms over the dimensions, averaged
+over each of ``parts`` equal parts of the horizon. Where the conditions differ only in what the
+policy cannot see (a hole's position), a policy can tell them apart only where this is large.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["fit_quality", "controller_targets"]
+__all__ = ["fit_quality", "controller_targets", "condition_spread"]
 
 
 def controller_targets(ctrl, X: np.ndarray, steps=slice(None)) -> tuple[np.ndarray, np.ndarray]:
@@ -43,3 +49,11 @@ def fit_quality(pred: np.ndarray, mu: np.ndarray, prec: np.ndarray) -> dict:
     error = float(np.einsum("mi,mij,mj->m", d, prec, d).mean())
     rms = float(np.sqrt(np.mean(d ** 2)))
     return {"r2": r2, "error": error, "rms": rms}
+
+
+def condition_spread(O: np.ndarray, parts: int = 4) -> np.ndarray:
+    """(parts,) spread across conditions of rollouts O (M, T, dO), one per condition, in each
+    equal part of the horizon (module docstring); zeros for a single condition."""
+    O = np.asarray(O, dtype=np.float64)
+    sd = np.sqrt(np.mean(O.std(axis=0) ** 2, axis=-1))  # (T,)
+    return np.array([c.mean() for c in np.array_split(sd, int(parts))])
