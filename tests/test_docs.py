@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "docs" / "experiments").glob("*.md"))]
 LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
 VERDICTS = ("holds", "partly", "does not hold", "not measured at those budgets")
 
@@ -47,10 +47,71 @@ def test_every_claim_has_a_verdict():
         assert cells[3], f"claim {cells[0]}: no measurement"
 
 
-@pytest.mark.parametrize("doc", DOCS + sorted((ROOT / "docs" / "experiments").glob("*.md")),
-                         ids=lambda p: str(p.relative_to(ROOT)))
+@pytest.mark.parametrize("doc", DOCS, ids=lambda p: str(p.relative_to(ROOT)))
 def test_no_absolute_machine_paths(doc):
     """Files are named relative to the repository or to the outputs folder: a reader has none of
     the machine's folders."""
     hits = re.findall(r"(?<![\w.:/])/(?:work|tmp|root|home|check|Users|mnt)/[^\s`)]*", doc.read_text())
     assert not hits, f"{doc.name}: absolute paths {hits[:5]}"
+
+
+# -- the README as the front door --------------------------------------------------------------
+README = (ROOT / "README.md").read_text()
+
+
+def test_readme_is_short():
+    assert len(README.splitlines()) <= 250
+
+
+@pytest.mark.parametrize("group", ["task", "algo", "prior", "preset"])
+def test_every_config_option_is_in_the_readme_tables(group):
+    """Each conf/<group>/*.yaml option appears, in backticks, in a table row of the README."""
+    rows = "\n".join(line for line in README.splitlines() if line.startswith("|"))
+    named = set(re.findall(r"`([a-z0-9_]+)`", rows))
+    options = sorted(p.stem for p in (ROOT / "conf" / group).glob("*.yaml"))
+    assert options and not set(options) - named, f"conf/{group} options missing from the README's tables: {sorted(set(options) - named)}"
+
+
+def test_no_first_person_singular():
+    for doc in DOCS:
+        text = re.sub(r"```.*?```", "", doc.read_text(), flags=re.S)
+        hits = re.findall(r"(?:^|[.;:,] |\n)I (?:[a-z]+)|\bI (?:did|found|read|measured|think|ran|chose|made)\b", text)
+        assert not hits, f"{doc.name}: {hits[:3]}"
+
+
+def _what_you_see():
+    block = README.split("## The first run, and what you see", 1)[1].split("```", 2)[1]
+    return [line for line in block.splitlines() if line.strip()]
+
+
+def test_what_you_see_matches_what_the_program_prints():
+    """The README's console block, re-printed by the functions that print it today: the header's
+    fields, each progress line (``progress_line`` from the numbers it shows) and the summary table
+    (``summary_lines`` from the seeds' final and best values)."""
+    from gpsexp.runner import SeedResult, progress_line, summary_lines
+
+    lines = _what_you_see()
+    assert re.fullmatch(r"gpsexp: \w+ / \w+ / prior=\w+  samples=\d+  seeds=\[[\d, ]+\]  iterations=\d+  workers=\d+", lines[0])
+    assert re.fullmatch(r"MLflow: \S+  experiment=\w+  parent run=[0-9a-f]{32}", lines[1])
+    prog = re.compile(r"\[seed (\d+)\] iter +(\d+)/(\d+)  samples +(\d+)  (\w+) ([\d.]+)  eval ([\d.]+)  eta ([\d.e-]+)  ([\d.]+)s")
+    n_prog = 0
+    for line in lines:
+        m = prog.fullmatch(line)
+        if line.startswith("[seed"):
+            assert m, line
+            seed, it, its, samples, metric, val, ev, eta, sec = m.groups()
+            row = {"samples": int(samples), metric: float(val), f"eval_{metric}": float(ev), "diag/eta": float(eta),
+                   "time/iteration_s": float(sec)}
+            assert progress_line(f"seed {seed}", int(it), int(its), row, metric) == line
+            n_prog += 1
+    assert n_prog >= 3
+    i = next(j for j, line in enumerate(lines) if line.lstrip().startswith("seed  status"))
+    table = lines[i:i + 4]
+    metric = table[0].split("final ")[1].split()[0]
+    results = []
+    for line in table[1:]:
+        seed, status, run_id, final, best, samples = line.split()
+        rows = [{"samples": int(samples), metric: float(best)}, {"samples": int(samples), metric: float(final)}]
+        results.append(SeedResult(int(seed), run_id, status, rows))
+    assert summary_lines(results, metric, "min") == table
+    assert lines[-1].startswith("parent run ") and "browse with: mlflow ui --backend-store-uri" in lines[-1]
