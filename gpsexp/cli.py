@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> None:
     _hydra_main()
     from gpsexp import runner
 
-    if runner.MULTIRUN_FAILED:
+    if runner.summary.MULTIRUN_FAILED:
         sys.exit(1)
 
 

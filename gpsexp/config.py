@@ -83,6 +83,14 @@ def validate(cfg: DictConfig) -> None:
             v = algo[key]
             if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
                 raise ConfigError(f"algo.{key}={v!r} is not allowed: it must be a positive number")
+    for key in ("policy", "network"):  # the network's options, before any task or network is built
+        if isinstance(algo.get(key), DictConfig) and "hidden" in algo[key]:
+            from gpsexp.policy.options import policy_options
+
+            try:
+                policy_options(OmegaConf.to_container(algo[key], resolve=True), prefix=f"algo.{key}.")
+            except ValueError as exc:
+                raise ConfigError(str(exc)) from None
     for key in ("T",):
         _positive_int(cfg, f"task.{key}")
     uri = cfg.get("tracking_uri")

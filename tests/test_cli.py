@@ -83,3 +83,34 @@ def test_each_override_combination_is_composed_once(monkeypatch, capsys, tmp_pat
     assert exc.value.code == 2 and "is unreachable" in capsys.readouterr().err
     assert sorted(c[0] + " " + c[1] for c in calls) == [
         "task=peg2d prior=gmm", "task=peg2d prior=none", "task=reach2d prior=gmm", "task=reach2d prior=none"]
+
+
+@pytest.mark.parametrize(
+    "overrides, expected",
+    [
+        (["algo=gps", "algo.policy.activation=foo"], r"algo\.policy\.activation='foo' is not allowed; allowed: softplus, relu, tanh"),
+        (["algo=gps", "algo.policy.hidden=[0]"], r"algo\.policy\.hidden=\[0\] is not allowed"),
+        (["algo=mdgps", "algo.policy.optimizer=sgd"], r"algo\.policy\.optimizer='sgd' is not allowed; allowed: lbfgs, adam"),
+        (["algo=gps", "algo.policy.lr=0"], r"algo\.policy\.lr=0 is not allowed"),
+        (["algo=gps", "algo.policy.ent_reg=1.5"], r"algo\.policy\.ent_reg=1\.5 is not allowed"),
+        (["algo=rwr_nn", "algo.network.init_std=-1"], r"algo\.network\.init_std=-1 is not allowed"),
+    ],
+)
+def test_nested_config_errors_name_the_full_key_before_any_task_is_built(overrides, expected, capsys, tmp_path,
+                                                                         monkeypatch):
+    """The network's options are checked with the config, before a task, a network or torch is
+    built: the error names the whole dotted key."""
+    import re
+
+    from gpsexp import runner
+
+    def no_build(*a, **k):
+        raise AssertionError("a task was built before the config was checked")
+
+    monkeypatch.setattr(runner.launch, "make_task", no_build)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["task=reach2d", *overrides, f"output_root={tmp_path}"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("gpsexp: error: algo."), err
+    assert re.search(expected, err), err

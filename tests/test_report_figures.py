@@ -405,9 +405,11 @@ def test_palette_cycles_past_its_end(monkeypatch):
     first colour again, the 16th the second), and a variant still shares its base's colour."""
     n = len(report.PALETTE)
     keys = [f"m{i:02d}" for i in range(n + 2)]
-    monkeypatch.setattr(report, "_key", lambda c: c)
-    monkeypatch.setattr(report, "_base_key", lambda c: c.split(" [")[0])
-    monkeypatch.setattr(report, "_order", lambda c: c)
+    from gpsexp.report import figures
+
+    monkeypatch.setattr(figures, "_key", lambda c: c)
+    monkeypatch.setattr(figures, "_base_key", lambda c: c.split(" [")[0])
+    monkeypatch.setattr(figures, "_order", lambda c: c)
     colors, shared = report._colors(keys + ["m00 [tuned]"])
     assert [colors[k] for k in keys] == report.PALETTE + report.PALETTE[:2]
     assert colors["m00 [tuned]"] == report.PALETTE[0] and shared == {"m00 [tuned]"}

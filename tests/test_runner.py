@@ -305,12 +305,12 @@ def test_warm_up_runs_once_before_the_first_iteration(tmp_path, monkeypatch):
     """gpsexp.warmup.warm_up (when present) runs in the launcher before any seed iterates, so
     kernel compilation never lands in an iteration's timing."""
     calls = []
-    monkeypatch.setattr(runner, "warm_up", lambda: calls.append("warm_up"))
+    monkeypatch.setattr(runner.seed, "warm_up", lambda: calls.append("warm_up"))
     real = LQR.iterate
     monkeypatch.setattr(LQR, "iterate", lambda self: calls.append("iterate") or real(self))
     assert runner.run(_cfg(tmp_path, "seeds=2", "iterations=1", "n_jobs=1"))[0].status == "FINISHED"
     assert calls == ["warm_up", "iterate", "iterate"]
-    monkeypatch.setattr(runner, "warm_up", lambda: (_ for _ in ()).throw(RuntimeError("no compiler")))
+    monkeypatch.setattr(runner.seed, "warm_up", lambda: (_ for _ in ()).throw(RuntimeError("no compiler")))
     assert runner.run(_cfg(tmp_path, "seeds=1", "iterations=1", "seed=5"))[0].status == "FINISHED"
 
 
@@ -418,3 +418,25 @@ def test_renders_show_the_controllers_and_the_policy_on_each_training_condition(
     assert sorted(logged) == sorted(f"renders/{k}/iter_0007.png" for k in
                                     ("train0", "train1", "test0", "policy_train0", "policy_train1"))
     assert sorted(drawn) == [(1.0, "train0"), (2.0, "train1"), (3.0, "test0"), (4.0, "train0"), (5.0, "train1")]
+
+
+def test_slow_steps_say_what_they_do_and_fast_ones_stay_quiet():
+    import time
+
+    from gpsexp.console import slow_step
+
+    class Log:
+        lines = []
+
+        def info(self, msg):
+            self.lines.append(msg)
+
+    lg = Log()
+    with slow_step(lg, "fast step", after=0.5) as st:
+        pass
+    assert lg.lines == [] and not st["announced"]
+    with slow_step(lg, "building the task", after=0.05) as st:
+        time.sleep(0.3)
+    assert lg.lines == ["building the task ..."] and st["announced"] and st["seconds"] >= 0.3
+    time.sleep(0.1)
+    assert len(lg.lines) == 1  # one line per step

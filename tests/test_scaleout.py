@@ -200,7 +200,7 @@ def _job(monkeypatch, launcher: dict, mode="MULTIRUN"):
 
     hc = OmegaConf.create({"launcher": launcher})
     hc = type("HC", (), {"mode": getattr(RunMode, mode), "launcher": hc.launcher})()
-    monkeypatch.setattr(runner, "_hydra_cfg", lambda: hc)
+    monkeypatch.setattr(runner.context, "_hydra_cfg", lambda: hc)
 
 
 @pytest.mark.parametrize("launcher, serial", [
@@ -223,5 +223,5 @@ def test_seeds_run_serially_only_in_parallel_jobs_with_one_cpu(monkeypatch, laun
 def test_seeds_run_in_parallel_outside_a_multirun(monkeypatch):
     _job(monkeypatch, {"_target_": "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"}, mode="RUN")
     assert runner._in_parallel_multirun() is False
-    monkeypatch.setattr(runner, "_hydra_cfg", lambda: None)
+    monkeypatch.setattr(runner.context, "_hydra_cfg", lambda: None)
     assert runner._in_parallel_multirun() is False

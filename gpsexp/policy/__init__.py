@@ -5,9 +5,20 @@
 Section 4, minimised by LBFGS; ``linearize_policy`` / ``PolicyPrior`` (linearize.py): the
 per-step linear-Gaussian fit of the policy in the state x, optionally with a GMM prior.
 """
-from gpsexp.policy.linearize import PolicyPrior, linearize_policy, policy_points
-from gpsexp.policy.mlp import ACTIVATIONS, GaussianMLP, NumpyPolicy
-from gpsexp.policy.train import PolicyTargets, optimal_variance, policy_objective, train_policy
+import importlib
+
+_WHERE = {"PolicyPrior": "linearize", "linearize_policy": "linearize", "policy_points": "linearize",
+          "ACTIVATIONS": "options", "GaussianMLP": "mlp", "NumpyPolicy": "mlp", "PolicyTargets": "train",
+          "optimal_variance": "train", "policy_objective": "train", "train_policy": "train"}
+
+
+def __getattr__(name: str):
+    """The names below, imported on first use: ``gpsexp.policy.options`` (the config checks) loads
+    without torch."""
+    if name in _WHERE:
+        return getattr(importlib.import_module(f"gpsexp.policy.{_WHERE[name]}"), name)
+    raise AttributeError(f"module 'gpsexp.policy' has no attribute {name!r}")
+
 
 __all__ = [
     "ACTIVATIONS",

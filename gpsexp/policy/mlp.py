@@ -34,9 +34,10 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from gpsexp.policy.options import ACTIVATIONS
+
 __all__ = ["GaussianMLP", "NumpyPolicy", "ACTIVATIONS", "NORMALIZATION_STD_FLOOR"]
 
-ACTIVATIONS = ("softplus", "relu", "tanh")
 NORMALIZATION_STD_FLOOR = 1e-3
 # torch's softplus returns z itself above `threshold` (default 20, an error of log1p(e^-20) ~ 2e-9);
 # at 40 the error e^-40 ~ 4e-18 is below float64 round-off of z, so the torch forward is the exact

@@ -43,11 +43,11 @@ from numba import njit
 from torch.autograd.function import once_differentiable
 
 from gpsexp.policy.mlp import GaussianMLP
+from gpsexp.policy.options import OPTIMIZERS, check_optimizer, check_train_dtype
 
 __all__ = ["policy_objective", "train_policy", "PolicyTargets", "optimal_variance", "OPTIMIZERS", "check_optimizer"]
 
 _LOG_2PIE = math.log(2.0 * math.pi * math.e)
-OPTIMIZERS = ("lbfgs", "adam")
 _TRAIN_DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
@@ -78,14 +78,6 @@ def check_ent_reg(ent_reg) -> float:
             f"unbounded below), got {ent_reg!r}"
         )
     return e
-
-
-def check_train_dtype(train_dtype, name: str = "train_dtype") -> str:
-    """train_dtype as given if it is "float32" or "float64" (``train_policy``); ``name`` is the
-    option's name in the error."""
-    if not isinstance(train_dtype, str) or train_dtype not in _TRAIN_DTYPES:
-        raise ValueError(f"{name}: expected one of {', '.join(_TRAIN_DTYPES)}, got {train_dtype!r}")
-    return train_dtype
 
 
 class PolicyTargets:
@@ -233,16 +225,6 @@ def optimal_variance(prec, weight, ent_reg: float = 0.0) -> np.ndarray:
     weight = _as_array("weight", weight, 1)
     pbar = np.einsum("m,mjj->j", weight, prec) / weight.sum()
     return (1.0 - ent_reg) / pbar
-
-
-def check_optimizer(optimizer, lr, weight_decay, prefix: str = "") -> None:
-    """One-line errors for the optimizer options (``prefix``: the config path, e.g. "algo.policy.")."""
-    if optimizer not in OPTIMIZERS:
-        raise ValueError(f"{prefix}optimizer={optimizer!r} is not allowed; allowed: {', '.join(OPTIMIZERS)}")
-    for name, v, lo_ok in (("lr", lr, False), ("weight_decay", weight_decay, True)):
-        ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and (v >= 0 if lo_ok else v > 0)
-        if not ok:
-            raise ValueError(f"{prefix}{name}={v!r} is not allowed: use a number {'>= 0' if lo_ok else '> 0'}")
 
 
 def _adam(work: GaussianMLP, params: list, tg: "PolicyTargets", h: torch.Tensor, ent_reg: float, steps: int,

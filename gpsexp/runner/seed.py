@@ -1,0 +1,155 @@
+"""One seed, in a worker process: build, (resume,) iterate, checkpoint, log, render."""
+from __future__ import annotations
+
+import signal
+import time
+import traceback
+
+import numpy as np
+
+from gpsexp import checkpoint, tracking, watch
+from gpsexp.console import slow_step
+from gpsexp.algos import make_algorithm
+from gpsexp.algos.base import conditions_by_label
+from gpsexp.tasks import make_task
+from gpsexp.runner.common import ResumeError, STATE_SLOTS, SeedResult, _limit_threads, _one_line, log
+from gpsexp.runner.resume import _restore, _state_bytes, _sync_history
+from gpsexp.runner.summary import _worker_logging, progress_line
+
+
+try:  # compiles/loads the numba kernels once, before the seeds start (optional module)
+    from gpsexp.warmup import warm_up
+except ImportError:  # pragma: no cover - depends on the checkout
+    warm_up = None
+
+
+# -- one seed (runs in a worker process) -----------------------------------------------------
+def _render(task, rlog: tracking.RunLog, ilog, it: int) -> None:
+    conds = conditions_by_label(task)
+    shown = {**ilog.eval, **{f"policy_{k}": v for k, v in getattr(ilog, "policy_eval", {}).items()}}
+    for label, batch in shown.items():
+        cond = conds[label.removeprefix("policy_")]
+        X = batch.X[:1]
+        path = task.kinematics(X, cond, jacobian=False)["point"][0] if getattr(task, "point_sites", None) else None
+        img = task.render(X[0, -1], cond, path)
+        if img is not None:
+            rlog.image(img, f"renders/{label}/iter_{it:04d}.png")
+
+
+def _record_failure(rlog: tracking.RunLog, message: str, tb: str) -> None:
+    """Tag gpsexp.error (one line), artifact error.txt (traceback), status FAILED, where the
+    store is reachable."""
+    for action in (lambda: rlog.tags({"gpsexp.error": message[:5000]}), lambda: rlog.text(tb, "error.txt"),
+                   lambda: rlog.status("FAILED")):
+        try:
+            action()
+        except Exception:
+            pass
+
+
+def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, tag: str) -> None:
+    """Iterate from len(rows) + 1 to K: state slot, metrics, controller checkpoint, curves, render."""
+    render_every = int(resolved.get("render_every", 0))
+    ckpt_every = int(resolved.get("checkpoint_every", 1))
+    iterations = int(resolved["iterations"])
+    max_samples = resolved.get("max_samples")
+    spent = (lambda n: False) if max_samples is None else (lambda n: n >= int(max_samples))  # the sample budget
+    metric = task.metric_name
+    stall = watch.settings(task, resolved)
+    warned = False
+    for it in range(len(rows) + 1, iterations + 1):
+        if rows and spent(int(rows[-1]["samples"])):
+            log.info(f"[{tag}] stopped after iteration {it - 1}: {rows[-1]['samples']} samples >= max_samples={max_samples}")
+            break
+        t0 = time.perf_counter()
+        ilog = algo.iterate()
+        total = (int(rows[-1]["samples"]) if rows else 0) + int(ilog.samples)
+        row = {"samples": total, **ilog.metrics, "time/iteration_s": time.perf_counter() - t0}
+        rows.append(row)
+        state = algo.state_dict()
+        rlog.bytes(_state_bytes(state, rows), STATE_SLOTS[(it - 1) % 2])
+        rlog.metrics(row, step=it)
+        last = it == iterations or spent(total)
+        if ckpt_every and (it % ckpt_every == 0 or last):
+            ckpt = {"iteration": it, **(algo.snapshot() if hasattr(algo, "snapshot") else {"algo": state})}
+            rlog.bytes(checkpoint.dumps(ckpt), f"checkpoints/iter_{it:04d}.ckpt")
+        rlog.text(tracking.csv_text([{"iteration": i, **r} for i, r in enumerate(rows, 1)]), "curves.csv")
+        if render_every and (it % render_every == 0 or last):
+            _render(task, rlog, ilog, it)
+        log.info(progress_line(tag, it, iterations, row, metric))
+        if not warned:
+            msg = watch.check_rows(rows, metric, task.metric_goal, stall)
+            if msg:
+                log.warning(f"[{tag}] {msg}")
+                warned = True
+
+
+def _log_models(rlog: tracking.RunLog, algo) -> None:
+    """The algorithm's final torch modules (e.g. the GPS policy) as MLflow PyTorch models
+    (``models/<name>``, loadable with ``mlflow.pytorch.load_model``)."""
+    if not hasattr(algo, "models"):
+        return
+    for name, (module, example) in algo.models().items():
+        rlog.pytorch_model(module, name, example)
+
+
+def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log_queue=None,
+             label: str = "") -> SeedResult:
+    """One seed: build task and algorithm, (resume,) iterate, checkpoint and log every iteration.
+
+    In a worker process (``log_queue`` given) Ctrl-C is left to the launcher, which stops the
+    workers and marks the runs. BLAS is single-threaded (small matrices: threads only add
+    contention between workers)."""
+    if log_queue is not None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        _worker_logging(log_queue)
+    _limit_threads()
+    tag = f"{label} seed {seed}".strip()
+    rlog = tracking.RunLog(uri, run_id)
+    rows: list[dict] = []
+    try:
+        if log_queue is not None and _uses_network(resolved):
+            with slow_step(log, f"[{tag}] importing torch"):
+                import torch  # noqa: F401
+        with slow_step(log, f"[{tag}] building the task and the algorithm"):
+            task = make_task(resolved["task"])
+            algo = make_algorithm(task, resolved, np.random.default_rng(seed))
+        _limit_threads()  # again: the algorithm may have loaded torch
+        if resume:
+            rows, slot = _restore(rlog, algo)
+            n = _sync_history(rlog, rows) if rows else 0
+            if rows:
+                log.info(f"[{tag}] resumed at iteration {len(rows) + 1} from {slot}"
+                         f"{f' ({n} checkpointed iterations re-logged)' if n else ''}")
+            rlog.running()
+        if log_queue is not None:
+            with slow_step(log, f"[{tag}] loading the compiled kernels"):
+                _warm_up()  # loads the kernels the launcher compiled: not inside iteration 1's timing
+        _iterations(resolved, task, algo, rlog, rows, tag)
+        _log_models(rlog, algo)
+        rlog.status("FINISHED")
+        return SeedResult(seed, run_id, "FINISHED", rows)
+    except Exception as exc:
+        if isinstance(exc, ResumeError):
+            msg = f"run {run_id} cannot resume: {exc}"
+        else:
+            msg = f"run {run_id} failed at iteration {len(rows) + 1}: {_one_line(exc)}"
+        _record_failure(rlog, msg, traceback.format_exc())
+        log.error(f"[{tag}] FAILED: {msg}")
+        return SeedResult(seed, run_id, "FAILED", rows, msg)
+
+
+def _uses_network(resolved: dict) -> bool:
+    """Whether the algorithm trains a network policy (its config has the network's options)."""
+    algo = resolved.get("algo", {})
+    return any(isinstance(algo.get(k), dict) and "hidden" in algo[k] for k in ("policy", "network"))
+
+
+def _warm_up() -> None:
+    """Compile/load the numba kernels before any iteration is timed (gpsexp.warmup, if present)."""
+    if warm_up is None:
+        return
+    try:
+        warm_up()
+    except Exception as exc:  # an optimization only: the kernels compile on first use instead
+        log.warning(f"warm-up skipped: {_one_line(exc)}")
