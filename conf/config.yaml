@@ -17,6 +17,9 @@ output_root: outputs
 n_jobs: null        # parallel seed workers; null: min(seeds, CPU count); an integer: that many (at most seeds)
 resume: false       # true: continue the latest unfinished run of this config; or a parent run id
 render_every: 5     # PNG of the last time step every k iterations (and at the last); 0: never
+video_every: 0      # animated GIF of the noise-free rollouts every k iterations (and at the last): a policy
+                    # run's policy on the train and test conditions, else the controllers; 0: never
+video_stride: null  # a frame every k control steps; null: about 100 frames per rollout
 stall_iterations: 10 # a policy run warns (once per seed, and in the summary) when its policy's metric has not
                      # improved by the task's metric.stall_margin in this many iterations; 0: never
 checkpoint_every: 1 # controller checkpoint artifact every k iterations (resume state: every iteration)

@@ -62,9 +62,10 @@ def validate(cfg: DictConfig) -> None:
     """Raise ConfigError for values no experiment could run with."""
     for key in ("samples", "seeds", "iterations"):
         _positive_int(cfg, key)
-    for key in ("seed", "render_every", "checkpoint_every", "stall_iterations"):
-        _nonneg_int(cfg, key)
-    for key in ("n_jobs", "max_samples"):
+    for key in ("seed", "render_every", "checkpoint_every", "stall_iterations", "video_every"):
+        if key in cfg:
+            _nonneg_int(cfg, key)
+    for key in ("n_jobs", "max_samples", "video_stride"):
         if cfg.get(key) is not None:
             _positive_int(cfg, key)
     for group in GROUPS:

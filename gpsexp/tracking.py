@@ -14,6 +14,7 @@ backoff by :class:`RunLog` (also through a tracking server whose own store is SQ
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import io
 import logging
@@ -284,11 +285,9 @@ def wait_for_schema(path: str | os.PathLike, wait_s: float | None = None, quiet_
 def _init_experiment(uri: str, experiment: str, output_root: str | os.PathLike) -> str:
     """The experiment's id, created (with its kind tag and, for SQLite, the artifact root under
     output_root) if missing, restored if deleted."""
-    import mlflow
     from mlflow.tracking import MlflowClient
 
-    mlflow.set_tracking_uri(uri)
-    client = MlflowClient(uri)
+    client = MlflowClient(uri)  # not mlflow.set_tracking_uri: that would also set $MLFLOW_TRACKING_URI (fluent_uri)
     exp = client.get_experiment_by_name(experiment)
     if exp is None:
         artifact_location = None
@@ -376,6 +375,25 @@ def _quiet_lock_logging() -> None:
         log.addFilter(_DropLockedRecords())
 
 
+@contextlib.contextmanager
+def fluent_uri(uri: str):
+    """MLflow's fluent API (``mlflow.start_run``, ``mlflow.pytorch.load_model``) pointed at ``uri``
+    for the block, then back: ``mlflow.set_tracking_uri`` also sets $MLFLOW_TRACKING_URI, which
+    would send the next launch in the same process to this store."""
+    import mlflow
+
+    env, old = os.environ.get("MLFLOW_TRACKING_URI"), mlflow.get_tracking_uri()
+    mlflow.set_tracking_uri(uri)
+    try:
+        yield
+    finally:
+        mlflow.set_tracking_uri(old)
+        if env is None:
+            os.environ.pop("MLFLOW_TRACKING_URI", None)
+        else:
+            os.environ["MLFLOW_TRACKING_URI"] = env
+
+
 class RunLog:
     """Thin wrapper over MlflowClient for one existing run (usable from any process).
 
@@ -452,8 +470,7 @@ class RunLog:
         import numpy as np
 
         example = np.repeat(np.asarray(input_example, dtype=np.float64)[:1], 2, axis=0)
-        mlflow.set_tracking_uri(self.uri)
-        with mlflow.start_run(run_id=self.run_id):
+        with fluent_uri(self.uri), mlflow.start_run(run_id=self.run_id):
             mlflow.pytorch.log_model(module, name=name, input_example=example, pip_requirements=["torch"])
 
     def download(self, artifact_file: str) -> bytes | None:

@@ -472,3 +472,23 @@ def test_warm_up_in_process_returns_seconds_and_is_silent_once_loaded():
     notes = []
     seconds = warm_up(log=notes.append)
     assert notes == [] and seconds >= 0.0
+
+
+def test_fluent_uri_leaves_the_process_store_as_it_was(monkeypatch, tmp_path):
+    """Logging a model points MLflow's fluent API at the run's store only for that block: the
+    environment (which the next launch in the same process reads) is unchanged."""
+    import os
+
+    import mlflow
+
+    from gpsexp.tracking import fluent_uri
+
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    before = mlflow.get_tracking_uri()
+    with fluent_uri(f"sqlite:///{tmp_path / 'a.db'}"):
+        assert mlflow.get_tracking_uri().endswith("a.db")
+    assert "MLFLOW_TRACKING_URI" not in os.environ and mlflow.get_tracking_uri() == before
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://example:5000")
+    with fluent_uri(f"sqlite:///{tmp_path / 'b.db'}"):
+        pass
+    assert os.environ["MLFLOW_TRACKING_URI"] == "http://example:5000"

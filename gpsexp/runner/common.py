@@ -18,7 +18,7 @@ RESULT_FILE = "gpsexp_result.json"  # one-line JSON result in a Hydra job direct
 SWEEP_FILE = "gpsexp_sweep.json"    # the swept keys of a multirun, in its sweep directory
 _STATE_FORMAT = "gpsexp-run-state"
 _HASH_EXCLUDE = ("resume", "n_jobs", "iterations", "max_samples", "tags", "render_every", "checkpoint_every",
-                 "objective", "stall_iterations")
+                 "objective", "stall_iterations", "video_every", "video_stride")
 _RUN_CONTROL = _HASH_EXCLUDE + ("output_root", "tracking_uri", "experiment")
 _QUIET_LOGGERS = ("OpenGL", "absl")  # third-party INFO lines (OpenGL_accelerate, MUJOCO_GL) at import
 _TERMINAL = ("FINISHED", "FAILED", "KILLED")

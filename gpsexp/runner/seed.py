@@ -36,6 +36,25 @@ def _render(task, rlog: tracking.RunLog, ilog, it: int) -> None:
             rlog.image(img, f"renders/{label}/iter_{it:04d}.png")
 
 
+def _video(task, rlog: tracking.RunLog, ilog, it: int, stride) -> None:
+    """Animated GIFs of the iteration's noise-free rollouts: a policy run's policy on the training
+    (``policy_<label>``) and test conditions, else the controllers (``animations/<label>/iter_XXXX.gif``);
+    skipped with one warning where nothing renders."""
+    from gpsexp.animation import default_stride, rollout_gif
+
+    conds = conditions_by_label(task)
+    pol = getattr(ilog, "policy_eval", {}) or {}
+    shown = ({**{f"policy_{k}": v for k, v in pol.items()}, **{k: v for k, v in ilog.eval.items() if k not in pol}}
+             if pol else dict(ilog.eval))
+    k = int(stride) if stride else default_stride(task.T)
+    for label, batch in shown.items():
+        gif = rollout_gif(task, conds[label.removeprefix("policy_")], batch.X[0], k)
+        if gif is None:
+            log.warning("animation skipped: offscreen rendering is unavailable")
+            return
+        rlog.bytes(gif, f"animations/{label}/iter_{it:04d}.gif")
+
+
 def _record_failure(rlog: tracking.RunLog, message: str, tb: str) -> None:
     """Tag gpsexp.error (one line), artifact error.txt (traceback), status FAILED, where the
     store is reachable."""
@@ -50,6 +69,7 @@ def _record_failure(rlog: tracking.RunLog, message: str, tb: str) -> None:
 def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, tag: str) -> None:
     """Iterate from len(rows) + 1 to K: state slot, metrics, controller checkpoint, curves, render."""
     render_every = int(resolved.get("render_every", 0))
+    video_every = int(resolved.get("video_every") or 0)
     ckpt_every = int(resolved.get("checkpoint_every", 1))
     iterations = int(resolved["iterations"])
     max_samples = resolved.get("max_samples")
@@ -76,6 +96,8 @@ def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, t
         rlog.text(tracking.csv_text([{"iteration": i, **r} for i, r in enumerate(rows, 1)]), "curves.csv")
         if render_every and (it % render_every == 0 or last):
             _render(task, rlog, ilog, it)
+        if video_every and (it % video_every == 0 or last):
+            _video(task, rlog, ilog, it, resolved.get("video_stride"))
         log.info(progress_line(tag, it, iterations, row, metric))
         if not warned:
             msg = watch.check_rows(rows, metric, task.metric_goal, stall)
