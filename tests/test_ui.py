@@ -183,7 +183,7 @@ def store(tmp_path_factory):
     """A store with one real launch (parent + 2 seed runs) and a run named report with a PNG."""
     root = tmp_path_factory.mktemp("ui")
     p = subprocess.run([sys.executable, "-m", "gpsexp.cli", "task=reach2d", "algo=lqr", "prior=none", "samples=3",
-                        "seeds=2", "iterations=2", f"output_root={root}"],
+                        "seeds=2", "iterations=2", "video_every=2", "video_stride=5", f"output_root={root}"],
                        capture_output=True, text=True, env=_env(), timeout=1800)
     assert p.returncode == 0, p.stderr[-3000:]
     uri = f"sqlite:///{root / 'mlflow.db'}"
@@ -325,3 +325,29 @@ def test_artifacts_are_listed_and_an_image_is_shown(store, ui, browser):
             pytest.fail(f"no {w}x{h} image shown for {png} at {browser.js('location.href')}")
         browser.pump(1.0)
     browser.screenshot(shots / "ui_report_figure.png")
+
+
+def test_a_rollout_animation_is_listed_and_plays(store, ui, browser):
+    """The seed's animations/<condition>/iter_XXXX.gif (video_every) is listed among its artifacts
+    and opens in the artifact view as an image of the GIF's size."""
+    c = MlflowClient(store["uri"])
+    seed = store["seeds"]["0"]
+    gifs = [a.path for d in c.list_artifacts(seed.info.run_id, "animations") for a in c.list_artifacts(seed.info.run_id, d.path)]
+    if not gifs:
+        pytest.skip("offscreen rendering unavailable: the launch logged no animation")
+    gif = gifs[0]
+    data = tracking.RunLog(store["uri"], seed.info.run_id, c).download(gif)
+    assert data[:6] in (b"GIF87a", b"GIF89a")
+    w, h = struct.unpack("<HH", data[6:10])
+    shots = store["root"]
+    browser.goto(_run_page(ui, store, seed, f"artifacts/{gif}"))
+    browser.wait(lambda t: gif.rsplit("/", 1)[-1] in t, f"the seed's {gif}", shots / "ui_gif_listed_failed.png")
+    shown = ("[...document.querySelectorAll('img')].filter(i => i.src.startsWith('blob:') && i.complete && "
+             f"i.naturalWidth == {w} && i.naturalHeight == {h} && i.offsetWidth > 0).length")
+    t_end = time.time() + WAIT_S
+    while not browser.js(shown):
+        if time.time() > t_end:
+            browser.screenshot(shots / "ui_gif_failed.png")
+            pytest.fail(f"no {w}x{h} animation shown for {gif} at {browser.js('location.href')}")
+        browser.pump(1.0)
+    browser.screenshot(shots / "ui_animation.png")
