@@ -38,7 +38,7 @@ def _png(value: int) -> bytes:
 
 
 def _launch(client, exp_id, tmp, task, algo, prior, samples, seeds, *, start=1000, params=None, tags=None,
-            metric="target_distance", renders=None, conditions=1):
+            metric="target_distance", renders=None, conditions=1, animations=None):
     """A launch: seeds = [{key: [values per step 1..n]}, ...] (all FINISHED); `samples` is the tag
     (per condition), the cumulative `samples` metric is samples * conditions * step (0 for ilqg);
     renders = {iteration: red value} logged on seed 0 under renders/train0/."""
@@ -65,6 +65,12 @@ def _launch(client, exp_id, tmp, task, algo, prior, samples, seeds, *, start=100
                 d.mkdir()
                 (d / f"iter_{it:04d}.png").write_bytes(_png(val))
                 client.log_artifact(rid, str(d / f"iter_{it:04d}.png"), "renders/train0")
+        if animations and seed == 0:  # {iteration: bytes} under animations/policy_train0/
+            for it, data in animations.items():
+                d = tmp / f"{rid}_gif_{it}"
+                d.mkdir()
+                (d / f"iter_{it:04d}.gif").write_bytes(data)
+                client.log_artifact(rid, str(d / f"iter_{it:04d}.gif"), "animations/policy_train0")
         client.set_terminated(rid, "FINISHED")
         ids.append(rid)
     client.set_terminated(pid, "FINISHED")
@@ -122,7 +128,8 @@ def paper(tmp_path_factory):
         {td: [0.7] * STEPS, f"policy_{td}": [0.65] * STEPS, f"test_{td}": [0.75] * STEPS}], conditions=4,
         params={"algo.policy": "nn"})
     ids["swim_gps"] = L("swimmer", "gps", "gmm", 5, [{dt: [0.5 * s for s in range(STEPS)],
-                                                      f"policy_{dt}": [0.4 * s for s in range(STEPS)]}], metric=dt)
+                                                      f"policy_{dt}": [0.4 * s for s in range(STEPS)]}], metric=dt,
+                        animations={2: b"GIF89a-iteration-2", 6: b"GIF89a-iteration-6"})
     ids["walk_gps"] = L("walker", "gps", "gmm", 5, [{dt: [3.0] * STEPS, f"policy_{dt}": [3.0, 3.5, 4.0, 4.2, 4.5, 4.8],
                                                      "policy_fall_fraction": [1, 0, 0, 0, 0, 0]}] * 2, metric=dt)
     ids["walk_cem"] = L("walker", "cem", "gmm", 40, [{dt: [1.0] * STEPS, f"policy_{dt}": [0.0, 0.5, 1.0, 0.0, 0.5, 1.0],
@@ -557,3 +564,17 @@ def test_a_configuration_without_a_finished_seed_is_named_under_its_panel(tmp_pa
     swim = md.split("## swimming (swimmer)")[1].split("## walking")[0]
     assert swim.startswith("\n\nno runs\n\nNot drawn (no finished seed run):\n\n- mdgps: no prior, 20 samples")
     assert "Not drawn" not in md.split("## swimming")[0]  # the insertion panels: nothing failed there
+
+
+def test_figure2_shows_the_final_policy_animation(paper, tmp_path, capsys):
+    """Beside Figure 2's panels: ours' last logged policy animation (video_every) is copied to
+    figure2_<task>_policy.gif and shown in figure2_table.md; a panel whose run logged none says so."""
+    uri, ids, _ = paper
+    out = tmp_path / "anim"
+    report.main(["--tracking-uri", uri, "--experiment", "paper", "--out", str(out), "--figure", "2", "--no-log"])
+    printed = capsys.readouterr().out
+    assert (out / "figure2_swimmer_policy.gif").read_bytes() == b"GIF89a-iteration-6"  # the last one
+    md = (out / "figure2_table.md").read_text()
+    assert "![swimmer](figure2_swimmer_policy.gif)" in md and "iteration 6" in md
+    assert not (out / "figure2_walker_policy.gif").exists()
+    assert "Figure 2, walker: no animation logged by seed 0" in printed

@@ -93,7 +93,8 @@ from gpsexp.report.launches import (
     choose_launch, collect, curve_label, curves_of, forced_launches, load_launches, method_of,
     open_launches, prior_text, seeds_text, variant_of, variant_text,
 )  # noqa: F401
-from gpsexp.report.figures import (
+from gpsexp.report.figures import (  # noqa: F401
+    fetch_animation, ours_for_animation,
     PALETTE, VARIANT_STYLE, _base_key, _colors, _draw_panel, _draw_strip, _final, _key, _order,
     _sweep_note, _ylabel, drawable, fetch_renders, figure, figure_curves, figure_data, in_figure,
     legend_columns, not_drawn, ours_for_strip, panel_keys, paper_figure, paper_label, use_log_scale,

@@ -11,7 +11,8 @@ from gpsexp import tracking, tuning
 from gpsexp.report.common import FIGURES, LOG_DECADES, ReportError, THRESHOLDS
 from gpsexp.report.launches import curves_of, forced_launches, open_launches
 from gpsexp.report.figures import (
-    fetch_renders, figure, figure_curves, not_drawn, ours_for_strip, paper_figure,
+    fetch_animation, fetch_renders, figure, figure_curves, not_drawn, ours_for_animation, ours_for_strip,
+    paper_figure,
 )
 from gpsexp.report.tables import figure_markdown, figure_rows, log_report_run, summary_rows
 
@@ -42,6 +43,29 @@ def _figures_arg(values: list[str] | None) -> list[str]:
     for v in values or ["all"]:
         chosen |= {"1", "2", "tasks"} if v == "all" else {v}
     return [f for f in ("1", "2", "tasks", "tuning") if f in chosen]
+
+
+def _animations(client, fig, fdata, n, out: Path, wrote) -> str:
+    """Copy ours' last policy animation of each panel to ``figure<n>_<task>_policy.gif``; the
+    markdown lines that show them."""
+    import shutil
+    import tempfile
+
+    lines = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for task in fig.tasks:
+            ours = ours_for_animation(fdata.get(task, []))
+            if ours is None:
+                continue
+            desc, local = fetch_animation(client, ours, Path(tmp) / task)
+            if local is None:
+                print(f"Figure {n}, {task}: {desc}; no animation")
+                continue
+            dst = out / f"figure{n}_{task}_policy.gif"
+            shutil.copyfile(local, dst)
+            wrote(dst)
+            lines.append(f"- {task}: ![{task}]({dst.name}) {desc}")
+    return ("\n## The final policy, animated\n\n" + "\n".join(lines) + "\n") if lines else ""
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -141,6 +165,8 @@ def main(argv: list[str] | None = None) -> None:
         (out / f"figure{n}_table.csv").write_text(tracking.csv_text(rows))
         wrote(out / f"figure{n}_table.csv")
         md = figure_markdown(fig, rows, not_drawn(launches, fig))
+        if fig.policy:  # Figure 2: the final policy's animation beside each panel, where one was logged
+            md += _animations(client, fig, fdata, n, out, wrote)
         (out / f"figure{n}_table.md").write_text(md)
         wrote(out / f"figure{n}_table.md")
         print(md)

@@ -198,6 +198,40 @@ def ours_for_strip(curves: list[Curve]) -> Curve | None:
                                     c.launch.parent_run)) if ours else None
 
 
+def ours_for_animation(curves: list[Curve]) -> Curve | None:
+    """The policy curve whose animation the report shows beside Figure 2's panel: ours (GPS, then
+    MDGPS), without a variant tag first, then GMM, then the fewest samples."""
+    ours = [c for c in curves if c.launch.method in ("gps", "mdgps")]
+    return min(ours, key=lambda c: (bool(c.launch.variant), c.launch.method != "gps", c.launch.prior != "gmm",
+                                    c.launch.samples, c.launch.parent_run)) if ours else None
+
+
+def fetch_animation(client, curve: Curve, dst: Path) -> tuple[str, Path | None]:
+    """The first used seed run's last ``animations/policy_<label>/iter_XXXX.gif`` (the first
+    training condition's; logged with ``video_every``), downloaded into dst. Returns
+    (description, local path), the path None when the run logged none."""
+    la = curve.launch
+    rid = la.used[0]
+    seed = next((r.data.tags.get("seed", "?") for r in la.seed_runs if r.info.run_id == rid), "?")
+    try:
+        dirs = sorted(f.path for f in client.list_artifacts(rid, "animations") if f.is_dir
+                      and f.path.rsplit("/", 1)[-1].startswith("policy_"))
+    except Exception:
+        dirs = []
+    files = []
+    for d in dirs[:1]:
+        for f in client.list_artifacts(rid, d):
+            name = f.path.rsplit("/", 1)[-1]
+            if name.startswith("iter_") and name.endswith(".gif") and _int(name[5:-4]) is not None:
+                files.append((int(name[5:-4]), f.path))
+    if not files:
+        return f"no animation logged by seed {seed} (run {rid[:8]}; video_every=0?)", None
+    it, path = max(files)
+    local = Path(client.download_artifacts(rid, path, str(dst)))
+    label = dirs[0].rsplit("/", 1)[-1].removeprefix("policy_")
+    return f"{paper_label(curve).rsplit(' (', 1)[0]}, seed {seed}, {label}, iteration {it}", local
+
+
 def fetch_renders(client, curve: Curve, dst: Path, n: int = STRIP_IMAGES) -> tuple[str, list]:
     """The first used seed run's ``renders/<label>/iter_XXXX.png`` artifacts (the first condition
     label), at up to n iterations evenly spaced over those logged (the first and the last
