@@ -285,3 +285,45 @@ def test_mdgps_falls_back_to_the_controller_anchor_when_no_pd_step_exists(monkey
     assert anchors[1] is old[0]  # retried, anchored at condition 0's own controller
     assert id(anchors[2]) not in own  # condition 1 keeps the policy anchor
     assert "train0" in caplog.text and "current controller" in caplog.text
+
+
+@pytest.mark.parametrize("algo_name", ["gps", "mdgps"])
+def test_the_s_step_fits_the_controllers_the_algorithm_names_through_the_observation_map(algo_name, monkeypatch):
+    """After iterate, the policy was last fitted (and ``targets`` records) to: for GPS the
+    controllers that sampled this iteration (Algorithm 1's S-step comes before the C-step), for
+    MDGPS the new ones its C-step produced. The training inputs are what the policy sees, here a
+    task whose observe() drops and reorders state dimensions (obs = x[[3, 0]] of x = (q1, q2, v1,
+    v2)), the targets K_t x + k_t of the full state."""
+    import copy
+
+    import gpsexp.policy as policy_mod
+
+    cfg = OmegaConf.to_container(compose(["task=reach2d", f"algo={algo_name}", "prior=gmm", *CONDS.split(),
+                                          "+task.obs_indices=[3,0]", "algo.augment_iterations=0"]), resolve=True)
+    task = make_task(cfg["task"])
+    assert task.dO == 2 and task.dX == 4
+    cls = GPS if algo_name == "gps" else MDGPS
+    alg = cls(task, cfg["algo"], cfg["prior"], 3, np.random.default_rng(0))
+    alg.iterate()
+    real = policy_mod.train_policy
+    got = {}
+
+    def capture(pol, obs, mu, prec, wt, **kw):
+        got.update(obs=obs.copy(), mu=mu.copy())
+        return real(pol, obs, mu, prec, wt, **kw)
+
+    orig = alg._train_policy
+    alg._train_policy = lambda batches, targets, first: (got.update(batches=batches), orig(batches, targets, first))[1]
+    monkeypatch.setattr(policy_mod, "train_policy", capture)
+    sampling = [copy.deepcopy(lt.ctrl) for lt in alg.trajs]
+    alg.iterate()
+    new = [lt.ctrl for lt in alg.trajs]
+    expect = sampling if algo_name == "gps" else new
+    assert not np.allclose(sampling[0].k, new[0].k)  # the controllers did move: the two cases differ
+    X = np.concatenate([b.X.reshape(-1, task.dX) for b in got["batches"]])
+    np.testing.assert_array_equal(got["obs"], X[:, [3, 0]])
+    T, N = task.T, got["batches"][0].X.shape[0]
+    for m, (b, c) in enumerate(zip(got["batches"], expect)):
+        mu = np.einsum("tux,ntx->ntu", c.K, b.X) + c.k
+        np.testing.assert_allclose(got["mu"][m * N * T:(m + 1) * N * T], mu.reshape(-1, task.dU), rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(alg.targets[m].K, c.K)
