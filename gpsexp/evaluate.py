@@ -234,7 +234,7 @@ def evaluate(task, policy, controllers, rollouts: int, seed: int, sigma: float) 
         else:
             b = sample_controller(task, cond, controllers[i], xi)
         falls = None
-        if rollouts and getattr(task, "_fall", None) is not None:
+        if rollouts and "fall_fraction" in task.metric_extras(b.X[1:], cond):  # a task with a fall rule
             falls = int(task.fallen(b.X[1:]).sum())
         out[label] = {"X": b.X[0], "metric": float(b.metric[0]), "noisy": np.asarray(b.metric[1:], dtype=np.float64),
                       "falls": falls}

@@ -227,3 +227,24 @@ def test_no_renderer_means_a_warning_not_a_crash(monkeypatch):
             return None
 
     assert animation.rollout_gif(NoRender(), None, np.zeros((5, 2)), 2) is None
+
+
+def test_falls_are_counted_on_a_task_with_a_fall_rule():
+    """evaluate() on the walker with its demonstration controller: the falls of the noisy rollouts
+    are the task's own fall count of the same rollouts (none for a task without a fall rule)."""
+    from gpsexp.config import compose
+    from gpsexp.sampling import sample_controller, smooth_noise
+    from gpsexp.tasks import make_task
+
+    task = make_task(OmegaConf.to_container(compose(["task=walker"]), resolve=True)["task"])
+    ctrl = task.init_controller(task.conditions[0])
+    ctrl = type(ctrl)(ctrl.K, ctrl.k, ctrl.cov * 30.0)  # noisy enough that some fall
+    res = evaluate.evaluate(task, None, [ctrl], rollouts=6, seed=4, sigma=2.0)["train0"]
+    rng = np.random.default_rng(4)
+    xi = np.concatenate([np.zeros((1, task.T, task.dU)), smooth_noise(rng, 6, task.T, task.dU, 2.0)])
+    b = sample_controller(task, task.conditions[0], ctrl, xi)
+    assert res["falls"] == int(task.fallen(b.X[1:]).sum()) and 0 < res["falls"] < 6
+    np.testing.assert_allclose(res["noisy"], b.metric[1:])
+    reach = make_task(OmegaConf.to_container(compose(["task=reach2d"]), resolve=True)["task"])
+    c0 = reach.init_controller(reach.conditions[0])
+    assert evaluate.evaluate(reach, None, [c0], rollouts=2, seed=0, sigma=2.0)["train0"]["falls"] is None
