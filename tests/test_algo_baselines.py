@@ -402,3 +402,40 @@ def test_cli_runs_two_iterations_and_logs_the_metrics(policy, tmp_path):
             assert [m.step for m in hist] == [1, 2], (algo, key)
             assert all(np.isfinite(m.value) for m in hist), (algo, key)
         assert [m.value for m in c.get_metric_history(run.info.run_id, "samples")] == [4, 8], algo
+
+
+def test_weighted_fits_follow_weights_that_depend_on_the_data():
+    """Weights that pick out part of the data (not drawn independently of it), against closed forms:
+    the controller refit's gains are the q-weighted least-squares gains (normal equations with
+    weights q, not q^2); the network refit's mean at a point where two action values were taken is
+    their q-weighted mean, not their plain mean."""
+    import torch
+
+    from gpsexp.algos.episodic import fit_policy_weighted, weighted_controller_fit
+    from gpsexp.lingauss import LinearGaussianController
+    from gpsexp.policy import GaussianMLP
+
+    rng = np.random.default_rng(3)
+    N, T, dX, dU = 400, 2, 2, 1
+    X = rng.standard_normal((N, T, dX))
+    group = np.arange(N) < N // 2  # two laws: u = K1 x (group) and u = K2 x (the rest)
+    K1, K2 = np.array([[1.0, -2.0]]), np.array([[-3.0, 0.5]])
+    U = np.where(group[:, None, None], X @ K1.T, X @ K2.T) + 0.01 * rng.standard_normal((N, T, dU))
+    w = np.where(group, 3.0, 1.0)  # the first law weighs three times as much
+    prev = LinearGaussianController(np.zeros((T, dU, dX)), np.zeros((T, dU)), np.tile(np.eye(dU), (T, 1, 1)))
+    got = weighted_controller_fit(X, U, w, prev, ridge=0.0)
+    q = w / w.sum()
+    for t in range(T):
+        Z = np.hstack([X[:, t], np.ones((N, 1))])
+        A = Z.T @ (q[:, None] * Z)
+        beta = np.linalg.solve(A, Z.T @ (q[:, None] * U[:, t]))  # weighted normal equations
+        np.testing.assert_allclose(got.K[t], beta[:dX].T, rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(got.k[t], beta[dX], rtol=1e-8, atol=1e-10)
+    # the network: one observation, actions +1 (weight 0.9) and -1 (weight 0.1): weighted mean 0.8
+    torch.manual_seed(0)
+    pol = GaussianMLP(1, 1, hidden=(8,), seed=0)
+    obs = np.zeros((200, 1)) + 0.5
+    Ua = np.where(np.arange(200)[:, None] < 100, 1.0, -1.0)
+    wa = np.where(np.arange(200) < 100, 0.9, 0.1)
+    fit_policy_weighted(pol, obs, Ua, wa, iterations=200, tolerance=1e-12, train_dtype="float64")
+    assert pol.numpy_policy().mean(obs[:1])[0, 0] == pytest.approx(0.8, abs=1e-3)

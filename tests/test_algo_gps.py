@@ -248,6 +248,33 @@ def test_mdgps_step_is_anchored_at_the_policy_linearization(monkeypatch):
         assert lqg.kl_divergence(lt.ctrl, prev_ctrl, mu, sigma) != pytest.approx(kl)
 
 
+def test_mdgps_step_rule_measures_the_policy_linearizations():
+    """MDGPS's step rule (the reference's Laplace rule) compares the policy linearizations: J_act
+    is the cost of the new iteration's policy linearization under the newly fitted model (its
+    Laplace objective, computed here from the marginals and the expected cost), not of the
+    controller."""
+    from gpsexp.algos.local import trajectory_objective
+
+    task, algo, prior, N = _setup_md()
+    alg = MDGPS(task, algo, prior, N, np.random.default_rng(3))
+    alg.iterate()
+    seen = {}
+    lin0 = alg._linearize
+    alg._linearize = lambda *a: seen.setdefault("lins", lin0(*a))
+    fit0 = [lt.fit for lt in alg.trajs]
+    for i, lt in enumerate(alg.trajs):
+        lt.fit = (lambda f, i: lambda b: seen.setdefault(f"model{i}", f(b)))(fit0[i], i)
+    log = alg.iterate()
+    for i, lin in enumerate(seen["lins"]):
+        dyn, cost = seen[f"model{i}"]
+        mu, sigma = lqg.forward(dyn, lin)
+        expect = float(lqg.expected_cost(cost, mu, sigma).sum())
+        assert float(trajectory_objective(lin, dyn, cost, None)) == pytest.approx(expect, rel=1e-9)
+    J_act = np.mean([float(lqg.expected_cost(seen[f"model{i}"][1], *lqg.forward(seen[f"model{i}"][0], lin)).sum())
+                     for i, lin in enumerate(seen["lins"])])
+    assert log.metrics["diag/J_act"] == pytest.approx(J_act, rel=1e-9)
+
+
 @pytest.mark.parametrize("override, match", [
     ("+algo.alpha=10", "unknown option"),
     ("algo.policy_prior=badmm", "policy_prior"),
@@ -327,3 +354,25 @@ def test_the_s_step_fits_the_controllers_the_algorithm_names_through_the_observa
         mu = np.einsum("tux,ntx->ntu", c.K, b.X) + c.k
         np.testing.assert_allclose(got["mu"][m * N * T:(m + 1) * N * T], mu.reshape(-1, task.dU), rtol=1e-12, atol=1e-12)
         np.testing.assert_array_equal(alg.targets[m].K, c.K)
+
+
+def test_gps_step_rule_includes_the_policy_term():
+    """GPS's step rule compares the full objective of the C-step: J_prev and J_act are sum_t E[l_t]
+    plus sum_t lambda_t KL_t(pi || p) under the previous iteration's lambda and policy
+    linearization (Appendix A), computed here from the marginals, the expected cost and the per-step
+    KL; with a lambda large enough that the policy term is a sizable part of it."""
+    task, algo, prior, N = _setup("algo.alpha=0", "algo.lambda0=5.0")
+    alg = GPS(task, algo, prior, N, np.random.default_rng(2))
+    alg.iterate()
+    lt = alg.trajs[0]
+    prev = lt.prev
+    term = prev.policy
+    mu, sigma = lqg.forward(prev.dyn, prev.ctrl)
+    cost_part = float(lqg.expected_cost(prev.cost, mu, sigma).sum())
+    policy_part = float(term.lam @ term.kl(prev.ctrl, mu, sigma))
+    assert policy_part > 0.01 * abs(cost_part)
+    seen = {}
+    adapt0 = lt.adapt
+    lt.adapt = lambda dyn, cost, current=None: seen.setdefault("d", adapt0(dyn, cost, current=current))
+    alg.iterate()
+    assert seen["d"]["J_prev"] == pytest.approx(cost_part + policy_part, rel=1e-9)

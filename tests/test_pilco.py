@@ -364,3 +364,33 @@ def test_cli_end_to_end_on_reach2d(tmp_path):
                 "time/fit_s", "time/opt_s", "time/iteration_s"):
         assert len(c.get_metric_history(rid, key)) == 2, key
     assert child.data.tags["algo"] == "pilco"
+
+
+def test_one_step_propagation_against_monte_carlo():
+    """PILCO's state update x' = x + delta(x, u) under x ~ N(m, S), u = K x + k + noise: the
+    propagated covariance against Monte Carlo through the GP's predictive distribution. The
+    dynamics delta = 0.5 x (plus u) correlate x and delta strongly, so Cov[x, delta] + Cov[delta, x]
+    is most of S' (without it S' would be about S + 0.25 S instead of 2.25 S)."""
+    from gpsexp.algos.pilco import _step
+
+    rng = np.random.default_rng(5)
+    n = 60
+    Xin = np.column_stack([rng.uniform(-2, 2, n), rng.uniform(-1, 1, n)])  # (x, u)
+    D = (0.5 * Xin[:, 0] + 0.2 * Xin[:, 1])[:, None] + 0.01 * rng.standard_normal((n, 1))
+    hyp, _ = G.fit_hyperparameters(Xin, D, maxiter=200)
+    gp = G.GP(Xin, D, hyp)
+    f64 = lambda v: torch.tensor(v, dtype=torch.float64)  # noqa: E731
+    m, S = f64([0.3]), f64([[0.09]])
+    K, k, cov = f64([[0.5]]), f64([0.1]), f64([[0.01]])
+    m1, S1 = (v.detach().numpy() for v in _step(gp, True, 1, m, S, K, k, cov))
+    N = 200_000
+    x = 0.3 + 0.3 * rng.standard_normal(N)
+    u = 0.5 * x + 0.1 + 0.1 * rng.standard_normal(N)
+    mean, var = (a.numpy() for a in gp.predict(np.column_stack([x, u])))
+    sn = np.sqrt(gp.sn2.numpy())
+    d = mean[:, 0] + np.sqrt(np.maximum(var[:, 0], 0)) * rng.standard_normal(N) + sn[0] * rng.standard_normal(N)
+    xn = x + d
+    se_m, se_v = xn.std() / np.sqrt(N), (xn - xn.mean()).__pow__(2).std() / np.sqrt(N)
+    assert abs(m1[0] - xn.mean()) < 5 * se_m
+    assert abs(S1[0, 0] - xn.var()) < 5 * se_v + 1e-4
+    assert S1[0, 0] > 1.8 * 0.09  # the cross-covariance terms are in it

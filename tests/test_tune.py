@@ -396,3 +396,17 @@ def test_tune_confirm_runs_the_top_trials_and_the_default_on_fresh_seeds(tmp_pat
                       ([str(table), "--seed", "-1"], "--seed -1"), ([str(tmp_path / "none.csv")], "is not a file")):
         with pytest.raises(SystemExit, match=msg):
             tc.main([*argv, "--dry-run"])
+
+
+def test_a_maximized_study_marks_its_highest_trial_best():
+    """A study of a maximized metric (distance travelled): the best trial is the one with the
+    highest final, and the tuned-launch picker takes it (independent of goal_sign's wiring: the
+    values are chosen so that minimizing would pick another trial)."""
+    from gpsexp import tuning
+
+    study = [_launch("d", 1.0, [1.0, 1.2], "default", 0, goal="max"), _launch("a", 2.0, [3.0, 3.2], None, 1, goal="max"),
+             _launch("b", 0.5, [0.2, 0.1], None, 2, goal="max"), _launch("c", 4.0, [2.0, 2.2], None, 3, goal="max")]
+    rows = tuning.tuning_rows(study)
+    best = [r for r in rows if r["best"]]
+    assert [r["value"] for r in best] == ["2.0"] and best[0]["final"] == pytest.approx(3.1)
+    assert max((r for r in rows if r["role"] == "trial"), key=lambda r: r["final"]) is best[0]
