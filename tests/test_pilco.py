@@ -394,3 +394,25 @@ def test_one_step_propagation_against_monte_carlo():
     assert abs(m1[0] - xn.mean()) < 5 * se_m
     assert abs(S1[0, 0] - xn.var()) < 5 * se_v + 1e-4
     assert S1[0, 0] > 1.8 * 0.09  # the cross-covariance terms are in it
+
+
+def test_moment_matching_without_noise_is_the_latent_function(toy_gp):
+    """noise=False: the moments of h(x~) itself. Against Monte Carlo of the latent predictive
+    distribution (no sn2 term), and equal to noise=True minus diag(sn2), with the same mean and
+    input-output covariance."""
+    rng = np.random.default_rng(6)
+    mu, Sig = np.array([0.4, -0.2, 0.3]), np.diag([0.2, 0.1, 0.3])
+    Mn, Sn, Cn = (v.numpy() for v in G.moment_match(toy_gp, torch.tensor(mu), torch.tensor(Sig), noise=True))
+    M0, S0, C0 = (v.numpy() for v in G.moment_match(toy_gp, torch.tensor(mu), torch.tensor(Sig), noise=False))
+    np.testing.assert_allclose(Sn - S0, np.diag(toy_gp.sn2.numpy()), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(M0, Mn, rtol=1e-12)
+    np.testing.assert_allclose(C0, Cn, rtol=1e-12)
+    N = 200_000
+    xs = rng.multivariate_normal(mu, Sig, N)
+    m, v = (a.numpy() for a in toy_gp.predict(xs))
+    y = m + np.sqrt(np.maximum(v, 0)) * rng.standard_normal(m.shape)
+    yc = y - y.mean(0)
+    terms = yc[:, :, None] * yc[:, None, :]
+    est, se = terms.mean(0), terms.std(0) / np.sqrt(N)
+    assert np.all(np.abs(est - S0) < 5 * se), (est, S0, se)
+    assert np.any(np.abs(est - Sn) > 5 * se)  # the noisy moments are not the latent ones here
