@@ -72,6 +72,45 @@ def test_spread_diagnostics_are_the_conditions_apart_in_what_the_policy_sees(run
             assert logs[-1].metrics[f"diag/{name}_q{q}"] == pytest.approx(part.mean(), rel=1e-9)
 
 
+def _expected_conditional_kl(a, b, mu_x, sigma_x):
+    """sum over nothing: per step E_{x ~ N(mu_x, sigma_x)} KL(N(K_a x + k_a, C_a) || N(K_b x + k_b, C_b))
+    in closed form (numpy only): 1/2 [tr(C_b^-1 C_a) - dU + log |C_b| / |C_a| + m_d^T C_b^-1 m_d
+    + tr(C_b^-1 D sigma_x D^T)], D = K_a - K_b, m_d = D mu_x + k_a - k_b."""
+    out = []
+    for t in range(a.K.shape[0]):
+        Pb = np.linalg.inv(b.cov[t])
+        D = a.K[t] - b.K[t]
+        md = D @ mu_x[t] + a.k[t] - b.k[t]
+        out.append(0.5 * (np.trace(Pb @ a.cov[t]) - a.cov.shape[1] + np.linalg.slogdet(b.cov[t])[1]
+                          - np.linalg.slogdet(a.cov[t])[1] + md @ Pb @ md + np.trace(Pb @ D @ sigma_x[t] @ D.T)))
+    return np.array(out)
+
+
+def test_the_dual_step_against_the_closed_form_kl_whichever_c_step_form():
+    """lambda_t += alpha E_x KL(pi || p) (the constraint as Appendix A writes it) under the new
+    controller's state marginals, checked against the Gaussian closed form in numpy (not the code's
+    PolicyTerm.kl), with the paper form's C-step and with the reference's (algo.policy_kl=reference,
+    which minimizes KL(p || pi) in the C-step: the two runs' controllers differ, and the two
+    directions of the KL differ)."""
+    ctrls = {}
+    for form in ("paper", "reference"):
+        task, algo, prior, N = _setup("algo.alpha=3.0", "algo.lambda0=0.5", f"algo.policy_kl={form}")
+        alg = GPS(task, algo, prior, N, np.random.default_rng(1))
+        alg.iterate()
+        before = alg.lam.copy()
+        alg.iterate()
+        ctrls[form] = alg.trajs[0].ctrl
+        for m, lt in enumerate(alg.trajs):
+            lin = lt.prev.policy.lin
+            assert lt.prev.policy.form == form
+            mu, sigma = lqg.forward(lt.prev.dyn, lt.ctrl)
+            mx, sx = mu[:, :task.dX], sigma[:, :task.dX, :task.dX]
+            kl_pi_p = _expected_conditional_kl(lin, lt.ctrl, mx, sx)
+            np.testing.assert_allclose(alg.lam[m], before[m] + 3.0 * kl_pi_p, rtol=1e-7, atol=1e-10)
+            assert not np.allclose(kl_pi_p, _expected_conditional_kl(lt.ctrl, lin, mx, sx), rtol=1e-3)
+    assert not np.allclose(ctrls["paper"].k, ctrls["reference"].k, rtol=1e-6)
+
+
 def test_lambda_is_incremented_by_alpha_times_the_policy_kl():
     task, algo, prior, N = _setup("algo.alpha=3.0", "algo.lambda0=0.5")
     alg = GPS(task, algo, prior, N, np.random.default_rng(1))
@@ -376,3 +415,38 @@ def test_gps_step_rule_includes_the_policy_term():
     lt.adapt = lambda dyn, cost, current=None: seen.setdefault("d", adapt0(dyn, cost, current=current))
     alg.iterate()
     assert seen["d"]["J_prev"] == pytest.approx(cost_part + policy_part, rel=1e-9)
+
+
+def test_before_update_measures_the_new_policy_against_the_controllers_it_fitted():
+    """algo.dual_update=before_update (the reference's order): after the S-step, lambda_t += alpha
+    E_x KL(pi_new || p_sampling) under the sampling controllers' marginals in this iteration's
+    model, before the C-step (closed form in numpy)."""
+    import copy
+
+    task, algo, prior, N = _setup("algo.alpha=2.0", "algo.lambda0=0.3", "algo.dual_update=before_update")
+    alg = GPS(task, algo, prior, N, np.random.default_rng(4))
+    alg.iterate()
+    before = alg.lam.copy()
+    sampling = [copy.deepcopy(lt.ctrl) for lt in alg.trajs]
+    alg.iterate()
+    for m, (lt, c) in enumerate(zip(alg.trajs, sampling)):
+        mu, sigma = lqg.forward(lt.prev.dyn, c)
+        kl = _expected_conditional_kl(lt.prev.policy.lin, c, mu[:, :task.dX], sigma[:, :task.dX, :task.dX])
+        np.testing.assert_allclose(alg.lam[m], before[m] + 2.0 * kl, rtol=1e-7, atol=1e-10)
+        np.testing.assert_array_equal(lt.prev.policy.lam, alg.lam[m])  # the C-step used the raised lambda
+
+
+def test_the_paper_forms_fixed_point_settings_are_used():
+    """kl_inner_iterations and kl_passes reach the C-step's policy term (and change its solution
+    when cut to one): same seed, same samples, different controllers."""
+    ks = {}
+    for inner, passes in ((30, 3), (1, 1)):
+        task, algo, prior, N = _setup("algo.lambda0=2.0", f"algo.kl_inner_iterations={inner}", f"algo.kl_passes={passes}")
+        alg = GPS(task, algo, prior, N, np.random.default_rng(5))
+        alg.iterate()
+        alg.iterate()
+        term = alg.trajs[0].prev.policy
+        assert (term.inner_iterations, term.passes) == (inner, passes)
+        ks[inner] = alg.trajs[0].ctrl.k
+        assert np.all(np.isfinite(ks[inner]))
+    assert not np.allclose(ks[30], ks[1], rtol=1e-8, atol=1e-12)
