@@ -370,3 +370,19 @@ def test_console_script_error_is_one_line(tmp_path):
         f"gpsexp-report: error: no MLflow store at sqlite:///{tmp_path / 'x' / 'mlflow.db'}: "
         f"{tmp_path / 'x' / 'mlflow.db'} does not exist; {tmp_path / 'x'} does not exist either"]
     assert _tree(tmp_path) == []
+
+
+def test_a_relogged_step_keeps_its_latest_value(tmp_path):
+    """report._history: a step logged twice (a resumed run re-logs the steps its checkpoint covers)
+    reads as the value logged last, whatever order the store returns them in."""
+    from mlflow.entities import Metric
+    from mlflow.tracking import MlflowClient
+
+    from gpsexp.report.launches import _history
+
+    c = MlflowClient(f"sqlite:///{tmp_path / 'm.db'}")
+    e = c.create_experiment("x", artifact_location=(tmp_path / "a").as_uri())
+    rid = c.create_run(e).info.run_id
+    c.log_batch(rid, metrics=[Metric("m", 1.0, 2000, 2), Metric("m", 9.0, 1000, 1), Metric("m", 5.0, 3000, 2),
+                              Metric("m", 7.0, 1500, 3)])
+    assert _history(c, rid, "m") == {1: 9.0, 2: 5.0, 3: 7.0}

@@ -440,3 +440,72 @@ def test_slow_steps_say_what_they_do_and_fast_ones_stay_quiet():
     assert lg.lines == ["building the task ..."] and st["announced"] and st["seconds"] >= 0.3
     time.sleep(0.1)
     assert len(lg.lines) == 1  # one line per step
+
+
+def test_a_finished_launch_read_back_has_the_values_it_logged(tmp_path):
+    """resume=true on a finished launch reads its seeds back from MLflow (_finished_earlier): the
+    rows, the final metric and the objective a tuning sweep reads are the values the launch
+    itself returned."""
+    first = runner.run(_cfg(tmp_path, "seeds=2", "iterations=2", "n_jobs=1"))
+    again = runner.run(_cfg(tmp_path, "seeds=2", "iterations=2", "n_jobs=1", "resume=true"))
+    assert [r.seed for r in again] == [r.seed for r in first] and all(r.status == "FINISHED" for r in again)
+    for a, b in zip(first, again):
+        assert len(a.rows) == len(b.rows) == 2
+        for ra, rb in zip(a.rows, b.rows):
+            for key in ("samples", "target_distance", "eval_target_distance", "cost"):
+                assert rb[key] == ra[key], key
+    assert runner.objective(again) == runner.objective(first)
+    assert runner.objective(first) == pytest.approx(np.mean([r.rows[-1]["target_distance"] for r in first]))
+
+
+def test_print_summary_is_the_table_and_the_browse_line(caplog):
+    import logging
+
+    from gpsexp.runner import SeedResult, summary_lines
+    from gpsexp.runner.summary import _print_summary
+
+    res = [SeedResult(0, "a" * 32, "FINISHED", [{"samples": 5, "target_distance": 0.5}, {"samples": 10, "target_distance": 0.25}]),
+           SeedResult(1, "b" * 32, "FAILED", [{"samples": 5, "target_distance": 0.75}])]
+    with caplog.at_level(logging.INFO, logger="gpsexp"):
+        _print_summary(res, "target_distance", "min", "sqlite:///x/mlflow.db", "p" * 32, "3")
+    lines = [r.getMessage() for r in caplog.records if r.name == "gpsexp"]
+    assert lines[1:-2] == summary_lines(res, "target_distance", "min")
+    assert lines[0] == "" and lines[-2] == ""
+    assert lines[-1].startswith(f"parent run {'p' * 32}; browse with: mlflow ui --backend-store-uri sqlite:///x/mlflow.db")
+    assert "0.2500" in lines[2] and "0.5000" not in lines[2] and "FAILED" in lines[3]
+
+
+def test_gps_resume_is_bit_exact(tmp_path, monkeypatch):
+    """algo=gps through the runner: stopped in iteration 3, then resumed, every metric of every
+    step and the final policy weights equal an uninterrupted run's bit for bit."""
+    from gpsexp.algos.gps import GPS
+
+    args = ("algo=gps", "seeds=1", "iterations=4")
+    ref_root = tmp_path / "ref"
+    ref_root.mkdir()
+    assert runner.run(_cfg(ref_root, *args))[0].status == "FINISHED"
+    c, _, kids = _store(ref_root)
+    ref = _histories(c, kids[0].info.run_id)
+    ref_ckpt = checkpoint.loads(open(c.download_artifacts(kids[0].info.run_id, "checkpoints/iter_0004.ckpt",
+                                                          str(ref_root / "dl")), "rb").read())
+    real, calls = GPS.iterate, []
+
+    def crash(self):
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("stopped on purpose")
+        return real(self)
+
+    monkeypatch.setattr(GPS, "iterate", crash)
+    assert runner.run(_cfg(tmp_path, *args))[0].status == "FAILED"
+    monkeypatch.undo()
+    assert runner.run(_cfg(tmp_path, *args, "resume=true"))[0].status == "FINISHED"
+    c, _, kids = _store(tmp_path)
+    hist = _histories(c, kids[0].info.run_id)
+    assert set(hist) == set(ref)
+    for key in ref:
+        assert hist[key] == ref[key], key
+    ckpt = checkpoint.loads(open(c.download_artifacts(kids[0].info.run_id, "checkpoints/iter_0004.ckpt",
+                                                      str(tmp_path / "dl")), "rb").read())
+    for name, arr in ref_ckpt["policy"].items():
+        assert ckpt["policy"][name].tobytes() == arr.tobytes(), name

@@ -174,6 +174,9 @@ def test_kl_constraint_holds_with_the_policy_term(form, epsilon):
     kl = lqg.kl_divergence(res.ctrl, prev, mu, sigma)
     assert kl <= 1.1 * epsilon
     assert abs(kl - res.kl) < 1e-9 * max(1.0, kl)
+    # and not timid: the accepted step uses its trust region (within 10%), unless even the smallest
+    # eta keeps it inside (the unconstrained optimum is nearer than epsilon)
+    assert kl >= 0.9 * epsilon or res.eta <= 1.0001e-8  # kl_step's default eta_min
 
 
 def test_policy_term_lowers_the_policy_kl():
