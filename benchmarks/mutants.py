@@ -31,8 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 class Mutant:
     id: str
     path: str          # the module, relative to the repository
-    old: str           # exact text, must occur once
-    new: str
+    old: str | tuple   # exact text, must occur once (a tuple: several edits of the same file)
+    new: str | tuple
     tests: tuple       # test files (relative) that cover the module
     what: str
 
@@ -48,7 +48,7 @@ MUTANTS = [
       ("tests/test_algo_baselines.py",), "weighted_controller_fit weights its rows by q, not sqrt(q)"),
     M("mdgps-old-targets", "gpsexp/algos/gps.py",
       "info = self._train_policy(batches, [r.ctrl for r in results], first=False)  # S-step: the new p_i",
-      "info = self._train_policy(batches, [lt.ctrl for lt in self.trajs], first=False)  # S-step: the new p_i",
+      "info = self._train_policy(batches, [lt.prev.ctrl for lt in self.trajs], first=False)  # S-step: the new p_i",
       ("tests/test_algo_gps.py", "tests/test_on_policy.py"), "MDGPS fits the policy to the old controllers"),
     M("mdgps-adapt-anchor", "gpsexp/algos/gps.py",
       "diags = [lt.adapt(dyn, cost, current=lin) for lt, (dyn, cost), lin in zip(self.trajs, models, lins)]",
@@ -151,9 +151,13 @@ def tree_copy(dst: Path) -> None:
 def run_one(tree: Path, m: Mutant, timeout: float, kexpr: str | None) -> tuple[str, float]:
     f = tree / m.path
     text = f.read_text()
-    if text.count(m.old) != 1:
+    olds, news = (m.old, m.new) if isinstance(m.old, tuple) else ((m.old,), (m.new,))
+    if any(text.count(o) != 1 for o in olds):
         return "stale", 0.0
-    f.write_text(text.replace(m.old, m.new))
+    mutated = text
+    for o, n in zip(olds, news):
+        mutated = mutated.replace(o, n)
+    f.write_text(mutated)
     t0 = time.perf_counter()
     env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1", "NUMBA_CACHE_DIR": str(tree / ".numba")}
     env.pop("MLFLOW_TRACKING_URI", None)
