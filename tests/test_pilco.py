@@ -416,3 +416,34 @@ def test_moment_matching_without_noise_is_the_latent_function(toy_gp):
     est, se = terms.mean(0), terms.std(0) / np.sqrt(N)
     assert np.all(np.abs(est - S0) < 5 * se), (est, S0, se)
     assert np.any(np.abs(est - Sn) > 5 * se)  # the noisy moments are not the latent ones here
+
+
+def test_fit_hyperparameters_recovers_known_ones_and_is_a_stationary_point():
+    """Data drawn from a GP with known SE-ARD hyperparameters (numpy, not gpsexp.gp): the fit
+    recovers them (relevant length-scale and noise within a factor 1.6, the irrelevant input's
+    length-scale much longer), and its NLML is at a minimum: nudging the relevant length-scale, the
+    signal or the noise variance by +-5% in log raises it."""
+    rng = np.random.default_rng(11)
+    n = 150
+    X = rng.uniform(-3, 3, (n, 2))
+    ell, sf2, sn2 = np.array([0.8, 50.0]), 1.5, 0.01  # input 1 is irrelevant
+    Kf = _np_kernel(X, X, ell, sf2) + 1e-9 * np.eye(n)
+    y = np.linalg.cholesky(Kf) @ rng.standard_normal(n) + np.sqrt(sn2) * rng.standard_normal(n)
+    hyp, nlml = G.fit_hyperparameters(X, y[:, None], maxiter=200)
+    got_ell = np.exp(hyp.log_ell[0])
+    assert 0.8 / 1.6 < got_ell[0] < 0.8 * 1.6 and got_ell[1] > 5 * got_ell[0]
+    assert sn2 / 1.6 < np.exp(hyp.log_sn2[0]) < sn2 * 1.6
+    assert 0.3 < np.exp(hyp.log_sf2[0]) < 5.0
+    theta = np.concatenate([hyp.log_ell[0], hyp.log_sf2, hyp.log_sn2])
+
+    def f(th):
+        return float(G.neg_log_marginal_likelihood(X, y[:, None], torch.tensor(th[:2])[None], torch.tensor(th[2:3]),
+                                                   torch.tensor(th[3:4])).sum())
+
+    base = f(theta)
+    assert base == pytest.approx(nlml, rel=1e-6, abs=1e-6)
+    for i in (0, 2, 3):  # the relevant length-scale, the signal and the noise variance
+        for h in (0.05, -0.05):
+            th = theta.copy()
+            th[i] += h
+            assert f(th) > base - 1e-6, (i, h)
