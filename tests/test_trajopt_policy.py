@@ -234,21 +234,34 @@ def _gps_objective(dyn, cost, ctrl, term):
 @pytest.mark.parametrize("form", ["paper", "reference"])
 def test_whole_trajectory_objective_is_minimized(form):
     """Random perturbations of K, k, C at all steps never lower the objective (the value-function
-    recursion, including the reference form's (1 + w) rescaling, is right over many steps)."""
+    recursion, including the reference form's (1 + w) rescaling, is right over many steps); the
+    covariance is scaled up and down alike (C' = S C S and S^-1 C S^-1), so a covariance step that
+    is too wide or too narrow shows."""
     dyn, cost, prev, lin = _problem(10, T=6, dX=3, dU=2)
     term = lqg.PolicyTerm(lin, np.linspace(0.5, 2.0, dyn.T), form=form, passes=40)
     mu0, sigma0 = lqg.forward(dyn, prev)
     ctrl = lqg.backward(dyn, cost, term, mu0, sigma0)
     J = _gps_objective(dyn, cost, ctrl, term)
     rng = np.random.default_rng(1)
-    for _ in range(40):
+    shrunk = 0
+    for i in range(60):
         dK = rng.standard_normal(ctrl.K.shape) * 1e-2
         dk = rng.standard_normal(ctrl.k.shape) * 1e-2
-        A = rng.standard_normal(ctrl.cov.shape) * 1e-2
-        cov = ctrl.cov + A @ A.transpose(0, 2, 1)
-        cov = cov - 0.5 * 1e-2 * np.eye(dyn.dU) * rng.uniform(0, 1e-2)
-        pert = LinearGaussianController(ctrl.K + dK, ctrl.k + dk, cov)
+        # the covariance scaled by a random symmetric factor, up or down in every direction alike:
+        # C' = S C S with S = exp(B), B symmetric of either sign (C' stays positive definite)
+        B = rng.standard_normal(ctrl.cov.shape) * 5e-2
+        B = 0.5 * (B + B.transpose(0, 2, 1))
+        w, V = np.linalg.eigh(B)
+        S = V @ (np.exp(w)[..., None] * V.transpose(0, 2, 1))
+        cov = S @ ctrl.cov @ S
+        shrunk += np.linalg.det(cov).sum() < np.linalg.det(ctrl.cov).sum()
+        pert = LinearGaussianController(ctrl.K + dK, ctrl.k + dk, 0.5 * (cov + cov.transpose(0, 2, 1)))
         assert _gps_objective(dyn, cost, pert, term) >= J - 1e-9
+        # the covariance alone, shrunk and grown: either side of the optimum costs more
+        for c2 in (S @ ctrl.cov @ S, np.linalg.solve(S, np.linalg.solve(S, ctrl.cov).transpose(0, 2, 1))):
+            only = LinearGaussianController(ctrl.K, ctrl.k, 0.5 * (c2 + c2.transpose(0, 2, 1)))
+            assert _gps_objective(dyn, cost, only, term) >= J - 1e-9
+    assert 10 < shrunk < 50  # both directions were tried
 
 
 @pytest.mark.parametrize("sp", [1e-3, 1e-16])
