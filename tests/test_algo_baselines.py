@@ -431,6 +431,8 @@ def test_weighted_fits_follow_weights_that_depend_on_the_data():
         beta = np.linalg.solve(A, Z.T @ (q[:, None] * U[:, t]))  # weighted normal equations
         np.testing.assert_allclose(got.K[t], beta[:dX].T, rtol=1e-8, atol=1e-10)
         np.testing.assert_allclose(got.k[t], beta[dX], rtol=1e-8, atol=1e-10)
+        res = U[:, t] - Z @ beta  # the weighted residual covariance (no dof correction by default)
+        np.testing.assert_allclose(got.cov[t], (q[:, None] * res).T @ res + 1e-8 * np.eye(dU), rtol=1e-7, atol=1e-12)
     # the network: one observation, actions +1 (weight 0.9) and -1 (weight 0.1): weighted mean 0.8
     torch.manual_seed(0)
     pol = GaussianMLP(1, 1, hidden=(8,), seed=0)

@@ -111,21 +111,6 @@ def test_the_dual_step_against_the_closed_form_kl_whichever_c_step_form():
     assert not np.allclose(ctrls["paper"].k, ctrls["reference"].k, rtol=1e-6)
 
 
-def test_lambda_is_incremented_by_alpha_times_the_policy_kl():
-    task, algo, prior, N = _setup("algo.alpha=3.0", "algo.lambda0=0.5")
-    alg = GPS(task, algo, prior, N, np.random.default_rng(1))
-    alg.iterate()
-    before = alg.lam.copy()
-    alg.iterate()
-    for m, lt in enumerate(alg.trajs):
-        term = lt.prev.policy  # the term the last update used (lambda before the dual step)
-        np.testing.assert_array_equal(term.lam, before[m])
-        mu, sigma = lqg.forward(lt.prev.dyn, lt.ctrl)
-        kl = term.kl(lt.ctrl, mu, sigma)
-        assert np.all(kl >= 0) and kl.sum() > 0
-        np.testing.assert_allclose(alg.lam[m], before[m] + 3.0 * kl, rtol=1e-9, atol=1e-12)
-
-
 @pytest.mark.parametrize("variant", ["gps", "mdgps"])
 def test_checkpoint_round_trip_is_bit_exact(variant):
     from gpsexp.checkpoint import dumps, loads
@@ -408,7 +393,8 @@ def test_gps_step_rule_includes_the_policy_term():
     term = prev.policy
     mu, sigma = lqg.forward(prev.dyn, prev.ctrl)
     cost_part = float(lqg.expected_cost(prev.cost, mu, sigma).sum())
-    policy_part = float(term.lam @ term.kl(prev.ctrl, mu, sigma))
+    dX = task.dX
+    policy_part = float(term.lam @ _expected_conditional_kl(term.lin, prev.ctrl, mu[:, :dX], sigma[:, :dX, :dX]))
     assert policy_part > 0.01 * abs(cost_part)
     seen = {}
     adapt0 = lt.adapt

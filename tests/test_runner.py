@@ -475,20 +475,24 @@ def test_print_summary_is_the_table_and_the_browse_line(caplog):
     assert "0.2500" in lines[2] and "0.5000" not in lines[2] and "FAILED" in lines[3]
 
 
-def test_gps_resume_is_bit_exact(tmp_path, monkeypatch):
-    """algo=gps through the runner: stopped in iteration 3, then resumed, every metric of every
-    step and the final policy weights equal an uninterrupted run's bit for bit."""
-    from gpsexp.algos.gps import GPS
+@pytest.mark.parametrize("algo", ["gps", "mdgps"])
+def test_policy_resume_is_bit_exact(tmp_path, monkeypatch, algo):
+    """algo=gps and algo=mdgps through the runner: stopped in iteration 3, then resumed, every
+    metric of every step, the final policy weights and the objective a tuning sweep reads equal
+    an uninterrupted run's bit for bit."""
+    from gpsexp.algos.gps import GPS, MDGPS
 
-    args = ("algo=gps", "seeds=1", "iterations=4")
+    cls = GPS if algo == "gps" else MDGPS
+    args = (f"algo={algo}", "seeds=1", "iterations=4")
     ref_root = tmp_path / "ref"
     ref_root.mkdir()
-    assert runner.run(_cfg(ref_root, *args))[0].status == "FINISHED"
+    ref_res = runner.run(_cfg(ref_root, *args))
+    assert ref_res[0].status == "FINISHED"
     c, _, kids = _store(ref_root)
     ref = _histories(c, kids[0].info.run_id)
     ref_ckpt = checkpoint.loads(open(c.download_artifacts(kids[0].info.run_id, "checkpoints/iter_0004.ckpt",
                                                           str(ref_root / "dl")), "rb").read())
-    real, calls = GPS.iterate, []
+    real, calls = cls.iterate, []
 
     def crash(self):
         calls.append(1)
@@ -496,10 +500,13 @@ def test_gps_resume_is_bit_exact(tmp_path, monkeypatch):
             raise RuntimeError("stopped on purpose")
         return real(self)
 
-    monkeypatch.setattr(GPS, "iterate", crash)
+    monkeypatch.setattr(cls, "iterate", crash)
     assert runner.run(_cfg(tmp_path, *args))[0].status == "FAILED"
     monkeypatch.undo()
-    assert runner.run(_cfg(tmp_path, *args, "resume=true"))[0].status == "FINISHED"
+    res = runner.run(_cfg(tmp_path, *args, "resume=true"))
+    assert res[0].status == "FINISHED"
+    assert runner.objective(res) == runner.objective(ref_res)
+    assert [r["target_distance"] for r in res[0].rows] == [r["target_distance"] for r in ref_res[0].rows]
     c, _, kids = _store(tmp_path)
     hist = _histories(c, kids[0].info.run_id)
     assert set(hist) == set(ref)
