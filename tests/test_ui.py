@@ -242,6 +242,18 @@ def browser(tmp_path_factory):
         b.close()
 
 
+def _wait_for_image(browser, w, h, name, failed_shot):
+    """Until the page shows an <img> of the artifact's bytes (a blob from get-artifact) at w x h."""
+    shown = ("[...document.querySelectorAll('img')].filter(i => i.src.startsWith('blob:') && i.complete && "
+             f"i.naturalWidth == {w} && i.naturalHeight == {h} && i.offsetWidth > 0).length")
+    t_end = time.time() + WAIT_S
+    while not browser.js(shown):
+        if time.time() > t_end:
+            browser.screenshot(failed_shot)
+            pytest.fail(f"no {w}x{h} image shown for {name} at {browser.js('location.href')}")
+        browser.pump(1.0)
+
+
 def _run_page(ui, store, run, tab):
     return f"{ui}/#/experiments/{store['exp_id']}/runs/{run.info.run_id}/{tab}?workflowType=machine_learning"
 
@@ -316,14 +328,7 @@ def test_artifacts_are_listed_and_an_image_is_shown(store, ui, browser):
     browser.wait(lambda t: png.rsplit("/", 1)[-1] in t, f"the report's {png}")
     # the preview is an <img> of the artifact's bytes (a blob from get-artifact), at the PNG's size
     w, h = store["png_size"]
-    shown = ("[...document.querySelectorAll('img')].filter(i => i.src.startsWith('blob:') && i.complete && "
-             f"i.naturalWidth == {w} && i.naturalHeight == {h} && i.offsetWidth > 0).length")
-    t_end = time.time() + WAIT_S
-    while not browser.js(shown):
-        if time.time() > t_end:
-            browser.screenshot(shots / "ui_report_failed.png")
-            pytest.fail(f"no {w}x{h} image shown for {png} at {browser.js('location.href')}")
-        browser.pump(1.0)
+    _wait_for_image(browser, w, h, png, shots / "ui_report_failed.png")
     browser.screenshot(shots / "ui_report_figure.png")
 
 
@@ -342,12 +347,5 @@ def test_a_rollout_animation_is_listed_and_plays(store, ui, browser):
     shots = store["root"]
     browser.goto(_run_page(ui, store, seed, f"artifacts/{gif}"))
     browser.wait(lambda t: gif.rsplit("/", 1)[-1] in t, f"the seed's {gif}", shots / "ui_gif_listed_failed.png")
-    shown = ("[...document.querySelectorAll('img')].filter(i => i.src.startsWith('blob:') && i.complete && "
-             f"i.naturalWidth == {w} && i.naturalHeight == {h} && i.offsetWidth > 0).length")
-    t_end = time.time() + WAIT_S
-    while not browser.js(shown):
-        if time.time() > t_end:
-            browser.screenshot(shots / "ui_gif_failed.png")
-            pytest.fail(f"no {w}x{h} animation shown for {gif} at {browser.js('location.href')}")
-        browser.pump(1.0)
+    _wait_for_image(browser, w, h, gif, shots / "ui_gif_failed.png")
     browser.screenshot(shots / "ui_animation.png")

@@ -198,6 +198,26 @@ def ours_for_strip(curves: list[Curve]) -> Curve | None:
                                     c.launch.parent_run)) if ours else None
 
 
+def _iteration_artifacts(client, curve: Curve, root: str, ext: str, keep=lambda d: True):
+    """(run id, seed, dirs, [(iteration, path)]) of the first used seed run's
+    ``<root>/<dir>/iter_XXXX<ext>`` artifacts in the first of its directories that ``keep``
+    accepts (sorted)."""
+    la = curve.launch
+    rid = la.used[0]
+    seed = next((r.data.tags.get("seed", "?") for r in la.seed_runs if r.info.run_id == rid), "?")
+    try:
+        dirs = sorted(f.path for f in client.list_artifacts(rid, root) if f.is_dir and keep(f.path))
+    except Exception:
+        dirs = []
+    files = []
+    for d in dirs[:1]:
+        for f in client.list_artifacts(rid, d):
+            name = f.path.rsplit("/", 1)[-1]
+            if name.startswith("iter_") and name.endswith(ext) and _int(name[5:-len(ext)]) is not None:
+                files.append((int(name[5:-len(ext)]), f.path))
+    return rid, seed, dirs, sorted(files)
+
+
 def ours_for_animation(curves: list[Curve]) -> Curve | None:
     """The policy curve whose animation the report shows beside Figure 2's panel: ours (GPS, then
     MDGPS), without a variant tag first, then GMM, then the fewest samples."""
@@ -210,20 +230,8 @@ def fetch_animation(client, curve: Curve, dst: Path) -> tuple[str, Path | None]:
     """The first used seed run's last ``animations/policy_<label>/iter_XXXX.gif`` (the first
     training condition's; logged with ``video_every``), downloaded into dst. Returns
     (description, local path), the path None when the run logged none."""
-    la = curve.launch
-    rid = la.used[0]
-    seed = next((r.data.tags.get("seed", "?") for r in la.seed_runs if r.info.run_id == rid), "?")
-    try:
-        dirs = sorted(f.path for f in client.list_artifacts(rid, "animations") if f.is_dir
-                      and f.path.rsplit("/", 1)[-1].startswith("policy_"))
-    except Exception:
-        dirs = []
-    files = []
-    for d in dirs[:1]:
-        for f in client.list_artifacts(rid, d):
-            name = f.path.rsplit("/", 1)[-1]
-            if name.startswith("iter_") and name.endswith(".gif") and _int(name[5:-4]) is not None:
-                files.append((int(name[5:-4]), f.path))
+    rid, seed, dirs, files = _iteration_artifacts(client, curve, "animations", ".gif",
+                                                  lambda d: d.rsplit("/", 1)[-1].startswith("policy_"))
     if not files:
         return f"no animation logged by seed {seed} (run {rid[:8]}; video_every=0?)", None
     it, path = max(files)
@@ -239,22 +247,9 @@ def fetch_renders(client, curve: Curve, dst: Path, n: int = STRIP_IMAGES) -> tup
     logged no renders (the description then says so)."""
     from matplotlib.image import imread
 
-    la = curve.launch
-    rid = la.used[0]
-    seed = next((r.data.tags.get("seed", "?") for r in la.seed_runs if r.info.run_id == rid), "?")
-    try:
-        dirs = sorted(f.path for f in client.list_artifacts(rid, "renders") if f.is_dir)
-    except Exception:
-        dirs = []
-    files = []
-    for d in dirs[:1]:
-        for f in client.list_artifacts(rid, d):
-            name = f.path.rsplit("/", 1)[-1]
-            if name.startswith("iter_") and name.endswith(".png") and _int(name[5:-4]) is not None:
-                files.append((int(name[5:-4]), f.path))
+    rid, seed, dirs, files = _iteration_artifacts(client, curve, "renders", ".png")
     if not files:
         return f"no renders logged by seed {seed} (run {rid[:8]}; render_every=0?)", []
-    files.sort()
     pick = np.unique(np.round(np.linspace(0, len(files) - 1, min(n, len(files)))).astype(int))
     images = []
     for i in pick:
