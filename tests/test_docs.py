@@ -91,6 +91,19 @@ def test_what_you_see_matches_what_the_program_prints():
     from gpsexp.runner import SeedResult, progress_line, summary_lines
 
     lines = _what_you_see()
+    # the start steps that took more than a second (gpsexp.console.slow_step), as the runner words them
+    steps = re.compile(r"(opening the MLflow store \S+|building the task and the algorithm|starting \d+ seed workers"
+                       r"|\[seed \d+\] (importing torch|building the task and the algorithm|loading the compiled kernels)) \.\.\.")
+    start = [line for line in lines if line.endswith(" ...")]
+    assert all(steps.fullmatch(line) for line in start), start
+    from gpsexp.runner import launch, seed
+    import inspect
+
+    src = inspect.getsource(launch) + inspect.getsource(seed)
+    for word in ("opening the MLflow store", "starting {n_jobs} seed workers", "importing torch",
+                 "building the task and the algorithm", "loading the compiled kernels"):
+        assert word in src, word  # the wording the README shows is the runner's
+    lines = [line for line in lines if not line.endswith(" ...")]
     assert re.fullmatch(r"gpsexp: \w+ / \w+ / prior=\w+  samples=\d+  seeds=\[[\d, ]+\]  iterations=\d+  workers=\d+", lines[0])
     assert re.fullmatch(r"MLflow: \S+  experiment=\w+  parent run=[0-9a-f]{32}", lines[1])
     prog = re.compile(r"\[seed (\d+)\] iter +(\d+)/(\d+)  samples +(\d+)  (\w+) ([\d.]+)  eval ([\d.]+)  eta ([\d.e-]+)  ([\d.]+)s")
