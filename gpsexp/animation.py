@@ -12,7 +12,7 @@ import io
 
 import numpy as np
 
-__all__ = ["frame_steps", "default_stride", "rollout_gif", "gif_frames"]
+__all__ = ["frame_steps", "default_stride", "rollout_gif", "gif_frames", "point_path"]
 
 
 def default_stride(T: int, frames: int = 100) -> int:
@@ -30,14 +30,20 @@ def frame_steps(T: int, stride: int) -> list[int]:
     return steps
 
 
+def point_path(task, cond, X: np.ndarray) -> np.ndarray | None:
+    """The path (T, 3) of the task's drawn point (its ``point`` site, e.g. the peg tip) along the
+    rollout X (T, dX), or None for a task without one: what renders draw in red."""
+    if not getattr(task, "point_sites", None):
+        return None
+    return task.kinematics(np.asarray(X, dtype=np.float64)[None], cond, jacobian=False)["point"][0]
+
+
 def rollout_gif(task, cond, X: np.ndarray, stride: int, width: int = 320) -> bytes | None:
     """GIF bytes of the rollout X (T, dX) under condition ``cond`` (module docstring)."""
     from PIL import Image
 
     X = np.asarray(X, dtype=np.float64)
-    path = None
-    if getattr(task, "point_sites", None):
-        path = task.kinematics(X[None], cond, jacobian=False)["point"][0]
+    path = point_path(task, cond, X)
     frames = []
     for t in frame_steps(X.shape[0], stride):
         img = task.render(X[t], cond, None if path is None else path[: t + 1])

@@ -77,6 +77,9 @@ def main(argv: list[str] | None = None) -> None:
         except (ConfigError, TrackingError) as exc:
             print(f"gpsexp: error: {exc}", file=sys.stderr)
             sys.exit(2)
+    summary = sys.modules.get("gpsexp.runner.summary")
+    if summary is not None:  # an earlier call in this process: its multirun's failure is not this one's
+        summary.MULTIRUN_FAILED = False
     sys.argv = [sys.argv[0]] + argv
     _hydra_main()
     from gpsexp import runner

@@ -10,7 +10,31 @@ import contextlib
 import threading
 import time
 
-__all__ = ["slow_step"]
+__all__ = ["slow_step", "announce_later"]
+
+
+class _Announcement:
+    """A line logged ``after`` seconds from now unless cancelled first (``cancel`` is thread-safe)."""
+
+    def __init__(self, log, message: str, after: float):
+        self.announced = False
+        self._log, self._message = log, message
+        self._timer = threading.Timer(after, self._fire)
+        self._timer.daemon = True
+        self._timer.start()
+
+    def _fire(self) -> None:
+        self.announced = True
+        self._log.info(f"{self._message} ...")
+
+    def cancel(self) -> None:
+        self._timer.cancel()
+
+
+def announce_later(log, message: str, after: float = 1.0) -> _Announcement:
+    """``message + " ..."`` logged after ``after`` seconds unless ``cancel()`` comes first: for a
+    step that another thread sees end (the launcher: the first line of a worker)."""
+    return _Announcement(log, message, after)
 
 
 @contextlib.contextmanager
@@ -18,17 +42,10 @@ def slow_step(log, message: str, after: float = 1.0):
     """Log ``message + " ..."`` with ``log.info`` once the block has run ``after`` seconds; yields
     a dict whose "announced" tells whether it did, and "seconds" the block's duration."""
     state = {"announced": False, "seconds": 0.0}
-
-    def announce() -> None:
-        state["announced"] = True
-        log.info(f"{message} ...")
-
-    timer = threading.Timer(after, announce)
-    timer.daemon = True
     t0 = time.perf_counter()
-    timer.start()
+    note = announce_later(log, message, after)
     try:
         yield state
     finally:
-        timer.cancel()
-        state["seconds"] = time.perf_counter() - t0
+        note.cancel()
+        state["announced"], state["seconds"] = note.announced, time.perf_counter() - t0

@@ -233,9 +233,8 @@ def evaluate(task, policy, controllers, rollouts: int, seed: int, sigma: float) 
             b = sample_policy(task, cond, policy, xi)
         else:
             b = sample_controller(task, cond, controllers[i], xi)
-        falls = None
-        if rollouts and "fall_fraction" in task.metric_extras(b.X[1:], cond):  # a task with a fall rule
-            falls = int(task.fallen(b.X[1:]).sum())
+        extras = task.metric_extras(b.X[1:], cond) if rollouts else {}
+        falls = int(round(extras["fall_fraction"] * rollouts)) if "fall_fraction" in extras else None  # a fall rule
         out[label] = {"X": b.X[0], "metric": float(b.metric[0]), "noisy": np.asarray(b.metric[1:], dtype=np.float64),
                       "falls": falls}
     return out

@@ -31,6 +31,7 @@ def main() -> None:
     from omegaconf import OmegaConf
 
     from gpsexp import evaluate, tracking
+    from gpsexp.animation import point_path
     from gpsexp.lingauss import LinearGaussianController
     from gpsexp.sampling import sample_controller, sample_policy
     from gpsexp.tasks import make_task
@@ -45,7 +46,7 @@ def main() -> None:
     zeros = np.zeros((1, task.T, task.dU))
 
     def tip(cond, batch):
-        return task.kinematics(batch.X[:1], cond, jacobian=False)["point"][0]
+        return point_path(task, cond, batch.X[0])
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), sharey=True)
     colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(task.conditions), len(task.test_conditions))))

@@ -73,17 +73,12 @@ def test_spread_diagnostics_are_the_conditions_apart_in_what_the_policy_sees(run
 
 
 def _expected_conditional_kl(a, b, mu_x, sigma_x):
-    """sum over nothing: per step E_{x ~ N(mu_x, sigma_x)} KL(N(K_a x + k_a, C_a) || N(K_b x + k_b, C_b))
-    in closed form (numpy only): 1/2 [tr(C_b^-1 C_a) - dU + log |C_b| / |C_a| + m_d^T C_b^-1 m_d
-    + tr(C_b^-1 D sigma_x D^T)], D = K_a - K_b, m_d = D mu_x + k_a - k_b."""
-    out = []
-    for t in range(a.K.shape[0]):
-        Pb = np.linalg.inv(b.cov[t])
-        D = a.K[t] - b.K[t]
-        md = D @ mu_x[t] + a.k[t] - b.k[t]
-        out.append(0.5 * (np.trace(Pb @ a.cov[t]) - a.cov.shape[1] + np.linalg.slogdet(b.cov[t])[1]
-                          - np.linalg.slogdet(a.cov[t])[1] + md @ Pb @ md + np.trace(Pb @ D @ sigma_x[t] @ D.T)))
-    return np.array(out)
+    """Per step E_{x ~ N(mu_x, sigma_x)} KL(a(u|x) || b(u|x)) of two linear-Gaussian controllers, by
+    the closed form in numpy of tests.test_trajopt_policy (not the code's PolicyTerm.kl)."""
+    from tests.test_trajopt_policy import _expected_kl
+
+    return np.array([_expected_kl(mu_x[t], sigma_x[t], a.K[t], a.k[t], a.cov[t], b.K[t], b.k[t], b.cov[t], None)
+                     for t in range(a.K.shape[0])])
 
 
 def test_the_dual_step_against_the_closed_form_kl_whichever_c_step_form():

@@ -114,3 +114,16 @@ def test_nested_config_errors_name_the_full_key_before_any_task_is_built(overrid
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("gpsexp: error: algo."), err
     assert re.search(expected, err), err
+
+
+def test_a_failed_multirun_does_not_fail_the_next_call(tmp_path, monkeypatch):
+    """cli.main run twice in one process (tests, notebooks): the first call's failed multirun job
+    is not reported again by the second, successful, call."""
+    from gpsexp import runner
+
+    runner.summary.MULTIRUN_FAILED = True  # as a failed multirun before left it
+    try:
+        cli.main(["task=reach2d", "samples=3", "seeds=1", "iterations=1", "render_every=0", f"output_root={tmp_path}"])
+    except SystemExit as exc:
+        assert exc.code in (0, None), exc.code
+    assert runner.summary.MULTIRUN_FAILED is False

@@ -54,6 +54,12 @@ def _histories(c, run_id) -> dict:
     return out
 
 
+def _checkpoint(c, run_id, it, root):
+    """The run's checkpoints/iter_<it>.ckpt, read as data."""
+    path = c.download_artifacts(run_id, f"checkpoints/iter_{it:04d}.ckpt", str(root / "dl"))
+    return checkpoint.loads(open(path, "rb").read())
+
+
 def _crash_at(monkeypatch, iteration, flag=lambda algo: True):
     """LQR.iterate raises once at the given 1-based iteration (for algorithms ``flag`` selects)."""
     real = LQR.iterate
@@ -175,7 +181,7 @@ def reference(tmp_path_factory):
     assert res[0].status == "FINISHED"
     c, _, children = _store(root)
     rid = children[0].info.run_id
-    ckpt = checkpoint.loads(open(c.download_artifacts(rid, "checkpoints/iter_0004.ckpt", str(root / "dl")), "rb").read())
+    ckpt = _checkpoint(c, rid, 4, root)
     return _histories(c, rid), ckpt
 
 
@@ -212,8 +218,7 @@ def test_resume_is_bit_exact(tmp_path, monkeypatch, reference, where):
     assert set(hist) == set(hist_ref)
     for key in hist_ref:
         assert hist[key] == hist_ref[key], key
-    ckpt = checkpoint.loads(open(c.download_artifacts(children2[0].info.run_id, "checkpoints/iter_0004.ckpt",
-                                                      str(tmp_path / "dl")), "rb").read())
+    ckpt = _checkpoint(c, children2[0].info.run_id, 4, tmp_path)
     assert ckpt["iteration"] == 4
     for a, b in zip(ckpt["ctrl"], ckpt_ref["ctrl"]):
         for name in ("K", "k", "cov", "chol"):
@@ -490,8 +495,7 @@ def test_policy_resume_is_bit_exact(tmp_path, monkeypatch, algo):
     assert ref_res[0].status == "FINISHED"
     c, _, kids = _store(ref_root)
     ref = _histories(c, kids[0].info.run_id)
-    ref_ckpt = checkpoint.loads(open(c.download_artifacts(kids[0].info.run_id, "checkpoints/iter_0004.ckpt",
-                                                          str(ref_root / "dl")), "rb").read())
+    ref_ckpt = _checkpoint(c, kids[0].info.run_id, 4, ref_root)
     real, calls = cls.iterate, []
 
     def crash(self):
@@ -512,7 +516,6 @@ def test_policy_resume_is_bit_exact(tmp_path, monkeypatch, algo):
     assert set(hist) == set(ref)
     for key in ref:
         assert hist[key] == ref[key], key
-    ckpt = checkpoint.loads(open(c.download_artifacts(kids[0].info.run_id, "checkpoints/iter_0004.ckpt",
-                                                      str(tmp_path / "dl")), "rb").read())
+    ckpt = _checkpoint(c, kids[0].info.run_id, 4, tmp_path)
     for name, arr in ref_ckpt["policy"].items():
         assert ckpt["policy"][name].tobytes() == arr.tobytes(), name

@@ -39,6 +39,8 @@ GPS_DEFAULTS = {**LQR_DEFAULTS, "alpha": 0.01, "lambda0": 1e-2, "policy_kl": "pa
                 "dual_update": "paper", "kl_inner_iterations": 30,
                 "kl_passes": 3, "inner_iterations": 1, "lg_step_schedule": [1e-4, 1e-3, 1e-2, 1e-2],
                 "schedule_iterations": 20, "relative_lambda": False, "sample_on_policy": False}
+
+
 def action_roughness(U: np.ndarray) -> float:
     """Mean squared change of the action between consecutive steps, U (N, T, dU) -> float
     (how smooth a gait is: Section 5.2's claim about the stationary policy)."""
@@ -277,17 +279,17 @@ class GPS:
         """The S-step's fit on states it never saw (the noise-free rollouts of the controllers that
         produced its training states), and the policy's error on its own noise-free rollouts
         (covariate shift), both against the controllers it was fitted to (``self.targets``)."""
-        def quality(rollouts):
+        def quality(rollouts):  # (fit quality, the observations (M, T, dO)): each rollout observed once
             X = np.concatenate([rollouts[lt.cond.label].X for lt in self.trajs])  # (M, T, dX), one per condition
+            O = self.task.observe(X)
             mu, prec = zip(*(controller_targets(c, rollouts[lt.cond.label].X) for lt, c in zip(self.trajs, self.targets)))
-            return fit_quality(npol.mean(self.task.observe(X)), np.concatenate(mu), np.concatenate(prec))
+            return fit_quality(npol.mean(O), np.concatenate(mu), np.concatenate(prec)), O
 
-        fit, on = quality(evals), quality(pevals)
+        (fit, O_fit), (on, O_on) = quality(evals), quality(pevals)
         out = {"diag/policy_fit_r2": fit["r2"], "diag/policy_fit_error": fit["error"], "diag/policy_fit_rms": fit["rms"],
                "diag/policy_error_on_policy": on["rms"], "diag/policy_fit_error_on_policy": on["error"]}
         if len(self.trajs) > 1:  # do the controllers share a path the policy can follow (the quarters of T)?
-            for name, rollouts in (("spread", evals), ("policy_spread", pevals)):
-                O = self.task.observe(np.concatenate([rollouts[lt.cond.label].X for lt in self.trajs]))
+            for name, O in (("spread", O_fit), ("policy_spread", O_on)):
                 for q, v in enumerate(condition_spread(O, 4), 1):
                     out[f"diag/{name}_q{q}"] = float(v)
         return out

@@ -354,11 +354,13 @@ def train_policy(
             policy.log_std.copy_(0.5 * torch.log((1.0 - ent_reg) / tg.pbar_diag))
 
     dtype = _TRAIN_DTYPES[train_dtype]
+    if optimizer == "adam" and batch_size is not None and batch_size > tg.M:
+        raise ValueError(f"batch_size={batch_size} is above the {tg.M} training points")
+    # the module trained: the policy itself, or a float32 copy whose weights go back at the end
+    work = policy if dtype == torch.float64 else copy.deepcopy(policy).to(dtype)
+    wparams = trained(work)
+    n_iter = n_eval = 0
     if optimizer == "adam":
-        if batch_size is not None and batch_size > tg.M:
-            raise ValueError(f"batch_size={batch_size} is above the {tg.M} training points")
-        work = policy if dtype == torch.float64 else copy.deepcopy(policy).to(dtype)
-        wparams = trained(work)
         with torch.no_grad():
             h = policy.normalize(tg.obs).to(dtype)
         n_iter = n_eval = _adam(work, wparams, tg, h, ent_reg, iterations, float(lr), batch_size or min(25, tg.M),
@@ -370,12 +372,7 @@ def train_policy(
         perm = np.random.default_rng(seed).permutation(tg.M)
         chunks = [perm[s:s + batch_size] for s in range(0, tg.M, batch_size)]
         batches = [tg.subset(c) for c in chunks if tg._wn[c].sum() > 0]
-    if batches:
-        per_batch = math.ceil(iterations / len(batches))
-        # the module LBFGS trains: the policy itself, or a float32 copy whose weights go back at the end
-        work = policy if dtype == torch.float64 else copy.deepcopy(policy).to(dtype)
-        wparams = trained(work)
-        n_iter = n_eval = 0
+    per_batch = math.ceil(iterations / len(batches)) if batches else 0
     for b in batches:
         with torch.no_grad():  # the normalization is not trained: normalize once per batch
             h = policy.normalize(b.obs).to(dtype)

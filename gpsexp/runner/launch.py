@@ -4,14 +4,13 @@ from __future__ import annotations
 import logging
 import logging.handlers
 import os
-import threading
 from dataclasses import dataclass, field
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from gpsexp import provenance, tracking, watch
-from gpsexp.console import slow_step
+from gpsexp.console import announce_later, slow_step
 from gpsexp.config import ConfigError, validate
 from gpsexp.algos import make_algorithm
 from gpsexp.tasks import make_task
@@ -75,9 +74,7 @@ def _launch(args: list[tuple], n_jobs: int, label: str = "") -> list[SeedResult]
     manager.start(_ignore_interrupts)  # Ctrl-C and SIGTERM are the launcher's business
     try:
         queue = manager.Queue()
-        starting = threading.Timer(1.0, log.info, [f"starting {n_jobs} seed workers ..."])  # until a worker speaks
-        starting.daemon = True
-        starting.start()
+        starting = announce_later(log, f"starting {n_jobs} seed workers")  # until a worker speaks
         listener = logging.handlers.QueueListener(queue, _ToLogger(starting.cancel))
         listener.start()
         try:

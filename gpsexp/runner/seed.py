@@ -25,13 +25,16 @@ except ImportError:  # pragma: no cover - depends on the checkout
 
 # -- one seed (runs in a worker process) -----------------------------------------------------
 def _render(task, rlog: tracking.RunLog, ilog, it: int) -> None:
+    """PNGs of the last time step of the iteration's noise-free rollouts (the drawn point's path
+    in red): ``eval`` as labelled, the policy's on the training conditions as policy_<label>."""
+    from gpsexp.animation import point_path
+
     conds = conditions_by_label(task)
-    shown = {**ilog.eval, **{f"policy_{k}": v for k, v in getattr(ilog, "policy_eval", {}).items()}}
+    shown = {**ilog.eval, **{f"policy_{k}": v for k, v in ilog.policy_eval.items()}}
     for label, batch in shown.items():
         cond = conds[label.removeprefix("policy_")]
-        X = batch.X[:1]
-        path = task.kinematics(X, cond, jacobian=False)["point"][0] if getattr(task, "point_sites", None) else None
-        img = task.render(X[0, -1], cond, path)
+        X = batch.X[0]
+        img = task.render(X[-1], cond, point_path(task, cond, X))
         if img is not None:
             rlog.image(img, f"renders/{label}/iter_{it:04d}.png")
 
@@ -43,7 +46,7 @@ def _video(task, rlog: tracking.RunLog, ilog, it: int, stride) -> None:
     from gpsexp.animation import default_stride, rollout_gif
 
     conds = conditions_by_label(task)
-    pol = getattr(ilog, "policy_eval", {}) or {}
+    pol = ilog.policy_eval
     shown = ({**{f"policy_{k}": v for k, v in pol.items()}, **{k: v for k, v in ilog.eval.items() if k not in pol}}
              if pol else dict(ilog.eval))
     k = int(stride) if stride else default_stride(task.T)
