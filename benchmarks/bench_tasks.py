@@ -22,7 +22,7 @@ and per-cluster M-step, per-time-step fit loop).  It is run on the first ``--ref
 (default: all) of the same run (the same real rollouts) and timed update + fit, as in
 gps_reference.md 8; the speed-up is the ratio of the summed CPU times over those batches, and
 "full buffer" the ratio on the batches after the buffer is full (iteration >= 4 with 5 samples
-and max_samples 20).
+and max_trajectories 20).
 
 Before/after: ``--rev REV`` runs the same benchmark with the ``gpsexp`` package of git revision
 REV (extracted with ``git archive`` to a temporary directory, run in a subprocess).
@@ -129,7 +129,7 @@ def _ref_classes():
 
     class RefPrior:
         """DynamicsPriorGMM (gps_reference 4.2, mjc defaults: max_clusters 20,
-        min_samples_per_cluster 40, max_samples 20, strength 1)."""
+        min_samples_per_cluster 40, max_trajectories 20, strength 1)."""
 
         def __init__(self, rng):
             self.X = self.U = None
@@ -208,18 +208,14 @@ def run_task(name: str, iters: int, heldout: int, ref_iters: int, prior_over: di
     from gpsexp.sampling import sample_controller, smooth_noise
     from gpsexp.tasks import make_task
 
-    # the task and prior groups resolved together (a prior key may interpolate the task's
-    # defaults, e.g. peg3d's prior_defaults.gmm.stride)
-    both = OmegaConf.create({"task": OmegaConf.load(f"{ROOT}/conf/task/{name}.yaml"),
-                             "prior": OmegaConf.load(f"{ROOT}/conf/prior/gmm.yaml")})
-    both = OmegaConf.to_container(both, resolve=True)
+    from gpsexp.config import compose
+
+    # the composed config (a prior key may interpolate the task's defaults, e.g. peg3d's
+    # prior_defaults.gmm.stride)
+    both = OmegaConf.to_container(compose([f"task={name}", "algo=lqr", "prior=gmm"]), resolve=True)
     task = make_task(both["task"])
-    pcfg = both["prior"]
-    pcfg.update(prior_over)
-    pcfg.pop("name", None)
-    pcfg = {"name": "gmm", **pcfg}
-    acfg = OmegaConf.to_container(OmegaConf.load(f"{ROOT}/conf/algo/lqr.yaml"))
-    algo = LQR(task, acfg, pcfg, 5, np.random.default_rng(seed))
+    pcfg = {**both["prior"], **prior_over}
+    algo = LQR(task, both["algo"], pcfg, 5, np.random.default_rng(seed))
     lt = algo.trajs[0]  # one condition (every task here has one training condition first)
     prior = lt.prior
     hrng = np.random.default_rng(1000 + seed)

@@ -33,7 +33,7 @@ def frame_steps(T: int, stride: int) -> list[int]:
 def point_path(task, cond, X: np.ndarray) -> np.ndarray | None:
     """The path (T, 3) of the task's drawn point (its ``point`` site, e.g. the peg tip) along the
     rollout X (T, dX), or None for a task without one: what renders draw in red."""
-    if not getattr(task, "point_sites", None):
+    if not task.point_sites:
         return None
     return task.kinematics(np.asarray(X, dtype=np.float64)[None], cond, jacobian=False)["point"][0]
 

@@ -1,142 +1,153 @@
-"""Config validation: bad input stops before any work with one clear line.
+"""Config composition and validation: bad input stops before any work with one clear line.
 
-``check_overrides(overrides, multirun)`` composes the config for every combination of the command
-line overrides (sweeps expanded) and validates each; ``validate(cfg)`` checks the values Hydra
-cannot type (positive counts, known algorithm/prior names, URIs).
+The schema (``gpsexp.schema``, registered here with Hydra's ConfigStore) makes Hydra reject a
+wrong type or an unknown key when it composes; ``validate(cfg)`` runs the range checks a type
+cannot say; ``explain(exc)`` turns any composition error into one line that names the full key and
+what is allowed (an unknown group option lists the options; key lists never show internals).
+``check_overrides(overrides, multirun)`` composes and validates every combination of the command
+line overrides (sweeps expanded).
 """
 from __future__ import annotations
 
 import difflib
 import itertools
-from pathlib import Path
+import re
 
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
+from gpsexp import schema
+from gpsexp.checks import ConfigError
 from gpsexp.paths import conf_dir
+from gpsexp.schema import GROUPS as SCHEMA_GROUPS
+from gpsexp.schema.tasks import MAXIMIZED_METRIC_TYPES
+from gpsexp.schema.top import OBJECTIVES, objective_key
 
-__all__ = ["ConfigError", "validate", "check_overrides", "group_options"]
+__all__ = ["ConfigError", "validate", "check_overrides", "group_options", "compose", "explain",
+           "MAXIMIZED_METRIC_TYPES", "OBJECTIVES", "objective_key"]
 
-GROUPS = ("task", "algo", "prior")
+schema.register()
+
+GROUPS = ("task", "algo", "prior")  # the groups every config selects
 _MAX_CHECKED_COMBINATIONS = 256
 
 
-class ConfigError(ValueError):
-    """A bad configuration value; the message is one line naming the value and what is allowed."""
-
-
 def group_options(group: str) -> list[str]:
-    return sorted(p.stem for p in (conf_dir() / group).glob("*.yaml"))
-
-
-def _positive_int(cfg, key: str) -> None:
-    v = OmegaConf.select(cfg, key)
-    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-        raise ConfigError(f"{key}={v!r} is not allowed: {key} must be a positive integer")
-
-
-def _nonneg_int(cfg, key: str) -> None:
-    v = OmegaConf.select(cfg, key)
-    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-        raise ConfigError(f"{key}={v!r} is not allowed: {key} must be an integer >= 0")
-
-
-# task metric types whose value is maximized (distances travelled); the others are distances to a
-# target, minimized (tasks.base.Task.metric_goal; the report reads the logged task.metric.type)
-MAXIMIZED_METRIC_TYPES = ("displacement", "upright_displacement")
-OBJECTIVES = ("task", "policy")  # config ``objective``: what a tuning sweep minimizes
-
-
-def objective_key(metric: str, which: str, has_test: bool) -> str:
-    """The logged key a tuning sweep's ``objective`` reads for a task metric ``metric``: "task",
-    the samples' ``metric``; "policy", the noise-free policy's on the held-out conditions
-    (``test_<metric>``) when there are some (``has_test``), else on the training ones
-    (``policy_<metric>``)."""
-    if which not in OBJECTIVES:
-        raise ValueError(f"objective={which!r} is not allowed; allowed: {', '.join(OBJECTIVES)}")
-    if which == "task":
-        return metric
-    return f"{'test' if has_test else 'policy'}_{metric}"
+    """The options of a config group: its YAML files in ``conf/<group>`` and its schema entries."""
+    files = {p.stem for p in (conf_dir() / group).glob("*.yaml")}
+    return sorted(files | set(SCHEMA_GROUPS.get(group, {})))
 
 
 def validate(cfg: DictConfig) -> None:
-    """Raise ConfigError for values no experiment could run with."""
-    for key in ("samples", "seeds", "iterations"):
-        _positive_int(cfg, key)
-    for key in ("seed", "render_every", "checkpoint_every", "stall_iterations", "video_every"):
-        if key in cfg:
-            _nonneg_int(cfg, key)
-    for key in ("n_jobs", "max_samples", "video_stride"):
-        if cfg.get(key) is not None:
-            _positive_int(cfg, key)
+    """ConfigError (one line, the full key) for values no experiment could run with: the schema's
+    types (interpolations resolved) and range checks."""
     for group in GROUPS:
-        if not isinstance(cfg.get(group), DictConfig):
+        node = cfg.get(group) if isinstance(cfg, DictConfig) else None
+        if not isinstance(node, DictConfig):
             raise ConfigError(f"{group}: missing config group; allowed: {', '.join(group_options(group))}")
-    if cfg.prior.get("name") not in ("gmm", "none", "window"):
-        raise ConfigError(f"prior.name={cfg.prior.get('name')!r} is not allowed; allowed: gmm, none, window")
-    if cfg.prior.name == "gmm":
-        for key in ("max_clusters", "min_samples_per_cluster", "max_samples"):
-            _positive_int(cfg, f"prior.{key}")
-    algo = cfg.algo
-    if "_target_" not in algo:
-        raise ConfigError(f"algo {algo.get('name')!r} has no _target_ (the algorithm class)")
-    for key in ("kl_step", "min_step_mult", "max_step_mult", "init_eta"):
-        if key in algo:
-            v = algo[key]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
-                raise ConfigError(f"algo.{key}={v!r} is not allowed: it must be a positive number")
-    for key in ("policy", "network"):  # the network's options, before any task or network is built
-        if isinstance(algo.get(key), DictConfig) and "hidden" in algo[key]:
-            from gpsexp.policy.options import policy_options
-
-            try:
-                policy_options(OmegaConf.to_container(algo[key], resolve=True), prefix=f"algo.{key}.")
-            except ValueError as exc:
-                raise ConfigError(str(exc)) from None
-    for key in ("T",):
-        _positive_int(cfg, f"task.{key}")
-    uri = cfg.get("tracking_uri")
-    if uri is not None and not isinstance(uri, str):
-        raise ConfigError(f"tracking_uri={uri!r} is not allowed: give a URI string or null")
-    obj = cfg.get("objective", "task")
-    if obj not in OBJECTIVES:
-        raise ConfigError(f"objective={obj!r} is not allowed; allowed: {', '.join(OBJECTIVES)}")
-    res = cfg.get("resume")
-    if not isinstance(res, (bool, str)):
-        raise ConfigError(f"resume={res!r} is not allowed: use true, false or a parent run id")
+    _reject_added_keys(cfg, "")
+    try:
+        obj = OmegaConf.to_object(cfg)
+    except OmegaConfBaseException as exc:
+        raise ConfigError(schema.omegaconf_error(exc)) from None
+    except Exception as exc:  # e.g. an interpolation that cannot resolve
+        raise ConfigError(f"invalid config: {_first_line(exc)}") from None
+    if isinstance(obj, dict):  # a primary config without the schema (another --config-dir)
+        return
+    schema.check_tree(obj)
 
 
-def _first_line(exc: Exception) -> str:
+def _reject_added_keys(node: DictConfig, prefix: str) -> None:
+    """Hydra's ``+key=value`` adds a key even to a structured node: ConfigError for any key that a
+    node's schema does not have (the same line as a misspelled key)."""
+    kind = OmegaConf.get_type(node)
+    known = set(getattr(kind, "__dataclass_fields__", {}) or ())
+    for key in node.keys():
+        if known and key not in known:
+            raise ConfigError(_unknown_line(prefix.rstrip("."), str(key), schema.keys_of(kind)))
+        child = node._get_node(key)
+        if isinstance(child, DictConfig) and not child._is_missing() and not child._is_none():
+            _reject_added_keys(child, f"{prefix}{key}.")
+
+
+def _unknown_line(parent: str, part: str, keys: list[str]) -> str:
+    """``unknown config key '<parent>.<part>'``, a close match or the other options that have the
+    key, and the keys of the parent."""
+    key = f"{parent}.{part}" if parent else part
+    near = difflib.get_close_matches(part, keys, n=1)
+    hint = f"; did you mean {(parent + '.' if parent else '') + near[0]!r}?" if near else ""
+    others = _options_with(parent, part)
+    if others and not near:
+        shown = ", ".join(f"{parent}={o}" for o in others[:3]) + (f" and {len(others) - 3} more" if len(others) > 3 else "")
+        hint = f" (a key of {shown})"
+    where = f"keys of {parent}" if parent else "top-level keys"
+    listed = f" ({where}: {', '.join(keys)})" if keys else f" ({parent} has no keys)"
+    return f"unknown config key {key!r}{hint}{listed}"
+
+
+def _first_line(exc: BaseException) -> str:
     return " ".join(str(exc).strip().splitlines()[:1]) or type(exc).__name__
 
 
-def _explain(exc: Exception, overrides: list[str], cfg_keys: list[str]) -> str:
-    """One line for a Hydra composition error."""
-    msg = str(exc)
-    for group in GROUPS:
-        if f"Could not find '{group}/" in msg:
-            bad = msg.split(f"'{group}/", 1)[1].split("'", 1)[0]
-            return f"unknown {group} {bad!r}; allowed: {', '.join(group_options(group))}"
-    if "Could not override '" in msg or ("Key '" in msg and "not in struct" in msg):
-        full = (msg.split("Could not override '", 1)[1] if "Could not override '" in msg
-                else msg.split("Key '", 1)[1]).split("'", 1)[0]
-        parent, _, leaf = full.rpartition(".")
-        keys = cfg_keys if not parent else _keys_of(overrides, parent)
-        if leaf in keys:  # the key exists (e.g. a dict into the empty tags): Hydra's own reason and hint
-            return " ".join(line.strip() for line in msg.strip().splitlines())
-        near = difflib.get_close_matches(leaf, keys, n=1)
-        hint = f"; did you mean {(parent + '.' if parent else '') + near[0]!r}?" if near else ""
-        return f"unknown config key {full!r}{hint} (keys of {parent or 'the config'}: {', '.join(keys)})"
-    return _first_line(exc)
+def _node_keys(node) -> list[str]:
+    """The keys a user may set in a composed node: the schema's for a structured node, else its own
+    (never ``_target_``)."""
+    kind = OmegaConf.get_type(node)
+    if isinstance(kind, type) and hasattr(kind, "__dataclass_fields__"):
+        return schema.keys_of(kind)
+    return sorted(k for k in node.keys() if k not in ("_target_", "defaults"))
 
 
-def _keys_of(overrides: list[str], node: str) -> list[str]:
-    """Keys of a config node after composing the group choices among the overrides."""
-    groups = [o for o in overrides if o.split("=", 1)[0] in GROUPS]
+def _unknown_key(full: str, overrides: list[str]) -> str:
+    """``unknown config key`` for ``full``: the first component that does not exist, a close match
+    and the keys of its parent."""
+    groups = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") in GROUPS + ("preset",)]
     try:
-        sub = OmegaConf.select(compose(groups), node)
-        return sorted(sub.keys()) if OmegaConf.is_dict(sub) else []
+        root = compose(groups)
     except Exception:
-        return []
+        root = None
+    parts = full.split(".")
+    parent, node = "", root
+    for i, part in enumerate(parts):
+        child = node.get(part) if isinstance(node, DictConfig) else None
+        if not isinstance(node, DictConfig) or part not in node or (i < len(parts) - 1 and not isinstance(child, DictConfig)):
+            keys = [k for k in (_node_keys(node) if isinstance(node, DictConfig) else []) if k != "hydra"]
+            if node is root:
+                keys = sorted(set(keys) | set(GROUPS))
+            return _unknown_line(parent, part, keys)
+        parent, node = (f"{parent}.{part}" if parent else part), child
+    return f"config key {full!r} cannot be set this way"
+
+
+def _options_with(group: str, key: str) -> list[str]:
+    """The options of schema group ``group`` (algo, prior) that have ``key``."""
+    return [name for name, sch in SCHEMA_GROUPS.get(group, {}).items() if key in schema.keys_of(sch)]
+
+
+def explain(exc: BaseException, overrides: list[str] | None = None) -> str:
+    """One line for a Hydra composition error (``compose`` or ``hydra.main``)."""
+    overrides = list(overrides or [])
+    msg = str(exc)
+    m = re.search(r"Could not find '([\w/]+)/([^']+)'", msg)
+    if m:
+        group, bad = m.groups()
+        options = group_options(group) if not group.startswith("hydra") else re.findall(r"^\t(\S+)$", msg, re.M)
+        return f"unknown {group} {bad!r}; allowed: {', '.join(options) or '(none)'}"
+    m = re.search(r"Could not override '([^']+)'", msg) or re.search(r"Could not append to config\. An item is already at '([^']+)'", msg)
+    if m and "already at" not in m.group(0):
+        return _unknown_key(m.group(1), overrides)
+    m = re.search(r"Key '([^']+)' (?:not in|is not in struct)", msg)
+    cause = exc.__cause__ or exc.__context__
+    if isinstance(cause, OmegaConfBaseException):
+        line = schema.omegaconf_error(cause)
+        if line.startswith("unknown config key"):
+            return _unknown_key(str(getattr(cause, "full_key", "") or line.split("'")[1]), overrides)
+        return line
+    if isinstance(exc, OmegaConfBaseException):
+        return schema.omegaconf_error(exc)
+    if m:
+        return f"unknown config key {m.group(1)!r}"
+    return " ".join(line.strip() for line in msg.strip().splitlines()[:2]) or type(exc).__name__
 
 
 def _expand(overrides: list[str]) -> list[list[str]]:
@@ -166,11 +177,34 @@ def compose(overrides: list[str]) -> DictConfig:
         return hydra_compose(config_name="config", overrides=overrides)
 
 
+def _strict_booleans(overrides: list[str], cfg: DictConfig) -> None:
+    """OmegaConf turns an integer into a boolean (relative_lambda=3 is true): a boolean key given a
+    value that is not true or false is refused."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf.nodes import BooleanNode
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except Exception:
+        return
+    for o in parsed:
+        key = o.key_or_group
+        if o.is_sweep_override() or o.package or "." not in key and key in GROUPS:
+            continue
+        parent, _, leaf = key.rpartition(".")
+        try:
+            holder = OmegaConf.select(cfg, parent) if parent else cfg
+            node = holder._get_node(leaf) if isinstance(holder, DictConfig) else None
+        except Exception:
+            continue
+        value = o.value()
+        if isinstance(node, BooleanNode) and not isinstance(value, bool):
+            raise ConfigError(f"{key}={value!r} is not allowed: use true or false")
+
+
 def check_overrides(overrides: list[str], multirun: bool = False) -> list[DictConfig]:
     """The composed config of every combination of the overrides (sweeps expanded); ConfigError
     (one line) if any of them is not a valid config."""
-    base = OmegaConf.load(Path(conf_dir()) / "config.yaml")
-    cfg_keys = sorted(k for k in base if k not in ("defaults", "hydra")) + list(GROUPS)
     plain = [o for o in overrides if not o.startswith("hydra.") and not o.startswith("hydra/")]
     try:
         combos = _expand(plain) if multirun else [plain]
@@ -181,12 +215,8 @@ def check_overrides(overrides: list[str], multirun: bool = False) -> list[DictCo
         try:
             cfg = compose(combo)
         except Exception as exc:
-            raise ConfigError(_explain(exc, combo, cfg_keys)) from None
-        try:
-            validate(cfg)
-        except ConfigError:
-            raise
-        except Exception as exc:  # e.g. an interpolation that cannot resolve
-            raise ConfigError(f"invalid config: {_first_line(exc)}") from None
+            raise ConfigError(explain(exc, combo)) from None
+        _strict_booleans(combo, cfg)
+        validate(cfg)
         configs.append(cfg)
     return configs

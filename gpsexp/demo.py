@@ -321,7 +321,7 @@ def make_demo(task, cond, cfg: dict, progress=None, plan=None):
     """(controller, X, U, info): steps 1-4 of the module docstring; ``plan``: the planner's task
     (default ``task``), ``task`` the plant. With ``cfg["nominal"]`` (a demonstration .npz) its
     (X, U) is the nominal and steps 1-3 are skipped."""
-    from gpsexp.algos.ilqg import ILQG, ILQG_DEFAULTS
+    from gpsexp.algos.ilqg import ILQG
     from gpsexp.sampling import rollout
     from gpsexp.tasks.base import resolve_data_file
 
@@ -347,8 +347,7 @@ def make_demo(task, cond, cfg: dict, progress=None, plan=None):
         info["replay_max_abs_diff"] = float(np.max(np.abs(Xr - X)))
         X, U = Xr, Ur
         if cfg["refine"]:
-            algo = ILQG(task, {**ILQG_DEFAULTS, "output_var": cfg["var"]}, {"name": "none"}, 0,
-                        np.random.default_rng(0))
+            algo = ILQG(task, {"output_var": cfg["var"]}, {"name": "none"}, 1, np.random.default_rng(0))
             c = algo.conds[cond.index]
             c.load_state_dict({"X": X, "U": U, "K": K, "J": c.objective(X, U), "mu": 1.0, "dmu": 1.0,
                                "converged": False, "failed": False})

@@ -220,12 +220,11 @@ def _task_config(cfg: dict, task_over: list[str], targets) -> dict:
 def evaluate(task, policy, controllers, rollouts: int, seed: int, sigma: float) -> dict:
     """{label: {"X": noise-free rollout (T, dX), "metric": its metric, "noisy": metrics (K,),
     "falls": int or None}} for every training and test condition."""
-    from gpsexp.algos.base import conditions_by_label
     from gpsexp.sampling import sample_controller, sample_policy, smooth_noise
 
     rng = np.random.default_rng(seed)
     out = {}
-    for i, (label, cond) in enumerate(conditions_by_label(task).items()):
+    for i, (label, cond) in enumerate(task.conditions_by_label().items()):
         xi = np.concatenate([np.zeros((1, task.T, task.dU)),
                              smooth_noise(rng, rollouts, task.T, task.dU, sigma) if rollouts else
                              np.zeros((0, task.T, task.dU))])
@@ -241,7 +240,7 @@ def evaluate(task, policy, controllers, rollouts: int, seed: int, sigma: float) 
 
 
 def _success_share(task, values: np.ndarray) -> float | None:
-    s = getattr(task, "metric_success", None)
+    s = task.metric_success
     if s is None or values.size == 0:
         return None
     return float(np.mean(values >= s) if task.metric_goal == "max" else np.mean(values <= s))
@@ -349,7 +348,7 @@ def _log_and_print(client, uri, run, cfg, task, task_cfg, it, opts, res, seconds
     heads = ["condition", "noise-free", "mean", "std", "success", "falls"]
     width = {h: max(len(h), *(len(r[h]) for r in rows)) for h in heads}
     print(f"\n{metric} ({'higher' if task.metric_goal == 'max' else 'lower'} is better; success: "
-          f"{getattr(task, 'metric_success', None)}), {seconds:.1f} s")
+          f"{task.metric_success}), {seconds:.1f} s")
     print("  ".join(h.rjust(width[h]) for h in heads))
     for r in rows:
         print("  ".join(r[h].rjust(width[h]) for h in heads))

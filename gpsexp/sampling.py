@@ -8,12 +8,11 @@ Commanded versus applied actions. The controller commands u_t; MuJoCo clamps it 
 actuators' ctrlrange before applying it. A batch keeps both: ``U_cmd`` (what the controller
 commanded: the variable of the controller's Gaussian p(u|x) and of its KL) and ``U``, the action
 the algorithms fit the dynamics to and evaluate the cost on. ``U`` is chosen by the task option
-``actions`` (conf/task/*.yaml): ``commanded`` (U = U_cmd: the fitted dynamics map what the
+``actions`` (conf/task/*.yaml; the Task protocol's default is ``commanded``): ``commanded`` (U = U_cmd: the fitted dynamics map what the
 controller outputs to x_{t+1}, clamp included, so the LQR's model and its controller speak about
 the same variable) or ``applied`` (U = clip(U_cmd): the fitted dynamics see the actions the plant
 really applied; the default: measured better on the octopus, whose learned activations often sit
-at their limits, and on par on peg3d). Tasks without the option (simple test tasks) behave as
-``commanded``.
+at their limits, and on par on peg3d).
 """
 from __future__ import annotations
 
@@ -85,24 +84,10 @@ def smooth_noise(rng: np.random.Generator, N: int, T: int, dU: int, sigma: float
 
 
 def rollout(task, cond, act: Callable[[int, np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """One rollout with action function act(t, x) -> u; returns X (T, dX), U (T, dU) (commanded).
-
-    The last action U[T-1] is recorded but not simulated (no state follows it).  A task with its
-    own ``rollout(cond, act)`` (``MujocoTask``: the same loop, tighter) runs it.
-    """
-    fast = getattr(task, "rollout", None)
-    if fast is not None:
-        return fast(cond, act)
-    T = task.T
-    X = np.empty((T, task.dX))
-    U = np.empty((T, task.dU))
-    x = task.reset(cond)
-    for t in range(T):
-        X[t] = x
-        U[t] = act(t, x)
-        if t < T - 1:
-            x = task.step(U[t])
-    return X, U
+    """One rollout with action function act(t, x) -> u; returns X (T, dX), U (T, dU) (commanded):
+    ``task.rollout`` (the Task protocol's loop, or a task's tighter one). The last action U[T-1]
+    is recorded but not simulated (no state follows it)."""
+    return task.rollout(cond, act)
 
 
 def _check_noise(task, noise) -> np.ndarray:
@@ -116,15 +101,9 @@ def _batch(task, cond, X: np.ndarray, U_cmd: np.ndarray, noise: np.ndarray,
            kinematics: bool = False) -> SampleBatch:
     """Cost and metric of rollouts (X, U_cmd) on the actions the task's ``actions`` option picks;
     ``kinematics``: keep the task's ``batch_kinematics`` (where it has them) in the batch."""
-    if getattr(task, "actions", "commanded") == "applied":
-        U = task.applied_actions(U_cmd)
-    else:
-        U = U_cmd
-    kin = task.batch_kinematics(X, cond) if kinematics and hasattr(task, "batch_kinematics") else None
-    if hasattr(task, "evaluate"):  # one kinematics pass for both (kin: the one already made)
-        cost, metric = task.evaluate(X, U, cond) if kin is None else task.evaluate(X, U, cond, kin=kin)
-    else:
-        cost, metric = task.cost(X, U, cond), task.metric(X, cond)
+    U = task.applied_actions(U_cmd) if task.actions == "applied" else U_cmd
+    kin = task.batch_kinematics(X, cond) if kinematics else None
+    cost, metric = task.evaluate(X, U, cond, kin=kin)  # one kinematics pass for both
     return SampleBatch(X, U, task.observe(X), cost, metric, noise, U_cmd, kin)
 
 
@@ -139,10 +118,7 @@ def sample_controller(task, cond, ctrl: LinearGaussianController, noise: np.ndar
     Xs, Us = [], []
     for xi in noise:
         ff = ctrl.k + np.einsum("tij,tj->ti", ctrl.chol, xi) if xi.any() else ctrl.k  # zeros: evaluation
-        if hasattr(task, "rollout_linear"):  # the same loop with the action formed in place
-            X, U = task.rollout_linear(cond, K, ff)
-        else:
-            X, U = rollout(task, cond, lambda t, x: K[t] @ x + ff[t])
+        X, U = task.rollout_linear(cond, K, ff)
         Xs.append(X)
         Us.append(U)
     return _batch(task, cond, np.stack(Xs), np.stack(Us), noise, kinematics)
@@ -155,7 +131,7 @@ def sample_policy(task, cond, policy: Policy, noise: np.ndarray, kinematics: boo
     noise = _check_noise(task, noise)
     Xs, Us = [], []
     for xi in noise:
-        X, U = rollout(task, cond, lambda t, x: np.asarray(policy.act(task.observe(x), xi[t]), dtype=np.float64))
+        X, U = task.rollout(cond, lambda t, x: np.asarray(policy.act(task.observe(x), xi[t]), dtype=np.float64))
         Xs.append(X)
         Us.append(U)
     return _batch(task, cond, np.stack(Xs), np.stack(Us), noise, kinematics)

@@ -48,7 +48,7 @@ def stall_message(metric: str, values, goal: str, margin: float, window: int, su
 def settings(task, resolved: dict) -> dict:
     """{"margin", "success", "window"} of a task (its metric's stall_margin and success) and a
     resolved config (stall_iterations)."""
-    return {"margin": getattr(task, "metric_stall_margin", None), "success": getattr(task, "metric_success", None),
+    return {"margin": task.metric_stall_margin, "success": task.metric_success,
             "window": int(resolved.get("stall_iterations") or 0)}
 
 

@@ -10,15 +10,15 @@ from omegaconf import OmegaConf
 from pyinstrument import Profiler
 
 from gpsexp.algos.lqr import LQR
+from gpsexp.config import compose
 from gpsexp.tasks import make_task
 
 name, iters = sys.argv[1], int(sys.argv[2])
 prior = sys.argv[3] if len(sys.argv) > 3 else "gmm"
 N = int(sys.argv[4]) if len(sys.argv) > 4 else 5
-task = make_task(OmegaConf.to_container(OmegaConf.load(f"conf/task/{name}.yaml")))
-pcfg = OmegaConf.to_container(OmegaConf.load(f"conf/prior/{prior}.yaml"))
-acfg = OmegaConf.to_container(OmegaConf.load("conf/algo/lqr.yaml"))
-algo = LQR(task, acfg, pcfg, N, np.random.default_rng(0))
+cfg = OmegaConf.to_container(compose([f"task={name}", "algo=lqr", f"prior={prior}"]), resolve=True)
+task = make_task(cfg["task"])
+algo = LQR(task, cfg["algo"], cfg["prior"], N, np.random.default_rng(0))
 prof = Profiler()
 prof.start()
 for i in range(iters):

@@ -11,10 +11,10 @@ import numpy as np
 
 from gpsexp import lqg
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
-from gpsexp.tasks.base import Condition
+from gpsexp.tasks.base import Condition, Task
 
 
-class LinearTask:
+class LinearTask(Task):
     """T time steps, action weight r, initial controller u = -x_0 - 0.5 x_1 + N(0, init_var)."""
 
     metric_name = "target_distance"

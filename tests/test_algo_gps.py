@@ -5,8 +5,11 @@ import pytest
 from omegaconf import OmegaConf
 
 from gpsexp import lqg
-from gpsexp.algos.gps import GPS, MDGPS, action_roughness
-from gpsexp.algos.local import LocalTrajectory, LQR_DEFAULTS, spawn
+from gpsexp.algos.gps import GPS, action_roughness
+from gpsexp.algos.mdgps import MDGPS
+from gpsexp.algos.base import prior_config
+from gpsexp.algos.local import LocalTrajectory, spawn
+from gpsexp.schema import LQRConfig
 from gpsexp.config import compose
 from gpsexp.tasks import make_task
 
@@ -121,7 +124,9 @@ def test_checkpoint_round_trip_is_bit_exact(variant):
     for k, v in la.metrics.items():
         if not k.startswith("time/"):
             assert lb.metrics[k] == v, k
-    np.testing.assert_array_equal(a.lam, b.lam)
+    if variant == "gps":
+        np.testing.assert_array_equal(a.lam, b.lam)
+    np.testing.assert_array_equal(a.step_weights(), b.step_weights())
     for x, y in zip(a.policy.parameters(), b.policy.parameters()):
         assert np.array_equal(x.detach().numpy(), y.detach().numpy())
 
@@ -130,11 +135,11 @@ def test_checkpoint_round_trip_is_bit_exact(variant):
     ("algo.alpha=-1", "alpha"),
     ("algo.policy_kl=badmm", "policy_kl"),
     ("algo.policy.hidden=[0]", "hidden"),
-    ("+algo.policy.width=40", "unknown option"),
+    ("+algo.policy.width=40", r"unknown config key 'algo.policy.width'; allowed: activation, batch_size"),
     ("algo.policy.activation=sigmoid", "activation"),
     ("algo.lambda0=-0.1", "lambda0"),
     ("algo.augment_stride=0", "augment_stride"),
-    ("algo.policy.train_dtype=float16", "algo.policy.train_dtype: expected one of float32, float64, got 'float16'"),
+    ("algo.policy.train_dtype=float16", "algo.policy.train_dtype='float16' is not allowed: use one of float32, float64"),
 ])
 def test_bad_input_is_one_line(override, match):
     task, algo, prior, N = _setup(override)
@@ -153,15 +158,15 @@ def test_task_without_training_conditions_is_refused():
 def test_same_seed_same_noise_whatever_the_prior():
     """Common random numbers: the exploration noise of a condition depends only on the seed."""
     task, _, _, _ = _setup()
-    cfg = dict(LQR_DEFAULTS)
-    gmm = LocalTrajectory(task, 1, cfg, {"name": "gmm"}, np.random.default_rng(7))
-    none = LocalTrajectory(task, 1, cfg, {"name": "none"}, np.random.default_rng(7))
+    cfg = LQRConfig()
+    gmm = LocalTrajectory(task, 1, cfg, prior_config({"name": "gmm"}), np.random.default_rng(7))
+    none = LocalTrajectory(task, 1, cfg, prior_config({"name": "none"}), np.random.default_rng(7))
     for _ in range(2):
         b1, b2 = gmm.sample(4), none.sample(4)
         np.testing.assert_array_equal(b1.noise, b2.noise)
         gmm.fit(b1)  # the GMM draws from its own stream
         none.fit(b2)
-    other = LocalTrajectory(task, 0, cfg, {"name": "gmm"}, np.random.default_rng(7))
+    other = LocalTrajectory(task, 0, cfg, prior_config({"name": "gmm"}), np.random.default_rng(7))
     assert not np.array_equal(other.sample(4).noise, gmm.sample(4).noise)  # conditions differ
 
 
@@ -184,7 +189,7 @@ def test_augmented_training_set_thins_earlier_iterations_and_keeps_their_weight(
                         or {"loss_after": 0.0, "iterations": 0})
     T, dU = task.T, task.dU
     alg.lam[1] = 2.0 * alg.lam[0].mean()  # uniform in t for condition 1 (the total weight below)
-    alg._train_policy(batches, [lt.ctrl for lt in alg.trajs], first=False)
+    alg.train_policy(batches, [lt.ctrl for lt in alg.trajs], first=False)
     rows = []  # (state, t, weight, condition) in the order the training set must have
     for m, (lt, b) in enumerate(zip(alg.trajs, batches)):
         rows += [(b.X[n, t], t, 1.0, m) for n in range(N) for t in range(T)]
@@ -253,8 +258,8 @@ def test_mdgps_step_is_anchored_at_the_policy_linearization(monkeypatch):
     alg = MDGPS(task, algo, prior, N, np.random.default_rng(3))
     alg.iterate()
     lins, anchors = [], []
-    lin0, step0 = alg._linearize, local.trajopt.kl_step
-    monkeypatch.setattr(alg, "_linearize", lambda *a: lins.extend(lin0(*a)) or lins)
+    lin0, step0 = alg.linearize, local.trajopt.kl_step
+    monkeypatch.setattr(alg, "linearize", lambda *a: lins.extend(lin0(*a)) or lins)
     monkeypatch.setattr(local.trajopt, "kl_step", lambda prev, *a, **k: anchors.append(prev) or step0(prev, *a, **k))
     old = [lt.ctrl for lt in alg.trajs]
     alg.iterate()
@@ -278,8 +283,8 @@ def test_mdgps_step_rule_measures_the_policy_linearizations():
     alg = MDGPS(task, algo, prior, N, np.random.default_rng(3))
     alg.iterate()
     seen = {}
-    lin0 = alg._linearize
-    alg._linearize = lambda *a: seen.setdefault("lins", lin0(*a))
+    lin0 = alg.linearize
+    alg.linearize = lambda *a: seen.setdefault("lins", lin0(*a))
     fit0 = [lt.fit for lt in alg.trajs]
     for i, lt in enumerate(alg.trajs):
         lt.fit = (lambda f, i: lambda b: seen.setdefault(f"model{i}", f(b)))(fit0[i], i)
@@ -295,7 +300,7 @@ def test_mdgps_step_rule_measures_the_policy_linearizations():
 
 
 @pytest.mark.parametrize("override, match", [
-    ("+algo.alpha=10", "unknown option"),
+    ("+algo.alpha=10", "unknown config key 'algo.alpha'"),
     ("algo.policy_prior=badmm", "policy_prior"),
     ("algo.augment_iterations=-1", "augment_iterations"),
 ])
@@ -358,8 +363,8 @@ def test_the_s_step_fits_the_controllers_the_algorithm_names_through_the_observa
         got.update(obs=obs.copy(), mu=mu.copy())
         return real(pol, obs, mu, prec, wt, **kw)
 
-    orig = alg._train_policy
-    alg._train_policy = lambda batches, targets, first: (got.update(batches=batches), orig(batches, targets, first))[1]
+    orig = alg.train_policy
+    alg.train_policy = lambda batches, targets, first: (got.update(batches=batches), orig(batches, targets, first))[1]
     monkeypatch.setattr(policy_mod, "train_policy", capture)
     sampling = [copy.deepcopy(lt.ctrl) for lt in alg.trajs]
     alg.iterate()

@@ -15,15 +15,15 @@ import pytest
 import scipy.linalg
 from omegaconf import OmegaConf
 
-from gpsexp.algos.ilqg import ILQG, ILQG_DEFAULTS, backward_pass
+from gpsexp.algos.ilqg import ILQG, backward_pass
 from gpsexp.lingauss import LinearGaussianController, QuadraticCost
 from gpsexp.tasks import make_task
-from gpsexp.tasks.base import Condition
+from gpsexp.tasks.base import Condition, Task
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
-class LQTask:
+class LQTask(Task):
     """x' = A x + B u, l = 1/2 x^T Q x + 1/2 u^T R u (every step), x0 fixed: the task protocol
     as far as iLQG and the sampler use it."""
 
@@ -96,7 +96,7 @@ def optimal_rollout(task, K):
 
 
 def make(task, **cfg):
-    return ILQG(task, {**ILQG_DEFAULTS, **cfg}, {"name": "none"}, 1, np.random.default_rng(0))
+    return ILQG(task, cfg, {"name": "none"}, 1, np.random.default_rng(0))  # the schema's defaults
 
 
 def test_one_unregularized_iteration_is_the_riccati_solution():
@@ -158,7 +158,7 @@ def reach2d():
 
 
 def test_cost_decreases_monotonically_on_reach2d(reach2d):
-    cfg = OmegaConf.to_container(OmegaConf.load(CONF / "algo" / "ilqg.yaml"), resolve=True)  # init_noise: the task default (none here: 0.0)
+    cfg = {}  # the schema's defaults (init_noise: the task default, none here: 0.0)
     algo = ILQG(reach2d, cfg, {"name": "gmm"}, 5, np.random.default_rng(0))  # prior=gmm ignored
     J0 = algo.conds[0].J
     logs = [algo.iterate() for _ in range(8)]

@@ -1,6 +1,7 @@
 """algo=lqr (Section 3): convergence on reach2d, checkpoint round trip, step-size adaptation."""
 from __future__ import annotations
 
+import dataclasses
 import pickle
 from pathlib import Path
 
@@ -10,11 +11,12 @@ from omegaconf import OmegaConf
 
 from gpsexp import trajopt
 from gpsexp.algos.lqr import LQR
+from gpsexp.schema import LQRConfig
 from gpsexp.tasks import make_task
 from tests import lq_task
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
-ALGO = {k: v for k, v in OmegaConf.to_container(OmegaConf.load(CONF / "algo" / "lqr.yaml")).items()}
+ALGO = dataclasses.asdict(LQRConfig())  # the CLI's defaults of algo=lqr
 
 
 def _m(log, name):
@@ -47,7 +49,7 @@ def test_reach2d_converges_within_10_iterations(reach):
 
 
 def test_state_dict_round_trip_continues_identically(reach):
-    cfg = {"name": "gmm", "max_clusters": 4, "min_samples_per_cluster": 20, "max_samples": 10}
+    cfg = {"name": "gmm", "max_clusters": 4, "min_samples_per_cluster": 20, "max_trajectories": 10}
     a = LQR(reach, ALGO, cfg, samples=3, rng=np.random.default_rng(5))
     for _ in range(2):
         a.iterate()

@@ -9,17 +9,21 @@ from gpsexp import cli
     [
         ("task=nope", r"unknown task 'nope'; allowed: .*peg2d.*reach2d"),
         ("algo=xyz", r"unknown algo 'xyz'; allowed: .*lqr"),
-        ("prior=foo", r"unknown prior 'foo'; allowed: gmm, none"),
-        ("samples=0", r"samples=0 is not allowed: samples must be a positive integer"),
+        ("prior=foo", r"unknown prior 'foo'; allowed: gmm, none, window"),
+        ("samples=0", r"samples=0 is not allowed: use an integer >= 1"),
         ("samples=-3", r"samples=-3 is not allowed"),
         ("samples=abc", r"samples='abc' is not allowed"),
-        ("iterations=0", r"iterations=0 is not allowed: iterations must be a positive integer"),
+        ("iterations=0", r"iterations=0 is not allowed: use an integer >= 1"),
         ("seeds=0", r"seeds=0 is not allowed"),
         ("sampels=5", r"unknown config key 'sampels'; did you mean 'samples'\?"),
         ("algo.kl_stpe=1", r"unknown config key 'algo.kl_stpe'; did you mean 'algo.kl_step'\?"),
-        ("algo.kl_step=-1", r"algo.kl_step=-1 is not allowed: it must be a positive number"),
-        # an existing key that cannot take the value: Hydra's reason and hint, not "unknown key"
-        ('tags={figure: "1"}', r"^gpsexp: error: Could not override 'tags'\. To append to your config use \+tags="),
+        ("algo.kl_step=-1", r"algo.kl_step=-1.0 is not allowed: use a number > 0"),
+        ("algo.kl_step=nan", r"algo.kl_step=nan is not allowed: use a number > 0"),
+        ("tags=3", r"^gpsexp: error: tags is not allowed: use a mapping"),
+        ("+preset=gmm50", r"unknown preset 'gmm50'; allowed: cem100, .*gmm5, "),
+        ("algo.policy.hidden=[0]", r"unknown config key 'algo.policy' \(a key of algo=gps, algo=mdgps, algo=reps and 5 more\) \(keys of algo: eta_max, "),
+        ("algo.noise_renormalize=3", r"algo.noise_renormalize=3 is not allowed: use true or false"),
+        ("task.conditions=[]", r"task.conditions=\[\] is not allowed: use a non-empty list"),
         ("tracking_uri=http://127.0.0.1:9", r"tracking URI http://127.0.0.1:9 is unreachable"),
         ("tracking_uri=ftp://x", r"unknown scheme"),
         ("task.T=abc", r"task.T='abc' is not allowed"),
@@ -48,15 +52,16 @@ def test_bad_task_parameter_is_reported(capsys, tmp_path):
     with pytest.raises(SystemExit) as exc:
         cli.main(["task=reach2d", "+task.bogus=1", f"output_root={tmp_path}"])
     assert exc.value.code == 2
-    assert "unknown task parameters ['bogus']" in capsys.readouterr().err
+    assert "unknown config key 'task.bogus' (keys of task: T, actions," in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
     "overrides, expected",
     [
-        (["prior=none", "prior.window=-1"], r"window: must be an integer >= 0, got -1"),
-        (["prior=none", "+prior.strength=2"], r"prior=none: unknown parameters \['strength'\]; allowed: window"),
-        (["prior=window", "+prior.bogus=1"], r"unexpected keyword argument 'bogus'"),
+        (["prior=none", "prior.window=-1"], r"prior.window=-1 is not allowed: use an integer >= 0"),
+        (["prior=none", "+prior.strength=2"], r"unknown config key 'prior.strength' \(a key of prior=gmm, prior=window\) \(keys of prior: name, window\)"),
+        (["prior=window", "+prior.bogus=1"], r"unknown config key 'prior.bogus' \(keys of prior: max_trajectories, name, strength, window\)"),
+        (["prior=gmm", "prior.max_samples=5"], r"unknown config key 'prior.max_samples'"),
     ],
 )
 def test_bad_prior_parameters_fail_before_any_run(overrides, expected, capsys, tmp_path):
@@ -66,7 +71,7 @@ def test_bad_prior_parameters_fail_before_any_run(overrides, expected, capsys, t
         cli.main(["task=reach2d", *overrides, f"output_root={tmp_path}"])
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("gpsexp: error: task/algo/prior config: ") and re.search(expected, err), err
+    assert err.startswith("gpsexp: error: ") and re.search(expected, err), err
     assert not (tmp_path / "mlflow.db").exists()
 
 
@@ -88,12 +93,12 @@ def test_each_override_combination_is_composed_once(monkeypatch, capsys, tmp_pat
 @pytest.mark.parametrize(
     "overrides, expected",
     [
-        (["algo=gps", "algo.policy.activation=foo"], r"algo\.policy\.activation='foo' is not allowed; allowed: softplus, relu, tanh"),
+        (["algo=gps", "algo.policy.activation=foo"], r"algo\.policy\.activation='foo' is not allowed: use one of softplus, relu, tanh"),
         (["algo=gps", "algo.policy.hidden=[0]"], r"algo\.policy\.hidden=\[0\] is not allowed"),
-        (["algo=mdgps", "algo.policy.optimizer=sgd"], r"algo\.policy\.optimizer='sgd' is not allowed; allowed: lbfgs, adam"),
-        (["algo=gps", "algo.policy.lr=0"], r"algo\.policy\.lr=0 is not allowed"),
+        (["algo=mdgps", "algo.policy.optimizer=sgd"], r"algo\.policy\.optimizer='sgd' is not allowed: use one of lbfgs, adam"),
+        (["algo=gps", "algo.policy.lr=0"], r"algo\.policy\.lr=0\.0 is not allowed: use a number > 0"),
         (["algo=gps", "algo.policy.ent_reg=1.5"], r"algo\.policy\.ent_reg=1\.5 is not allowed"),
-        (["algo=rwr_nn", "algo.network.init_std=-1"], r"algo\.network\.init_std=-1 is not allowed"),
+        (["algo=rwr_nn", "algo.network.init_std=-1"], r"algo\.network\.init_std=-1\.0 is not allowed"),
     ],
 )
 def test_nested_config_errors_name_the_full_key_before_any_task_is_built(overrides, expected, capsys, tmp_path,

@@ -65,11 +65,30 @@ def test_readme_is_short():
 
 @pytest.mark.parametrize("group", ["task", "algo", "prior", "preset"])
 def test_every_config_option_is_in_the_readme_tables(group):
-    """Each conf/<group>/*.yaml option appears, in backticks, in a table row of the README."""
+    """Each option of a config group (its YAML files and its schema entries) appears, in
+    backticks, in a table row of the README."""
+    from gpsexp.config import group_options
+
     rows = "\n".join(line for line in README.splitlines() if line.startswith("|"))
     named = set(re.findall(r"`([a-z0-9_]+)`", rows))
-    options = sorted(p.stem for p in (ROOT / "conf" / group).glob("*.yaml"))
-    assert options and not set(options) - named, f"conf/{group} options missing from the README's tables: {sorted(set(options) - named)}"
+    options = group_options(group)
+    assert options and not set(options) - named, f"{group} options missing from the README's tables: {sorted(set(options) - named)}"
+
+
+def test_configuration_page_is_generated_from_the_schema():
+    """docs/configuration.md is exactly what the schema generates (python -m gpsexp.schema.docs):
+    every key of every group with its type, default and meaning."""
+    from gpsexp.schema import ALGOS, PRIORS, Config, PolicyConfig, TaskConfig, rows
+    from gpsexp.schema.docs import markdown
+
+    page = (ROOT / "docs" / "configuration.md").read_text()
+    assert page == markdown(), "docs/configuration.md is stale: python -m gpsexp.schema.docs > docs/configuration.md"
+    keys = [k for s in (Config, TaskConfig, PolicyConfig, *ALGOS.values(), *PRIORS.values()) for k, *_ in rows(s)]
+    assert len(keys) > 150
+    for key in keys:
+        leaf = key.rsplit(".", 1)[-1]
+        assert f".{leaf}`" in page or f"`{leaf}`" in page, key
+    assert not re.search(r"\| `[\w.]*_target_` \|", page)  # no internals among the keys
 
 
 def test_no_first_person_singular():

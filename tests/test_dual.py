@@ -7,7 +7,8 @@ from omegaconf import OmegaConf
 
 from gpsexp import lqg
 from gpsexp.algos import dual
-from gpsexp.algos.gps import GPS, MDGPS
+from gpsexp.algos.gps import GPS
+from gpsexp.algos.mdgps import MDGPS
 from gpsexp.config import compose
 from gpsexp.tasks import make_task
 
@@ -107,7 +108,7 @@ def test_lambda_sequence_of_each_rule_matches_a_hand_computation(rule):
             term = lt.prev.policy  # the term the kept C-step used
             if rule == "relative":  # stored in cost units: eta lambda, eta of the step
                 np.testing.assert_allclose(term.lam, lt.eta * lam0[m], rtol=1e-12)
-                assert lt.eta > alg.cfg["eta_min"]
+                assert lt.eta > alg.cfg.eta_min
             elif rule == "relative_before":
                 np.testing.assert_allclose(term.lam, lt.eta * alg.lam[m], rtol=1e-12)
             elif rule in ("before_update", "reference"):
@@ -153,8 +154,8 @@ def test_inner_iterations_fit_the_new_controllers_and_step_from_the_sampling_one
     alg = GPS(task, algo, prior, 5, np.random.default_rng(0))
     sampled = [lt.ctrl for lt in alg.trajs]
     got = []
-    orig = alg._train_policy
-    alg._train_policy = lambda batches, targets, first: (got.append(list(targets)), orig(batches, targets, first))[1]
+    orig = alg.train_policy
+    alg.train_policy = lambda batches, targets, first: (got.append(list(targets)), orig(batches, targets, first))[1]
     alg.iterate()
     assert len(got) == 2
     assert all(a is b for a, b in zip(got[0], sampled))  # the first S-step: the controllers that sampled
@@ -168,7 +169,7 @@ def test_inner_iterations_fit_the_new_controllers_and_step_from_the_sampling_one
 def test_s_step_targets_are_the_controllers_the_algorithm_names(cls):
     """GPS fits the controllers that sampled (Algorithm 1: step 4 before step 5), MDGPS the new
     ones (the S-step after the C-step)."""
-    task, algo, prior = _setup(algo=cls.NAME)
+    task, algo, prior = _setup(algo=cls.Config.name)
     alg = cls(task, algo, prior, 5, np.random.default_rng(0))
     for _ in range(2):
         sampled = [lt.ctrl for lt in alg.trajs]
@@ -180,15 +181,17 @@ def test_s_step_targets_are_the_controllers_the_algorithm_names(cls):
 
 
 @pytest.mark.parametrize("bad, msg", [
-    ("algo.dual_update=sideways", "algo.dual_update='sideways' is not allowed; allowed: paper"),
-    ("algo.inner_iterations=0", "algo.inner_iterations=0 is not allowed"),
+    ("algo.dual_update=sideways", "algo.dual_update='sideways' is not allowed: use one of paper, before_update"),
+    ("algo.inner_iterations=0", "algo.inner_iterations=0 is not allowed: use an integer >= 1"),
     ("algo.relative_lambda=3", "algo.relative_lambda=3 is not allowed: use true or false"),
-    ("algo.lg_step_schedule=[0.1,-1]", "algo.lg_step_schedule=[0.1, -1] is not allowed"),
+    ("algo.lg_step_schedule=[0.1,-1]", "algo.lg_step_schedule=[0.1, -1.0] is not allowed: use a non-empty list"),
 ])
 def test_bad_dual_options_are_one_line(bad, msg):
-    task, algo, prior = _setup(bad)
-    with pytest.raises(ValueError, match=msg.replace("[", r"\[").replace("]", r"\]")):
-        GPS(task, algo, prior, 5, np.random.default_rng(0))
+    from gpsexp.config import ConfigError, check_overrides
+
+    with pytest.raises(ConfigError, match=msg.replace("[", r"\[").replace("]", r"\]")) as exc:
+        check_overrides(["task=reach2d", "algo=gps", bad])
+    assert "\n" not in str(exc.value)
 
 
 def test_default_alpha_and_the_papers_presets():

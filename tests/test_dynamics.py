@@ -452,7 +452,7 @@ def test_window_prior_buffer_and_moments():
     rng = np.random.default_rng(13)
     T, w = 15, 3
     sysp = _drifting_system(rng, T, period=30.0)
-    prior = dynamics.WindowPrior(max_samples=10, window=w, strength=2.0, min_var=1e-4)
+    prior = dynamics.WindowPrior(max_trajectories=10, window=w, strength=2.0, min_var=1e-4)
     batches = [_sample_lg(rng, *sysp, 4, 2) for _ in range(3)]
     for X, U in batches:
         prior.update(X, U)
@@ -474,7 +474,7 @@ def test_window_prior_buffer_and_moments():
         np.testing.assert_array_equal(one.mu0, niw.mu0[t])
         np.testing.assert_array_equal(one.Phi, niw.Phi[t])
     # with a single buffered trajectory and w = 0, Phi is the ridge only: still PD
-    p1 = dynamics.WindowPrior(max_samples=1, window=0).update(*batches[0])
+    p1 = dynamics.WindowPrior(max_trajectories=1, window=0).update(*batches[0])
     assert p1.n_trajectories == 1
     assert np.linalg.eigvalsh(p1.eval_batch(pts).Phi).min() > 0
 
@@ -499,7 +499,7 @@ def test_window_prior_beats_no_prior_3x():
 def test_window_prior_state_dict_round_trip():
     rng = np.random.default_rng(15)
     sysp = _drifting_system(rng, 10, period=20.0)
-    p = dynamics.WindowPrior(max_samples=7, window=2, strength=0.5, min_var=1e-3)
+    p = dynamics.WindowPrior(max_trajectories=7, window=2, strength=0.5, min_var=1e-3)
     p.update(*_sample_lg(rng, *sysp, 5, 2))
     q = dynamics.WindowPrior().load_state_dict(p.state_dict())
     more = _sample_lg(rng, *sysp, 4, 2)
@@ -507,7 +507,7 @@ def test_window_prior_state_dict_round_trip():
     q.update(*more)
     pts = dynamics.dynamics_points(*more).transpose(1, 0, 2)
     a, b = p.eval_batch(pts), q.eval_batch(pts)
-    assert (q.max_samples, q.window, q.strength, q.min_var) == (7, 2, 0.5, 1e-3)
+    assert (q.max_trajectories, q.window, q.strength, q.min_var) == (7, 2, 0.5, 1e-3)
     np.testing.assert_array_equal(a.mu0, b.mu0)
     np.testing.assert_array_equal(a.Phi, b.Phi)
     np.testing.assert_array_equal(p.x0, q.x0)
@@ -524,8 +524,8 @@ def test_window_validation_errors():
             dynamics.fit(X, U, window=bad)
     with pytest.raises(ValueError, match="window: must be an integer >= 0, got -2"):
         dynamics.WindowPrior(window=-2)
-    with pytest.raises(ValueError, match="max_samples: must be an integer >= 1, got 0"):
-        dynamics.WindowPrior(max_samples=0)
+    with pytest.raises(ValueError, match="max_trajectories: must be an integer >= 1, got 0"):
+        dynamics.WindowPrior(max_trajectories=0)
     with pytest.raises(ValueError, match="strength: must be finite and > 0"):
         dynamics.WindowPrior(strength=0.0)
     with pytest.raises(ValueError, match="min_var: must be finite and >= 0"):
@@ -553,24 +553,30 @@ def test_window_validation_errors():
 
 
 def test_lqr_builds_and_passes_the_priors():
-    from gpsexp.algos.local import LQR_DEFAULTS, LocalTrajectory, make_dynamics_prior
+    """Each prior option's config builds its object (hydra.utils.instantiate from _target_); a
+    plain dict names its option by name; bad options and keys are one line naming the key."""
+    from gpsexp.algos.base import prior_config
+    from gpsexp.algos.local import LocalTrajectory, build_prior
+    from gpsexp.checks import ConfigError
+    from gpsexp.schema import LQRConfig
+    from gpsexp.tasks import Task as TaskProtocol
 
-    assert make_dynamics_prior({"name": "none"}, None) == (None, 0)
-    assert make_dynamics_prior({"name": "none", "window": 3}, None) == (None, 3)
-    with pytest.raises(ValueError, match="prior=none: unknown parameters"):
-        make_dynamics_prior({"name": "none", "strength": 1.0}, None)
-    p, w = make_dynamics_prior({"name": "window", "max_samples": 6, "window": 1, "strength": 2.0}, None)
-    assert w == 0
-    assert isinstance(p, dynamics.WindowPrior) and (p.max_samples, p.window, p.strength) == (6, 1, 2.0)
-    with pytest.raises(ValueError, match="allowed: gmm, none, window"):
-        make_dynamics_prior({"name": "oracle"}, None)
+    none = build_prior(prior_config({"name": "none"}), None)
+    assert isinstance(none, dynamics.NoPrior) and none.window == 0
+    assert build_prior(prior_config({"name": "none", "window": 3}), None).window == 3
+    with pytest.raises(ConfigError, match=r"unknown config key 'prior.strength'; allowed: name, window"):
+        prior_config({"name": "none", "strength": 1.0})
+    p = build_prior(prior_config({"name": "window", "max_trajectories": 6, "window": 1, "strength": 2.0}), None)
+    assert isinstance(p, dynamics.WindowPrior) and (p.max_trajectories, p.window, p.strength) == (6, 1, 2.0)
+    with pytest.raises(ConfigError, match="allowed: none, gmm, window"):
+        prior_config({"name": "oracle"})
     rng = np.random.default_rng(17)
     X, U = _sample_lg(rng, *_drifting_system(rng, 10, period=20.0), 3, 2)
 
     class Batch:
         pass
 
-    class Task:
+    class Task(TaskProtocol):
         conditions = [None]
         T, dU = 10, 2
 
@@ -582,11 +588,11 @@ def test_lqr_builds_and_passes_the_priors():
 
     batch = Batch()
     batch.X, batch.U = X, U
-    cfg = {**LQR_DEFAULTS, "regularization": 1e-6}
-    lt = LocalTrajectory(Task(), 0, cfg, {"name": "none", "window": 2}, np.random.default_rng(0))
+    cfg = LQRConfig(regularization=1e-6)
+    lt = LocalTrajectory(Task(), 0, cfg, prior_config({"name": "none", "window": 2}), np.random.default_rng(0))
     dyn, _ = lt.fit(batch)
     np.testing.assert_array_equal(dyn.Fm, dynamics.fit(X, U, window=2).Fm)
-    lt = LocalTrajectory(Task(), 0, cfg, {"name": "window", "window": 1}, np.random.default_rng(0))
+    lt = LocalTrajectory(Task(), 0, cfg, prior_config({"name": "window", "window": 1}), np.random.default_rng(0))
     dyn, _ = lt.fit(batch)
     assert lt.prior.n_trajectories == 3  # the batch joined the buffer before the fit
     ref = dynamics.WindowPrior(window=1).update(X, U)

@@ -319,9 +319,9 @@ def _rollouts(rng, N, T=12, dX=3, dU=2):
     return X, U
 
 
-def test_prior_buffer_keeps_exactly_max_samples():
+def test_prior_buffer_keeps_exactly_max_trajectories():
     rng = np.random.default_rng(13)
-    prior = GMMPrior(max_samples=7, min_samples_per_cluster=10, rng=np.random.default_rng(0))
+    prior = GMMPrior(max_trajectories=7, min_samples_per_cluster=10, rng=np.random.default_rng(0))
     batches = [_rollouts(rng, 3) for _ in range(4)]
     for i, (X, U) in enumerate(batches):
         prior.update(X, U)
@@ -336,7 +336,7 @@ def test_prior_buffer_keeps_exactly_max_samples():
 def test_prior_K_from_data_size(N, expected):
     # P = N * (T-1) = 11 N points, K = clip(floor(P / 10), 2, 20)
     rng = np.random.default_rng(14)
-    prior = GMMPrior(max_clusters=20, min_samples_per_cluster=10, max_samples=50,
+    prior = GMMPrior(max_clusters=20, min_samples_per_cluster=10, max_trajectories=50,
                      rng=np.random.default_rng(0))
     X, U = _rollouts(rng, N)
     prior.update(X, U)

@@ -6,7 +6,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from gpsexp.algos.gps import GPS, MDGPS
+from gpsexp.algos.gps import GPS
+from gpsexp.algos.mdgps import MDGPS
 from gpsexp.config import compose
 from gpsexp.tasks import make_task
 
@@ -45,8 +46,8 @@ def test_on_policy_samples_come_from_the_policy_and_are_the_counted_samples():
         lt.fit = lambda batch, fit=fit: (seen.append(batch), fit(batch))[1]
         lt.sample = lambda n, sample=sample: (controller_calls.append(n), sample(n))[1]
     trained = {}
-    orig = alg._train_policy
-    alg._train_policy = lambda batches, targets, first: (trained.update(X=[b.X for b in batches]),
+    orig = alg.train_policy
+    alg.train_policy = lambda batches, targets, first: (trained.update(X=[b.X for b in batches]),
                                                          orig(batches, targets, first))[1]
     log = alg.iterate()
     assert controller_calls == []  # no controller rollout was a sample
@@ -83,6 +84,8 @@ def test_on_policy_mdgps_learns_on_reach2d():
 
 
 def test_sample_on_policy_with_gps_is_one_line():
-    task, algo, prior = _setup("algo.sample_on_policy=true", algo="gps")
-    with pytest.raises(ValueError, match=r"^algo.sample_on_policy=true is not supported by algo=gps"):
-        GPS(task, algo, prior, 5, np.random.default_rng(0))
+    """algo=gps samples from its controllers (Algorithm 1): the key is MDGPS's, and the line says so."""
+    from gpsexp.config import ConfigError, check_overrides
+
+    with pytest.raises(ConfigError, match=r"^unknown config key 'algo.sample_on_policy' \(a key of algo=mdgps\)"):
+        check_overrides(["task=reach2d", "algo=gps", "algo.sample_on_policy=true"])

@@ -19,8 +19,8 @@ def test_wheel_contains_conf_and_assets_and_finds_them(tmp_path):
                     "-w", str(tmp_path), "-q"], check=True, capture_output=True, timeout=300)
     wheel = next(tmp_path.glob("gpsexp-*.whl"))
     names = set(zipfile.ZipFile(wheel).namelist())
-    for f in ("gpsexp/conf/config.yaml", "gpsexp/conf/task/peg2d.yaml", "gpsexp/conf/algo/lqr.yaml",
-              "gpsexp/conf/prior/gmm.yaml", "gpsexp/tasks/assets/peg2d.xml"):
+    for f in ("gpsexp/conf/config.yaml", "gpsexp/conf/task/peg2d.yaml", "gpsexp/conf/preset/gmm5.yaml",
+              "gpsexp/schema/algos.py", "gpsexp/tasks/assets/peg2d.xml"):
         assert f in names, f
     target = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(target)

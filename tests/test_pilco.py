@@ -11,7 +11,9 @@ import pytest
 import torch
 
 from gpsexp import gp as G
-from gpsexp.algos.pilco import PILCO, _check_cfg, optimize_controller, saturating_target, trajectory_cost
+from gpsexp.algos.pilco import PILCO, optimize_controller, saturating_target, trajectory_cost
+from gpsexp.schema import PILCOConfig
+from gpsexp.tasks import Task
 from gpsexp.lingauss import LinearGaussianController
 from gpsexp.tasks.base import Condition
 from gpsexp.tasks.costs import StateTargetCost
@@ -199,7 +201,7 @@ def test_quadratic_forms_of_q_match_the_explicit_matrix_and_its_gradient():
 
 
 # -- a linear-quadratic problem: a double integrator driven to x = 1 -------------------------
-class LinearTask:
+class LinearTask(Task):
     """x' = A x + B u (double integrator, dt 0.1), target position 1: the saturating target is
     (1, free velocity); cost 1/2 (x_0 - 1)^2; metric |x_0(T) - 1|."""
 
@@ -223,7 +225,7 @@ class LinearTask:
         self.x = self.A @ self.x + self.B @ u
         return self.x.copy()
 
-    def evaluate(self, X, U, cond):
+    def evaluate(self, X, U, cond, kin=None):
         return 0.5 * (X[..., 0] - 1.0) ** 2, np.abs(X[:, -1, 0] - 1.0)
 
     def observe(self, X):
@@ -249,7 +251,7 @@ SMALL = {"gp_points": 80, "gp_maxiter": 50, "policy_maxiter": 10}
 
 def test_saturating_target_from_a_state_term():
     task = LinearTask()
-    xs, W = saturating_target(task, task.conditions[0], _check_cfg({"cost_width": 0.5}))
+    xs, W = saturating_target(task, task.conditions[0], PILCOConfig(cost_width=0.5))
     np.testing.assert_allclose(xs, [1.0, 0.0])
     np.testing.assert_allclose(W, np.diag([1 / 0.25, 0.0]))  # sigma_c = 0.5 * |x0 - 1|
 
@@ -328,7 +330,7 @@ def test_point_cost_target_by_inverse_kinematics():
 
     task = make_task(OmegaConf.load(conf_dir() / "task" / "reach2d.yaml"))
     cond = task.conditions[0]
-    xs, W = saturating_target(task, cond, _check_cfg({"cost_width": 0.25}))
+    xs, W = saturating_target(task, cond, PILCOConfig(cost_width=0.25))
     tip = task.kinematics(xs[None, None], cond, jacobian=False)["point"][0, 0]
     np.testing.assert_allclose(tip, cond.target, atol=1e-6)
     assert np.all(np.linalg.eigvalsh(W[:2, :2]) > 0) and np.all(W[2:] == 0)

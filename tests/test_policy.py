@@ -394,12 +394,12 @@ def test_training_keeps_existing_normalization_and_bad_arguments():
     train_policy(pol, X, mu, P, np.ones(50), iterations=2)
     assert torch.equal(pol.obs_mean, mean0)
     for kwargs, match in (
-        ({"iterations": 0}, r"iterations: must be an integer >= 1, got 0"),
-        ({"history": 2.5}, r"history: must be an integer >= 1"),
-        ({"batch_size": 0}, r"batch_size: must be an integer >= 1 or None"),
-        ({"tolerance": -1.0}, r"tolerance: must be a finite number >= 0"),
+        ({"iterations": 0}, r"iterations=0 is not allowed: use an integer >= 1"),
+        ({"history": 2.5}, r"history=2.5 is not allowed: use an integer >= 1"),
+        ({"batch_size": 0}, r"batch_size=0 is not allowed: use null or an integer >= 1"),
+        ({"tolerance": -1.0}, r"tolerance=-1.0 is not allowed: use a number >= 0"),
         ({"ent_reg": 2.0}, r"ent_reg: must be in \[0, 1\)"),
-        ({"train_dtype": "float16"}, r"train_dtype: expected one of float32, float64, got 'float16'"),
+        ({"train_dtype": "float16"}, r"train_dtype='float16' is not allowed: use one of float32, float64"),
     ):
         with pytest.raises(ValueError, match=match):
             train_policy(pol, X, mu, P, np.ones(50), **kwargs)
@@ -477,7 +477,7 @@ def test_optimizer_bad_values_are_one_line():
     rng = np.random.default_rng(24)
     X, mu, P, *_ = _linear_gaussian_data(rng, M=20)
     pol = GaussianMLP(4, 2, ())
-    for kwargs, match in (({"optimizer": "sgd"}, "optimizer='sgd' is not allowed; allowed: lbfgs, adam"),
+    for kwargs, match in (({"optimizer": "sgd"}, "optimizer='sgd' is not allowed: use one of lbfgs, adam"),
                           ({"optimizer": "adam", "lr": 0.0}, r"lr=0.0 is not allowed: use a number > 0"),
                           ({"optimizer": "adam", "weight_decay": -1.0}, "weight_decay=-1.0 is not allowed"),
                           ({"optimizer": "adam", "batch_size": 21}, "batch_size=21 is above the 20 training points")):
@@ -523,7 +523,7 @@ def test_linearization_is_in_the_state_not_the_observation():
     K_true = W @ np.diag(s) @ A
     k_true = b + W @ (s * (c - m))
 
-    prior = PolicyPrior(max_samples=20, min_samples_per_cluster=40, max_clusters=4, rng=0)
+    prior = PolicyPrior(max_trajectories=20, min_samples_per_cluster=40, max_clusters=4, rng=0)
     prior.update(Xbuf, Xbuf @ A.T + c, pol)
     X = rng.normal(size=(N, T, dX)) * 2
     npol = pol.numpy_policy()
@@ -540,7 +540,7 @@ def test_policy_prior_buffers_states_and_reevaluates_current_policy():
     rng = np.random.default_rng(15)
     T, dX, dU = 5, 3, 2
     pol = GaussianMLP(dX, dU, (4,), seed=0)
-    prior = PolicyPrior(max_samples=6, min_samples_per_cluster=5, max_clusters=3, rng=0)
+    prior = PolicyPrior(max_trajectories=6, min_samples_per_cluster=5, max_clusters=3, rng=0)
     batches = [rng.normal(size=(4, T, dX)) for _ in range(2)]
     prior.update(batches[0], None, pol)
     prior.update(batches[1], None, pol.numpy_policy())
@@ -555,7 +555,7 @@ def test_policy_prior_buffers_states_and_reevaluates_current_policy():
     assert prior.n_trajectories == 2 and np.all(prior.gmm.points[..., dX:] == 0)
     # plain-data state round trip: the same prior afterwards
     d = prior.state_dict()
-    other = PolicyPrior(max_samples=6, min_samples_per_cluster=5, max_clusters=3, rng=1).load_state_dict(d)
+    other = PolicyPrior(max_trajectories=6, min_samples_per_cluster=5, max_clusters=3, rng=1).load_state_dict(d)
     pts = np.concatenate([batches[1][0], np.zeros((T, dU))], axis=1)
     a, b = prior.eval(pts), other.eval(pts)
     np.testing.assert_array_equal(a.mu0, b.mu0)
@@ -580,30 +580,32 @@ def test_linearization_bad_input():
     with pytest.raises(ValueError, match="PolicyPrior.refresh: the buffer is empty"):
         PolicyPrior().refresh(lambda o: o)
     with pytest.raises(ValueError, match="pass either gmm or GMMPrior keyword arguments"):
-        PolicyPrior(gmm=GMMPrior(), max_samples=3)
+        PolicyPrior(gmm=GMMPrior(), max_trajectories=3)
 
 
-def test_conf_policy_mlp_matches_the_api():
-    """conf/policy/mlp.yaml: its keys are GaussianMLP / train_policy / linearize_policy arguments."""
-    from omegaconf import OmegaConf
+def test_the_schema_defaults_of_the_network_are_the_api_defaults():
+    """The network's options (schema.PolicyConfig, algo.policy) drive GaussianMLP, train_policy and
+    linearize_policy, and GaussianMLP's own defaults are the schema's (one set of defaults)."""
+    import dataclasses
 
-    from gpsexp.paths import conf_dir
+    from gpsexp.policy import make_network, train_kwargs
+    from gpsexp.schema import PolicyConfig
 
-    cfg = OmegaConf.to_container(OmegaConf.load(conf_dir() / "policy" / "mlp.yaml"))
-    assert cfg["hidden"] == [40] and cfg["activation"] == "softplus" and cfg["batch_size"] is None
-    pol = GaussianMLP(3, 2, hidden=cfg["hidden"], activation=cfg["activation"], init_std=cfg["init_std"])
+    cfg = PolicyConfig()
+    assert cfg.hidden == [40] and cfg.activation == "softplus" and cfg.batch_size is None
+    default = GaussianMLP(3, 2)
+    assert (list(default.hidden), default.activation) == (cfg.hidden, cfg.activation)
+    pol = make_network(cfg, 3, 2, seed=0)
     rng = np.random.default_rng(17)
     X, mu, P, *_ = _linear_gaussian_data(rng, M=30, dX=3)
-    train_policy(pol, X, mu, P, np.ones(30), **{k: cfg[k] for k in ("ent_reg", "iterations", "tolerance",
-                                                                     "batch_size", "history", "train_dtype",
-                                                                     "optimizer", "lr", "weight_decay")})
+    kw = train_kwargs(cfg, first=True)
+    assert kw["iterations"] == cfg.init_iterations and train_kwargs(cfg, first=False)["iterations"] == cfg.iterations
+    train_policy(pol, X, mu, P, np.ones(30), ent_reg=cfg.ent_reg, **kw)
+    adam = dataclasses.replace(cfg, optimizer="adam")
+    assert train_kwargs(adam, first=True)["iterations"] == cfg.init_steps
     Xs = X.reshape(3, 10, 3)
     linearize_policy(Xs, pol.numpy_policy().mean(Xs), pol.numpy_policy().cov,
-                     regularization=cfg["linearization_regularization"])
-    from gpsexp.policy.options import POLICY_DEFAULTS, POLICY_KEYS
-
-    assert set(cfg) == POLICY_KEYS
-    assert {k: v for k, v in cfg.items() if k != "name"} == POLICY_DEFAULTS  # one set of defaults
+                     regularization=cfg.linearization_regularization)
 
 
 # -- fit-quality diagnostics (gpsexp.policy.diagnostics) ------------------------------------------

@@ -281,9 +281,9 @@ def test_failed_seed_is_left_out_of_the_aggregate_and_reported_once(tmp_path, mo
     seed1 = np.random.default_rng(1).bit_generator.state
     real_init = LQR.__init__
 
-    def init(self, task, cfg, prior_cfg, samples, rng):
+    def init(self, task, cfg=None, prior=None, samples=None, rng=None, **options):
         self._is_seed1 = rng.bit_generator.state == seed1
-        real_init(self, task, cfg, prior_cfg, samples, rng)
+        real_init(self, task, cfg, prior, samples, rng, **options)
 
     monkeypatch.setattr(LQR, "__init__", init)
     _crash_at(monkeypatch, 2, flag=lambda algo: algo._is_seed1)
@@ -407,10 +407,19 @@ def test_renders_show_the_controllers_and_the_policy_on_each_training_condition(
     from gpsexp.algos.base import IterationLog
     from gpsexp.runner import _render
 
+    from gpsexp.tasks import Task
+
     conds = [SimpleNamespace(label="train0"), SimpleNamespace(label="train1")]
     drawn = []
-    task = SimpleNamespace(conditions=conds, test_conditions=[SimpleNamespace(label="test0")], point_sites=None,
-                           render=lambda x, cond, path: drawn.append((float(x[0]), cond.label)) or np.zeros((2, 2, 3)))
+
+    class Drawn(Task):
+        conditions, test_conditions, point_sites = conds, [SimpleNamespace(label="test0")], []
+
+        def render(self, x, cond, path=None):
+            drawn.append((float(x[0]), cond.label))
+            return np.zeros((2, 2, 3))
+
+    task = Drawn()
     logged = []
     rlog = SimpleNamespace(image=lambda img, name: logged.append(name))
 
@@ -485,7 +494,8 @@ def test_policy_resume_is_bit_exact(tmp_path, monkeypatch, algo):
     """algo=gps and algo=mdgps through the runner: stopped in iteration 3, then resumed, every
     metric of every step, the final policy weights and the objective a tuning sweep reads equal
     an uninterrupted run's bit for bit."""
-    from gpsexp.algos.gps import GPS, MDGPS
+    from gpsexp.algos.gps import GPS
+    from gpsexp.algos.mdgps import MDGPS
 
     cls = GPS if algo == "gps" else MDGPS
     args = (f"algo={algo}", "seeds=1", "iterations=4")

@@ -188,7 +188,7 @@ def test_objective_metric_of_a_policy_is_its_held_out_one_where_there_are_some()
         objective_metric(reach, "tests")
     from gpsexp.config import ConfigError, validate
 
-    with pytest.raises(ConfigError, match=r"^objective='best' is not allowed; allowed: task, policy$"):
+    with pytest.raises(ConfigError, match=r"^objective='best' is not allowed: use one of task, policy$"):
         validate(compose(["objective=best"]))
 
 

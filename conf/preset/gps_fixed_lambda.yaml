@@ -2,6 +2,8 @@
 # algo=gps with a fixed policy weight lambda = lambda0 (no dual step, alpha = 0): the setting that
 # learned in our measurements, where the paper's alpha = 10 stalls the trajectories (README, GPS
 # results). Use: gpsexp algo=gps +preset=gps_fixed_lambda
+defaults:
+  - override /algo: gps
 algo:
   alpha: 0.0
   lambda0: 0.01

@@ -1,13 +1,15 @@
-"""The algorithms (``algo=``): each a class built as ``cls(task, algo_cfg, prior_cfg, samples, rng)``."""
+"""The algorithms (``algo=``): each a class built from its config (``gpsexp.schema.algos``) by
+``hydra.utils.instantiate``."""
 from __future__ import annotations
 
 __all__ = ["make_algorithm"]
 
 
-def make_algorithm(task, resolved: dict, rng):
-    """The algorithm of a resolved config on ``task``: its ``algo._target_`` class built with the
-    ``algo`` and ``prior`` groups, ``samples`` and the generator ``rng``."""
-    from gpsexp.tasks import resolve_target
+def make_algorithm(task, resolved, rng):
+    """The algorithm of a composed config on ``task``: its ``algo`` group built with
+    ``hydra.utils.instantiate`` from ``algo._target_``, given the ``prior`` group, ``samples`` and
+    the generator ``rng``."""
+    from gpsexp.tasks import build
 
-    cls = resolve_target(resolved["algo"]["_target_"])
-    return cls(task, dict(resolved["algo"]), dict(resolved["prior"]), resolved["samples"], rng)
+    return build(resolved["algo"], task=task, prior=resolved["prior"], samples=resolved["samples"], rng=rng,
+                 _recursive_=False)

@@ -1,8 +1,11 @@
 """The algorithm interface (design.md section 5) and shared pieces.
 
-An algorithm is built from ``(task, cfg, prior_cfg, samples, rng)`` and exposes
-``iterate() -> IterationLog`` and ``state_dict() / load_state_dict()`` for checkpoints. The runner
-owns the loop, the sample budget, checkpoints and logging; an algorithm never touches MLflow.
+An algorithm is built by ``hydra.utils.instantiate`` from its config (``gpsexp.schema.algos``) as
+``cls(task=..., prior=..., samples=..., rng=..., **options)``, or from Python as
+``cls(task, cfg, prior, samples, rng, **options)`` with ``cfg`` any form of its options (a dict,
+a DictConfig or its dataclass; keyword options override it). It exposes ``iterate() ->
+IterationLog`` and ``state_dict() / load_state_dict()`` for checkpoints. The runner owns the loop,
+the sample budget, checkpoints and logging; an algorithm never touches MLflow.
 """
 from __future__ import annotations
 
@@ -13,8 +16,8 @@ import numpy as np
 
 from gpsexp.sampling import SampleBatch
 
-__all__ = ["IterationLog", "Algorithm", "rng_state", "set_rng_state", "batch_summary", "extras_summary",
-           "sample_metrics", "policy_metrics", "conditions_by_label"]
+__all__ = ["IterationLog", "Algorithm", "Configured", "prior_config", "check_samples", "rng_state",
+           "set_rng_state", "batch_summary", "extras_summary", "sample_metrics", "policy_metrics"]
 
 
 @dataclass
@@ -41,6 +44,62 @@ class Algorithm(Protocol):
     def load_state_dict(self, state: dict) -> None: ...
 
 
+def prior_config(prior):
+    """The ``prior`` config object (``gpsexp.schema.priors``) of a dataclass, a DictConfig or a
+    dict (a plain dict names its option by ``name``; none when it has none)."""
+    import dataclasses
+
+    from gpsexp.checks import ConfigError
+    from gpsexp.schema import PRIORS, PriorConfig, configure
+
+    if isinstance(prior, PriorConfig):
+        return configure(type(prior), prior, "prior.")
+    if prior is None:
+        raise ConfigError("prior: a prior config is required (e.g. gpsexp.schema.GMMPriorConfig())")
+    try:
+        from omegaconf import OmegaConf
+
+        kind = OmegaConf.get_type(prior) if OmegaConf.is_config(prior) else None
+    except ImportError:  # pragma: no cover
+        kind = None
+    if not (isinstance(kind, type) and dataclasses.is_dataclass(kind)):
+        name = dict(prior).get("name", "none")
+        kind = PRIORS.get(name)
+        if kind is None:
+            raise ConfigError(f"prior={name!r} is not allowed; allowed: {', '.join(PRIORS)}")
+    return configure(kind, prior, "prior.")
+
+
+def check_samples(samples) -> int:
+    """``samples`` (rollouts per iteration and condition) as an int >= 1, else one ConfigError line."""
+    from gpsexp import checks
+
+    checks.require("samples", samples, checks.positive_int)
+    return int(samples)
+
+
+class Configured:
+    """What every algorithm does first: its options as its schema dataclass ``Config`` (keyword
+    options over ``cfg``; type and range checks with the full key), the prior config, the sample
+    count and the generator. Subclasses set ``Config`` and call ``super().__init__``."""
+
+    Config: type
+
+    def __init__(self, task, cfg=None, prior=None, samples=None, rng=None, **options):
+        from gpsexp.schema import configure
+
+        self.cfg = configure(self.Config, cfg, "algo.", **options)
+        self.prior_cfg = prior_config(prior)
+        self.N = check_samples(samples)
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError("rng: a numpy Generator is required (np.random.default_rng(seed))")
+        self.task, self.iteration = task, 0
+
+    @property
+    def name(self) -> str:
+        return self.cfg.name
+
+
 def rng_state(rng: np.random.Generator) -> dict:
     return rng.bit_generator.state
 
@@ -57,18 +116,11 @@ def batch_summary(prefix: str, batches: dict[str, SampleBatch]) -> dict:
     }
 
 
-def conditions_by_label(task) -> dict:
-    """{label: Condition} of the task's training and test conditions."""
-    return {c.label: c for c in list(task.conditions) + list(task.test_conditions)}
-
-
 def extras_summary(task, batches: dict[str, SampleBatch], prefix: str = "") -> dict:
     """The task's ``metric_extras`` (e.g. the walker's ``fall_fraction`` and
     ``distance_travelled_upright``), averaged over the conditions' batches (batches: {condition
     label: SampleBatch}; nan-aware), keys prefixed by ``prefix``; {} for tasks without extras."""
-    if not hasattr(task, "metric_extras"):
-        return {}
-    conds = conditions_by_label(task)
+    conds = task.conditions_by_label()
     extras = [task.metric_extras(b.X, conds[label]) for label, b in batches.items()]
     out = {}
     for key in extras[0] if extras else ():

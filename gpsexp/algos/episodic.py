@@ -21,22 +21,18 @@ import time
 
 import numpy as np
 
-from gpsexp.algos.base import (IterationLog, batch_summary, conditions_by_label, extras_summary, policy_metrics,
-                               sample_metrics)
+from gpsexp.algos.base import (Configured, IterationLog, batch_summary, extras_summary,
+                               policy_metrics, sample_metrics)
 from gpsexp.algos.local import POLICY_INIT, spawn
 from gpsexp.lingauss import LinearGaussianController
 from gpsexp.sampling import sample_controller, sample_policy, smooth_noise
 
-__all__ = ["effective_sample_size", "sample_kl", "weighted_controller_fit", "fit_policy_weighted",
-           "Episodic", "EPISODIC_DEFAULTS", "check_number"]
+__all__ = ["effective_sample_size", "sample_kl", "weighted_controller_fit", "fit_policy_weighted", "Episodic"]
 
 # Keys of the random streams spawned from the seed (gpsexp.algos.local.spawn); distinct from
 # local.py's 0..3 so a baseline and algo=lqr with the same seed do not share noise by accident.
 EPISODIC_NOISE, PSEUDO_NOISE = 10, 11
 
-EPISODIC_DEFAULTS = {"policy": "lingauss", "noise_sigma": 0.0, "noise_renormalize": True,
-                     "ridge": 1e-6, "cov_floor": 1e-8, "gain_ess": 2.0, "dof_correction": True, "network": None, "fit_iterations": 50,
-                     "min_std": 1e-4}
 
 
 # ----------------------------------------------------------------------------- weights
@@ -53,22 +49,6 @@ def sample_kl(w: np.ndarray) -> float:
     q = w / w.sum()
     nz = q > 0
     return float(np.sum(q[nz] * np.log(q[nz] * len(q))))
-
-
-def check_number(name: str, v, lo: float | None = None, hi: float | None = None, lo_open=True,
-                 hi_open=False, what: str = "") -> float:
-    """v as a float in the interval (lo, hi) (open/closed as given), else a one-line ValueError."""
-    ok = not isinstance(v, bool) and isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(v)
-    if ok and lo is not None:
-        ok = v > lo if lo_open else v >= lo
-    if ok and hi is not None:
-        ok = v < hi if hi_open else v <= hi
-    if not ok:
-        lb = "-inf" if lo is None else f"{lo:g}"
-        ub = "inf" if hi is None else f"{hi:g}"
-        iv = f"{'(' if lo_open or lo is None else '['}{lb}, {ub}{')' if hi_open or hi is None else ']'}"
-        raise ValueError(f"algo.{name}={v!r} is not allowed: {what or 'it'} must be a number in {iv}")
-    return float(v)
 
 
 # ----------------------------------------------------------------------------- controller refit
@@ -177,7 +157,7 @@ def fit_policy_weighted(policy, obs: np.ndarray, U: np.ndarray, w: np.ndarray, i
 
 
 # ----------------------------------------------------------------------------- the algorithm shell
-class Episodic:
+class Episodic(Configured):
     """Sample, weight, refit: the loop shared by REPS, REPS (20 + 500), RWR and CEM.
 
     policy="lingauss" (Figure 1): one time-varying linear-Gaussian controller per training
@@ -195,48 +175,19 @@ class Episodic:
     ``training_data(batch, m)`` (REPS (20 + 500) adds pseudo-rollouts there).
     """
 
-    name = "episodic"
-    defaults: dict = {}
-
-    def __init__(self, task, cfg: dict, prior_cfg: dict, samples: int, rng: np.random.Generator):
-        cfg = {k: v for k, v in dict(cfg).items() if k not in ("name", "_target_")}
-        allowed = set(EPISODIC_DEFAULTS) | set(self.defaults)
-        bad = sorted(set(cfg) - allowed)
-        if bad:
-            raise ValueError(f"algo={self.name}: unknown option(s) {bad}; allowed: {', '.join(sorted(allowed))}")
-        self.cfg = {**EPISODIC_DEFAULTS, **self.defaults, **cfg}
-        if isinstance(samples, bool) or int(samples) != samples or int(samples) < 1:
-            raise ValueError(f"samples must be a positive integer, got {samples}")
-        c = self.cfg
-        if c["policy"] not in ("lingauss", "nn"):
-            raise ValueError(f"algo.policy={c['policy']!r} is not allowed; allowed: lingauss, nn")
-        check_number("noise_sigma", c["noise_sigma"], 0.0, lo_open=False, what="the noise smoothing (steps)")
-        check_number("ridge", c["ridge"], 0.0, lo_open=False, what="the regression ridge")
-        check_number("cov_floor", c["cov_floor"], 0.0, lo_open=False, what="the covariance floor")
-        check_number("min_std", c["min_std"], 0.0, what="the policy std floor")
-        check_number("gain_ess", c["gain_ess"], 0.0, lo_open=False, what="the ESS factor for refitting gains")
-        if not isinstance(c["dof_correction"], bool):
-            raise ValueError(f"algo.dof_correction={c['dof_correction']!r} is not allowed: use true or false")
-        fi = c["fit_iterations"]
-        if isinstance(fi, bool) or not isinstance(fi, int) or fi < 1:
-            raise ValueError(f"algo.fit_iterations={fi!r} is not allowed: it must be an integer >= 1")
+    def __init__(self, task, cfg=None, prior=None, samples=None, rng=None, **options):
+        super().__init__(task, cfg, prior, samples, rng, **options)
         if not task.conditions:
-            raise ValueError(f"algo={self.name}: task {task.name} has no training conditions")
-        self.check_cfg(self.cfg)
-        self.task, self.N, self.iteration = task, int(samples), 0
-        self.prior_cfg = dict(prior_cfg or {})
+            raise ValueError(f"algo={self.cfg.name}: task {task.name} has no training conditions")
         M = len(task.conditions)
         self.ctrls = [task.init_controller(c) for c in task.conditions]
         self.noise_rngs = [spawn(rng, EPISODIC_NOISE, m) for m in range(M)]
         self.policy = None
-        if c["policy"] == "nn":
+        if self.cfg.policy == "nn":
             self._make_policy(rng)
         self.setup(rng)
 
     # -- hooks ------------------------------------------------------------------------------
-    def check_cfg(self, cfg: dict) -> None:
-        """Validate the subclass's own options (one-line ValueError)."""
-
     def setup(self, rng: np.random.Generator) -> None:
         """Subclass state built after the common one (e.g. the dynamics prior)."""
 
@@ -250,20 +201,16 @@ class Episodic:
 
     # -- network -----------------------------------------------------------------------------
     def _make_policy(self, rng) -> None:
-        from gpsexp.policy import GaussianMLP
+        from gpsexp.policy import make_network
 
-        from gpsexp.policy.options import policy_options
-
-        self.net = net = policy_options(self.cfg["network"], "algo.network.")
+        self.net = self.cfg.network
         seed = int(spawn(rng, POLICY_INIT).integers(2**62))
-        t = self.task
-        self.policy = GaussianMLP(t.dO, t.dU, hidden=tuple(net["hidden"]), activation=net["activation"],
-                                  init_std=net["init_std"], seed=seed)
+        self.policy = make_network(self.net, self.task.dO, self.task.dU, seed)
 
     # -- one iteration -----------------------------------------------------------------------
     def _noise(self, m: int) -> np.ndarray:
         c, t = self.cfg, self.task
-        return smooth_noise(self.noise_rngs[m], self.N, t.T, t.dU, c["noise_sigma"], c["noise_renormalize"])
+        return smooth_noise(self.noise_rngs[m], self.N, t.T, t.dU, c.noise_sigma, c.noise_renormalize)
 
     def _sample(self, m: int, npol):
         cond = self.task.conditions[m]
@@ -289,8 +236,8 @@ class Episodic:
             w, d = self.weights(R, m)
             d = {**d_data, **d, "ess": effective_sample_size(w), "sample_kl": sample_kl(w)}
             if not nn:
-                self.ctrls[m] = weighted_controller_fit(X, U, w, self.ctrls[m], c["ridge"], c["cov_floor"],
-                                                        c["gain_ess"], c["dof_correction"])
+                self.ctrls[m] = weighted_controller_fit(X, U, w, self.ctrls[m], c.ridge, c.cov_floor,
+                                                        c.gain_ess, c.dof_correction)
             else:
                 fit_data.append((task.observe(X).reshape(-1, task.dO), U.reshape(-1, task.dU),
                                  np.repeat(w / w.sum(), task.T)))
@@ -306,14 +253,14 @@ class Episodic:
             from gpsexp.policy.options import train_kwargs
 
             kw = train_kwargs(self.net, first=self.iteration == 0)
-            if self.net["optimizer"] == "lbfgs":  # the LBFGS budget is fit_iterations (init_iterations at least, first)
-                kw["iterations"] = (max(c["fit_iterations"], self.net["init_iterations"]) if self.iteration == 0
-                                    else c["fit_iterations"])
-            info = fit_policy_weighted(self.policy, obs, U, w, min_std=c["min_std"], **kw)
+            if self.net.optimizer == "lbfgs":  # the LBFGS budget is fit_iterations (init_iterations at least, first)
+                kw["iterations"] = (max(c.fit_iterations, self.net.init_iterations) if self.iteration == 0
+                                    else c.fit_iterations)
+            info = fit_policy_weighted(self.policy, obs, U, w, min_std=c.min_std, **kw)
             t1 = time.perf_counter()
             npol = self.policy.numpy_policy()
             zeros = np.zeros((1, task.T, task.dU))
-            evals = {label: sample_policy(task, cd, npol, zeros) for label, cd in conditions_by_label(task).items()}
+            evals = {label: sample_policy(task, cd, npol, zeros) for label, cd in task.conditions_by_label().items()}
             times["time/policy_fit_s"] = t1 - t0
             times["time/eval_s"] = time.perf_counter() - t1
             metrics.update({"diag/policy_loss": info["loss_after"], "diag/policy_lbfgs_iterations": info["iterations"],

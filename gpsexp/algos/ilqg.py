@@ -43,67 +43,16 @@ import time
 import numpy as np
 import scipy.linalg
 
-from gpsexp.algos.base import IterationLog, extras_summary, sample_metrics
+from gpsexp.algos.base import Configured, IterationLog, extras_summary, sample_metrics
 from gpsexp.lingauss import LinearGaussianController, QuadraticCost
 from gpsexp.algos.local import spawn
 from gpsexp.sampling import rollout, sample_controller, smooth_noise
+from gpsexp.schema import ILQGConfig
 
-__all__ = ["ILQG", "ILQG_DEFAULTS", "backward_pass", "derivatives_from_cost", "BackwardResult"]
+__all__ = ["ILQG", "backward_pass", "derivatives_from_cost", "BackwardResult"]
 
 log = logging.getLogger(__name__)
 INIT_NOISE = 10  # key of the initial-perturbation random stream (see algos.local.spawn)
-
-ILQG_DEFAULTS = {
-    "mu_init": 1.0,        # initial regularization (Tassa: lambda = 1)
-    "mu_factor": 1.6,      # geometric factor of the mu schedule
-    "mu_min": 1e-6,        # below it mu is set to 0
-    "mu_max": 1e10,        # above it iLQG stops (no descent direction found)
-    "regularization": "control",  # control: Quu + mu I; state: Vxx + mu I
-    "line_search_steps": 11,      # alphas 10^linspace(0, log10(alpha_min), steps)
-    "alpha_min": 1e-3,
-    "z_min": 0.0,          # accept alpha if actual / expected improvement > z_min
-    "tol": 1e-7,           # stop on relative improvement below tol
-    "tol_grad": 1e-4,      # stop when max_t |k_t| / (|ū_t| + 1) is below tol_grad
-    "max_retries": 20,     # backward pass + line search attempts per iteration (mu rising)
-    "output_var": 1e-4,    # covariance output_var * I of the output controller
-    "clip_actions": True,  # forward passes clip u to the actuator ranges (the nominal stays feasible)
-    "init_noise": 0.0,     # std of a smoothed random perturbation of the initial feed-forward (seeded)
-}
-_REGS = ("control", "state")
-
-
-def _check_cfg(cfg: dict) -> dict:
-    unknown = sorted(set(cfg) - set(ILQG_DEFAULTS))
-    if unknown:
-        raise ValueError(f"algo=ilqg: unknown parameters {unknown}; allowed: {', '.join(ILQG_DEFAULTS)}")
-    c = {**ILQG_DEFAULTS, **cfg}
-
-    def num(key, ok, what):
-        v = c[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or not ok(v):
-            raise ValueError(f"algo.{key}={v!r} is not allowed: it must be {what}")
-        c[key] = float(v)
-
-    num("mu_init", lambda v: v >= 0, "a number >= 0")
-    num("mu_factor", lambda v: v > 1, "a number > 1")
-    num("mu_min", lambda v: v > 0, "a positive number")
-    num("mu_max", lambda v: v > c["mu_min"], "a number above mu_min")
-    num("alpha_min", lambda v: 0 < v <= 1, "a number in (0, 1]")
-    num("z_min", lambda v: 0 <= v < 1, "a number in [0, 1)")
-    num("tol", lambda v: v >= 0, "a number >= 0")
-    num("tol_grad", lambda v: v >= 0, "a number >= 0")
-    num("output_var", lambda v: v > 0, "a positive number")
-    num("init_noise", lambda v: v >= 0, "a number >= 0")
-    for key in ("line_search_steps", "max_retries"):
-        v = c[key]
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"algo.{key}={v!r} is not allowed: it must be a positive integer")
-    if not isinstance(c["clip_actions"], bool):
-        raise ValueError(f"algo.clip_actions={c['clip_actions']!r} is not allowed: use true or false")
-    if c["regularization"] not in _REGS:
-        raise ValueError(f"algo.regularization={c['regularization']!r} is not allowed; allowed: {', '.join(_REGS)}")
-    return c
-
 
 def derivatives_from_cost(cost: QuadraticCost, X: np.ndarray, U: np.ndarray, dX: int):
     """Cost derivatives at z̄_t = [x̄_t; ū_t] of l_t(z) = 1/2 z^T Cm z + z^T cv + cc.
@@ -180,19 +129,19 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, mu: float = 0.0, regularization
 class _Condition:
     """The iLQG state of one condition: nominal (X, U), gains K, objective J, mu schedule."""
 
-    def __init__(self, task, cond, cfg: dict, rng: np.random.Generator | None = None):
+    def __init__(self, task, cond, cfg, rng: np.random.Generator | None = None):
         self.task, self.cond, self.cfg = task, cond, cfg
         ctrl = task.init_controller(cond)
         self.K = np.array(ctrl.K, dtype=np.float64)
         ff = ctrl.k
-        if cfg["init_noise"] > 0:  # leave a saddle of the cost (e.g. the straight swimmer at rest)
-            ff = ff + cfg["init_noise"] * smooth_noise(rng, 1, task.T, task.dU, 2.0)[0]
+        if cfg.init_noise > 0:  # leave a saddle of the cost (e.g. the straight swimmer at rest)
+            ff = ff + cfg.init_noise * smooth_noise(rng, 1, task.T, task.dU, 2.0)[0]
         X, U = rollout(task, cond, lambda t, x: ctrl.K[t] @ x + ff[t])
         self.X, self.U = X, U
         self.J = self.objective(X, U)
         if not np.isfinite(self.J):
             raise ValueError(f"algo=ilqg: the initial controller's rollout of {cond.label} has a non-finite cost")
-        self.mu, self.dmu = cfg["mu_init"], 1.0
+        self.mu, self.dmu = cfg.mu_init, 1.0
         self.converged, self.failed = False, False
         self.derivs = None  # cached (fx, fu, lx, lu, lxx, luu, lux) around the current nominal
 
@@ -203,7 +152,7 @@ class _Condition:
         """N(K_t x + ū_t - K_t x̄_t, output_var I): reproduces the nominal as its mean rollout."""
         task = self.task
         k = self.U - np.einsum("tux,tx->tu", self.K, self.X)
-        cov = np.repeat(self.cfg["output_var"] * np.eye(task.dU)[None], task.T, 0)
+        cov = np.repeat(self.cfg.output_var * np.eye(task.dU)[None], task.T, 0)
         return LinearGaussianController(self.K.copy(), k, cov)
 
     def derivatives(self):
@@ -222,8 +171,7 @@ class _Condition:
         Xb, Ub = self.X, self.U
         ff = Ub + alpha * k
         try:
-            clip = self.task.applied_actions if self.cfg["clip_actions"] and hasattr(self.task, "applied_actions") \
-                else (lambda u: u)
+            clip = self.task.applied_actions if self.cfg.clip_actions else (lambda u: u)
             X, U = rollout(self.task, self.cond, lambda t, x: clip(ff[t] + K[t] @ (x - Xb[t])))
         except Exception as exc:  # SimulationError: a diverging step is a rejected step
             if type(exc).__name__ != "SimulationError":
@@ -233,15 +181,15 @@ class _Condition:
         return X, U, (J if np.isfinite(J) else np.inf)
 
     def _increase_mu(self) -> None:
-        f = self.cfg["mu_factor"]
+        f = self.cfg.mu_factor
         self.dmu = max(self.dmu * f, f)
-        self.mu = max(self.mu * self.dmu, self.cfg["mu_min"])
+        self.mu = max(self.mu * self.dmu, self.cfg.mu_min)
 
     def _decrease_mu(self) -> None:
-        f = self.cfg["mu_factor"]
+        f = self.cfg.mu_factor
         self.dmu = min(self.dmu / f, 1.0 / f)
         self.mu = self.mu * self.dmu
-        if self.mu < self.cfg["mu_min"]:
+        if self.mu < self.cfg.mu_min:
             self.mu = 0.0
 
     def step(self, times: dict) -> dict:
@@ -256,17 +204,17 @@ class _Condition:
             self.derivs = self.derivatives()
         t1 = time.perf_counter()
         times["time/fit_s"] += t1 - t0
-        alphas = 10.0 ** np.linspace(0.0, np.log10(cfg["alpha_min"]), cfg["line_search_steps"])
-        for _ in range(cfg["max_retries"]):
+        alphas = 10.0 ** np.linspace(0.0, np.log10(cfg.alpha_min), cfg.line_search_steps)
+        for _ in range(cfg.max_retries):
             out["passes"] += 1
-            res = backward_pass(*self.derivs, mu=self.mu, regularization=cfg["regularization"])
+            res = backward_pass(*self.derivs, mu=self.mu, regularization=cfg.regularization)
             if isinstance(res, (int, np.integer)):
                 self._increase_mu()
-                if self.mu > cfg["mu_max"]:
+                if self.mu > cfg.mu_max:
                     break
                 continue
             step_size = np.max(np.abs(res.k) / (np.abs(self.U) + 1.0), axis=1).mean()
-            if step_size < cfg["tol_grad"] and self.mu < 1e-5:
+            if step_size < cfg.tol_grad and self.mu < 1e-5:
                 self.converged = True
                 break
             accepted = False
@@ -275,7 +223,7 @@ class _Condition:
                 X, U, J = self.forward(res.K, res.k, alpha)
                 actual = self.J - J
                 z = actual / expected if expected > 0 else np.sign(actual)
-                if np.isfinite(J) and z > cfg["z_min"]:
+                if np.isfinite(J) and z > cfg.z_min:
                     accepted = True
                     break
             if accepted:
@@ -284,15 +232,15 @@ class _Condition:
                 self.derivs = None
                 self._decrease_mu()
                 out.update(alpha=float(alpha), predicted=float(expected), actual=float(actual))
-                if rel < cfg["tol"]:
+                if rel < cfg.tol:
                     self.converged = True
                 break
             self._increase_mu()
-            if self.mu > cfg["mu_max"]:
+            if self.mu > cfg.mu_max:
                 break
-        if self.mu > cfg["mu_max"]:
+        if self.mu > cfg.mu_max:
             self.failed = True
-            log.info(f"algo=ilqg: {self.cond.label}: mu above mu_max={cfg['mu_max']:g}; stopped")
+            log.info(f"algo=ilqg: {self.cond.label}: mu above mu_max={cfg.mu_max:g}; stopped")
         times["time/opt_s"] += time.perf_counter() - t1
         return out
 
@@ -307,19 +255,18 @@ class _Condition:
         self.derivs = None
 
 
-class ILQG:
+class ILQG(Configured):
     """iLQG with the known model, one nominal trajectory per training condition (module docstring).
 
-    cfg: the keys of ``ILQG_DEFAULTS``; prior_cfg and samples are ignored (no samples are drawn).
+    Options: ``schema.ILQGConfig``; the prior config and samples are ignored (no samples are drawn).
     """
 
-    def __init__(self, task, cfg: dict, prior_cfg: dict, samples, rng: np.random.Generator):
-        self.task = task
-        self.cfg = _check_cfg({k: v for k, v in dict(cfg).items() if k not in ("name", "_target_")})
-        prior = (prior_cfg or {}).get("name", "none")
-        if prior != "none":
-            log.info(f"algo=ilqg uses the true model: prior={prior} is ignored")
-        self.iteration = 0
+    Config = ILQGConfig
+
+    def __init__(self, task, cfg=None, prior=None, samples=1, rng=None, **options):
+        super().__init__(task, cfg, prior if prior is not None else {"name": "none"}, samples, rng, **options)
+        if self.prior_cfg.name != "none":
+            log.info(f"algo=ilqg uses the true model: prior={self.prior_cfg.name} is ignored")
         self.conds = [_Condition(task, c, self.cfg, spawn(rng, INIT_NOISE, m)) for m, c in enumerate(task.conditions)]
 
     def iterate(self) -> IterationLog:

@@ -2,7 +2,8 @@
 
 A ``LocalTrajectory`` holds one condition's linear-Gaussian controller p(u|x), its dual variable
 eta, the step multiplier, the model fitted at the previous iteration (for the step adaptation),
-the dynamics prior and its own random streams. Its methods are the steps of an iteration:
+the dynamics prior (built from the ``prior`` config with ``hydra.utils.instantiate``) and its
+own random streams. Its methods are the steps of an iteration:
 ``sample`` (rollouts with smoothed noise), ``fit`` (cost expansion + dynamics fit, Sec. 3.2),
 ``adapt`` (epsilon from predicted vs actual improvement, Sec. 3.1) and ``update`` (the KL step,
 with the policy term of Appendix A when given).
@@ -18,18 +19,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from gpsexp import dynamics, lqg, trajopt
+from gpsexp import lqg, trajopt
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
 from gpsexp.sampling import sample_controller, sample_policy, smooth_noise
 
-__all__ = ["LocalTrajectory", "make_dynamics_prior", "spawn", "LQR_DEFAULTS", "trajectory_objective"]
+__all__ = ["LocalTrajectory", "build_prior", "spawn", "trajectory_objective"]
 
 # Keys of the random streams spawned from the seed (see ``spawn``).
 NOISE, DYNAMICS_PRIOR, POLICY_INIT, POLICY_PRIOR = 0, 1, 2, 3
-
-LQR_DEFAULTS = {"kl_step": 0.2, "min_step_mult": 1.0, "max_step_mult": 10.0, "init_eta": 1.0,
-                "noise_sigma": 2.0, "noise_renormalize": True, "regularization": 1e-6,
-                "eta_min": 1e-8, "eta_max": 1e16}
 
 
 def spawn(rng: np.random.Generator, *key: int) -> np.random.Generator:
@@ -46,25 +43,12 @@ def spawn(rng: np.random.Generator, *key: int) -> np.random.Generator:
     return np.random.default_rng(child)
 
 
-def make_dynamics_prior(prior_cfg: dict, rng: np.random.Generator):
-    """(prior, fit_window) from the prior config group (keys other than name go to the prior).
+def build_prior(prior_cfg, rng: np.random.Generator):
+    """The dynamics prior of one condition: its config (``gpsexp.schema.priors``) built with
+    ``hydra.utils.instantiate`` (``update(X, U)``, ``fit_dynamics(X, U, regularization)``)."""
+    from gpsexp.tasks import build
 
-    prior=none: (None, window): plain per-step regression, pooled over steps t-w..t+w when the
-    config's ``window`` w > 0; prior=gmm: ``dynamics.GMMPrior``; prior=window:
-    ``dynamics.WindowPrior`` (our per-time-step extension); both with fit_window 0.
-    """
-    cfg = dict(prior_cfg or {})
-    name = cfg.pop("name", "none")
-    if name == "none":
-        window = dynamics.check_window(cfg.pop("window", 0))
-        if cfg:
-            raise ValueError(f"prior=none: unknown parameters {sorted(cfg)}; allowed: window")
-        return None, window
-    if name == "window":
-        return dynamics.WindowPrior(**cfg), 0
-    if name != "gmm":
-        raise ValueError(f"unknown prior {name!r}; allowed: gmm, none, window")
-    return dynamics.GMMPrior(rng=rng, **cfg), 0
+    return build(prior_cfg, rng=rng)
 
 
 def trajectory_objective(ctrl: LinearGaussianController, dyn: LinearGaussianDynamics,
@@ -115,18 +99,19 @@ class _Model:
 class LocalTrajectory:
     """One condition's trajectory distribution p_i and everything the KL step carries over.
 
-    cfg: the LQR keys of ``LQR_DEFAULTS`` (kl_step is epsilon per time step: the bound is
-    kl_step * step_mult * T). rng: the seed's generator; this condition's noise and prior streams
-    are spawned from it with the condition index m.
+    cfg: the trajectory optimizer's keys (``schema.LQRConfig`` or a config that extends it;
+    kl_step is epsilon per time step: the bound is kl_step * step_mult * T); prior_cfg: the
+    ``prior`` config. rng: the seed's generator; this condition's noise and prior streams are
+    spawned from it with the condition index m.
     """
 
-    def __init__(self, task, m: int, cfg: dict, prior_cfg: dict, rng: np.random.Generator):
+    def __init__(self, task, m: int, cfg, prior_cfg, rng: np.random.Generator):
         self.task, self.m, self.cond = task, m, task.conditions[m]
         self.cfg = cfg
         self.noise_rng = spawn(rng, NOISE, m)
-        self.prior, self.fit_window = make_dynamics_prior(prior_cfg, spawn(rng, DYNAMICS_PRIOR, m))
+        self.prior = build_prior(prior_cfg, spawn(rng, DYNAMICS_PRIOR, m))
         self.ctrl = task.init_controller(self.cond)
-        self.eta = float(cfg["init_eta"])
+        self.eta = float(cfg.init_eta)
         self.step_mult = 1.0
         self.prev: _Model | None = None
 
@@ -134,7 +119,7 @@ class LocalTrajectory:
     def _noise(self, N: int) -> np.ndarray:
         """N smoothed standard-normal exploration sequences (N, T, dU) from this condition's stream."""
         task, cfg = self.task, self.cfg
-        return smooth_noise(self.noise_rng, N, task.T, task.dU, cfg["noise_sigma"], cfg["noise_renormalize"])
+        return smooth_noise(self.noise_rng, N, task.T, task.dU, cfg.noise_sigma, cfg.noise_renormalize)
 
     def sample(self, N: int):
         """N rollouts of the current controller with smoothed exploration noise (SampleBatch)."""
@@ -155,11 +140,8 @@ class LocalTrajectory:
             cost = self.task.cost_expansion(batch.X, batch.U, self.cond, kin=batch.kin)
         else:
             cost = self.task.cost_expansion(batch.X, batch.U, self.cond)
-        if self.prior is not None:
-            self.prior.update(batch.X, batch.U)
-        dyn = dynamics.fit(batch.X, batch.U, prior=self.prior, regularization=self.cfg["regularization"],
-                           window=self.fit_window)
-        return dyn, cost
+        self.prior.update(batch.X, batch.U)
+        return self.prior.fit_dynamics(batch.X, batch.U, self.cfg.regularization), cost
 
     def adapt(self, dyn: LinearGaussianDynamics, cost: QuadraticCost,
               current: LinearGaussianController | None = None) -> dict | None:
@@ -186,13 +168,13 @@ class LocalTrajectory:
         J_prev, J_pred, J_act = (float(v) if np.isfinite(v) else math.inf for v in (J_prev, prev.J_pred, J_act))
         if J_prev < math.inf and J_pred < math.inf:  # else the previous model diverged: nothing to compare
             self.step_mult = trajopt.adapt_step(J_prev, J_pred, J_act, self.step_mult,
-                                                min_mult=self.cfg["min_step_mult"],
-                                                max_mult=self.cfg["max_step_mult"])
+                                                min_mult=self.cfg.min_step_mult,
+                                                max_mult=self.cfg.max_step_mult)
         return {"J_prev": J_prev, "J_pred": J_pred, "J_act": J_act}
 
     @property
     def epsilon(self) -> float:
-        return self.cfg["kl_step"] * self.step_mult * self.task.T
+        return self.cfg.kl_step * self.step_mult * self.task.T
 
     def update(self, dyn: LinearGaussianDynamics, cost: QuadraticCost,
                policy: lqg.PolicyTerm | None = None,
@@ -210,8 +192,8 @@ class LocalTrajectory:
         iterations try several before one is kept)."""
         cfg = self.cfg
         anchor = self.ctrl if anchor is None else anchor
-        return trajopt.kl_step(anchor, dyn, cost, self.epsilon, self.eta, eta_min=cfg["eta_min"],
-                               eta_max=cfg["eta_max"], policy=policy)
+        return trajopt.kl_step(anchor, dyn, cost, self.epsilon, self.eta, eta_min=cfg.eta_min,
+                               eta_max=cfg.eta_max, policy=policy)
 
     def commit(self, res: trajopt.StepResult, dyn: LinearGaussianDynamics, cost: QuadraticCost,
                policy: lqg.PolicyTerm | None = None, anchor: LinearGaussianController | None = None) -> None:
@@ -229,7 +211,7 @@ class LocalTrajectory:
     def state_dict(self) -> dict:
         return {"ctrl": self.ctrl.state_dict(), "eta": self.eta, "step_mult": self.step_mult,
                 "prev": None if self.prev is None else self.prev.state_dict(),
-                "prior": None if self.prior is None else self.prior.state_dict(),
+                "prior": self.prior.state_dict(),
                 "noise_rng": self.noise_rng.bit_generator.state}
 
     def load_state_dict(self, d: dict) -> None:
@@ -237,7 +219,7 @@ class LocalTrajectory:
         self.eta = float(d["eta"])
         self.step_mult = float(d["step_mult"])
         self.prev = None if d["prev"] is None else _Model.from_state_dict(d["prev"])
-        if self.prior is not None and d["prior"] is not None:
+        if d["prior"]:
             self.prior.load_state_dict(d["prior"])
         self.noise_rng.bit_generator.state = d["noise_rng"]
 

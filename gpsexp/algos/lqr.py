@@ -10,31 +10,28 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 
-from gpsexp.algos.base import IterationLog, extras_summary, sample_metrics
-from gpsexp.algos.local import LQR_DEFAULTS, LocalTrajectory, make_dynamics_prior, step_metrics
+from gpsexp.algos.base import Configured, IterationLog, extras_summary, sample_metrics
+from gpsexp.algos.local import LocalTrajectory, step_metrics
+from gpsexp.schema import LQRConfig
 
-__all__ = ["LQR", "make_dynamics_prior"]
+__all__ = ["LQR"]
 
 
-class LQR:
+class LQR(Configured):
     """KL-constrained LQR on fitted time-varying linear dynamics, one controller per condition.
 
-    cfg: kl_step (epsilon per time step; the total bound is kl_step * step_mult * T),
-    min_step_mult, max_step_mult (bounds of the adapted step_mult; default floor 1.0, see
-    conf/algo/lqr.yaml), init_eta, noise_sigma (time steps), noise_renormalize,
-    regularization (of the dynamics fit), eta_min, eta_max.
+    Options (``schema.LQRConfig``): kl_step (epsilon per time step; the total bound is kl_step *
+    step_mult * T), min_step_mult, max_step_mult (bounds of the adapted step_mult), init_eta,
+    noise_sigma (time steps), noise_renormalize, regularization (of the dynamics fit), eta_min,
+    eta_max.
     """
 
-    def __init__(self, task, cfg: dict, prior_cfg: dict, samples: int, rng: np.random.Generator):
-        self.task = task
-        self.cfg = {**LQR_DEFAULTS, **{k: v for k, v in cfg.items() if k not in ("name", "_target_")}}
-        if isinstance(samples, bool) or int(samples) != samples or int(samples) < 1:
-            raise ValueError(f"samples must be a positive integer, got {samples}")
-        self.N = int(samples)
-        self.iteration = 0
-        self.trajs = [LocalTrajectory(task, m, self.cfg, prior_cfg, rng) for m in range(len(task.conditions))]
+    Config = LQRConfig
+
+    def __init__(self, task, cfg=None, prior=None, samples=None, rng=None, **options):
+        super().__init__(task, cfg, prior, samples, rng, **options)
+        self.trajs = [LocalTrajectory(task, m, self.cfg, self.prior_cfg, rng) for m in range(len(task.conditions))]
 
     def iterate(self) -> IterationLog:
         task = self.task

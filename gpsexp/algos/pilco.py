@@ -32,46 +32,18 @@ from scipy.optimize import minimize
 from torch.utils.checkpoint import checkpoint
 
 from gpsexp import gp as gplib
-from gpsexp.algos.base import IterationLog, sample_metrics
+from gpsexp.algos.base import Configured, IterationLog, sample_metrics
 from gpsexp.algos.local import NOISE, spawn
 from gpsexp.lingauss import LinearGaussianController
+from gpsexp.schema import PILCOConfig
 from gpsexp.sampling import sample_controller, smooth_noise
 
-__all__ = ["PILCO", "PILCO_DEFAULTS", "saturating_target", "trajectory_cost", "optimize_controller",
+__all__ = ["PILCO", "saturating_target", "trajectory_cost", "optimize_controller",
            "select_subset", "transitions"]
 
 GP_SUBSET = 20  # key of the GP-subset random stream (spawn(rng, GP_SUBSET, m)); local.py uses 0..3
 
-PILCO_DEFAULTS = {"gp_points": 100, "gp_maxiter": 100, "policy_maxiter": 50, "controller": "time_varying",
-                  "cost_width": 0.5, "joint_weight": 0.1, "ik_iterations": 200, "process_noise": True,
-                  "noise_sigma": 2.0, "noise_renormalize": True, "max_state_dim": 20, "checkpoint_steps": True}
 CONTROLLERS = ("time_varying", "time_invariant")
-
-
-def _check_cfg(cfg: dict) -> dict:
-    cfg = {k: v for k, v in cfg.items() if k not in ("name", "_target_")}
-    bad = sorted(set(cfg) - set(PILCO_DEFAULTS))
-    if bad:
-        raise ValueError(f"algo=pilco: unknown parameters {bad}; allowed: {', '.join(sorted(PILCO_DEFAULTS))}")
-    cfg = {**PILCO_DEFAULTS, **cfg}
-    for key in ("gp_points", "gp_maxiter", "policy_maxiter", "ik_iterations", "max_state_dim"):
-        v = cfg[key]
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"algo.{key}={v!r} is not allowed: it must be a positive integer")
-    for key in ("cost_width",):
-        v = cfg[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
-            raise ValueError(f"algo.{key}={v!r} is not allowed: it must be a positive number")
-    for key in ("joint_weight", "noise_sigma"):
-        v = cfg[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
-            raise ValueError(f"algo.{key}={v!r} is not allowed: it must be a number >= 0")
-    if cfg["controller"] not in CONTROLLERS:
-        raise ValueError(f"algo.controller={cfg['controller']!r} is not allowed; allowed: {', '.join(CONTROLLERS)}")
-    for key in ("process_noise", "noise_renormalize", "checkpoint_steps"):
-        if not isinstance(cfg[key], bool):
-            raise ValueError(f"algo.{key}={cfg[key]!r} is not allowed: it must be true or false")
-    return cfg
 
 
 # -- the saturating cost from the task's cost terms ------------------------------------------
@@ -103,7 +75,7 @@ def _inverse_kinematics(task, cond, term, iterations: int) -> tuple[np.ndarray, 
     return x[:nq], J
 
 
-def saturating_target(task, cond, cfg: dict) -> tuple[np.ndarray, np.ndarray]:
+def saturating_target(task, cond, cfg) -> tuple[np.ndarray, np.ndarray]:
     """(x* (dX,), W (dX, dX)) of the saturating cost 1 - exp(-1/2 (x - x*)^T W (x - x*)).
 
     Derived from the task's cost terms (no task names): a point term wp l12(p(q) - p*) becomes
@@ -122,9 +94,9 @@ def saturating_target(task, cond, cfg: dict) -> tuple[np.ndarray, np.ndarray]:
     used = 0
     for term in task.cost_terms:
         if hasattr(term, "wp"):  # a point cost on the end effector (PointL12Cost)
-            q, J = _inverse_kinematics(task, cond, term, cfg["ik_iterations"])
+            q, J = _inverse_kinematics(task, cond, term, cfg.ik_iterations)
             H = J.T @ J
-            W[:nq, :nq] += term.wp * (H + cfg["joint_weight"] * np.trace(H) / nq * np.eye(nq))
+            W[:nq, :nq] += term.wp * (H + cfg.joint_weight * np.trace(H) / nq * np.eye(nq))
             xs[:nq] = q
             used += 1
         elif hasattr(term, "index") and hasattr(term, "target"):  # StateTargetCost
@@ -140,7 +112,7 @@ def saturating_target(task, cond, cfg: dict) -> tuple[np.ndarray, np.ndarray]:
     if d2 <= 0:
         raise ValueError(f"algo=pilco: task {task.name} condition {cond.label} starts at its target; "
                          "the saturating cost width is undefined")
-    sigma2 = cfg["cost_width"] ** 2 * d2
+    sigma2 = cfg.cost_width ** 2 * d2
     return xs, W / sigma2
 
 
@@ -244,7 +216,7 @@ def optimize_controller(gp: gplib.GP, x0, ctrl: LinearGaussianController, target
 class _Condition:
     """One condition's controller, saturating-cost target, data and random streams."""
 
-    def __init__(self, task, m: int, cfg: dict, rng: np.random.Generator):
+    def __init__(self, task, m: int, cfg, rng: np.random.Generator):
         self.task, self.m, self.cond = task, m, task.conditions[m]
         self.ctrl = task.init_controller(self.cond)
         self.target, self.W = saturating_target(task, self.cond, cfg)
@@ -253,23 +225,23 @@ class _Condition:
         self.X = np.zeros((0, task.T, task.dX))
         self.U = np.zeros((0, task.T, task.dU))
 
-    def collect(self, N: int, cfg: dict):
+    def collect(self, N: int, cfg):
         """N rollouts of the controller with smoothed exploration noise, added to the condition's
         data, and one noise-free rollout: (batch, evaluation batch)."""
         task = self.task
-        noise = smooth_noise(self.noise_rng, N, task.T, task.dU, cfg["noise_sigma"], cfg["noise_renormalize"])
+        noise = smooth_noise(self.noise_rng, N, task.T, task.dU, cfg.noise_sigma, cfg.noise_renormalize)
         batch = sample_controller(task, self.cond, self.ctrl, noise)
         ev = sample_controller(task, self.cond, self.ctrl, np.zeros((1, task.T, task.dU)))
         self.X = np.concatenate([self.X, batch.X])
         self.U = np.concatenate([self.U, batch.U])
         return batch, ev
 
-    def fit_model(self, cfg: dict) -> tuple[gplib.GP, float]:
+    def fit_model(self, cfg) -> tuple[gplib.GP, float]:
         """The GP dynamics model on ``gp_points`` of all transitions so far: (model, negative log
         marginal likelihood)."""
         inp, out = transitions(self.X, self.U)
-        idx = select_subset(len(inp), cfg["gp_points"], self.subset_rng)
-        hyp, nlml = gplib.fit_hyperparameters(inp[idx], out[idx], maxiter=cfg["gp_maxiter"])
+        idx = select_subset(len(inp), cfg.gp_points, self.subset_rng)
+        hyp, nlml = gplib.fit_hyperparameters(inp[idx], out[idx], maxiter=cfg.gp_maxiter)
         return gplib.GP(inp[idx], out[idx], hyp), nlml
 
     def state_dict(self) -> dict:
@@ -283,25 +255,22 @@ class _Condition:
         self.subset_rng.bit_generator.state = d["subset_rng"]
 
 
-class PILCO:
+class PILCO(Configured):
     """PILCO with a GP dynamics model per condition and a linear-Gaussian controller.
 
-    cfg: see PILCO_DEFAULTS and conf/algo/pilco.yaml. Refuses tasks with more than
-    ``max_state_dim`` state dimensions (the moment matching costs O(dX^2 n^2 (dX+dU)) per time
-    step: impractical on the octopus, dX = 50).
+    Options: ``schema.PILCOConfig``. The prior config is not used (the GP is the model). Refuses
+    tasks with more than ``max_state_dim`` state dimensions (the moment matching costs O(dX^2 n^2
+    (dX+dU)) per time step: impractical on the octopus, dX = 50).
     """
 
-    def __init__(self, task, cfg: dict, prior_cfg: dict, samples: int, rng: np.random.Generator):
-        self.task = task
-        self.cfg = _check_cfg(dict(cfg))
-        if isinstance(samples, bool) or int(samples) != samples or int(samples) < 1:
-            raise ValueError(f"samples must be a positive integer, got {samples}")
-        if task.dX > self.cfg["max_state_dim"]:
+    Config = PILCOConfig
+
+    def __init__(self, task, cfg=None, prior=None, samples=None, rng=None, **options):
+        super().__init__(task, cfg, prior, samples, rng, **options)
+        if task.dX > self.cfg.max_state_dim:
             raise ValueError(f"algo=pilco refuses task {task.name}: dX={task.dX} > algo.max_state_dim="
-                             f"{self.cfg['max_state_dim']} (moment matching over {task.dX}x{task.dX} output pairs "
+                             f"{self.cfg.max_state_dim} (moment matching over {task.dX}x{task.dX} output pairs "
                              "is impractical; the paper did not run PILCO there either)")
-        self.N = int(samples)
-        self.iteration = 0
         self.conds = [_Condition(task, m, self.cfg, rng) for m in range(len(task.conditions))]
 
     def iterate(self) -> IterationLog:
@@ -318,9 +287,9 @@ class PILCO:
             model, nlml = c.fit_model(cfg)
             t2 = time.perf_counter()
             c.ctrl, J_prev, J_pred, res = optimize_controller(
-                model, c.cond.x0, c.ctrl, c.target, c.W, cfg["policy_maxiter"],
-                time_varying=cfg["controller"] == "time_varying", noise=cfg["process_noise"],
-                checkpoint_steps=cfg["checkpoint_steps"])
+                model, c.cond.x0, c.ctrl, c.target, c.W, cfg.policy_maxiter,
+                time_varying=cfg.controller == "time_varying", noise=cfg.process_noise,
+                checkpoint_steps=cfg.checkpoint_steps)
             t3 = time.perf_counter()
             times["time/sample_s"] += t1 - t0
             times["time/fit_s"] += t2 - t1

@@ -26,16 +26,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import minimize
 
-from gpsexp import dynamics
-from gpsexp.algos.episodic import PSEUDO_NOISE, Episodic, check_number, sample_kl
-from gpsexp.algos.local import make_dynamics_prior, spawn
+from gpsexp.algos.episodic import PSEUDO_NOISE, Episodic, sample_kl
+from gpsexp.algos.local import build_prior, spawn
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics
 from gpsexp.sampling import smooth_noise
+from gpsexp.schema import REPSConfig, REPSPseudoConfig
 
-__all__ = ["reps_dual", "reps_weights", "pseudo_rollouts", "REPS", "REPSPseudo", "REPS_DEFAULTS"]
-
-REPS_DEFAULTS = {"epsilon": 0.5, "eta_min": 1e-8, "eta_max": 1e16}
-PSEUDO_DEFAULTS = {**REPS_DEFAULTS, "pseudo_samples": 500, "regularization": 1e-6}
+__all__ = ["reps_dual", "reps_weights", "pseudo_rollouts", "REPS", "REPSPseudo"]
 PSEUDO_DYNAMICS, PSEUDO_PRIOR = 12, 13  # random stream keys (local.spawn)
 
 
@@ -112,21 +109,15 @@ def pseudo_rollouts(dyn: LinearGaussianDynamics, ctrl: LinearGaussianController,
 class REPS(Episodic):
     """Episodic REPS on the time-varying linear-Gaussian controllers (or, policy=nn, the network).
 
-    cfg: epsilon (the KL bound per iteration, nats, > 0), eta_min, eta_max (the dual's bounds, in
-    standardized-return units), and the ``episodic.EPISODIC_DEFAULTS`` keys.
+    Options (``schema.REPSConfig``): epsilon (the KL bound per iteration, nats, > 0), eta_min,
+    eta_max (the dual's bounds, in standardized-return units), and the weighted refit's keys.
     """
 
-    name = "reps"
-    defaults = REPS_DEFAULTS
-
-    def check_cfg(self, cfg: dict) -> None:
-        check_number("epsilon", cfg["epsilon"], 0.0, what="the KL bound")
-        check_number("eta_min", cfg["eta_min"], 0.0, what="the lower bound of eta")
-        check_number("eta_max", cfg["eta_max"], cfg["eta_min"], what="the upper bound of eta (> eta_min)")
+    Config = REPSConfig
 
     def weights(self, R, m):
         c = self.cfg
-        return reps_weights(R, c["epsilon"], c["eta_min"], c["eta_max"])
+        return reps_weights(R, c.epsilon, c.eta_min, c.eta_max)
 
 
 class REPSPseudo(REPS):
@@ -134,58 +125,43 @@ class REPSPseudo(REPS):
     linear-Gaussian dynamics fitted to them (``dynamics.fit`` with the configured prior and
     ``regularization``, as algo=lqr). Only the real rollouts count as samples."""
 
-    name = "reps_pseudo"
-    defaults = PSEUDO_DEFAULTS
-
-    def check_cfg(self, cfg: dict) -> None:
-        super().check_cfg(cfg)
-        n = cfg["pseudo_samples"]
-        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-            raise ValueError(f"algo.pseudo_samples={n!r} is not allowed: it must be an integer >= 0")
-        check_number("regularization", cfg["regularization"], 0.0, lo_open=False, what="the dynamics regularization")
-        if cfg["policy"] != "lingauss":
-            raise ValueError(f"algo.policy={cfg['policy']!r} is not allowed for reps_pseudo; allowed: lingauss "
-                             "(the pseudo-rollouts run linear-Gaussian controllers)")
+    Config = REPSPseudoConfig
 
     def setup(self, rng):
         M = len(self.task.conditions)
-        pairs = [make_dynamics_prior(self.prior_cfg, spawn(rng, PSEUDO_PRIOR, m)) for m in range(M)]
-        self.priors = [p for p, _ in pairs]
-        self.windows = [w for _, w in pairs]
+        self.priors = [build_prior(self.prior_cfg, spawn(rng, PSEUDO_PRIOR, m)) for m in range(M)]
         self.pseudo_noise = [spawn(rng, PSEUDO_NOISE, m) for m in range(M)]
         self.pseudo_dyn = [spawn(rng, PSEUDO_DYNAMICS, m) for m in range(M)]
 
     def fit_dynamics(self, batch, m: int) -> LinearGaussianDynamics:
         """The dynamics fit of algo=lqr (Sec. 3.2) on condition m's real rollouts."""
         prior = self.priors[m]
-        if prior is not None:
-            prior.update(batch.X, batch.U)
-        return dynamics.fit(batch.X, batch.U, prior=prior, regularization=self.cfg["regularization"],
-                            window=self.windows[m])
+        prior.update(batch.X, batch.U)
+        return prior.fit_dynamics(batch.X, batch.U, self.cfg.regularization)
 
     def training_data(self, batch, m):
         task, c = self.task, self.cfg
         cond = task.conditions[m]
         X, Ucmd, R = batch.X, batch.U_cmd, -batch.cost.sum(axis=1)
-        P = c["pseudo_samples"]
+        P = c.pseudo_samples
         if P == 0:
             return X, Ucmd, R, {"pseudo_samples": 0.0}
         dyn = self.fit_dynamics(batch, m)
-        noise = smooth_noise(self.pseudo_noise[m], P, task.T, task.dU, c["noise_sigma"], c["noise_renormalize"])
-        applied = task.applied_actions if getattr(task, "actions", "commanded") == "applied" else None
+        noise = smooth_noise(self.pseudo_noise[m], P, task.T, task.dU, c.noise_sigma, c.noise_renormalize)
+        applied = task.applied_actions if task.actions == "applied" else None
         Xp, Ucp, Up = pseudo_rollouts(dyn, self.ctrls[m], noise, self.pseudo_dyn[m], applied)
         Rp = -task.cost(Xp, Up, cond).sum(axis=1)
         d = {"pseudo_samples": float(P), "pseudo_cost": float(-Rp.mean())}
         return np.concatenate([X, Xp]), np.concatenate([Ucmd, Ucp]), np.concatenate([R, Rp]), d
 
     def extra_state(self) -> dict:
-        return {"priors": [None if p is None else p.state_dict() for p in self.priors],
+        return {"priors": [p.state_dict() for p in self.priors],
                 "pseudo_noise": [r.bit_generator.state for r in self.pseudo_noise],
                 "pseudo_dyn": [r.bit_generator.state for r in self.pseudo_dyn]}
 
     def load_extra_state(self, d: dict) -> None:
         for p, s in zip(self.priors, d.get("priors", [])):
-            if p is not None and s is not None:
+            if s:
                 p.load_state_dict(s)
         for key in ("pseudo_noise", "pseudo_dyn"):
             for r, s in zip(getattr(self, key), d.get(key, [])):

@@ -17,7 +17,8 @@ import math
 
 import numpy as np
 
-from gpsexp.algos.episodic import Episodic, check_number
+from gpsexp.algos.episodic import Episodic
+from gpsexp.schema import CEMConfig, RWRConfig
 
 __all__ = ["rwr_weights", "cem_weights", "RWR", "CEM"]
 
@@ -42,28 +43,21 @@ def cem_weights(R: np.ndarray, elite_fraction: float) -> tuple[np.ndarray, dict]
 
 
 class RWR(Episodic):
-    """Reward-weighted regression. cfg: beta (> 0, temperature on standardized returns) and the
-    ``episodic.EPISODIC_DEFAULTS`` keys (policy: lingauss | nn)."""
+    """Reward-weighted regression. Options (``schema.RWRConfig``; ``algo=rwr_nn``:
+    ``schema.RWRNNConfig``): beta (> 0, temperature on standardized returns) and the weighted
+    refit's keys (policy: lingauss | nn)."""
 
-    name = "rwr"
-    defaults = {"beta": 1.0}
-
-    def check_cfg(self, cfg):
-        check_number("beta", cfg["beta"], 0.0, what="the RWR temperature")
+    Config = RWRConfig
 
     def weights(self, R, m):
-        return rwr_weights(R, self.cfg["beta"])
+        return rwr_weights(R, self.cfg.beta)
 
 
 class CEM(Episodic):
-    """Cross-entropy method. cfg: elite_fraction in (0, 1] and the ``episodic.EPISODIC_DEFAULTS``
-    keys (policy: lingauss | nn)."""
+    """Cross-entropy method. Options (``schema.CEMConfig``; ``algo=cem_nn``: ``schema.CEMNNConfig``):
+    elite_fraction in (0, 1] and the weighted refit's keys (policy: lingauss | nn)."""
 
-    name = "cem"
-    defaults = {"elite_fraction": 0.2}
-
-    def check_cfg(self, cfg):
-        check_number("elite_fraction", cfg["elite_fraction"], 0.0, 1.0, what="the elite fraction")
+    Config = CEMConfig
 
     def weights(self, R, m):
-        return cem_weights(R, self.cfg["elite_fraction"])
+        return cem_weights(R, self.cfg.elite_fraction)

@@ -21,10 +21,11 @@ from __future__ import annotations
 import numpy as np
 
 from gpsexp.dynamics.gmm import GMM
-from gpsexp.dynamics.regression import NIW, check_window, windowed_moments
+from gpsexp.dynamics.regression import NIW, check_window, fit, windowed_moments
 from gpsexp.lingauss import as_finite_array
+from gpsexp.schema.priors import GMMPriorConfig as _GMM, NoPriorConfig as _NONE, WindowPriorConfig as _WINDOW
 
-__all__ = ["TrajectoryBuffer", "GMMPrior", "WindowPrior", "check_shrinkage", "dynamics_points"]
+__all__ = ["NoPrior", "TrajectoryBuffer", "GMMPrior", "WindowPrior", "check_shrinkage", "dynamics_points"]
 
 
 def check_shrinkage(shrinkage) -> float | None:
@@ -57,19 +58,42 @@ def _check_rollouts(X, U) -> tuple[np.ndarray, np.ndarray]:
     return as_finite_array("X", X), as_finite_array("U", U)
 
 
+class NoPrior:
+    """``prior=none``: plain per-step regression, pooled over steps t-window..t+window when
+    ``window`` > 0 (our extension; 0 is the paper's per-step fit). The same face as the priors:
+    ``update`` (nothing to keep), ``fit_dynamics``, ``state_dict`` / ``load_state_dict``."""
+
+    def __init__(self, name: str = _NONE.name, window: int = _NONE.window, rng=None):
+        self.name = name
+        self.window = check_window(window)
+
+    def update(self, X, U) -> "NoPrior":
+        return self
+
+    def fit_dynamics(self, X, U, regularization: float):
+        """Time-varying linear-Gaussian dynamics of rollouts X (N, T, dX), U (N, T, dU)."""
+        return fit(X, U, prior=None, regularization=regularization, window=self.window)
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, d: dict) -> "NoPrior":
+        return self
+
+
 class TrajectoryBuffer:
     """The bounded buffer both priors keep: the point sets (n_traj, Tp, D) of the newest
-    ``max_samples`` trajectories and their initial states; subclasses implement ``refit()``
+    ``max_trajectories`` trajectories and their initial states; subclasses implement ``refit()``
     (called after every change of the buffer) and the NIW evaluation."""
 
-    def __init__(self, max_samples: int, strength: float, initial_state_var: float):
-        if isinstance(max_samples, bool) or int(max_samples) != max_samples or max_samples < 1:
-            raise ValueError(f"max_samples: must be an integer >= 1, got {max_samples!r}")
+    def __init__(self, max_trajectories: int, strength: float, initial_state_var: float):
+        if isinstance(max_trajectories, bool) or int(max_trajectories) != max_trajectories or max_trajectories < 1:
+            raise ValueError(f"max_trajectories: must be an integer >= 1, got {max_trajectories!r}")
         if not (np.isfinite(strength) and strength > 0):
             raise ValueError(f"strength: must be finite and > 0, got {strength!r}")
         if not (np.isfinite(initial_state_var) and initial_state_var >= 0):
             raise ValueError(f"initial_state_var: must be finite and >= 0, got {initial_state_var!r}")
-        self.max_samples = int(max_samples)
+        self.max_trajectories = int(max_trajectories)
         self.strength = float(strength)
         self.initial_state_var = float(initial_state_var)
         self.points: np.ndarray | None = None  # (n_traj, Tp, D)
@@ -95,14 +119,14 @@ class TrajectoryBuffer:
         return P
 
     def update_points(self, points):
-        """Append trajectories' point sets (n, Tp, D), keep the newest max_samples, refit."""
+        """Append trajectories' point sets (n, Tp, D), keep the newest max_trajectories, refit."""
         P = self._check_traj_points(points)
         buf = P if self.points is None else np.concatenate([self.points, P])
-        self.points = buf[-self.max_samples:].copy()
+        self.points = buf[-self.max_trajectories:].copy()
         return self.refit()
 
     def set_points(self, points):
-        """Replace the buffer by points (n, Tp, D) (newest max_samples kept) and refit."""
+        """Replace the buffer by points (n, Tp, D) (newest max_trajectories kept) and refit."""
         self.points = None
         return self.update_points(points)
 
@@ -113,8 +137,13 @@ class TrajectoryBuffer:
             raise ValueError(f"X: state dimension {X.shape[2]} differs from the buffer's {self.x0.shape[1]}")
         self.update_points(dynamics_points(X, U))
         x0 = X[:, 0] if self.x0 is None else np.concatenate([self.x0, X[:, 0]])
-        self.x0 = x0[-self.max_samples:].copy()
+        self.x0 = x0[-self.max_trajectories:].copy()
         return self
+
+    def fit_dynamics(self, X, U, regularization: float):
+        """Time-varying linear-Gaussian dynamics of rollouts X (N, T, dX), U (N, T, dU) with this
+        prior (``dynamics.fit``; call ``update`` with them first)."""
+        return fit(X, U, prior=self, regularization=regularization)
 
     def initial_state(self) -> NIW | None:
         """NIW over x_0 from the buffered initial states, or None without any."""
@@ -126,7 +155,7 @@ class TrajectoryBuffer:
         return NIW(self.x0.mean(axis=0), n0 * np.diag(var), n0, n0)
 
     def _buffer_state(self) -> dict:
-        d = {"max_samples": self.max_samples, "strength": self.strength,
+        d = {"max_trajectories": self.max_trajectories, "strength": self.strength,
              "initial_state_var": self.initial_state_var}
         if self.points is not None:
             d["points"] = self.points.copy()
@@ -135,7 +164,7 @@ class TrajectoryBuffer:
         return d
 
     def _load_buffer(self, d: dict) -> None:
-        self.max_samples = int(d["max_samples"])
+        self.max_trajectories = int(d.get("max_trajectories", d.get("max_samples")))  # (the key's earlier name)
         self.strength = float(d["strength"])
         self.initial_state_var = float(d["initial_state_var"])
         self.points = np.array(d["points"], dtype=np.float64) if "points" in d else None
@@ -146,7 +175,7 @@ class GMMPrior(TrajectoryBuffer):
     """Background distribution over trajectory point sets, used as an NIW prior.
 
     max_clusters, min_samples_per_cluster: K = clip(floor(P / min_samples_per_cluster), 2,
-    max_clusters) for P buffered points.  max_samples: trajectories kept (the newest).
+    max_clusters) for P buffered points.  max_trajectories: trajectories kept (the newest).
     strength: pseudo-count of the prior.  rng: np.random.Generator or seed for the GMM.
     Remaining keyword arguments configure the GMM (regularization, max_iterations, tol, init).
     shrinkage: pseudo-points pulling each cluster covariance towards the data covariance
@@ -164,30 +193,32 @@ class GMMPrior(TrajectoryBuffer):
 
     def __init__(
         self,
-        max_clusters: int = 20,
-        min_samples_per_cluster: int = 40,
-        max_samples: int = 20,
-        strength: float = 1.0,
+        max_clusters: int = _GMM.max_clusters,
+        min_samples_per_cluster: int = _GMM.min_samples_per_cluster,
+        max_trajectories: int = _GMM.max_trajectories,
+        strength: float = _GMM.strength,
         rng=None,
         warm_start: bool = True,
         initial_state_var: float = 1e-6,
         regularization: float = 1e-6,
         max_iterations: int = 100,
-        tol: float = 1e-4,
-        shrinkage: float | None = None,
+        tol: float = _GMM.tol,
+        shrinkage: float | None = _GMM.shrinkage,
         init: str = "kmeans++",
         stride: int = 1,
+        name: str = _GMM.name,
     ):
-        for name, v, lo in (
+        for key, v, lo in (
             ("max_clusters", max_clusters, 2),
             ("min_samples_per_cluster", min_samples_per_cluster, 1),
             ("stride", stride, 1),
         ):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer, float)):
-                raise ValueError(f"{name}: must be an integer >= {lo}, got {v!r}")
+                raise ValueError(f"{key}: must be an integer >= {lo}, got {v!r}")
             if int(v) != v or v < lo:
-                raise ValueError(f"{name}: must be an integer >= {lo}, got {v}")
-        super().__init__(max_samples, strength, initial_state_var)
+                raise ValueError(f"{key}: must be an integer >= {lo}, got {v}")
+        super().__init__(max_trajectories, strength, initial_state_var)
+        self.name = name
         self.max_clusters = int(max_clusters)
         self.min_samples_per_cluster = int(min_samples_per_cluster)
         self.warm_start = bool(warm_start)
@@ -267,7 +298,7 @@ class WindowPrior(TrajectoryBuffer):
 
     Not in the paper, which uses a GMM over all time steps (``GMMPrior``, Section 3.2).  The
     prior of step t is the Gaussian of the buffered points y = [x_t', u_t', x_t'+1] of the last
-    ``max_samples`` trajectories (current and previous iterations) at the steps
+    ``max_trajectories`` trajectories (current and previous iterations) at the steps
     t' = max(0, t-w)..min(Tp-1, t+w), as an NIW with mu0 = their mean,
     Phi = strength (S + min_var I) (S their biased covariance; the ridge keeps Phi positive
     definite with few points), m = n0 = strength (worth ``strength`` samples, as GMMPrior).
@@ -289,15 +320,18 @@ class WindowPrior(TrajectoryBuffer):
 
     def __init__(
         self,
-        max_samples: int = 20,
-        window: int = 3,
-        strength: float = 1.0,
+        max_trajectories: int = _WINDOW.max_trajectories,
+        window: int = _WINDOW.window,
+        strength: float = _WINDOW.strength,
         min_var: float = 1e-6,
         initial_state_var: float = 1e-6,
+        name: str = _WINDOW.name,
+        rng=None,
     ):
         if not (np.isfinite(min_var) and min_var >= 0):
             raise ValueError(f"min_var: must be finite and >= 0, got {min_var!r}")
-        super().__init__(max_samples, strength, initial_state_var)
+        super().__init__(max_trajectories, strength, initial_state_var)
+        self.name = name
         self.window = check_window(window)
         self.min_var = float(min_var)
         self._mu: np.ndarray | None = None  # (Tp, D)

@@ -8,7 +8,7 @@ per-step linear-Gaussian fit of the policy in the state x, optionally with a GMM
 import importlib
 
 _WHERE = {"PolicyPrior": "linearize", "linearize_policy": "linearize", "policy_points": "linearize",
-          "ACTIVATIONS": "options", "GaussianMLP": "mlp", "NumpyPolicy": "mlp", "PolicyTargets": "train",
+          "ACTIVATIONS": "options", "make_network": "options", "train_kwargs": "options", "GaussianMLP": "mlp", "NumpyPolicy": "mlp", "PolicyTargets": "train",
           "optimal_variance": "train", "policy_objective": "train", "train_policy": "train"}
 
 
@@ -27,8 +27,10 @@ __all__ = [
     "PolicyPrior",
     "PolicyTargets",
     "linearize_policy",
+    "make_network",
     "optimal_variance",
     "policy_objective",
     "policy_points",
+    "train_kwargs",
     "train_policy",
 ]

@@ -87,13 +87,13 @@ def _policy_mean(policy, obs: np.ndarray) -> np.ndarray:
 class PolicyPrior:
     """GMM prior for the policy linearization (Appendix A; gps_reference 5.2).
 
-    Keeps the states X (n, T, dX) and observations O (n, T, dO) of the newest ``max_samples``
+    Keeps the states X (n, T, dX) and observations O (n, T, dO) of the newest ``max_trajectories``
     trajectories; ``update(X, obs, policy)`` adds trajectories, ``refresh(policy)`` does not;
     both recompute the points [x_t, pi(x_t)] of every buffered trajectory with the given
     (current) policy and refit the GMM on them (``GMMPrior.set_points``).  ``obs=None`` means the
     policy sees the state (O = X).  Keyword arguments configure the ``GMMPrior`` (max_clusters,
-    min_samples_per_cluster, max_samples, strength, rng, ...); or pass ``gmm`` (its
-    ``max_samples`` is used).  ``mode="replace"`` in ``update`` keeps only the new trajectories
+    min_samples_per_cluster, max_trajectories, strength, rng, ...); or pass ``gmm`` (its
+    ``max_trajectories`` is used).  ``mode="replace"`` in ``update`` keeps only the new trajectories
     (the reference's BADMM/MDGPS examples), "add" (default) appends.
     Usable as the ``prior`` of ``linearize_policy`` (``eval``/``eval_batch`` delegate to the GMM).
     """
@@ -106,8 +106,8 @@ class PolicyPrior:
         self.obs: np.ndarray | None = None
 
     @property
-    def max_samples(self) -> int:
-        return self.gmm.max_samples
+    def max_trajectories(self) -> int:
+        return self.gmm.max_trajectories
 
     @property
     def n_trajectories(self) -> int:
@@ -115,7 +115,7 @@ class PolicyPrior:
 
     def update(self, X, obs, policy, mode: str = "add") -> "PolicyPrior":
         """Add trajectories X (n, T, dX) with observations obs (n, T, dO) (or None: obs = X), keep
-        the newest max_samples, recompute all points with ``policy`` and refit."""
+        the newest max_trajectories, recompute all points with ``policy`` and refit."""
         if mode not in ("add", "replace"):
             raise ValueError(f"mode: must be 'add' or 'replace', got {mode!r}")
         X = as_finite_array("X", X, 3)
@@ -130,8 +130,8 @@ class PolicyPrior:
                 )
             X = np.concatenate([self.X, X])
             O = np.concatenate([self.obs, O])
-        self.X = X[-self.max_samples:].copy()
-        self.obs = O[-self.max_samples:].copy()
+        self.X = X[-self.max_trajectories:].copy()
+        self.obs = O[-self.max_trajectories:].copy()
         return self.refresh(policy)
 
     def refresh(self, policy) -> "PolicyPrior":

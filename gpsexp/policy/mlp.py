@@ -34,7 +34,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from gpsexp.policy.options import ACTIVATIONS
+from gpsexp.schema.policy import ACTIVATIONS, PolicyConfig
+
+_DEFAULT = PolicyConfig()  # the schema's defaults of the network's shape
 
 __all__ = ["GaussianMLP", "NumpyPolicy", "ACTIVATIONS", "NORMALIZATION_STD_FLOOR"]
 
@@ -80,8 +82,8 @@ class GaussianMLP(nn.Module):
     Buffers: ``obs_mean`` (dO,), ``obs_scale`` (dO,), ``normalized`` (scalar, 1. once set).
     """
 
-    def __init__(self, dO: int, dU: int, hidden=(40,), activation: str = "softplus",
-                 init_std: float = 1.0, seed: int | None = None):
+    def __init__(self, dO: int, dU: int, hidden=tuple(_DEFAULT.hidden), activation: str = _DEFAULT.activation,
+                 init_std: float = _DEFAULT.init_std, seed: int | None = None):
         super().__init__()
         dO = _check_int("dO", dO, 1)
         dU = _check_int("dU", dU, 1)

@@ -42,10 +42,11 @@ import torch
 from numba import njit
 from torch.autograd.function import once_differentiable
 
+from gpsexp import checks
 from gpsexp.policy.mlp import GaussianMLP
-from gpsexp.policy.options import OPTIMIZERS, check_optimizer, check_train_dtype
+from gpsexp.schema.policy import OPTIMIZERS, TRAIN_DTYPES
 
-__all__ = ["policy_objective", "train_policy", "PolicyTargets", "optimal_variance", "OPTIMIZERS", "check_optimizer"]
+__all__ = ["policy_objective", "train_policy", "PolicyTargets", "optimal_variance", "OPTIMIZERS"]
 
 _LOG_2PIE = math.log(2.0 * math.pi * math.e)
 _TRAIN_DTYPES = {"float32": torch.float32, "float64": torch.float64}
@@ -262,15 +263,6 @@ def _adam(work: GaussianMLP, params: list, tg: "PolicyTargets", h: torch.Tensor,
     return steps
 
 
-def _check_positive_int(name: str, v, allow_none: bool = False):
-    if v is None and allow_none:
-        return None
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 1:
-        extra = " or None" if allow_none else ""
-        raise ValueError(f"{name}: must be an integer >= 1{extra}, got {v!r}")
-    return int(v)
-
-
 def train_policy(
     policy: GaussianMLP,
     obs,
@@ -327,17 +319,15 @@ def train_policy(
     if not isinstance(policy, GaussianMLP):
         raise ValueError(f"policy: expected a GaussianMLP, got {type(policy).__name__}")
     ent_reg = check_ent_reg(ent_reg)
-    iterations = _check_positive_int("iterations", iterations)
-    history = _check_positive_int("history", history)
-    batch_size = _check_positive_int("batch_size", batch_size, allow_none=True)
-    try:
-        tolerance = float(tolerance)
-    except (TypeError, ValueError):
-        raise ValueError(f"tolerance: must be a finite number >= 0, got {tolerance!r}") from None
-    if not (math.isfinite(tolerance) and tolerance >= 0):
-        raise ValueError(f"tolerance: must be a finite number >= 0, got {tolerance!r}")
-    check_train_dtype(train_dtype)
-    check_optimizer(optimizer, lr, weight_decay)
+    for key, v, check in (("iterations", iterations, checks.positive_int), ("history", history, checks.positive_int),
+                          ("batch_size", batch_size, checks.optional(checks.positive_int)),
+                          ("tolerance", tolerance, checks.nonnegative),
+                          ("train_dtype", train_dtype, checks.one_of(*TRAIN_DTYPES)),
+                          ("optimizer", optimizer, checks.one_of(*OPTIMIZERS)), ("lr", lr, checks.positive),
+                          ("weight_decay", weight_decay, checks.nonnegative)):
+        checks.require(key, v, check)
+    iterations, history, tolerance = int(iterations), int(history), float(tolerance)
+    batch_size = None if batch_size is None else int(batch_size)
     tg = PolicyTargets(obs, mu, prec, weight, dO=policy.dO, dU=policy.dU)
     if refit_normalization:
         policy.refit_normalization(tg.obs_np)

@@ -10,7 +10,6 @@ import numpy as np
 from gpsexp import checkpoint, tracking, watch
 from gpsexp.console import slow_step
 from gpsexp.algos import make_algorithm
-from gpsexp.algos.base import conditions_by_label
 from gpsexp.tasks import make_task
 from gpsexp.runner.common import ResumeError, STATE_SLOTS, SeedResult, _limit_threads, _one_line, log
 from gpsexp.runner.resume import _restore, _state_bytes, _sync_history
@@ -29,7 +28,7 @@ def _render(task, rlog: tracking.RunLog, ilog, it: int) -> None:
     in red): ``eval`` as labelled, the policy's on the training conditions as policy_<label>."""
     from gpsexp.animation import point_path
 
-    conds = conditions_by_label(task)
+    conds = task.conditions_by_label()
     shown = {**ilog.eval, **{f"policy_{k}": v for k, v in ilog.policy_eval.items()}}
     for label, batch in shown.items():
         cond = conds[label.removeprefix("policy_")]
@@ -45,7 +44,7 @@ def _video(task, rlog: tracking.RunLog, ilog, it: int, stride) -> None:
     skipped with one warning where nothing renders."""
     from gpsexp.animation import default_stride, rollout_gif
 
-    conds = conditions_by_label(task)
+    conds = task.conditions_by_label()
     pol = ilog.policy_eval
     shown = ({**{f"policy_{k}": v for k, v in pol.items()}, **{k: v for k, v in ilog.eval.items() if k not in pol}}
              if pol else dict(ilog.eval))

@@ -6,7 +6,7 @@ from typing import Any
 
 from gpsexp.tasks.base import ASSETS, Condition, MujocoTask, SimulationError, Task
 
-__all__ = ["make_task", "Task", "MujocoTask", "Condition", "SimulationError", "ASSETS", "resolve_target"]
+__all__ = ["make_task", "build", "Task", "MujocoTask", "Condition", "SimulationError", "ASSETS", "resolve_target"]
 
 
 def resolve_target(path: str) -> Any:
@@ -18,24 +18,39 @@ def resolve_target(path: str) -> Any:
         raise ValueError(f"cannot import {path!r}") from None
 
 
-def make_task(cfg) -> Task:
-    """Build a task from a mapping: {_target_ (default MujocoTask), model, T, dt, cost, ...}.
+def build(cfg, **kwargs):
+    """``hydra.utils.instantiate(cfg, **kwargs)``, with the error the built object's constructor
+    raised (a one-line ValueError) instead of Hydra's wrapper around it."""
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
 
-    ``model`` is an MJCF file in ``gpsexp/tasks/assets`` or {_target_: builder, **kwargs} whose
-    builder returns an MJCF string (procedural models such as the octopus arm).
-    """
     try:
-        from omegaconf import OmegaConf
+        return instantiate(cfg, **kwargs)
+    except InstantiationException as exc:
+        cause = exc.__cause__
+        if isinstance(cause, (ValueError, TypeError)):
+            raise cause from None
+        target = cfg.get("_target_") if hasattr(cfg, "get") else getattr(cfg, "_target_", None)
+        raise ValueError(f"cannot build {target!r}: {str(exc).strip().splitlines()[0]}") from None
 
-        if OmegaConf.is_config(cfg):
-            cfg = OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
-    cfg = dict(cfg)
-    cls = resolve_target(cfg.pop("_target_", "gpsexp.tasks.base.MujocoTask"))
-    model = cfg.get("model")
-    if isinstance(model, dict):
-        model = dict(model)
-        builder = resolve_target(model.pop("_target_"))
-        cfg["model"] = builder(**model)
-    return cls(**cfg)
+
+def make_task(cfg) -> Task:
+    """Build a task from its config (``conf/task/*.yaml``; a dict, DictConfig or
+    ``schema.TaskConfig``): the schema's defaults filled in and checked, then
+    ``hydra.utils.instantiate`` from ``_target_`` (default ``MujocoTask``). A ``model`` of the form
+    {_target_: builder, **kwargs} is built first (procedural models such as the octopus arm: the
+    builder returns an MJCF string)."""
+    from gpsexp.schema import TaskConfig, configure
+
+    if isinstance(cfg, TaskConfig):
+        spec = cfg
+    else:
+        try:
+            from omegaconf import OmegaConf
+
+            if OmegaConf.is_config(cfg):
+                cfg = OmegaConf.to_container(cfg, resolve=True)
+        except ImportError:  # pragma: no cover
+            pass
+        spec = configure(TaskConfig, cfg, "task.")
+    return build(spec, _convert_="all")

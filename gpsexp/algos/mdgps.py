@@ -1,0 +1,73 @@
+"""``algo=mdgps``: mirror descent guided policy search (Montgomery & Levine 2016; the reference's
+ALG_MDGPS, gps_reference 5.4), beyond the paper.
+
+The same policy, samples, dynamics fit, policy linearization and evaluation as ``algo=gps``
+(``PolicySearch``), but no dual variables. Per iteration and condition:
+
+  C-step: p_i <- argmin E[l] s.t. KL(p_i || pibar_i) <= epsilon_i, with pibar_i the policy's
+          linear-Gaussian fit around condition i's samples (the KL step of Sec. 3.1 anchored at
+          the policy instead of the previous controller);
+  S-step: the policy fitted to the new p_i at the samples (Appendix A's objective, uniform
+          weights; previous iterations' states relabelled as in ``GPS``).
+
+epsilon_i adapts by Sec. 3.1's rule with the policy linearizations as the anchors: predicted
+improvement J(pibar_prev) - J(p_prev) under the previous model, actual J(pibar_prev) - J(pibar)
+with J(pibar) under the new model. At the first iteration the policy is fitted to the initial
+controllers before it is linearized. ``policy_kl`` is KL(pi || p_i) after the C-step, per step,
+averaged. If the anchored step has no positive-definite solution even at eta_max (the fitted
+anchor can be ill-conditioned where the previous controller, which a KL step produced, never is),
+that condition's step is anchored at its current controller for this iteration, with a warning and
+``diag/anchor_fallbacks`` counting it. ``sample_on_policy``: from the second iteration the policy,
+with its own (smoothed) noise, collects each condition's rollouts (on-policy MDGPS).
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from gpsexp import lqg
+from gpsexp.algos.base import IterationLog
+from gpsexp.algos.policy_search import IterationResult, PolicySearch, Timer
+from gpsexp.schema import MDGPSConfig
+
+log = logging.getLogger("gpsexp")
+
+__all__ = ["MDGPS"]
+
+
+class MDGPS(PolicySearch):
+    """Mirror descent GPS: the C-step anchored at the policy's linearization, then the S-step."""
+
+    Config = MDGPSConfig
+
+    def on_policy(self) -> bool:
+        return bool(self.cfg.sample_on_policy) and self.iteration > 0
+
+    def iterate(self) -> IterationLog:
+        timer = Timer()
+        batches, evals, models = self.sample_and_fit(timer)
+        with timer("policy"):
+            if self.iteration == 0:  # the policy first imitates the initial controllers
+                self.train_policy(batches, [lt.ctrl for lt in self.trajs], first=True)
+            npol = self.policy.numpy_policy()
+        with timer("policy_fit"):
+            lins = self.linearize(batches, npol)
+        with timer("opt"):
+            diags = [lt.adapt(dyn, cost, current=lin) for lt, (dyn, cost), lin in zip(self.trajs, models, lins)]
+            results, policy_kl, fallbacks = [], [], 0
+            for lt, (dyn, cost), lin in zip(self.trajs, models, lins):
+                try:
+                    res = lt.update(dyn, cost, anchor=lin)
+                except lqg.NotPositiveDefinite as exc:  # no PD step around the fitted anchor even at eta_max:
+                    log.warning("mdgps: condition %s: %s; this iteration's step is anchored at the current "
+                                "controller instead (diag/anchor_fallbacks)", lt.cond.label, exc)
+                    res = lt.update(dyn, cost)
+                    fallbacks += 1
+                results.append(res)
+                policy_kl.append(lqg.PolicyTerm(lin, np.ones(self.task.T)).kl(res.ctrl, res.mu, res.sigma))
+        with timer("policy"):
+            info = self.train_policy(batches, [r.ctrl for r in results], first=False)  # S-step: the new p_i
+            npol = self.policy.numpy_policy()
+        return self.finish(IterationResult(npol, batches, evals, results, diags, policy_kl, info, timer,
+                                           {"diag/anchor_fallbacks": float(fallbacks)}))
