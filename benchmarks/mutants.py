@@ -51,8 +51,8 @@ MUTANTS = [
       "info = self.train_policy(batches, [lt.prev.ctrl for lt in self.trajs], first=False)  # S-step: the new p_i",
       ("tests/test_algo_gps.py", "tests/test_on_policy.py"), "MDGPS fits the policy to the old controllers"),
     M("mdgps-adapt-anchor", "gpsexp/algos/mdgps.py",
-      "diags = [lt.adapt(dyn, cost, current=lin) for lt, (dyn, cost), lin in zip(self.trajs, models, lins)]",
-      "diags = [lt.adapt(dyn, cost) for lt, (dyn, cost), lin in zip(self.trajs, models, lins)]",
+      "diags = self.adapt(models, lins)  # the policy linearizations are the anchors",
+      "diags = self.adapt(models)  # the policy linearizations are the anchors",
       ("tests/test_algo_gps.py", "tests/test_on_policy.py"), "MDGPS's step rule measures the controller, not the policy"),
     M("adapt-no-policy-term", "gpsexp/algos/local.py",
       "J_prev = trajectory_objective(prev.ctrl, prev.dyn, prev.cost, prev.policy)\n"

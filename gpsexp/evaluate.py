@@ -150,13 +150,15 @@ class _ModelPolicy:
 
 
 def load_policy(ckpt: dict, model_uri: str | None = None, tracking_uri: str | None = None):
-    """The policy of a checkpoint (a NumpyPolicy), or of a model URI with the checkpoint's std;
-    None when the checkpoint holds controllers only."""
+    """The run's policy of a checkpoint (a NumpyPolicy: the kept best one of a ``keep_best`` run,
+    else the last), or of a model URI with the checkpoint's std; None when the checkpoint holds
+    controllers only."""
     if "policy" not in ckpt or "policy_config" not in ckpt:
         return None
     from gpsexp.policy import GaussianMLP
 
-    net = GaussianMLP(**ckpt["policy_config"]).load_arrays(ckpt["policy"])
+    arrays = ckpt.get("best_policy", ckpt["policy"])
+    net = GaussianMLP(**ckpt["policy_config"]).load_arrays(arrays)
     npol = net.numpy_policy()
     if model_uri is None:
         return npol
@@ -170,7 +172,7 @@ def load_policy(ckpt: dict, model_uri: str | None = None, tracking_uri: str | No
             module = mlflow.pytorch.load_model(model_uri)
     except Exception as exc:
         raise EvalError(f"run={model_uri}: cannot load the model ({str(exc).splitlines()[0][:200]})") from None
-    return _ModelPolicy(module, np.exp(np.asarray(ckpt["policy"]["log_std"], dtype=np.float64)))
+    return _ModelPolicy(module, np.exp(np.asarray(arrays["log_std"], dtype=np.float64)))
 
 
 def target_conditions(task_cfg: dict, targets) -> list[dict]:
@@ -296,10 +298,14 @@ def _main(argv: list[str]) -> int:
     total = int(cfg.get("iterations", it))
     status = run.info.status
     note = "" if status == "FINISHED" and it == total else f" (the run is {status}: its last checkpoint)"
+    if "best_iteration" in ckpt:
+        note += f"; its kept policy, of iteration {int(ckpt['best_iteration'])}"
     print(f"gpsexp-eval: run {run_id} ({cfg['task']['name']} / {cfg['algo'].get('name')}), iteration {it} of {total}"
           f"{note}; {opts['rollouts']} noisy rollouts per condition", flush=True)
     t0 = time.perf_counter()
-    sigma = float(cfg["algo"].get("noise_sigma", 2.0) or 0.0)
+    from gpsexp.schema import LQRConfig
+
+    sigma = float(cfg["algo"].get("noise_sigma", LQRConfig.noise_sigma) or 0.0)
     res = evaluate(task, policy, controllers, int(opts["rollouts"]), int(opts["seed"]), sigma)
     return _log_and_print(client, uri, run, cfg, task, task_cfg, it, opts, res, time.perf_counter() - t0)
 

@@ -3,16 +3,20 @@
 ``stalled(values, goal, margin, window, success)``: the curve (one value per iteration, newest
 last) has stalled when it has at least ``window + 1`` values, its best over the last ``window``
 iterations is not better than its value ``window`` iterations ago by ``margin``, and its best so
-far has not reached ``success`` (None: no success level). ``stall_message`` words it in one line.
-The runner checks the policy's noise-free metric on the training conditions after every
-iteration (``stall_iterations`` in conf/config.yaml, the task's ``metric.stall_margin`` and
-``metric.success``) and warns once per seed; the run's summary repeats it.
+far has not reached ``success`` (None: no success level). ``lagging(policy, controllers, goal,
+margin, window)``: over the last ``window`` iterations the policy stayed short of its
+controllers' noise-free rollouts: the median of its shortfall is above ``margin`` (a policy that
+touches success once and then sits at the slot's mouth while its controllers insert).
+``stall_message`` and ``lag_message`` word them in one line. The runner checks the policy's
+noise-free metric on the training conditions after every iteration (``stall_iterations`` in the
+config, the task's ``metric.stall_margin`` and ``metric.success``) and warns once per seed; the
+run's summary repeats it.
 """
 from __future__ import annotations
 
 import math
 
-__all__ = ["stalled", "stall_message", "settings", "check_rows"]
+__all__ = ["stalled", "lagging", "stall_message", "lag_message", "settings", "check_rows"]
 
 
 def _better(a: float, b: float, goal: str) -> bool:
@@ -31,6 +35,28 @@ def stalled(values, goal: str, margin: float, window: int, success: float | None
     best = min(recent) if goal == "min" else max(recent)
     gain = (old - best) if goal == "min" else (best - old)
     return gain < margin
+
+
+def lagging(policy, controllers, goal: str, margin: float, window: int) -> float | None:
+    """The median shortfall of the policy against its controllers over the last ``window``
+    iterations (policy - controllers for a minimized metric, controllers - policy for a maximized
+    one) when it is above ``margin``, else None (also with ``window`` pairs or fewer: as
+    ``stalled``, it reads a curve once it has window + 1 values)."""
+    pairs = [(float(p), float(c)) for p, c in zip(policy, controllers)
+             if p is not None and c is not None and math.isfinite(float(p)) and math.isfinite(float(c))]
+    if window < 1 or len(pairs) <= window:
+        return None
+    gaps = sorted((p - c) if goal == "min" else (c - p) for p, c in pairs[-window:])
+    mid = len(gaps) // 2
+    median = gaps[mid] if len(gaps) % 2 else 0.5 * (gaps[mid - 1] + gaps[mid])
+    return median if median > margin else None
+
+
+def lag_message(metric: str, gap: float, window: int, policy: float, controllers: float) -> str:
+    """One line: the policy has stayed short of its controllers."""
+    return (f"policy_{metric} has stayed short of its controllers for {window} iterations: median shortfall "
+            f"{gap:.4g} (now policy {policy:.4g}, controllers {controllers:.4g}); the policy does not do what its "
+            "controllers do (see diag/policy_fit_r2_q1..q4 and diag/policy_error_on_policy_q1..q4)")
 
 
 def stall_message(metric: str, values, goal: str, margin: float, window: int, success: float | None = None,
@@ -58,9 +84,15 @@ def check_rows(rows: list[dict], metric: str, goal: str, stall: dict | None) -> 
     ``stall`` has no margin or window)."""
     if not stall or not stall.get("margin") or not stall.get("window"):
         return None
-    key = f"policy_{metric}"
+    key, ckey = f"policy_{metric}", f"eval_{metric}"
     curve = [r[key] for r in rows if key in r]
-    if not curve or not stalled(curve, goal, stall["margin"], stall["window"], stall.get("success")):
+    if not curve:
         return None
-    return stall_message(metric, curve, goal, stall["margin"], stall["window"], stall.get("success"),
-                         rows[-1].get(f"eval_{metric}"))
+    if stalled(curve, goal, stall["margin"], stall["window"], stall.get("success")):
+        return stall_message(metric, curve, goal, stall["margin"], stall["window"], stall.get("success"),
+                             rows[-1].get(ckey))
+    pairs = [(r[key], r[ckey]) for r in rows if key in r and ckey in r]
+    gap = lagging([p for p, _ in pairs], [c for _, c in pairs], goal, stall["margin"], stall["window"])
+    if gap is None:
+        return None
+    return lag_message(metric, gap, stall["window"], pairs[-1][0], pairs[-1][1])

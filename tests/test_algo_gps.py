@@ -398,7 +398,7 @@ def test_gps_step_rule_includes_the_policy_term():
     assert policy_part > 0.01 * abs(cost_part)
     seen = {}
     adapt0 = lt.adapt
-    lt.adapt = lambda dyn, cost, current=None: seen.setdefault("d", adapt0(dyn, cost, current=current))
+    lt.adapt = lambda dyn, cost, current=None, update=True: seen.setdefault("d", adapt0(dyn, cost, current=current, update=update))
     alg.iterate()
     assert seen["d"]["J_prev"] == pytest.approx(cost_part + policy_part, rel=1e-9)
 

@@ -69,7 +69,7 @@ def test_off_policy_mdgps_samples_the_controllers():
     calls = []
     for lt in alg.trajs:
         sample = lt.sample
-        lt.sample = lambda n, sample=sample: (calls.append(n), sample(n))[1]
+        lt.sample = lambda n, sample=sample, **kw: (calls.append(n), sample(n, **kw))[1]
     alg.iterate()
     assert calls == [3, 3]
 

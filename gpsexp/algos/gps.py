@@ -72,7 +72,7 @@ class GPS(PolicySearch):
                 lins = self.linearize(batches, npol)
             with timer("opt"):
                 if inner == 0:
-                    diags = [lt.adapt(dyn, cost) for lt, (dyn, cost) in zip(self.trajs, models)]
+                    diags = self.adapt(models)
                 results, policy_kl = [], []
                 for m, (lt, (dyn, cost), lin) in enumerate(zip(self.trajs, models, lins)):
                     if before and last:  # the violation left after step 4: the new policy against its targets

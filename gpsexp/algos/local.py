@@ -23,10 +23,11 @@ from gpsexp import lqg, trajopt
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
 from gpsexp.sampling import sample_controller, sample_policy, smooth_noise
 
-__all__ = ["LocalTrajectory", "build_prior", "spawn", "trajectory_objective"]
+__all__ = ["LocalTrajectory", "build_prior", "spawn", "trajectory_objective", "shared_adapt", "step_metrics"]
 
 # Keys of the random streams spawned from the seed (see ``spawn``).
 NOISE, DYNAMICS_PRIOR, POLICY_INIT, POLICY_PRIOR = 0, 1, 2, 3
+DART_NOISE, DAGGER_NOISE = 4, 5  # the S-step's extra rollouts (algos.policy_search)
 
 
 def spawn(rng: np.random.Generator, *key: int) -> np.random.Generator:
@@ -121,14 +122,23 @@ class LocalTrajectory:
         task, cfg = self.task, self.cfg
         return smooth_noise(self.noise_rng, N, task.T, task.dU, cfg.noise_sigma, cfg.noise_renormalize)
 
-    def sample(self, N: int):
-        """N rollouts of the current controller with smoothed exploration noise (SampleBatch)."""
-        return sample_controller(self.task, self.cond, self.ctrl, self._noise(N), kinematics=True)
+    def sample(self, N: int, widen: np.ndarray | None = None, rng: np.random.Generator | None = None):
+        """N rollouts of the current controller with smoothed exploration noise (SampleBatch);
+        ``widen`` (dU, dU) PSD: the noise covariance C_t + widen instead of C_t (DART); ``rng``: draw
+        the noise from this stream instead of the condition's own."""
+        ctrl = self.ctrl if widen is None else LinearGaussianController(self.ctrl.K, self.ctrl.k,
+                                                                        self.ctrl.cov + widen[None])
+        noise = self._noise(N) if rng is None else smooth_noise(rng, N, self.task.T, self.task.dU,
+                                                                self.cfg.noise_sigma, self.cfg.noise_renormalize)
+        return sample_controller(self.task, self.cond, ctrl, noise, kinematics=True)
 
-    def sample_policy(self, policy, N: int):
+    def sample_policy(self, policy, N: int, rng: np.random.Generator | None = None):
         """N rollouts of a stationary policy (``NumpyPolicy``) with its own noise, smoothed as the
-        controller's (on-policy sampling: these are then the condition's samples)."""
-        return sample_policy(self.task, self.cond, policy, self._noise(N), kinematics=True)
+        controller's (on-policy sampling: these are then the condition's samples); ``rng``: draw
+        the noise from this stream instead of the condition's own."""
+        noise = self._noise(N) if rng is None else smooth_noise(rng, N, self.task.T, self.task.dU,
+                                                                self.cfg.noise_sigma, self.cfg.noise_renormalize)
+        return sample_policy(self.task, self.cond, policy, noise, kinematics=True)
 
     def evaluate(self):
         """One noise-free rollout of the controller's mean (not a training sample)."""
@@ -144,7 +154,7 @@ class LocalTrajectory:
         return self.prior.fit_dynamics(batch.X, batch.U, self.cfg.regularization), cost
 
     def adapt(self, dyn: LinearGaussianDynamics, cost: QuadraticCost,
-              current: LinearGaussianController | None = None) -> dict | None:
+              current: LinearGaussianController | None = None, update: bool = True) -> dict | None:
         """Adapt step_mult from the previous step's predicted vs actual improvement (Sec. 3.1).
 
         J_prev: the previous step's anchor (the controller it was constrained to) under its model;
@@ -155,8 +165,9 @@ class LocalTrajectory:
         an infinite J_prev or J_pred (the previous model diverged) leaves it unchanged, since there
         is no improvement to compare. With a policy term all three include it (the
         previous step's lambda and policy linearization). MDGPS passes the policy linearizations
-        as anchor and current (the reference's Laplace step rule). Returns the three values (None
-        at the first iteration).
+        as anchor and current (the reference's Laplace step rule). ``update=False``: the values only
+        (``shared_adapt`` sets one multiplier for all conditions). Returns the three values (None at
+        the first iteration).
         """
         prev = self.prev
         if prev is None:
@@ -166,7 +177,7 @@ class LocalTrajectory:
             J_act = trajectory_objective(self.ctrl if current is None else current, dyn, cost, prev.policy)
         # a forward pass through an unstable fitted closed loop overflows: +inf (NaN: inf - inf on the way)
         J_prev, J_pred, J_act = (float(v) if np.isfinite(v) else math.inf for v in (J_prev, prev.J_pred, J_act))
-        if J_prev < math.inf and J_pred < math.inf:  # else the previous model diverged: nothing to compare
+        if update and J_prev < math.inf and J_pred < math.inf:  # else the previous model diverged: nothing to compare
             self.step_mult = trajopt.adapt_step(J_prev, J_pred, J_act, self.step_mult,
                                                 min_mult=self.cfg.min_step_mult,
                                                 max_mult=self.cfg.max_step_mult)
@@ -222,6 +233,21 @@ class LocalTrajectory:
         if d["prior"]:
             self.prior.load_state_dict(d["prior"])
         self.noise_rng.bit_generator.state = d["noise_rng"]
+
+
+def shared_adapt(trajs: list[LocalTrajectory], diags: list) -> None:
+    """One step multiplier for all conditions (``algo.shared_step``; the reference's MDGPS): the
+    Section 3.1 rule on the summed J_prev, J_pred and J_act of the conditions whose previous model
+    did not diverge (``adapt(..., update=False)`` values; an infinite J_act shrinks the step)."""
+    used = [d for d in diags if d is not None and d["J_prev"] < math.inf and d["J_pred"] < math.inf]
+    if not used:
+        return
+    total = {k: sum(d[k] for d in used) for k in ("J_prev", "J_pred", "J_act")}
+    cfg = trajs[0].cfg
+    mult = trajopt.adapt_step(total["J_prev"], total["J_pred"], total["J_act"], trajs[0].step_mult,
+                              min_mult=cfg.min_step_mult, max_mult=cfg.max_step_mult)
+    for lt in trajs:
+        lt.step_mult = mult
 
 
 def step_metrics(trajs: list[LocalTrajectory], results: list, diags: list) -> dict:

@@ -54,7 +54,7 @@ class MDGPS(PolicySearch):
         with timer("policy_fit"):
             lins = self.linearize(batches, npol)
         with timer("opt"):
-            diags = [lt.adapt(dyn, cost, current=lin) for lt, (dyn, cost), lin in zip(self.trajs, models, lins)]
+            diags = self.adapt(models, lins)  # the policy linearizations are the anchors
             results, policy_kl, fallbacks = [], [], 0
             for lt, (dyn, cost), lin in zip(self.trajs, models, lins):
                 try:

@@ -57,3 +57,17 @@ def condition_spread(O: np.ndarray, parts: int = 4) -> np.ndarray:
     O = np.asarray(O, dtype=np.float64)
     sd = np.sqrt(np.mean(O.std(axis=0) ** 2, axis=-1))  # (T,)
     return np.array([c.mean() for c in np.array_split(sd, int(parts))])
+
+
+def fit_quality_by_phase(pred: np.ndarray, mu: np.ndarray, prec: np.ndarray, parts: int = 4) -> list[dict]:
+    """``fit_quality`` in each of ``parts`` equal parts of the horizon: pred, mu (M, T, dU) (M
+    rollouts), prec (M, T, dU, dU) -> one {"r2", "error", "rms"} per part (the quarters of T for
+    parts = 4: where in the rollout the fit fails)."""
+    pred, mu = np.asarray(pred, dtype=np.float64), np.asarray(mu, dtype=np.float64)
+    prec = np.broadcast_to(prec, mu.shape + mu.shape[-1:])
+    dU = mu.shape[-1]
+    out = []
+    for idx in np.array_split(np.arange(mu.shape[1]), int(parts)):
+        out.append(fit_quality(pred[:, idx].reshape(-1, dU), mu[:, idx].reshape(-1, dU),
+                               prec[:, idx].reshape(-1, dU, dU)))
+    return out

@@ -184,12 +184,20 @@ def _write_result(hc, res: dict) -> None:
         log.warning(f"could not write {RESULT_FILE}: {exc}")
 
 
+def _cell(row: dict, key: str) -> str:
+    """A summary cell: the value, and for the kept policy (``keep_best``) the iteration it came from."""
+    if key.startswith("best_policy_") and "best_policy_iteration" in row:
+        return f"{row[key]:.4f}@{int(row['best_policy_iteration'])}"
+    return f"{row[key]:.4f}"
+
+
 def summary_lines(results: list[SeedResult], metric: str, goal: str, stall: dict | None = None) -> list[str]:
     """The per-seed table: final and best of the samples' metric, and, for a policy run, the
-    policy's final noise-free metric on the training (``policy``) and test (``test``) conditions;
-    then one line per seed whose policy stalled (``stall``: {"margin", "window", "success"},
-    gpsexp.watch)."""
-    extra = [(k, label) for k, label in ((f"policy_{metric}", "policy"), (f"test_{metric}", "test"))
+    policy's final noise-free metric on the training (``policy``) and test (``test``) conditions
+    and, with ``keep_best``, the kept policy's value and iteration (``kept``); then one line per
+    seed whose policy stalled (``stall``: {"margin", "window", "success"}, gpsexp.watch)."""
+    extra = [(k, label) for k, label in ((f"policy_{metric}", "policy"), (f"test_{metric}", "test"),
+                                         (f"best_policy_{metric}", "kept"))
              if any(k in row for r in results for row in r.rows)]
     head = f"{'seed':>5}  {'status':<9} {'run id':<34} {'final ' + metric:>22} {'best':>10}"
     head += "".join(f" {label:>10}" for _, label in extra) + f" {'samples':>8}"
@@ -200,7 +208,7 @@ def summary_lines(results: list[SeedResult], metric: str, goal: str, stall: dict
         final = f"{vals[-1]:.4f}" if vals else "-"
         best = f"{(max if goal == 'max' else min)(vals):.4f}" if vals else "-"
         samples = int(r.rows[-1]["samples"]) if r.rows else 0
-        cols = "".join(f" {r.rows[-1][k]:>10.4f}" if r.rows and k in r.rows[-1] else f" {'-':>10}" for k, _ in extra)
+        cols = "".join(f" {_cell(r.rows[-1], k):>10}" if r.rows and k in r.rows[-1] else f" {'-':>10}" for k, _ in extra)
         lines.append(f"{r.seed:>5}  {r.status:<9} {r.run_id:<34} {final:>22} {best:>10}{cols} {samples:>8}")
         msg = watch.check_rows(r.rows, metric, goal, stall)
         if msg:

@@ -8,7 +8,7 @@ the baselines share ``EpisodicConfig``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, List
+from typing import Any, List, Optional
 
 from gpsexp import checks as c
 from gpsexp.schema.fields import opt
@@ -16,7 +16,8 @@ from gpsexp.schema.policy import PolicyConfig
 
 __all__ = ["LQRConfig", "PolicySearchConfig", "GPSConfig", "MDGPSConfig", "ILQGConfig", "EpisodicConfig",
            "REPSConfig", "REPSPseudoConfig", "RWRConfig", "RWRNNConfig", "CEMConfig", "CEMNNConfig",
-           "PILCOConfig", "DUAL_RULES", "POLICY_KL_FORMS", "POLICY_PRIORS"]
+           "PILCOConfig", "DARTConfig", "DAggerConfig", "DUAL_RULES", "POLICY_KL_FORMS", "POLICY_PRIORS",
+           "DAGGER_LABELS"]
 
 DUAL_RULES = ("paper", "before_update", "excess", "reference")
 POLICY_KL_FORMS = ("paper", "reference")
@@ -54,6 +55,35 @@ class LQRConfig:
             yield "eta_min", f"{self.eta_min!r} is not below eta_max={self.eta_max!r}"
 
 
+DAGGER_LABELS = ("clock", "phase")
+
+
+@dataclass
+class DARTConfig:
+    """DART (Laskey et al. 2017): rollouts of the controllers with their noise widened by the
+    network's own measured error, labelled by the controllers' law K_t x + k_t, join the S-step."""
+
+    scale: float = opt(0.0, "noise covariance C_t + scale * E[(pi(x) - K_t x - k_t)(...)^T], the error measured "
+                            "on the controllers' noise-free rollouts after the last S-step; 0: off", c.nonnegative)
+    samples: int = opt(0, "extra such rollouts per condition and iteration (they count as samples); 0: the "
+                          "iteration's own samples are drawn with the widened noise (the dynamics fit sees them)",
+                       c.nonnegative_int)
+    iterations: int = opt(3, "iterations whose extra rollouts the S-step keeps", c.positive_int)
+
+
+@dataclass
+class DAggerConfig:
+    """DAgger: the network's own rollouts (with its noise), their states aggregated over iterations
+    and labelled by the current controllers, join the S-step."""
+
+    samples: int = opt(0, "policy rollouts per condition and iteration (they count as samples); 0: off",
+                       c.nonnegative_int)
+    iterations: int = opt(3, "iterations whose policy states the S-step keeps", c.positive_int)
+    label: str = opt("clock", "clock: K_t x + k_t at the rollout's own step t; phase: at the step of the "
+                              "controller's noise-free rollout nearest to x (a periodic task)",
+                     c.one_of(*DAGGER_LABELS))
+
+
 @dataclass
 class PolicySearchConfig(LQRConfig):
     """What GPS and MDGPS share: the network, its data and the policy linearization's prior."""
@@ -68,6 +98,19 @@ class PolicySearchConfig(LQRConfig):
                                     "gmm when prior=gmm", c.one_of(*POLICY_PRIORS))
     policy_prior_iterations: int = opt(20, "EM iterations (warm-started) of the policy prior per refit",
                                        c.positive_int)
+    clip_targets: bool = opt(False, "the S-step's targets K_t x + k_t clipped to the actuator range (what the "
+                                    "plant applies)", c.boolean)
+    keep_best: bool = opt(False, "keep the policy of the iteration with the best noise-free metric on the "
+                                 "training conditions (never the test ones) as the run's policy", c.boolean)
+    shared_step: bool = opt(False, "one step multiplier for all conditions, from their summed predicted and "
+                                   "actual improvements (the reference's MDGPS)", c.boolean)
+    ent_reg_schedule: Optional[List[float]] = opt(None, "the policy's entropy penalty per iteration, log-linear "
+                                                        "over schedule_iterations (null: policy.ent_reg)",
+                                                  c.optional(c.each(c.number_in(0.0, 1.0, hi_open=True), 1)))
+    schedule_iterations: int = opt("${oc.select:iterations,20}", "iterations the schedules span (default: "
+                                                                  "the run's)", c.positive_int)
+    dart: DARTConfig = opt(DARTConfig(), "DART rollouts for the S-step")
+    dagger: DAggerConfig = opt(DAggerConfig(), "DAgger states for the S-step")
     policy: PolicyConfig = opt(PolicyConfig(), "the network and its training")
 
 
@@ -96,8 +139,6 @@ class GPSConfig(PolicySearchConfig):
     lg_step_schedule: List[float] = opt([1.0e-4, 1.0e-3, 1.0e-2, 1.0e-2],
                                         "dual_update=reference: its additive step, log-linear over "
                                         "schedule_iterations", c.each(c.positive, min_len=1))
-    schedule_iterations: int = opt("${oc.select:iterations,20}", "iterations the schedules span (default: "
-                                                                  "the run's)", c.positive_int)
 
 
 @dataclass
