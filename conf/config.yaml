@@ -45,3 +45,6 @@ hydra:
         gpsexp task=peg2d algo=lqr prior=gmm samples=5 seeds=3 iterations=20
         gpsexp -m --config-dir sweeps --config-name figure1     # the Figure 1 grid
       Results go to MLflow (default sqlite:///outputs/mlflow.db; browse with mlflow ui).
+    footer: |-
+      Every key with its type, default and meaning: docs/configuration.md. The other commands:
+      gpsexp-eval --help, gpsexp-report --help, gpsexp-demo --help.

@@ -33,7 +33,7 @@ command makes one without outside data, reproducibly (deterministic simulation, 
    ``check_n`` noisy rollouts at covariances 1e-5, 1e-4, 1e-3 and ``var``, :func:`noise_robustness`).
 
 Usage: ``gpsexp-demo task=walker [out=gpsexp/data/walker_demo.npz] [horizon=..] [replan=..] ...``
-(``key=value`` for the keys of ``DEFAULTS``, ``plan.<key>=value`` for edits of the planner's
+(``key=value`` for the keys of ``schema.DemoConfig``, ``plan.<key>=value`` for edits of the planner's
 cost); the defaults of a task are the ``demo:`` section of its config (``conf/task/walker.yaml``),
 including ``init``, the controller the planner starts from. A task config names the file as its initial
 controller with ``init: {from: walker_demo.npz}``.
@@ -49,19 +49,9 @@ import numpy as np
 
 from gpsexp import provenance
 
-__all__ = ["DEFAULTS", "mpc_gait", "make_demo", "save_demo", "main", "tvlqr_gains", "tracking_weights",
+__all__ = ["mpc_gait", "make_demo", "save_demo", "main", "tvlqr_gains", "tracking_weights",
            "linearize_along", "tracking_controller", "noise_robustness", "tune_tracking", "TUNED_KEYS"]
 
-DEFAULTS = {"task": "walker", "out": None, "horizon": 50, "replan": 2, "iters": 1, "mu": 1e-3,
-            "w_pitch": 0.0, "pitch_index": 2, "refine": 0, "var": 1e-4, "init_iters": 10,
-            "plan_substeps": 0,
-            # step 4, the tracking stabilizer (track=0: ship the planner's executed law)
-            "nominal": None, "track": 0, "lin_eps": 1e-6, "q_pos": 1.0, "q_vel": 0.1, "q_height": 1.0,
-            "q_pitch": 1.0, "q_x": 0.0, "r": 1.0, "height_index": 0, "x_index": 1,
-            "check_n": 0, "check_seed": 0,
-            # step 4b: a random search of the tracking weights on the fall count (tune=0: none)
-            "tune": 0, "tune_seed": 1, "tune_n": 60}
-_STRINGS = ("task", "out", "nominal")
 CHECK_VARS = (1e-5, 1e-4, 1e-3)  # noise covariances of the robustness check (and the saved var)
 
 
@@ -383,55 +373,34 @@ def save_demo(path, ctrl, X, U, info: dict) -> None:
 
 
 def parse_args(argv: list[str], base: dict | None = None) -> dict:
-    """{key: value} of DEFAULTS updated by key=value arguments; ``plan.<path>=value`` arguments
-    (e.g. ``plan.cost.1.target=1.0``) are collected under "plan": edits of the task config the
-    planner optimizes (its cost), never of the plant or of the cost reported and saved."""
-    cfg = dict(DEFAULTS)
-    cfg["plan"] = {}
-    for key, val in (base or {}).items():  # the task config's demo section
-        if key == "plan":
-            cfg["plan"].update({str(k): float(v) for k, v in dict(val).items()})
-        elif key == "init":
-            cfg["init"] = dict(val)
-        elif key == "nominal":
-            cfg[key] = None if val is None else str(val)
-        elif key in DEFAULTS and key not in ("task", "out"):
-            cfg[key] = type(DEFAULTS[key])(val)
-        else:
-            raise ValueError(f"gpsexp-demo: task config demo.{key}: unknown; allowed: plan, init, "
-                             f"{', '.join(k for k in DEFAULTS if k not in ('task', 'out'))}")
-    for a in argv:
-        key, sep, val = a.partition("=")
-        if sep and key.startswith("plan.") and len(key) > 5:
-            try:
-                cfg["plan"][key[5:]] = float(val)
-            except ValueError:
-                raise ValueError(f"gpsexp-demo: {key}={val!r} is not a number") from None
-            continue
-        if not sep or key not in DEFAULTS:
-            raise ValueError(f"gpsexp-demo: bad argument {a!r}; use key=value with key in {', '.join(DEFAULTS)}")
-        if key in _STRINGS:
-            cfg[key] = val
-            continue
-        try:
-            cfg[key] = type(DEFAULTS[key])(float(val)) if isinstance(DEFAULTS[key], int) else float(val)
-        except ValueError:
-            raise ValueError(f"gpsexp-demo: {key}={val!r} is not a number") from None
-    for key in ("tune", "tune_n"):
-        if cfg[key] < 0 or (key == "tune_n" and cfg[key] < 1):
-            raise ValueError(f"gpsexp-demo: {key}={cfg[key]} must be >= {0 if key == 'tune' else 1}")
-    for key in ("horizon", "replan", "iters"):
-        if cfg[key] < 1:
-            raise ValueError(f"gpsexp-demo: {key}={cfg[key]} must be >= 1")
-    for key in ("var", "r", "lin_eps"):
-        if not cfg[key] > 0:
-            raise ValueError(f"gpsexp-demo: {key}={cfg[key]} must be > 0")
-    for key in ("q_pos", "q_vel", "q_height", "q_pitch", "q_x"):
-        if not cfg[key] >= 0:
-            raise ValueError(f"gpsexp-demo: {key}={cfg[key]} must be >= 0")
-    if cfg["replan"] >= cfg["horizon"]:
-        raise ValueError(f"gpsexp-demo: replan={cfg['replan']} must be below horizon={cfg['horizon']}")
-    return cfg
+    """{key: value} of ``schema.DemoConfig`` from ``base`` (the task config's ``demo:`` section)
+    and the key=value arguments over it; ``plan.<path>=value`` arguments (e.g.
+    ``plan.cost.1.target=1.0``) are collected under "plan": edits of the task config the planner
+    optimizes (its cost), never of the plant or of the cost reported and saved. ValueError (one
+    line) on an unknown key or a bad value."""
+    import dataclasses
+
+    from gpsexp.checks import ConfigError
+    from gpsexp.commandline import parse
+    from gpsexp.schema.commands import DemoConfig
+
+    base = {k: v for k, v in dict(base or {}).items()}
+    for key in ("task", "out"):
+        if key in base:
+            raise ValueError(f"gpsexp-demo: task config demo.{key}: not allowed there (a command line key)")
+    try:
+        cfg, _ = parse(DemoConfig, argv, "gpsexp-demo", prefix_keys=("plan",), base=base, base_prefix="demo.")
+    except ConfigError as exc:
+        raise ValueError(f"gpsexp-demo: {exc}") from None
+    out = dataclasses.asdict(cfg)
+    out["plan"] = {str(k): float(v) for k, v in (out["plan"] or {}).items()}
+    if out["init"] is None:
+        del out["init"]
+    return out
+
+
+EXAMPLES = ["gpsexp-demo task=walker", "gpsexp-demo task=walker nominal=walker_demo.npz tune=100",
+            "gpsexp-demo task=walker horizon=40 plan.cost.1.target=1.0 out=my_demo.npz"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -442,6 +411,13 @@ def main(argv: list[str] | None = None) -> int:
     from gpsexp.tasks.base import DATA
 
     argv = sys.argv[1:] if argv is None else list(argv)
+    if any(a in ("-h", "--help") for a in argv):
+        from gpsexp.commandline import help_text
+        from gpsexp.schema.commands import DemoConfig
+
+        print(help_text("gpsexp-demo", DemoConfig, EXAMPLES, "a task's defaults are the demo: section of its "
+                        "config (conf/task/walker.yaml)"))
+        return 0
     commit = provenance.git_commit(short=False)  # the code that runs (read before anything can change the checkout)
     try:
         name = parse_args(argv)["task"]
@@ -464,7 +440,7 @@ def main(argv: list[str] | None = None) -> int:
         if cfg["plan_substeps"]:
             coarsen(plan_task, cfg["plan_substeps"])
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"gpsexp-demo: error: {str(exc).removeprefix('gpsexp-demo: ')}", file=sys.stderr)
         return 2
     out = Path(cfg["out"] or DATA / f"{cfg['task']}_demo.npz")
     cond = task.conditions[0]
@@ -476,7 +452,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ctrl, X, U, info = make_demo(task, cond, cfg, progress, plan=plan_task)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"gpsexp-demo: error: {str(exc).removeprefix('gpsexp-demo: ')}", file=sys.stderr)
         return 2
     if "tune" in info:
         t = info["tune"]

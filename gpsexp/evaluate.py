@@ -36,44 +36,44 @@ import time
 
 import numpy as np
 
-__all__ = ["EvalError", "parse_args", "main", "evaluate", "target_conditions", "load_policy", "DEFAULTS"]
-
-DEFAULTS = {"run": None, "rollouts": 0, "seed": 0, "target": None, "video": True, "video_stride": None,
-            "tracking_uri": None, "output_root": "outputs"}
-
+__all__ = ["EvalError", "parse_args", "main", "evaluate", "target_conditions", "load_policy"]
 
 class EvalError(ValueError):
     """Bad input or an unusable run: one line."""
 
 
-def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
-    """(settings, task overrides) from ``key=value`` arguments (values in OmegaConf's syntax)."""
-    from omegaconf import OmegaConf
+EXAMPLES = ["gpsexp-eval run=<seed run id> rollouts=10",
+            "gpsexp-eval run=<seed run id> target=[[0.65,0,0],[0.9,0,0]] video=false",
+            "gpsexp-eval run=models:/<name>/<version> 'task.test_conditions=[...]'"]
 
-    opts, task_over = dict(DEFAULTS), []
-    for a in argv:
-        key, sep, val = a.partition("=")
-        if not sep:
-            raise EvalError(f"bad argument {a!r}; use key=value with key in {', '.join(DEFAULTS)} or task.<key>")
-        if key.startswith("task."):
-            task_over.append(a)
-            continue
-        if key not in DEFAULTS:
-            raise EvalError(f"unknown key {key!r}; allowed: {', '.join(DEFAULTS)}, task.<key>")
-        try:
-            opts[key] = OmegaConf.to_container(OmegaConf.from_dotlist([f"v={val}"]))["v"]
-        except Exception as exc:
-            raise EvalError(f"{key}={val!r}: {exc}") from None
-    if not opts["run"]:
-        raise EvalError("run=<run id | runs:/<id>/policy | models:/<name>/<version>> is required")
-    r = opts["rollouts"]
-    if isinstance(r, bool) or not isinstance(r, int) or r < 0:
-        raise EvalError(f"rollouts={r!r} is not allowed: use an integer >= 0")
-    s = opts["video_stride"]
-    if s is not None and (isinstance(s, bool) or not isinstance(s, int) or s < 1):
-        raise EvalError(f"video_stride={s!r} is not allowed: use null or an integer >= 1")
-    opts["run"] = str(opts["run"])
+
+def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
+    """(settings, task overrides) from ``key=value`` arguments (``schema.EvalConfig``; values in
+    OmegaConf's syntax; ``task.<key>=value`` arguments are the task overrides)."""
+    from gpsexp.checks import ConfigError
+    from gpsexp.commandline import parse
+    from gpsexp.schema.commands import EvalConfig
+
+    try:
+        cfg, task_over = parse(EvalConfig, argv, "gpsexp-eval", passthrough=("task.",))
+    except ConfigError as exc:
+        if str(exc).startswith("run: a value is required"):
+            raise EvalError("run=<run id | runs:/<id>/policy | models:/<name>/<version>> is required") from None
+        raise EvalError(str(exc)) from None
+    opts = {f: getattr(cfg, f) for f in cfg.__dataclass_fields__}
+    if opts["target"] is not None:
+        _check_target(opts["target"])
     return opts, task_over
+
+
+def _check_target(targets) -> None:
+    """target=: one position [x, y, z] or a list of them (finite numbers), else one line."""
+    def point(p):
+        return isinstance(p, (list, tuple)) and len(p) == 3 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in p)
+
+    if not (point(targets) or (isinstance(targets, (list, tuple)) and targets and all(point(p) for p in targets))):
+        raise EvalError(f"target={targets!r} is not allowed: use one position [x,y,z] or a list of them")
 
 
 def resolve_run(client, ref: str) -> tuple[str, str | None]:
@@ -249,7 +249,14 @@ def _success_share(task, values: np.ndarray) -> float | None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from gpsexp.commandline import help_text
+    from gpsexp.schema.commands import EvalConfig
+
     argv = sys.argv[1:] if argv is None else list(argv)
+    if any(a in ("-h", "--help") for a in argv):
+        print(help_text("gpsexp-eval", EvalConfig, EXAMPLES, "task.<key>=value: change the run's task (the keys "
+                        "gpsexp takes for task.)"))
+        return 0
     try:
         return _main(argv)
     except EvalError as exc:

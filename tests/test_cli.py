@@ -132,3 +132,22 @@ def test_a_failed_multirun_does_not_fail_the_next_call(tmp_path, monkeypatch):
     except SystemExit as exc:
         assert exc.code in (0, None), exc.code
     assert runner.summary.MULTIRUN_FAILED is False
+
+
+@pytest.mark.parametrize("command", ["gpsexp", "gpsexp-eval", "gpsexp-report", "gpsexp-demo"])
+def test_every_command_has_help_with_its_keys_and_defaults(command):
+    """--help: rc 0, the command's keys with their defaults, and an example."""
+    import subprocess
+    import sys
+
+    module = {"gpsexp": "gpsexp.cli", "gpsexp-eval": "gpsexp.evaluate", "gpsexp-report": "gpsexp.report",
+              "gpsexp-demo": "gpsexp.demo"}[command]
+    p = subprocess.run([sys.executable, "-c", f"import sys; from {module} import main; sys.exit(main(['--help']))"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    keys = {"gpsexp": ["samples: 5", "iterations: 20", "algo: cem, cem_nn, gps"],
+            "gpsexp-eval": ["  run ", "  rollouts ", "gpsexp-eval run="],
+            "gpsexp-report": ["  figure ", "  out ", "gpsexp-report figure=1"],
+            "gpsexp-demo": ["  horizon ", "  tune ", "gpsexp-demo task=walker"]}[command]
+    for k in keys:
+        assert k in p.stdout, (k, p.stdout[:500])

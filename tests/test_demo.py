@@ -138,9 +138,11 @@ def test_restabilizing_a_saved_nominal_keeps_it(tmp_path):
 
 
 @pytest.mark.parametrize("args,match", [
-    (["horizon"], "key=value"), (["bogus=1"], "bogus"), (["horizon=x"], "not a number"),
-    (["replan=40", "horizon=35"], "below horizon"), (["plan.cost.0.wu=abc"], "not a number"),
-    (["var=0"], "var=0.0 must be > 0"), (["tune=-1"], "tune=-1 must be >= 0"), (["tune_n=0"], "tune_n=0 must be >= 1"), (["r=-1"], "r=-1.0 must be > 0"), (["q_pitch=-2"], "q_pitch"),
+    (["horizon"], "key=value"), (["bogus=1"], "unknown key 'bogus'"), (["horizon=x"], "horizon='x' is not allowed: use an integer"),
+    (["replan=40", "horizon=35"], "below horizon"), (["plan.cost.0.wu=abc"], r"plan\.cost\.0\.wu='abc' is not allowed: use a number"),
+    (["var=0"], r"var=0\.0 is not allowed: use a number > 0"), (["tune=-1"], "tune=-1 is not allowed: use an integer >= 0"),
+    (["tune_n=0"], "tune_n=0 is not allowed: use an integer >= 1"), (["r=-1"], r"r=-1\.0 is not allowed: use a number > 0"),
+    (["q_pitch=-2"], "q_pitch"), (["track=2"], "track=2 is not allowed: use one of 0, 1"),
 ])
 def test_bad_arguments_one_line(args, match):
     with pytest.raises(ValueError, match=match) as exc:
@@ -150,7 +152,18 @@ def test_bad_arguments_one_line(args, match):
 
 def test_main_reports_a_bad_task(capsys):
     assert demo.main(["task=nosuchtask"]) == 2
-    assert "unknown task" in capsys.readouterr().err
+    assert capsys.readouterr().err.strip() == "gpsexp-demo: error: unknown task 'nosuchtask'"
+
+
+def test_help_lists_every_key_with_its_default(capsys):
+    from gpsexp.schema.commands import DemoConfig
+    from gpsexp.schema.fields import keys_of
+
+    assert demo.main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("gpsexp-demo: ") and "examples:" in out and "gpsexp-demo task=walker" in out
+    for key in keys_of(DemoConfig):
+        assert f"\n  {key} " in out, key
 
 
 def test_shipped_demo_survives_its_own_noise(walker):

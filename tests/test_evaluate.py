@@ -162,8 +162,11 @@ def test_lqr_runs_are_evaluated_on_their_own_conditions_only(tmp_path, capsys):
     (["rollouts=-1"], r"rollouts=-1 is not allowed"),
     (["task.bogus=1"], r"unknown override key 'task.bogus'"),
     (["task.conditions=[{qpos: [1]}]"], r"task config: "),
-    (["target=[1,2]"], "give one position"),
+    (["target=[1,2]"], r"target=\[1, 2\] is not allowed: use one position \[x,y,z\] or a list of them"),
+    (["target=abc"], r"target='abc' is not allowed: use one position"),
+    (["target=[[0.65,0,0],[0.9,0]]"], r"target=\[\[0.65, 0, 0\], \[0.9, 0\]\] is not allowed"),
     (["bogus=1"], "unknown key 'bogus'"),
+    (["video=maybe"], "video='maybe' is not allowed: use true or false"),
 ])
 def test_bad_input_is_one_line_before_any_rollout(gps_run, args, match, capsys, monkeypatch):
     tmp, c, run = gps_run

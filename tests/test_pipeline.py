@@ -125,7 +125,7 @@ def test_parallel_seeds_logged_to_sqlite(tmp_path, monkeypatch):
     from gpsexp import report
 
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)  # an in-process run may have exported one
-    report.main(["--output-root", str(tmp_path), "--out", str(tmp_path / "fig")])
+    report.main(["output_root=" + str(tmp_path), "out=" + str(tmp_path / "fig")])
     assert (tmp_path / "fig" / "reach2d.png").stat().st_size > 1000
     table = (tmp_path / "fig" / "summary.csv").read_text().splitlines()
     assert table[0].startswith("task,algo,prior,samples_per_iter,seeds,iterations,total_samples,metric")

@@ -132,7 +132,7 @@ def _labels(fig):
 def test_report_of_real_runs(runner_store, tmp_path, capsys):
     root, uri, ids = runner_store
     out = tmp_path / "fig"
-    report.main(["--output-root", str(root), "--out", str(out)])
+    report.main(["output_root=" + str(root), "out=" + str(out)])
     printed = capsys.readouterr().out
     assert (out / "reach2d.png").stat().st_size > 1000
     rows = _read_csv(out / "summary.csv")
@@ -177,7 +177,7 @@ def test_report_of_real_runs(runner_store, tmp_path, capsys):
 def test_run_option_draws_the_chosen_launch(runner_store, tmp_path):
     root, uri, ids = runner_store
     out = tmp_path / "fig"
-    report.main(["--output-root", str(root), "--out", str(out), "--run", ids["B"]])
+    report.main(["output_root=" + str(root), "out=" + str(out), "run=" + str(ids["B"])])
     g = [r for r in _read_csv(out / "summary.csv") if r["prior"] == "gmm"][0]
     assert g["parent_run"] == ids["B"] and (g["seeds"], g["seeds_total"]) == ("1", "2")
     data = report.collect(uri, "gpsexp", runs=[ids["B"]], log=lambda *_: None)
@@ -247,8 +247,8 @@ def test_log_scale_rule():
 def test_summary_of_crafted_runs(crafted, tmp_path):
     uri, v = crafted
     out = tmp_path / "fig"
-    report.main(["--tracking-uri", uri, "--experiment", "crafted", "--out", str(out), "--run", v["P1"],
-                 "--threshold", "swimmer:distance_travelled=1.2"])
+    report.main(["tracking_uri=" + str(uri), "experiment=crafted", "out=" + str(out), "run=" + str(v["P1"]),
+                 "threshold=swimmer:distance_travelled=1.2"])
     assert (out / "peg2d.png").is_file() and (out / "swimmer.png").is_file()
     rows = {(r["task"], r["prior"], r["prior_window"]): r for r in _read_csv(out / "summary.csv")}
     p1 = rows[("peg2d", "gmm", "")]
@@ -278,8 +278,9 @@ def test_threshold_lookup_and_bad_option(capsys):
     assert report.threshold_for("peg2d", "target_distance", "min", {"target_distance": 0.02}) == 0.02
     assert report.threshold_for("x", "unknown_metric", "min") is None
     with pytest.raises(SystemExit) as e:
-        report.main(["--threshold", "target_distance"])
-    assert e.value.code == 2 and "expected [task:]metric=value" in capsys.readouterr().err
+        report.main(["threshold=target_distance"])
+    assert e.value.code == 2 and "threshold=['target_distance'] is not allowed: use a list of [task:]metric=value" \
+        in capsys.readouterr().err
 
 
 # -- wrong stores: one line, exit code 2, no file ---------------------------------------------
@@ -304,11 +305,11 @@ def test_missing_sqlite_file_creates_nothing(tmp_path, capsys, monkeypatch):
     out = tmp_path / "fig"
     before = _tree(tmp_path)
     uri = f"sqlite:///{tmp_path / 'nope.db'}"
-    _fails(["--tracking-uri", uri, "--out", str(out)], capsys, uri, "does not exist", "old.db")
-    _fails(["--output-root", str(tmp_path / "no" / "such"), "--out", str(out)], capsys,
+    _fails(["tracking_uri=" + str(uri), "out=" + str(out)], capsys, uri, "does not exist", "old.db")
+    _fails(["output_root=" + str(tmp_path / "no" / "such"), "out=" + str(out)], capsys,
            "mlflow.db does not exist", "does not exist either")
     # an existing file that is not an MLflow database is not migrated into one
-    _fails(["--tracking-uri", f"sqlite:///{tmp_path / 'old.db'}", "--out", str(out)], capsys, "without MLflow's tables")
+    _fails(["tracking_uri=" + str(f"sqlite:///{tmp_path / 'old.db'}"), "out=" + str(out)], capsys, "without MLflow's tables")
     assert (tmp_path / "old.db").stat().st_size == 0
     assert _tree(tmp_path) == before
 
@@ -318,10 +319,10 @@ def test_directory_without_store_creates_nothing(tmp_path, capsys, monkeypatch):
     (tmp_path / "outputs" / "mlruns").mkdir(parents=True)
     before = _tree(tmp_path)
     # the default store of --output-root (sqlite file) is not there, but an mlruns/ directory is
-    _fails(["--output-root", "outputs"], capsys, "outputs/mlflow.db does not exist", "mlruns/")
+    _fails(["output_root=outputs"], capsys, "outputs/mlflow.db does not exist", "mlruns/")
     # a file store path: a directory without experiments
-    _fails(["--tracking-uri", str(tmp_path / "outputs")], capsys, "holds no experiment", "mlruns/")
-    _fails(["--tracking-uri", (tmp_path / "elsewhere").as_uri()], capsys, "does not exist")
+    _fails(["tracking_uri=" + str(tmp_path / "outputs")], capsys, "holds no experiment", "mlruns/")
+    _fails(["tracking_uri=" + str((tmp_path / "elsewhere").as_uri())], capsys, "does not exist")
     assert _tree(tmp_path) == before
 
 
@@ -331,7 +332,7 @@ def test_unreachable_server(tmp_path, capsys, monkeypatch):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     uri = f"http://127.0.0.1:{port}"
-    _fails(["--tracking-uri", uri, "--out", str(tmp_path / "fig")], capsys, uri, "unreachable")
+    _fails(["tracking_uri=" + str(uri), "out=" + str(tmp_path / "fig")], capsys, uri, "unreachable")
     assert _tree(tmp_path) == []
 
 
@@ -339,21 +340,21 @@ def test_unknown_experiment_task_and_run(crafted, tmp_path, capsys, monkeypatch)
     uri, v = crafted
     monkeypatch.chdir(tmp_path)
     out = str(tmp_path / "fig")
-    _fails(["--tracking-uri", uri, "--experiment", "nope", "--out", out], capsys,
+    _fails(["tracking_uri=" + str(uri), "experiment=nope", "out=" + str(out)], capsys,
            "no experiment 'nope'", uri, "crafted")
-    _fails(["--tracking-uri", uri, "--experiment", "empty", "--out", out], capsys, "no seed runs in experiment 'empty'")
-    _fails(["--tracking-uri", uri, "--experiment", "crafted", "--task", "peg9d", "--out", out], capsys,
+    _fails(["tracking_uri=" + str(uri), "experiment=empty", "out=" + str(out)], capsys, "no seed runs in experiment 'empty'")
+    _fails(["tracking_uri=" + str(uri), "experiment=crafted", "task=peg9d", "out=" + str(out)], capsys,
            "peg9d", "tasks there: peg2d, swimmer")
-    _fails(["--tracking-uri", uri, "--experiment", "crafted", "--task", "swimmer", "--run", v["P2"], "--out", out],
+    _fails(["tracking_uri=" + str(uri), "experiment=crafted", "task=swimmer", "run=" + str(v["P2"]), "out=" + str(out)],
            capsys, "among tasks swimmer")
-    _fails(["--tracking-uri", uri, "--experiment", "crafted", "--run", "0" * 32, "--out", out], capsys,
+    _fails(["tracking_uri=" + str(uri), "experiment=crafted", "run=" + str("0" * 32), "out=" + str(out)], capsys,
            "--run " + "0" * 32)
     seed = MlflowClient(uri).search_runs(
         [MlflowClient(uri).get_experiment_by_name("crafted").experiment_id],
         filter_string=f"tags.`mlflow.parentRunId` = '{v['P2']}'")[0].info.run_id
-    _fails(["--tracking-uri", uri, "--experiment", "crafted", "--run", seed, "--out", out], capsys,
+    _fails(["tracking_uri=" + str(uri), "experiment=crafted", "run=" + str(seed), "out=" + str(out)], capsys,
            "is a seed run", v["P2"])
-    _fails(["--tracking-uri", uri, "--experiment", "crafted", "--run", v["P2"], "--run", v["P3"], "--out", out],
+    _fails(["tracking_uri=" + str(uri), "experiment=crafted", "run=" + str(v["P2"]), "run=" + str(v["P3"]), "out=" + str(out)],
            capsys, "one configuration")
     assert _tree(tmp_path) == []
 
@@ -362,7 +363,7 @@ def test_console_script_error_is_one_line(tmp_path):
     """Also: an explicit --output-root wins over $MLFLOW_TRACKING_URI."""
     env = {k: v for k, v in os.environ.items() if k != "MLFLOW_TRACKING_URI"}
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    p = subprocess.run([sys.executable, "-m", "gpsexp.report", "--output-root", str(tmp_path / "x")],
+    p = subprocess.run([sys.executable, "-m", "gpsexp.report", "output_root=" + str(tmp_path / "x")],
                        capture_output=True, text=True, cwd=tmp_path,
                        env={**env, "PYTHONPATH": root, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'env.db'}"}, timeout=300)
     assert p.returncode == 2
@@ -386,3 +387,30 @@ def test_a_relogged_step_keeps_its_latest_value(tmp_path):
     c.log_batch(rid, metrics=[Metric("m", 1.0, 2000, 2), Metric("m", 9.0, 1000, 1), Metric("m", 5.0, 3000, 2),
                               Metric("m", 7.0, 1500, 3)])
     assert _history(c, rid, "m") == {1: 9.0, 2: 5.0, 3: 7.0}
+
+
+def test_the_earlier_flags_still_work_with_a_deprecation_line(runner_store, tmp_path, capsys):
+    """gpsexp-report takes key=value as gpsexp does; the earlier --figure style works one more
+    release and says so on stderr; a bad value there is the same one line."""
+    root, uri, ids = runner_store
+    out = tmp_path / "fig"
+    report.main(["--output-root", str(root), "--out", str(out), "--figure", "tasks", "--no-log"])
+    err = capsys.readouterr().err
+    assert "--figure, --no-log, --out, --output-root are deprecated" in err and "use key=value" in err
+    assert (out / "summary.csv").is_file()
+    for bad in (["--figure", "7"], ["figure=abc"]):
+        with pytest.raises(SystemExit) as e:
+            report.main(bad)
+        lines = [ln for ln in capsys.readouterr().err.splitlines() if "error" in ln]
+        assert e.value.code == 2 and len(lines) == 1 and "is not allowed: use a non-empty list of one of 1, 2" in lines[0]
+
+
+def test_help_lists_every_key_with_its_default(capsys):
+    from gpsexp.schema.commands import ReportConfig
+    from gpsexp.schema.fields import keys_of
+
+    report.main(["--help"])
+    out = capsys.readouterr().out
+    assert out.startswith("gpsexp-report: ") and "examples:" in out and "figure=1" in out
+    for key in keys_of(ReportConfig):
+        assert f"\n  {key} " in out, key

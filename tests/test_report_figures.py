@@ -284,7 +284,7 @@ def test_tables_files_and_report_run(paper, tmp_path, capsys):
     client = MlflowClient(uri)
     exp = client.get_experiment_by_name("paper").experiment_id
     n_launches = len(report.open_launches(uri, "paper")[2])
-    report.main(["--tracking-uri", uri, "--experiment", "paper", "--out", str(out)])
+    report.main(["tracking_uri=" + str(uri), "experiment=paper", "out=" + str(out)])
     printed = capsys.readouterr().out
     for f in ("figure1.png", "figure1.pdf", "figure1_table.csv", "figure1_table.md", "figure2.png", "figure2.pdf",
               "figure2_table.csv", "figure2_table.md", "peg2d.png", "summary.csv"):
@@ -331,7 +331,7 @@ def test_tables_files_and_report_run(paper, tmp_path, capsys):
     assert len(report.open_launches(uri, "paper")[2]) == n_launches
     # --no-log: no second report run; --figure 1 writes only Figure 1's files
     out2 = tmp_path / "fig2"
-    report.main(["--tracking-uri", uri, "--experiment", "paper", "--out", str(out2), "--figure", "1", "--no-log"])
+    report.main(["tracking_uri=" + str(uri), "experiment=paper", "out=" + str(out2), "figure=1", "log=false"])
     assert sorted(p.name for p in out2.iterdir()) == ["figure1.pdf", "figure1.png", "figure1_table.csv",
                                                       "figure1_table.md"]
     assert len(client.search_runs([exp], filter_string="tags.`gpsexp.role` = 'report'")) == 1
@@ -341,7 +341,7 @@ def test_figure_without_runs_is_one_line_and_creates_nothing(paper, tmp_path, ca
     uri, _, _ = paper
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as e:
-        report.main(["--tracking-uri", uri, "--experiment", "fig1only", "--figure", "2", "--out", str(tmp_path / "o")])
+        report.main(["tracking_uri=" + str(uri), "experiment=fig1only", "figure=2", "out=" + str(tmp_path / "o")])
     err = capsys.readouterr().err.strip().splitlines()
     assert e.value.code == 2 and len(err) == 1
     assert err[0].startswith("gpsexp-report: error: no finished runs for Figure 2") and "figure=2" in err[0]
@@ -434,16 +434,16 @@ def test_task_option_keeps_only_those_panels(paper, tmp_path, capsys):
     lines = fig.get_suptitle().splitlines()
     assert max(map(len, lines)) <= 88 and "line: mean over seeds" in fig.get_suptitle()
     out = tmp_path / "sw"
-    report.main(["--tracking-uri", uri, "--experiment", "paper", "--out", str(out), "--figure", "1",
-                 "--task", "swimmer", "--no-log"])
+    report.main(["tracking_uri=" + str(uri), "experiment=paper", "out=" + str(out), "figure=1",
+                 "task=swimmer", "log=false"])
     assert {r["task"] for r in _read_csv(out / "figure1_table.csv")} == {"swimmer"}
     md = (out / "figure1_table.md").read_text()
     assert "## swimming (swimmer)" in md and "peg2d" not in md
     capsys.readouterr()
     # a task that is not one of the figure's panels: one line, nothing written
     with pytest.raises(SystemExit) as e:
-        report.main(["--tracking-uri", uri, "--experiment", "paper", "--out", str(tmp_path / "w"), "--figure", "1",
-                     "--task", "walker", "--no-log"])
+        report.main(["tracking_uri=" + str(uri), "experiment=paper", "out=" + str(tmp_path / "w"), "figure=1",
+                     "task=walker", "log=false"])
     err = capsys.readouterr().err.strip().splitlines()
     assert e.value.code == 2 and len(err) == 1
     assert err[0] == ("gpsexp-report: error: Figure 1 has no panel for task walker (its tasks: peg2d, peg3d, "
@@ -556,7 +556,7 @@ def test_a_configuration_without_a_finished_seed_is_named_under_its_panel(tmp_pa
     assert w.endswith("failed at iteration 1: NotPositiveDefinite: Quu not positive definite at time step 499")
     assert "seed runs 1 FAILED, 1 KILLED; first error:" in gone["swimmer"][0]
     out = tmp_path / "rep"
-    report.main(["--tracking-uri", uri, "--out", str(out), "--figure", "2", "--no-log"])
+    report.main(["tracking_uri=" + str(uri), "out=" + str(out), "figure=2", "log=false"])
     md = (out / "figure2_table.md").read_text()
     walker = md.split("## walking (walker)")[1]
     assert "| ours (GPS), GMM, 5 samples (1 seed) |" in walker
@@ -571,7 +571,7 @@ def test_figure2_shows_the_final_policy_animation(paper, tmp_path, capsys):
     figure2_<task>_policy.gif and shown in figure2_table.md; a panel whose run logged none says so."""
     uri, ids, _ = paper
     out = tmp_path / "anim"
-    report.main(["--tracking-uri", uri, "--experiment", "paper", "--out", str(out), "--figure", "2", "--no-log"])
+    report.main(["tracking_uri=" + str(uri), "experiment=paper", "out=" + str(out), "figure=2", "log=false"])
     printed = capsys.readouterr().out
     assert (out / "figure2_swimmer_policy.gif").read_bytes() == b"GIF89a-iteration-6"  # the last one
     md = (out / "figure2_table.md").read_text()

@@ -100,7 +100,7 @@ def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
     assert p.returncode == 0, p.stderr[-2000:]
     from gpsexp import report
 
-    report.main(["--figure", "tuning", "--output-root", str(tmp_path), "--out", str(tmp_path / "rep")])
+    report.main(["figure=tuning", "output_root=" + str(tmp_path), "out=" + str(tmp_path / "rep")])
     rows = list(csv.DictReader((tmp_path / "rep/tuning_table.csv").open()))
     assert len(rows) == 3 and {r["parameter"] for r in rows} == {"algo.kl_step"}
     (dflt,) = [r for r in rows if r["role"] == "default"]
@@ -155,7 +155,7 @@ def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
         p = subprocess.run([sys.executable, "-m", "gpsexp.cli", *cmd[1:]], capture_output=True, text=True,
                            env=env, cwd=tmp_path, timeout=600)
         assert p.returncode == 0, p.stderr[-2000:]
-    report.main(["--figure", "tuning", "--output-root", str(tmp_path), "--out", str(tmp_path / "rep2")])
+    report.main(["figure=tuning", "output_root=" + str(tmp_path), "out=" + str(tmp_path / "rep2")])
     rows2 = list(csv.DictReader((tmp_path / "rep2/tuning_table.csv").open()))
     confirms = [r for r in rows2 if r["role"] == "confirm"]
     assert len(confirms) == 2 and len(rows2) == 5
@@ -214,7 +214,7 @@ def test_figure2_study_minimizes_the_policy_metric(tmp_path):
     assert best["best_value"] == pytest.approx(min(finals.values()), rel=1e-12)
     from gpsexp import report
 
-    report.main(["--figure", "tuning", "--output-root", str(tmp_path), "--out", str(tmp_path / "rep")])
+    report.main(["figure=tuning", "output_root=" + str(tmp_path), "out=" + str(tmp_path / "rep")])
     rows = list(csv.DictReader((tmp_path / "rep/tuning_table.csv").open()))
     assert len(rows) == 2 and {r["metric"] for r in rows} == {"policy_target_distance"}
     for r in rows:

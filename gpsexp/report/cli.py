@@ -1,13 +1,13 @@
 """The ``gpsexp-report`` command line."""
 from __future__ import annotations
 
-import argparse
 import sys
 import urllib.parse
 import urllib.request
 from pathlib import Path
 
 from gpsexp import tracking, tuning
+from gpsexp.checks import ConfigError
 from gpsexp.report.common import FIGURES, LOG_DECADES, ReportError, THRESHOLDS
 from gpsexp.report.launches import curves_of, forced_launches, open_launches
 from gpsexp.report.figures import (
@@ -19,14 +19,9 @@ from gpsexp.report.tables import figure_markdown, figure_rows, log_report_run, s
 
 # -- command line -----------------------------------------------------------------------------
 def _threshold_arg(text: str) -> tuple[str, float]:
-    key, eq, val = text.partition("=")
-    try:
-        if not eq or not key:
-            raise ValueError
-        return key, float(val)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"bad --threshold {text!r}; expected [task:]metric=value, "
-                                         f"e.g. target_distance=0.05 or octopus:target_distance=0.05") from None
+    """``[task:]metric=value`` (checked by the schema) as (key, value)."""
+    key, _, val = text.partition("=")
+    return key, float(val)
 
 
 def _without_userinfo(uri: str) -> str:
@@ -68,32 +63,65 @@ def _animations(client, fig, fdata, n, out: Path, wrote) -> str:
     return ("\n## The final policy, animated\n\n" + "\n".join(lines) + "\n") if lines else ""
 
 
+_FLAGS = {"--experiment": "experiment", "--figure": "figure", "--task": "task", "--run": "run", "--out": "out",
+          "--output-root": "output_root", "--tracking-uri": "tracking_uri", "--yscale": "yscale",
+          "--threshold": "threshold"}
+EXAMPLES = ["gpsexp-report", "gpsexp-report figure=1 task=peg2d", "gpsexp-report figure=[1,2] out=outputs/figs log=false",
+            "gpsexp-report figure=tasks threshold=octopus:target_distance=0.05"]
+
+
+def _from_flags(argv: list[str]) -> list[str]:
+    """The earlier ``--figure 1`` style as key=value arguments (kept for one release, with a line
+    on stderr); key=value arguments pass unchanged."""
+    out, flags, i = [], [], 0
+    while i < len(argv):
+        a = argv[i]
+        name, eq, val = a.partition("=")
+        if a == "--no-log":
+            out.append("log=false")
+            flags.append(a)
+        elif name in _FLAGS:
+            if not eq:
+                if i + 1 >= len(argv):
+                    raise ConfigError(f"{a} needs a value (as key=value: {_FLAGS[name]}=...)")
+                i, val = i + 1, argv[i + 1]
+            out.append(f"{_FLAGS[name]}={val}")
+            flags.append(name)
+        elif a.startswith("--") and a not in ("--help",):
+            raise ConfigError(f"unknown option {a!r}: gpsexp-report takes key=value (see gpsexp-report --help)")
+        else:
+            out.append(a)
+        i += 1
+    if flags:
+        named = sorted(set(flags))
+        print(f"gpsexp-report: {', '.join(named)} {'is' if len(named) == 1 else 'are'} deprecated and go"
+              f"{'es' if len(named) == 1 else ''} in the next release; use key=value (figure=1, task=peg2d, "
+              "log=false), as gpsexp does", file=sys.stderr)
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(prog="gpsexp-report", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="\n\n".join(__doc__.split("\n\n")[2:]))
-    p.add_argument("--experiment", default="gpsexp")
-    p.add_argument("--figure", action="append", choices=("1", "2", "tasks", "tuning", "all"),
-                   help="what to draw (repeatable): 1, 2 (the paper's figures with their tables), tasks "
-                        "(one figure per task and summary.csv), tuning (the table of the sweeps/tune_*.yaml "
-                        "studies, not part of all), all (default: 1, 2 and tasks)")
-    p.add_argument("--task", action="append", help="only these tasks (repeatable)")
-    p.add_argument("--run", action="append", metavar="PARENT_ID",
-                   help="draw this launch (parent run id) for its configuration (repeatable)")
-    p.add_argument("--out", default="outputs/figures")
-    p.add_argument("--output-root", default=None,
-                   help="read the SQLite store <output-root>/mlflow.db (default: $MLFLOW_TRACKING_URI, "
-                        "else outputs)")
-    p.add_argument("--tracking-uri", default=None, help="the store's URI (wins over --output-root)")
-    p.add_argument("--yscale", choices=("auto", "log", "linear"), default="auto",
-                   help=f"auto: log when a minimized metric spans > {LOG_DECADES} decades")
-    p.add_argument("--threshold", action="append", type=_threshold_arg, default=[], metavar="[TASK:]METRIC=VALUE",
-                   help="success threshold override (repeatable); defaults: " +
-                        ", ".join(f"{k} {'<=' if g == 'min' else '>='} {t}" for k, (g, t) in THRESHOLDS.items()))
-    p.add_argument("--no-log", action="store_true",
-                   help="do not log the report as a run (tag gpsexp.role=report) in the experiment")
-    a = p.parse_args(argv)
-    # --tracking-uri, else an explicit --output-root (wins over $MLFLOW_TRACKING_URI), else
+    from types import SimpleNamespace
+
+    from gpsexp.checks import ConfigError as _ConfigError
+    from gpsexp.commandline import HelpRequested, help_text, parse
+    from gpsexp.schema.commands import ReportConfig
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        cfg, _ = parse(ReportConfig, _from_flags(argv), "gpsexp-report")
+    except HelpRequested:
+        print(help_text("gpsexp-report", ReportConfig, EXAMPLES, "which runs go into which figure: "
+                        "docs/sweeps.md (the report)"))
+        return
+    except _ConfigError as exc:
+        print(f"gpsexp-report: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    a = SimpleNamespace(experiment=cfg.experiment, figure=list(cfg.figure), task=list(cfg.task) or None,
+                        run=list(cfg.run) or None, out=cfg.out, output_root=cfg.output_root,
+                        tracking_uri=cfg.tracking_uri, yscale=cfg.yscale, no_log=not cfg.log,
+                        threshold=[_threshold_arg(t) for t in cfg.threshold])
+    # tracking_uri, else an explicit output_root (wins over $MLFLOW_TRACKING_URI), else
     # $MLFLOW_TRACKING_URI, else outputs/mlflow.db
     uri = a.tracking_uri or (tracking.resolve_uri(None, "outputs") if a.output_root is None else
                              f"sqlite:///{Path(a.output_root).resolve() / 'mlflow.db'}")

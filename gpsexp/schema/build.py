@@ -41,7 +41,10 @@ def omegaconf_error(exc: Exception, prefix: str = "") -> str:
     msg = text.splitlines()[0] if text else type(exc).__name__
     if ("not in" in msg and "Key '" in msg) or "Key '" in msg and "is not in struct" in msg:  # an unknown key
         return f"unknown config key {full!r}"
-    if msg.startswith("Missing mandatory value"):
+    if "missing mandatory value" in msg.lower():
+        if not key:  # to_object names the field at the end of its message
+            key = msg.rsplit(":", 1)[-1].strip()
+            full = prefix + key
         return f"{full}: a value is required here"
     for pattern, explain in _PATTERNS:
         m = pattern.search(text)
