@@ -31,11 +31,7 @@ hydra:
         formatter: plain
       file:
         formatter: stamped
-    loggers:
-      OpenGL:
-        level: WARNING
-      absl:
-        level: WARNING
+    # third-party loggers are quieted in one place: gpsexp.runner.common.QUIET_LOGGERS
   job:
     name: gpsexp
     chdir: false

@@ -11,6 +11,8 @@ well-formed checkpoint (tampered, truncated, foreign) raises ``CheckpointError``
 """
 from __future__ import annotations
 
+from gpsexp.checks import one_line
+
 import io
 import json
 import struct
@@ -101,11 +103,6 @@ def _decode(node, arrays):
     raise ValueError(f"unknown tag {tag!r}")
 
 
-def _one_line(exc: BaseException) -> str:
-    msg = " ".join(str(exc).split())[:200]
-    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
-
-
 def loads(data: bytes):
     """The object ``dumps`` stored; CheckpointError (one line) for anything else."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
@@ -129,4 +126,4 @@ def loads(data: bytes):
     except CheckpointError:
         raise
     except Exception as exc:  # zipfile, numpy header, JSON, structure: all mean "unreadable"
-        raise CheckpointError(f"corrupt or truncated gpsexp checkpoint ({_one_line(exc)})") from None
+        raise CheckpointError(f"corrupt or truncated gpsexp checkpoint ({one_line(exc, 200)})") from None

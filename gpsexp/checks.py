@@ -133,3 +133,12 @@ def each(check: Check, min_len: int = 0) -> Check:
 def nonempty(what: str = "a non-empty list") -> Check:
     """A list with at least one element."""
     return _named(lambda v: None if isinstance(v, (list, tuple)) and len(v) > 0 else what, what)
+
+
+def one_line(exc: BaseException, limit: int | None = None) -> str:
+    """An exception as one line, ``<type>: <message>`` (whitespace collapsed; at most ``limit``
+    characters of message)."""
+    msg = " ".join(str(exc).split())
+    if limit is not None and len(msg) > limit:
+        msg = msg[: limit - 3] + "..."
+    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__

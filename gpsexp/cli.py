@@ -17,6 +17,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import hydra  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
+from gpsexp.checks import one_line  # noqa: E402
 from gpsexp.config import ConfigError, check_overrides  # noqa: E402
 from gpsexp.paths import conf_dir  # noqa: E402
 from gpsexp.tracking import TrackingError, check_reachable, resolve_uri  # noqa: E402
@@ -34,18 +35,18 @@ def _hydra_main(cfg: DictConfig) -> float | None:
 
     # In a multirun one job's refusal or failed seed must not stop the other jobs: it is printed
     # (and in the runs), the multirun summary lists it, and the exit code is 1 at the end.
-    multirun = runner._in_multirun()
+    multirun = runner.context.in_multirun()
     try:
         results = runner.run(cfg)
     except MlflowException as exc:  # e.g. a tracking server that refuses the credentials (401/403)
-        print(f"gpsexp: error: the MLflow tracking store refused a request: {runner._one_line(exc)[:300]}",
+        print(f"gpsexp: error: the MLflow tracking store refused a request: {one_line(exc, 300)}",
               file=sys.stderr)
         sys.exit(2)
     except (ConfigError, TrackingError) as exc:
         if multirun and isinstance(exc, ConfigError):
-            label = runner._job_label()
+            label = runner.context.job_label()
             print(f"gpsexp: error: [{label}] {exc}" if label else f"gpsexp: error: {exc}", file=sys.stderr)
-            runner.write_job_error(str(exc))
+            runner.summary.write_job_error(str(exc))
             return float("inf")
         print(f"gpsexp: error: {exc}", file=sys.stderr)
         sys.exit(2)
@@ -77,15 +78,8 @@ def main(argv: list[str] | None = None) -> None:
         except (ConfigError, TrackingError) as exc:
             print(f"gpsexp: error: {exc}", file=sys.stderr)
             sys.exit(2)
-    summary = sys.modules.get("gpsexp.runner.summary")
-    if summary is not None:  # an earlier call in this process: its multirun's failure is not this one's
-        summary.MULTIRUN_FAILED = False
     sys.argv = [sys.argv[0]] + argv
-    _hydra_main()
-    from gpsexp import runner
-
-    if runner.summary.MULTIRUN_FAILED:
-        sys.exit(1)
+    _hydra_main()  # a multirun with a failed job exits 1 from its summary (runner.summary.MultirunSummary)
 
 
 if __name__ == "__main__":

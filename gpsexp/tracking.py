@@ -14,6 +14,8 @@ backoff by :class:`RunLog` (also through a tracking server whose own store is SQ
 """
 from __future__ import annotations
 
+from gpsexp.checks import one_line
+
 import contextlib
 import functools
 import io
@@ -326,12 +328,6 @@ def flatten(cfg, prefix: str = "") -> dict:
     return out
 
 
-def _one_line(exc: BaseException, limit: int = 400) -> str:
-    msg = " ".join(str(exc).split()) or "no message"
-    msg = msg if len(msg) <= limit else msg[: limit - 3] + "..."
-    return f"{type(exc).__name__}: {msg}"
-
-
 def is_locked(exc: BaseException) -> bool:
     """True if exc (or an exception it was raised from) is SQLite's "database is locked"."""
     seen = set()
@@ -460,7 +456,7 @@ class RunLog:
             listing = self._call(self.client.list_artifacts, self.run_id, parent)
         except Exception as exc:
             raise TrackingError(f"run {self.run_id}: cannot list artifacts under {parent or '/'!r} "
-                                f"({_one_line(exc)})") from exc
+                                f"({one_line(exc, 400)})") from exc
         return any(a.path == artifact_file and not a.is_dir for a in listing)
 
     def pytorch_model(self, module, name: str, input_example) -> None:
@@ -493,7 +489,7 @@ class RunLog:
         if not present:
             return None
         raise TrackingError(f"run {self.run_id}: cannot download artifact {artifact_file!r} "
-                            f"({_one_line(cause)})") from cause
+                            f"({one_line(cause, 400)})") from cause
 
     def history(self, key: str) -> dict[int, float]:
         return {m.step: m.value for m in self._call(self.client.get_metric_history, self.run_id, key)}

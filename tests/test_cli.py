@@ -121,17 +121,17 @@ def test_nested_config_errors_name_the_full_key_before_any_task_is_built(overrid
     assert re.search(expected, err), err
 
 
-def test_a_failed_multirun_does_not_fail_the_next_call(tmp_path, monkeypatch):
-    """cli.main run twice in one process (tests, notebooks): the first call's failed multirun job
-    is not reported again by the second, successful, call."""
-    from gpsexp import runner
-
-    runner.summary.MULTIRUN_FAILED = True  # as a failed multirun before left it
+def test_a_failed_multirun_exits_1_and_leaves_nothing_for_the_next_call(tmp_path, capsys):
+    """A multirun with a refused job exits 1 from its summary (the outcome is the exit code, not
+    state kept in the process); the next, successful, call in the same process exits 0."""
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["-m", "task=reach2d,octopus", "algo=pilco", "samples=2", "seeds=1", "iterations=1", "render_every=0",
+                  "algo.gp_points=10", "algo.gp_maxiter=5", "algo.policy_maxiter=2", f"output_root={tmp_path}"])
+    assert exc.value.code == 1 and "multirun summary" in capsys.readouterr().out
     try:
         cli.main(["task=reach2d", "samples=3", "seeds=1", "iterations=1", "render_every=0", f"output_root={tmp_path}"])
-    except SystemExit as exc:
-        assert exc.code in (0, None), exc.code
-    assert runner.summary.MULTIRUN_FAILED is False
+    except SystemExit as e:
+        assert e.code in (0, None), e.code
 
 
 @pytest.mark.parametrize("command", ["gpsexp", "gpsexp-eval", "gpsexp-report", "gpsexp-demo"])

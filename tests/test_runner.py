@@ -78,13 +78,13 @@ def _crash_at(monkeypatch, iteration, flag=lambda algo: True):
 def test_seed_workers():
     """Default min(seeds, CPUs); an explicit n_jobs is used (also above the CPU count), never more
     than the seeds left; one inside a parallel multirun's job."""
-    assert runner.seed_workers(3, None, 2) == 2
-    assert runner.seed_workers(1, None, 2) == 1
-    assert runner.seed_workers(3, 3, 2) == 3
-    assert runner.seed_workers(2, 8, 2) == 2
-    assert runner.seed_workers(5, 1, 8) == 1
-    assert runner.seed_workers(0, None, 2) == 1
-    assert runner.seed_workers(3, 3, 2, parallel_multirun=True) == 1
+    assert runner.launch.seed_workers(3, None, 2) == 2
+    assert runner.launch.seed_workers(1, None, 2) == 1
+    assert runner.launch.seed_workers(3, 3, 2) == 3
+    assert runner.launch.seed_workers(2, 8, 2) == 2
+    assert runner.launch.seed_workers(5, 1, 8) == 1
+    assert runner.launch.seed_workers(0, None, 2) == 1
+    assert runner.launch.seed_workers(3, 3, 2, parallel_multirun=True) == 1
 
 
 def test_aggregate_aligns_by_step_not_position():
@@ -111,8 +111,8 @@ def test_aggregate_std_of_huge_values_does_not_overflow():
     assert row["J_std"] == pytest.approx(statistics.pstdev(vals), rel=1e-12)
     assert math.isfinite(row["J_std"])
     for plain in ([1.0, 3.0], [0.0, 0.0], [-2.0, 2.0, 5.0], [3.0, 7.0]):  # ordinary values: numpy's, exactly
-        assert runner.mean_std(np.array(plain)) == (float(np.mean(plain)), float(np.std(plain)))
-    m, sd = runner.mean_std(np.array([1.0, math.inf]))
+        assert runner.summary.mean_std(np.array(plain)) == (float(np.mean(plain)), float(np.std(plain)))
+    m, sd = runner.summary.mean_std(np.array([1.0, math.inf]))
     assert m == math.inf and math.isnan(sd)
 
 
@@ -140,7 +140,7 @@ def test_summary_table_rows():
            "finished": 1, "metric": "target_distance", "final_mean": 0.25, "final_std": 0.0,
            "parent_run_id": "abc123", "status": "FAILED"}
     nan = {**res, "label": "prior=none", "prior": "none", "finished": 0, "final_mean": float("nan")}
-    table = runner.summary_table([res, nan, None], ["prior=gmm", "prior=none", "prior=window"]).splitlines()
+    table = runner.summary.summary_table([res, nan, None], ["prior=gmm", "prior=none", "prior=window"]).splitlines()
     assert len(table) == 4
     assert "1/2" in table[1] and "target_distance 0.2500 +- 0.0000" in table[1] and "abc123" in table[1]
     assert "0/2" in table[2] and "+-" not in table[2]
@@ -154,7 +154,7 @@ def test_multirun_summary_callback(tmp_path, capsys):
                                       "overrides": {"task": ["prior=gmm,none", "samples=3", "task=reach2d"]},
                                       "sweeper": {"params": {"+preset": "gmm5,none20"}}}})
     cb.on_multirun_start(cfg)
-    assert json.loads((sweep / runner.SWEEP_FILE).read_text()) == {"swept": ["preset", "prior"]}
+    assert json.loads((sweep / runner.common.SWEEP_FILE).read_text()) == {"swept": ["preset", "prior"]}
     for num, prior in ((0, "gmm"), (1, "none")):
         (sweep / str(num) / ".hydra").mkdir(parents=True)
         OmegaConf.save(OmegaConf.create([f"prior={prior}", "samples=3"]), sweep / str(num) / ".hydra" / "overrides.yaml")
@@ -162,7 +162,9 @@ def test_multirun_summary_callback(tmp_path, capsys):
         {"label": "prior=gmm", "task": "reach2d", "algo": "lqr", "prior": "gmm", "samples": 3, "seeds": 1,
          "finished": 1, "metric": "target_distance", "final_mean": 0.5, "final_std": 0.0,
          "parent_run_id": "p0", "status": "FINISHED"}))
-    cb.on_multirun_end(cfg)
+    with pytest.raises(SystemExit) as exc:  # a job left no result: the multirun failed
+        cb.on_multirun_end(cfg)
+    assert exc.value.code == 1
     out = capsys.readouterr().out
     assert "multirun summary (2 jobs" in out
     assert "prior=gmm" in out and "p0" in out and "prior=none samples=3" in out and "no result" in out
@@ -377,7 +379,7 @@ def test_a_tasks_samples_default_acts_through_samples_only():
     before = json.loads(json.dumps(w20))
     del before["task"]["samples_defaults"]  # as resolved before the key existed
     assert runner.config_hash(w20) == runner.config_hash(before) != runner.config_hash(walker)
-    from gpsexp.runner import make_task
+    from gpsexp.tasks import make_task
 
     assert make_task(walker["task"]).T == 500  # the task accepts the key
 
@@ -386,16 +388,16 @@ def test_resume_finds_a_launch_tagged_with_the_hash_that_kept_the_neutral_key(tm
     """Launches made between prior.stride's introduction and its neutral hashing carry the hash
     with prior.stride = 1 kept; resume=true finds them too (the newest of either)."""
     resolved = OmegaConf.to_container(_cfg(tmp_path, "prior=gmm"), resolve=True)
-    new, legacy = runner.config_hashes(resolved)
+    new, legacy = runner.resume.config_hashes(resolved)
     assert new == runner.config_hash(resolved) and legacy == runner.config_hash(resolved, neutral=False)
     client = MlflowClient(f"sqlite:///{tmp_path / 'store.db'}")
     exp = client.create_experiment("e")
     old = client.create_run(exp, tags={"gpsexp.config_hash": legacy, "gpsexp.role": "parent"})
     client.create_run(exp, tags={"gpsexp.config_hash": "something-else", "gpsexp.role": "parent"})
-    assert runner._find_resumable(client, exp, True, runner.config_hashes(resolved)).info.run_id == old.info.run_id
+    assert runner.resume.find_resumable(client, exp, True, runner.resume.config_hashes(resolved)).info.run_id == old.info.run_id
     newer = client.create_run(exp, tags={"gpsexp.config_hash": new, "gpsexp.role": "parent"})
-    assert runner._find_resumable(client, exp, True, runner.config_hashes(resolved)).info.run_id == newer.info.run_id
-    assert runner.config_hashes({**resolved, "prior": {**resolved["prior"], "stride": 4}})[1:] == ()
+    assert runner.resume.find_resumable(client, exp, True, runner.resume.config_hashes(resolved)).info.run_id == newer.info.run_id
+    assert runner.resume.config_hashes({**resolved, "prior": {**resolved["prior"], "stride": 4}})[1:] == ()
 
 
 def test_renders_show_the_controllers_and_the_policy_on_each_training_condition():
@@ -405,7 +407,7 @@ def test_renders_show_the_controllers_and_the_policy_on_each_training_condition(
     from types import SimpleNamespace
 
     from gpsexp.algos.base import IterationLog
-    from gpsexp.runner import _render
+    from gpsexp.runner.seed import render_iteration
 
     from gpsexp.tasks import Task
 
@@ -428,7 +430,7 @@ def test_renders_show_the_controllers_and_the_policy_on_each_training_condition(
 
     ilog = IterationLog(0, 2, {}, {"train0": batch(1.0), "train1": batch(2.0), "test0": batch(3.0)},
                         {"train0": batch(4.0), "train1": batch(5.0)})
-    _render(task, rlog, ilog, 7)
+    render_iteration(task, rlog, ilog, 7)
     assert sorted(logged) == sorted(f"renders/{k}/iter_0007.png" for k in
                                     ("train0", "train1", "test0", "policy_train0", "policy_train1"))
     assert sorted(drawn) == [(1.0, "train0"), (2.0, "train1"), (3.0, "test0"), (4.0, "train0"), (5.0, "train1")]
@@ -476,12 +478,12 @@ def test_print_summary_is_the_table_and_the_browse_line(caplog):
     import logging
 
     from gpsexp.runner import SeedResult, summary_lines
-    from gpsexp.runner.summary import _print_summary
+    from gpsexp.runner.summary import print_summary
 
     res = [SeedResult(0, "a" * 32, "FINISHED", [{"samples": 5, "target_distance": 0.5}, {"samples": 10, "target_distance": 0.25}]),
            SeedResult(1, "b" * 32, "FAILED", [{"samples": 5, "target_distance": 0.75}])]
     with caplog.at_level(logging.INFO, logger="gpsexp"):
-        _print_summary(res, "target_distance", "min", "sqlite:///x/mlflow.db", "p" * 32, "3")
+        print_summary(res, "target_distance", "min", "sqlite:///x/mlflow.db", "p" * 32, "3")
     lines = [r.getMessage() for r in caplog.records if r.name == "gpsexp"]
     assert lines[1:-2] == summary_lines(res, "target_distance", "min")
     assert lines[0] == "" and lines[-2] == ""

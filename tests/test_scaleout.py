@@ -200,7 +200,7 @@ def _job(monkeypatch, launcher: dict, mode="MULTIRUN"):
 
     hc = OmegaConf.create({"launcher": launcher})
     hc = type("HC", (), {"mode": getattr(RunMode, mode), "launcher": hc.launcher})()
-    monkeypatch.setattr(runner.context, "_hydra_cfg", lambda: hc)
+    monkeypatch.setattr(runner.context, "hydra_cfg", lambda: hc)
 
 
 @pytest.mark.parametrize("launcher, serial", [
@@ -217,11 +217,11 @@ def _job(monkeypatch, launcher: dict, mode="MULTIRUN"):
 ], ids=["basic", "joblib", "submitit-local", "slurm-1cpu", "slurm-3cpus", "ray-1cpu", "ray-3cpus", "ray-default"])
 def test_seeds_run_serially_only_in_parallel_jobs_with_one_cpu(monkeypatch, launcher, serial):
     _job(monkeypatch, launcher)
-    assert runner._in_parallel_multirun() is serial
+    assert runner.context.in_parallel_multirun() is serial
 
 
 def test_seeds_run_in_parallel_outside_a_multirun(monkeypatch):
     _job(monkeypatch, {"_target_": "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"}, mode="RUN")
-    assert runner._in_parallel_multirun() is False
-    monkeypatch.setattr(runner.context, "_hydra_cfg", lambda: None)
-    assert runner._in_parallel_multirun() is False
+    assert runner.context.in_parallel_multirun() is False
+    monkeypatch.setattr(runner.context, "hydra_cfg", lambda: None)
+    assert runner.context.in_parallel_multirun() is False

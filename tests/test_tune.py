@@ -174,7 +174,7 @@ def test_optuna_sweep_on_reach2d_finds_the_better_trial(tmp_path):
 
 
 def test_objective_metric_of_a_policy_is_its_held_out_one_where_there_are_some():
-    from gpsexp.runner import objective_metric
+    from gpsexp.runner.launch import objective_metric
     from gpsexp.tasks import make_task
 
     def task(name):

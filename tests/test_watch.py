@@ -52,7 +52,7 @@ def test_runner_warns_once_when_the_policy_stalls(caplog):
                                  metric_success=0.1)
     resolved = {"iterations": 12, "stall_iterations": 5, "render_every": 0, "checkpoint_every": 0}
     with caplog.at_level(logging.INFO, logger="gpsexp"):
-        runner._iterations(resolved, task, _Algo(), _RunLog(), [], "seed 0")
+        runner.seed.run_iterations(resolved, task, _Algo(), _RunLog(), [], "seed 0")
     warns = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warns) == 1  # once: at iteration 6 (0.025 gained in 5 iterations), not again after
     assert warns[0].startswith("[seed 0] policy_target_distance has not improved by 0.05 in 5 iterations")
@@ -60,7 +60,7 @@ def test_runner_warns_once_when_the_policy_stalls(caplog):
     # a stall window of 0 never warns
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="gpsexp"):
-        runner._iterations({**resolved, "stall_iterations": 0}, task, _Algo(), _RunLog(), [], "seed 0")
+        runner.seed.run_iterations({**resolved, "stall_iterations": 0}, task, _Algo(), _RunLog(), [], "seed 0")
     assert not [r for r in caplog.records if r.levelno == logging.WARNING]
 
 

@@ -7,7 +7,7 @@ import urllib.request
 from pathlib import Path
 
 from gpsexp import tracking, tuning
-from gpsexp.checks import ConfigError
+from gpsexp.checks import ConfigError, one_line
 from gpsexp.report.common import FIGURES, LOG_DECADES, ReportError, THRESHOLDS
 from gpsexp.report.launches import curves_of, forced_launches, open_launches
 from gpsexp.report.figures import (
@@ -225,7 +225,7 @@ def main(argv: list[str] | None = None) -> None:
             rid = log_report_run(client, exp.experiment_id, params, written)
         except Exception as exc:
             print(f"gpsexp-report: error: the files are written, but logging the report run failed: "
-                  f"{tracking._one_line(exc)}", file=sys.stderr)
+                  f"{one_line(exc)}", file=sys.stderr)
             sys.exit(2)
         print(f"logged report run {rid} in experiment {a.experiment!r} (tag gpsexp.role=report)")
 

@@ -8,20 +8,28 @@ import sys
 from dataclasses import dataclass, field
 
 
-for _name in ("OpenGL", "absl"):  # third-party INFO lines at import (before gpsexp.tasks loads them)
-    logging.getLogger(_name).setLevel(logging.WARNING)
+QUIET_LOGGERS = ("OpenGL", "absl")  # third-party INFO lines (OpenGL_accelerate, MUJOCO_GL) at import
+
+
+def quiet_third_party() -> None:
+    """The third-party loggers of ``QUIET_LOGGERS`` at WARNING (at import, before gpsexp.tasks loads
+    them, and again after Hydra configures logging)."""
+    for name in QUIET_LOGGERS:
+        logging.getLogger(name).setLevel(logging.WARNING)
+
+
+quiet_third_party()
 
 
 log = logging.getLogger("gpsexp")
 STATE_SLOTS = ("checkpoints/state_a.ckpt", "checkpoints/state_b.ckpt")  # odd / even iterations
 RESULT_FILE = "gpsexp_result.json"  # one-line JSON result in a Hydra job directory
 SWEEP_FILE = "gpsexp_sweep.json"    # the swept keys of a multirun, in its sweep directory
-_STATE_FORMAT = "gpsexp-run-state"
-_HASH_EXCLUDE = ("resume", "n_jobs", "iterations", "max_samples", "tags", "render_every", "checkpoint_every",
+STATE_FORMAT = "gpsexp-run-state"
+HASH_EXCLUDE = ("resume", "n_jobs", "iterations", "max_samples", "tags", "render_every", "checkpoint_every",
                  "objective", "stall_iterations", "video_every", "video_stride")
-_RUN_CONTROL = _HASH_EXCLUDE + ("output_root", "tracking_uri", "experiment")
-_QUIET_LOGGERS = ("OpenGL", "absl")  # third-party INFO lines (OpenGL_accelerate, MUJOCO_GL) at import
-_TERMINAL = ("FINISHED", "FAILED", "KILLED")
+RUN_CONTROL = HASH_EXCLUDE + ("output_root", "tracking_uri", "experiment")
+TERMINAL = ("FINISHED", "FAILED", "KILLED")
 
 
 @dataclass
@@ -39,7 +47,7 @@ class ResumeError(RuntimeError):
     """A seed run cannot be continued from its checkpoints (one-line message)."""
 
 
-def _limit_threads() -> None:
+def limit_threads() -> None:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     try:
@@ -52,6 +60,4 @@ def _limit_threads() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
-def _one_line(exc: BaseException) -> str:
-    msg = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+from gpsexp.checks import one_line  # noqa: E402  (one definition: gpsexp.checks)

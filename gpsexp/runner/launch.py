@@ -15,17 +15,17 @@ from gpsexp.config import ConfigError, validate
 from gpsexp.algos import make_algorithm
 from gpsexp.tasks import make_task
 from gpsexp.runner.common import SeedResult, log
-from gpsexp.runner.context import _in_parallel_multirun, _job_label
-from gpsexp.runner.resume import _children, _find_resumable, config_hash, config_hashes
-from gpsexp.runner.seed import _warm_up, run_seed
-from gpsexp.runner.signals import Terminated, _ignore_interrupts, _interrupted, _on_sigterm
+from gpsexp.runner.context import in_parallel_multirun, job_label
+from gpsexp.runner.resume import child_runs, find_resumable, config_hash, config_hashes
+from gpsexp.runner.seed import warm_up_kernels, run_seed
+from gpsexp.runner.signals import Terminated, ignore_interrupts, interrupted, on_sigterm
 from gpsexp.runner.summary import (
-    _ToLogger, _aggregate_parent, _curve, _ensure_console, _final_stats, _print_summary,
-    _write_job_result,
+    ToLogger, aggregate_parent, seed_curve, ensure_console, final_stats, print_summary,
+    write_job_result,
 )
 
 
-def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], parent, launch: _Launch) -> None:
+def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], parent, launch: Launch) -> None:
     """Create (or, resuming, reuse) the parent run and one child run per seed, with tags, params
     and the resolved config; all in this process, before any worker starts. Fills in
     launch.parent_id, launch.children ({seed: child run id}) and launch.existed as it goes."""
@@ -38,7 +38,7 @@ def _open_runs(client, uri: str, exp_id: str, resolved: dict, seeds: list[int], 
         name = f"{tags['task']}-{tags['algo']}-{tags['prior']}-n{resolved['samples']}"
         parent = client.create_run(exp_id, run_name=name, tags={**tags, "gpsexp.role": "parent"})
     else:
-        launch.children.update(_children(client, exp_id, parent.info.run_id))
+        launch.children.update(child_runs(client, exp_id, parent.info.run_id))
         client.update_run(parent.info.run_id, status="RUNNING")
     children = launch.children
     launch.existed = set(children)
@@ -62,7 +62,7 @@ def _launch(args: list[tuple], n_jobs: int, label: str = "") -> list[SeedResult]
     """Run the seeds: in this process (n_jobs 1) or in loky workers whose log records come back
     through a queue to this process's handlers (console, Hydra's gpsexp.log)."""
     with slow_step(log, "warming up the numba kernels"):
-        _warm_up()
+        warm_up_kernels()
     if n_jobs <= 1:
         return [run_seed(*a, None, label) for a in args]
     import multiprocessing
@@ -71,11 +71,11 @@ def _launch(args: list[tuple], n_jobs: int, label: str = "") -> list[SeedResult]
     from joblib import Parallel, delayed
 
     manager = SyncManager(ctx=multiprocessing.get_context("fork"))
-    manager.start(_ignore_interrupts)  # Ctrl-C and SIGTERM are the launcher's business
+    manager.start(ignore_interrupts)  # Ctrl-C and SIGTERM are the launcher's business
     try:
         queue = manager.Queue()
         starting = announce_later(log, f"starting {n_jobs} seed workers")  # until a worker speaks
-        listener = logging.handlers.QueueListener(queue, _ToLogger(starting.cancel))
+        listener = logging.handlers.QueueListener(queue, ToLogger(starting.cancel))
         listener.start()
         try:
             return list(Parallel(n_jobs=n_jobs, backend="loky")(delayed(run_seed)(*a, queue, label)
@@ -98,7 +98,7 @@ def _build_check(resolved: dict):
 
 
 @dataclass
-class _Launch:
+class Launch:
     """What a launch has opened so far (filled in as it goes, so Ctrl-C can close it)."""
 
     resolved: dict
@@ -113,7 +113,7 @@ class _Launch:
     experiment_id: str | None = None
 
 
-def _open(cfg: DictConfig, launch: _Launch) -> None:
+def _open(cfg: DictConfig, launch: Launch) -> None:
     """Validate, build-check, init the store, find the run to resume, open parent and children."""
     from mlflow.tracking import MlflowClient
 
@@ -128,12 +128,12 @@ def _open(cfg: DictConfig, launch: _Launch) -> None:
     client = launch.client = MlflowClient(launch.uri)
     launch.seeds = [resolved["seed"] + i for i in range(resolved["seeds"])]
     resume = resolved.get("resume", False) not in (False, None, "false")
-    parent = _find_resumable(client, exp_id, resolved["resume"], config_hashes(resolved)) if resume else None
+    parent = find_resumable(client, exp_id, resolved["resume"], config_hashes(resolved)) if resume else None
     if resume and parent is None:
         log.info("resume: no earlier run of this config found; starting a new one")
     if parent is not None and parent.info.status == "FINISHED":
         launch.parent_id = parent.info.run_id
-        launch.children.update(_children(client, exp_id, parent.info.run_id))
+        launch.children.update(child_runs(client, exp_id, parent.info.run_id))
         launch.skipped = True
         log.info(f"resume: parent run {parent.info.run_id} of this config has finished; nothing to do "
                  f"(without resume=true a new launch starts)")
@@ -157,10 +157,10 @@ def _label_metric(results: list[SeedResult], task, which: str = "task") -> None:
         r.metric, r.goal = objective_metric(task, which), task.metric_goal
 
 
-def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list[SeedResult]:
+def _finish(launch: Launch, results: list[SeedResult], todo: list[int]) -> list[SeedResult]:
     """Aggregate the finished seeds on the parent, close it, print the summary."""
     client, seeds, children = launch.client, launch.seeds, launch.children
-    curves = _aggregate_parent(client, launch.uri, launch.parent_id, seeds, children)
+    curves = aggregate_parent(client, launch.uri, launch.parent_id, seeds, children)
     for s in (s for s in seeds if s not in todo):  # finished in an earlier launch: their curves
         results.append(SeedResult(s, children[s], "FINISHED", [curves[s][k] for k in sorted(curves.get(s, {}))]))
     results.sort(key=lambda r: r.seed)
@@ -169,20 +169,20 @@ def _finish(launch: _Launch, results: list[SeedResult], todo: list[int]) -> list
     metric = launch.task.metric_name
     _label_metric(results, launch.task, launch.resolved.get("objective") or "task")
     task = launch.task
-    _print_summary(results, metric, task.metric_goal, launch.uri, launch.parent_id, launch.experiment_id,
+    print_summary(results, metric, task.metric_goal, launch.uri, launch.parent_id, launch.experiment_id,
                    watch.settings(task, launch.resolved))
-    _write_job_result(launch.resolved, results, metric, launch.parent_id, status)
+    write_job_result(launch.resolved, results, metric, launch.parent_id, status)
     return results
 
 
-def _finished_earlier(launch: _Launch) -> list[SeedResult]:
+def finished_earlier(launch: Launch) -> list[SeedResult]:
     """A launch that finished before (resume=true): its seeds' results, read back from MLflow."""
     results = []
     for s, rid in sorted(launch.children.items()):
-        curve = _curve(launch.client, rid)
+        curve = seed_curve(launch.client, rid)
         results.append(SeedResult(s, rid, launch.client.get_run(rid).info.status, [curve[k] for k in sorted(curve)]))
     _label_metric(results, launch.task, launch.resolved.get("objective") or "task")
-    _write_job_result(launch.resolved, results, launch.task.metric_name, launch.parent_id, _status(results))
+    write_job_result(launch.resolved, results, launch.task.metric_name, launch.parent_id, _status(results))
     return results
 
 
@@ -199,7 +199,7 @@ def objective(results: list[SeedResult]) -> float:
     last."""
     if not results:
         return float("inf")
-    mean, _, n = _final_stats(results, results[0].metric)
+    mean, _, n = final_stats(results, results[0].metric)
     if n < len(results) or not np.isfinite(mean):
         return float("inf")
     return -mean if results[0].goal == "max" else mean
@@ -218,24 +218,24 @@ def seed_workers(n_seeds: int, requested: int | None, cpus: int, parallel_multir
 def run(cfg: DictConfig) -> list[SeedResult]:
     """Run all seeds of one experiment config; returns one SeedResult per seed.
     Ctrl-C or SIGTERM: runs marked KILLED, one line with the resume command, SystemExit(130 / 143)."""
-    _ensure_console()
-    _on_sigterm()
-    launch = _Launch(resolved={})
+    ensure_console()
+    on_sigterm()
+    launch = Launch(resolved={})
     try:
         _open(cfg, launch)
         resolved, client = launch.resolved, launch.client
         if launch.skipped:
-            return _finished_earlier(launch)
+            return finished_earlier(launch)
         todo = [s for s in launch.seeds if client.get_run(launch.children[s]).info.status != "FINISHED"]
-        parallel_multirun = _in_parallel_multirun()
+        parallel_multirun = in_parallel_multirun()
         n_jobs = seed_workers(len(todo), resolved.get("n_jobs"), os.cpu_count() or 1, parallel_multirun)
         log.info(f"gpsexp: {resolved['task']['name']} / {resolved['algo']['name']} / prior={resolved['prior']['name']}"
                  f"  samples={resolved['samples']}  seeds={launch.seeds}  iterations={resolved['iterations']}"
                  f"  workers={n_jobs}")
         log.info(f"MLflow: {launch.uri}  experiment={resolved['experiment']}  parent run={launch.parent_id}")
         args = [(resolved, s, launch.children[s], launch.uri, s in launch.existed) for s in todo]
-        results = _launch(args, n_jobs, _job_label() if parallel_multirun else "")
+        results = _launch(args, n_jobs, job_label() if parallel_multirun else "")
         return _finish(launch, results, todo)
     except KeyboardInterrupt as exc:
-        _interrupted(launch, "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted")
+        interrupted(launch, "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted")
         raise SystemExit(143 if isinstance(exc, Terminated) else 130) from None

@@ -8,14 +8,14 @@ import sys
 
 from gpsexp import checkpoint, tracking
 from gpsexp.config import ConfigError
-from gpsexp.runner.common import ResumeError, STATE_SLOTS, _HASH_EXCLUDE, _STATE_FORMAT, _one_line
-from gpsexp.runner.context import _hydra_cfg, _in_multirun, _override_key, _prog
+from gpsexp.runner.common import ResumeError, STATE_SLOTS, HASH_EXCLUDE, STATE_FORMAT, one_line
+from gpsexp.runner.context import hydra_cfg, in_multirun, override_key, prog_name
 
 
 # Keys added after runs existed, left out of the hash while they have the value that reproduces
 # the behaviour from before they existed: a run launched before is still found by resume=true.
 # A key is its path in the resolved config.
-_HASH_NEUTRAL = {("prior", "stride"): 1, ("algo", "augment_stride"): 1, ("algo", "inner_iterations"): 1, ("algo", "relative_lambda"): False,
+HASH_NEUTRAL = {("prior", "stride"): 1, ("algo", "augment_stride"): 1, ("algo", "inner_iterations"): 1, ("algo", "relative_lambda"): False,
                  ("algo", "sample_on_policy"): False,
                  ("algo", "lg_step_schedule"): [1e-4, 1e-3, 1e-2, 1e-2],
                  ("algo", "policy", "optimizer"): "lbfgs", ("algo", "policy", "normalization"): "frozen",
@@ -25,18 +25,18 @@ _HASH_NEUTRAL = {("prior", "stride"): 1, ("algo", "augment_stride"): 1, ("algo",
 # keys and for a preset's samples: the prior group and the preset interpolate them; a schedule's
 # length: the iterations), or that only change what the console says (a metric's success and
 # stall margin), left out of the hash.
-_HASH_DERIVED = (("task", "prior_defaults"), ("task", "samples_defaults"), ("algo", "schedule_iterations"),
+HASH_DERIVED = (("task", "prior_defaults"), ("task", "samples_defaults"), ("algo", "schedule_iterations"),
                  ("task", "metric", "success"), ("task", "metric", "stall_margin"))
 
 
-def _without(d: dict, path: tuple, value=None, only_if: bool = False) -> dict:
+def without_keys(d: dict, path: tuple, value=None, only_if: bool = False) -> dict:
     """d without the key at ``path`` (copies along the path; unchanged if it is not there, or,
     with only_if, if its value is not ``value``)."""
     head, *rest = path
     if not isinstance(d, dict) or head not in d:
         return d
     if rest:
-        sub = _without(d[head], tuple(rest), value, only_if)
+        sub = without_keys(d[head], tuple(rest), value, only_if)
         return d if sub is d[head] else {**d, head: sub}
     if only_if and d[head] != value:
         return d
@@ -45,13 +45,13 @@ def _without(d: dict, path: tuple, value=None, only_if: bool = False) -> dict:
 
 def config_hash(resolved: dict, neutral: bool = True) -> str:
     """Identity of an experiment for resume=true: the config without run-control keys and the
-    ``_HASH_DERIVED`` keys (and, with ``neutral``, without the ``_HASH_NEUTRAL`` keys at their
+    ``HASH_DERIVED`` keys (and, with ``neutral``, without the ``HASH_NEUTRAL`` keys at their
     neutral value)."""
-    core = {k: v for k, v in resolved.items() if k not in _HASH_EXCLUDE}
-    for path in _HASH_DERIVED:
-        core = _without(core, path)
-    for path, value in (_HASH_NEUTRAL.items() if neutral else ()):
-        core = _without(core, path, value, only_if=True)
+    core = {k: v for k, v in resolved.items() if k not in HASH_EXCLUDE}
+    for path in HASH_DERIVED:
+        core = without_keys(core, path)
+    for path, value in (HASH_NEUTRAL.items() if neutral else ()):
+        core = without_keys(core, path, value, only_if=True)
     return hashlib.sha1(json.dumps(core, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -65,22 +65,22 @@ def config_hashes(resolved: dict) -> tuple[str, ...]:
 def resume_command(overrides: list[str] | None = None, config_dir: str | None = None,
                    config_name: str | None = None) -> str:
     """The command line that continues this job: the same overrides with resume=true."""
-    head = [_prog()]
+    head = [prog_name()]
     if config_name and config_name != "config":
         if config_dir:
             head += ["--config-dir", shlex.quote(config_dir)]
         head += ["--config-name", shlex.quote(config_name)]
-    keep = [shlex.quote(o) for o in (overrides or []) if _override_key(o) != "resume"]
+    keep = [shlex.quote(o) for o in (overrides or []) if override_key(o) != "resume"]
     return " ".join(head + keep + ["resume=true"])
 
 
-def _resume_hint(parent_id: str) -> str:
-    hc = _hydra_cfg()
+def resume_hint(parent_id: str) -> str:
+    hc = hydra_cfg()
     if hc is None:
         return f"continue with the same config and resume={parent_id}"
-    if _in_multirun():  # the whole sweep: finished jobs are skipped, this one resumes
-        args = [shlex.quote(a) for a in sys.argv[1:] if _override_key(a) != "resume"]
-        return "continue the sweep with: " + " ".join([_prog()] + args + ["resume=true"])
+    if in_multirun():  # the whole sweep: finished jobs are skipped, this one resumes
+        args = [shlex.quote(a) for a in sys.argv[1:] if override_key(a) != "resume"]
+        return "continue the sweep with: " + " ".join([prog_name()] + args + ["resume=true"])
     config_dir = None
     try:
         for src in hc.runtime.config_sources:
@@ -91,26 +91,26 @@ def _resume_hint(parent_id: str) -> str:
     return "continue with: " + resume_command(list(hc.overrides.task), config_dir, hc.job.config_name)
 
 
-def _state_bytes(algo_state: dict, rows: list[dict]) -> bytes:
-    return checkpoint.dumps({"format": _STATE_FORMAT, "iteration": len(rows), "algo": algo_state,
+def state_bytes(algo_state: dict, rows: list[dict]) -> bytes:
+    return checkpoint.dumps({"format": STATE_FORMAT, "iteration": len(rows), "algo": algo_state,
                              "rows": rows})
 
 
 def _read_state(blob: bytes) -> dict:
     st = checkpoint.loads(blob)
-    if (not isinstance(st, dict) or st.get("format") != _STATE_FORMAT or not isinstance(st.get("rows"), list)
+    if (not isinstance(st, dict) or st.get("format") != STATE_FORMAT or not isinstance(st.get("rows"), list)
             or not isinstance(st.get("algo"), dict) or st.get("iteration") != len(st["rows"])):
         raise checkpoint.CheckpointError("a gpsexp checkpoint, but not a run state")
     return st
 
 
-def _restore(rlog: tracking.RunLog, algo) -> tuple[list[dict], str]:
+def restore(rlog: tracking.RunLog, algo) -> tuple[list[dict], str]:
     """Load the newest readable state slot into ``algo``; returns (rows, slot). ResumeError when
     the checkpoints cannot cover the steps MLflow already has (never a silent restart)."""
     try:
         logged = rlog.history("samples")
     except Exception as exc:
-        raise ResumeError(f"cannot read its logged steps ({_one_line(exc)})") from None
+        raise ResumeError(f"cannot read its logged steps ({one_line(exc)})") from None
     best, slot, problems = None, None, []
     for name in STATE_SLOTS:
         try:
@@ -140,7 +140,7 @@ def _restore(rlog: tracking.RunLog, algo) -> tuple[list[dict], str]:
     return list(best["rows"]), slot
 
 
-def _sync_history(rlog: tracking.RunLog, rows: list) -> int:
+def sync_history(rlog: tracking.RunLog, rows: list) -> int:
     """Log checkpointed iterations missing from MLflow (killed between checkpoint and log)."""
     logged = rlog.history("samples")
     missing = [it for it in range(1, len(rows) + 1) if it not in logged]
@@ -150,7 +150,7 @@ def _sync_history(rlog: tracking.RunLog, rows: list) -> int:
 
 
 # -- the launch (runs in the launching process) ----------------------------------------------
-def _find_resumable(client, exp_id: str, resume, chashes):
+def find_resumable(client, exp_id: str, resume, chashes):
     """The parent run to resume: by id, or the latest parent tagged with one of the config's hashes
     (``config_hashes``; None: there is none).
     A FINISHED one is not run again (the caller skips it): a sweep started again with resume=true
@@ -171,6 +171,6 @@ def _find_resumable(client, exp_id: str, resume, chashes):
     return max(found, key=lambda r: r.info.start_time) if found else None
 
 
-def _children(client, exp_id: str, parent_id: str) -> dict:
+def child_runs(client, exp_id: str, parent_id: str) -> dict:
     runs = client.search_runs([exp_id], filter_string=f"tags.`mlflow.parentRunId` = '{parent_id}'", max_results=1000)
     return {int(r.data.tags["seed"]): r.info.run_id for r in runs if "seed" in r.data.tags}

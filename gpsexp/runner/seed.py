@@ -11,9 +11,9 @@ from gpsexp import checkpoint, tracking, watch
 from gpsexp.console import slow_step
 from gpsexp.algos import make_algorithm
 from gpsexp.tasks import make_task
-from gpsexp.runner.common import ResumeError, STATE_SLOTS, SeedResult, _limit_threads, _one_line, log
-from gpsexp.runner.resume import _restore, _state_bytes, _sync_history
-from gpsexp.runner.summary import _worker_logging, progress_line
+from gpsexp.runner.common import ResumeError, STATE_SLOTS, SeedResult, limit_threads, one_line, log
+from gpsexp.runner.resume import restore, state_bytes, sync_history
+from gpsexp.runner.summary import worker_logging, progress_line
 
 
 try:  # compiles/loads the numba kernels once, before the seeds start (optional module)
@@ -23,7 +23,7 @@ except ImportError:  # pragma: no cover - depends on the checkout
 
 
 # -- one seed (runs in a worker process) -----------------------------------------------------
-def _render(task, rlog: tracking.RunLog, ilog, it: int) -> None:
+def render_iteration(task, rlog: tracking.RunLog, ilog, it: int) -> None:
     """PNGs of the last time step of the iteration's noise-free rollouts (the drawn point's path
     in red): ``eval`` as labelled, the policy's on the training conditions as policy_<label>."""
     from gpsexp.animation import point_path
@@ -68,7 +68,7 @@ def _record_failure(rlog: tracking.RunLog, message: str, tb: str) -> None:
             pass
 
 
-def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, tag: str) -> None:
+def run_iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, tag: str) -> None:
     """Iterate from len(rows) + 1 to K: state slot, metrics, controller checkpoint, curves, render."""
     render_every = int(resolved.get("render_every", 0))
     video_every = int(resolved.get("video_every") or 0)
@@ -89,7 +89,7 @@ def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, t
         row = {"samples": total, **ilog.metrics, "time/iteration_s": time.perf_counter() - t0}
         rows.append(row)
         state = algo.state_dict()
-        rlog.bytes(_state_bytes(state, rows), STATE_SLOTS[(it - 1) % 2])
+        rlog.bytes(state_bytes(state, rows), STATE_SLOTS[(it - 1) % 2])
         rlog.metrics(row, step=it)
         last = it == iterations or spent(total)
         if ckpt_every and (it % ckpt_every == 0 or last):
@@ -97,7 +97,7 @@ def _iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list, t
             rlog.bytes(checkpoint.dumps(ckpt), f"checkpoints/iter_{it:04d}.ckpt")
         rlog.text(tracking.csv_text([{"iteration": i, **r} for i, r in enumerate(rows, 1)]), "curves.csv")
         if render_every and (it % render_every == 0 or last):
-            _render(task, rlog, ilog, it)
+            render_iteration(task, rlog, ilog, it)
         if video_every and (it % video_every == 0 or last):
             _video(task, rlog, ilog, it, resolved.get("video_stride"))
         log.info(progress_line(tag, it, iterations, row, metric))
@@ -126,8 +126,8 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log
     contention between workers)."""
     if log_queue is not None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        _worker_logging(log_queue)
-    _limit_threads()
+        worker_logging(log_queue)
+    limit_threads()
     tag = f"{label} seed {seed}".strip()
     rlog = tracking.RunLog(uri, run_id)
     rows: list[dict] = []
@@ -138,18 +138,18 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log
         with slow_step(log, f"[{tag}] building the task and the algorithm"):
             task = make_task(resolved["task"])
             algo = make_algorithm(task, resolved, np.random.default_rng(seed))
-        _limit_threads()  # again: the algorithm may have loaded torch
+        limit_threads()  # again: the algorithm may have loaded torch
         if resume:
-            rows, slot = _restore(rlog, algo)
-            n = _sync_history(rlog, rows) if rows else 0
+            rows, slot = restore(rlog, algo)
+            n = sync_history(rlog, rows) if rows else 0
             if rows:
                 log.info(f"[{tag}] resumed at iteration {len(rows) + 1} from {slot}"
                          f"{f' ({n} checkpointed iterations re-logged)' if n else ''}")
             rlog.running()
         if log_queue is not None:
             with slow_step(log, f"[{tag}] loading the compiled kernels"):
-                _warm_up()  # loads the kernels the launcher compiled: not inside iteration 1's timing
-        _iterations(resolved, task, algo, rlog, rows, tag)
+                warm_up_kernels()  # loads the kernels the launcher compiled: not inside iteration 1's timing
+        run_iterations(resolved, task, algo, rlog, rows, tag)
         _log_models(rlog, algo)
         rlog.status("FINISHED")
         return SeedResult(seed, run_id, "FINISHED", rows)
@@ -157,7 +157,7 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log
         if isinstance(exc, ResumeError):
             msg = f"run {run_id} cannot resume: {exc}"
         else:
-            msg = f"run {run_id} failed at iteration {len(rows) + 1}: {_one_line(exc)}"
+            msg = f"run {run_id} failed at iteration {len(rows) + 1}: {one_line(exc)}"
         _record_failure(rlog, msg, traceback.format_exc())
         log.error(f"[{tag}] FAILED: {msg}")
         return SeedResult(seed, run_id, "FAILED", rows, msg)
@@ -169,11 +169,11 @@ def _uses_network(resolved: dict) -> bool:
     return any(isinstance(algo.get(k), dict) and "hidden" in algo[k] for k in ("policy", "network"))
 
 
-def _warm_up() -> None:
+def warm_up_kernels() -> None:
     """Compile/load the numba kernels before any iteration is timed (gpsexp.warmup, if present)."""
     if warm_up is None:
         return
     try:
         warm_up()
     except Exception as exc:  # an optimization only: the kernels compile on first use instead
-        log.warning(f"warm-up skipped: {_one_line(exc)}")
+        log.warning(f"warm-up skipped: {one_line(exc)}")

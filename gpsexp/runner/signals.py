@@ -5,21 +5,21 @@ import os
 import signal
 from typing import TYPE_CHECKING
 
-from gpsexp.runner.common import _TERMINAL, log
-from gpsexp.runner.resume import _resume_hint
+from gpsexp.runner.common import TERMINAL, log
+from gpsexp.runner.resume import resume_hint
 
 if TYPE_CHECKING:  # pragma: no cover
-    from gpsexp.runner.launch import _Launch
+    from gpsexp.runner.launch import Launch
 
 
-def _ignore_interrupts() -> None:
+def ignore_interrupts() -> None:
     """In the log-queue manager process: SIGINT and SIGTERM (sent to the whole process group) are
     left to the launching process, which stops the workers and then the manager."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
-def _interrupted(launch: _Launch, what: str = "interrupted") -> None:
+def interrupted(launch: Launch, what: str = "interrupted") -> None:
     """Ctrl-C / SIGTERM: parent and every unfinished seed run KILLED, one line with the resume command."""
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C or SIGTERM must not cut this short
@@ -32,7 +32,7 @@ def _interrupted(launch: _Launch, what: str = "interrupted") -> None:
     client, killed = launch.client, []
     for s, rid in sorted(launch.children.items()):
         try:
-            if client.get_run(rid).info.status not in _TERMINAL:
+            if client.get_run(rid).info.status not in TERMINAL:
                 client.set_terminated(rid, "KILLED")
                 killed.append(s)
         except Exception:
@@ -42,7 +42,7 @@ def _interrupted(launch: _Launch, what: str = "interrupted") -> None:
     except Exception:
         pass
     log.warning(f"{what}: parent run {launch.parent_id} and seed runs {killed or 'none'} marked KILLED; "
-                f"{_resume_hint(launch.parent_id)}")
+                f"{resume_hint(launch.parent_id)}")
 
 
 class Terminated(KeyboardInterrupt):
@@ -68,7 +68,7 @@ def _raise_terminated(signum, frame) -> None:
     raise Terminated()
 
 
-def _on_sigterm() -> None:
+def on_sigterm() -> None:
     """SIGTERM -> Terminated in this (main) thread; elsewhere the default is kept."""
     try:
         signal.signal(signal.SIGTERM, _raise_terminated)

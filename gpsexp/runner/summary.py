@@ -12,8 +12,8 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from gpsexp import tracking, watch
-from gpsexp.runner.common import RESULT_FILE, SWEEP_FILE, SeedResult, log, _QUIET_LOGGERS
-from gpsexp.runner.context import _hydra_cfg, _job_label, _override_key
+from gpsexp.runner.common import RESULT_FILE, SWEEP_FILE, SeedResult, log, quiet_third_party
+from gpsexp.runner.context import hydra_cfg, job_label, override_key
 
 
 try:
@@ -22,18 +22,10 @@ except ImportError:  # pragma: no cover
     _Callback = object
 
 
-MULTIRUN_FAILED = False  # set by MultirunSummary when a job of the multirun did not finish (exit code 1)
-
-
 # -- logging ---------------------------------------------------------------------------------
-def _quiet_third_party() -> None:
-    for name in _QUIET_LOGGERS:
-        logging.getLogger(name).setLevel(logging.WARNING)
-
-
-def _ensure_console() -> None:
+def ensure_console() -> None:
     """Outside Hydra (run() called from Python) nobody configured logging: progress to stdout."""
-    _quiet_third_party()
+    quiet_third_party()
     if not logging.getLogger().handlers and not log.handlers:
         h = logging.StreamHandler(sys.stdout)
         h.setFormatter(logging.Formatter("%(message)s"))
@@ -41,17 +33,17 @@ def _ensure_console() -> None:
         log.setLevel(logging.INFO)
 
 
-def _worker_logging(queue) -> None:
+def worker_logging(queue) -> None:
     """In a worker process: the gpsexp logger sends every record to the launcher's queue only."""
     for h in list(log.handlers):
         log.removeHandler(h)
     log.addHandler(logging.handlers.QueueHandler(queue))
     log.setLevel(logging.INFO)
     log.propagate = False
-    _quiet_third_party()
+    quiet_third_party()
 
 
-class _ToLogger(logging.Handler):
+class ToLogger(logging.Handler):
     """In the launcher: hand records from the workers to the local logger of the same name
     (so they reach Hydra's console and log file handlers). ``first``: called before the first
     record is handed on."""
@@ -87,7 +79,7 @@ def progress_line(tag: str, it: int, iterations: int, row: dict, metric: str) ->
     return "  ".join(parts)
 
 
-def _curve(client, run_id: str) -> dict[int, dict]:
+def seed_curve(client, run_id: str) -> dict[int, dict]:
     """{step: {key: value}} of one run, from MLflow."""
     out: dict[int, dict] = {}
     for key in client.get_run(run_id).data.metrics:
@@ -126,12 +118,12 @@ def mean_std(vals: np.ndarray) -> tuple[float, float]:
         return float(v.mean() * scale), float(v.std() * scale)
 
 
-def _aggregate_parent(client, uri: str, parent_id: str, seeds: list[int], children: dict) -> dict[int, dict]:
+def aggregate_parent(client, uri: str, parent_id: str, seeds: list[int], children: dict) -> dict[int, dict]:
     """Mean/std curves over the FINISHED seeds on the parent, aligned by step; tags which seeds
     are in. Returns the curves of the finished seeds."""
     status = {s: client.get_run(children[s]).info.status for s in seeds}
     done = [s for s in seeds if status[s] == "FINISHED"]
-    curves = {s: _curve(client, children[s]) for s in done}
+    curves = {s: seed_curve(client, children[s]) for s in done}
     plog = tracking.RunLog(uri, parent_id)
     seeds_in = ",".join(map(str, done))
     previous = client.get_run(parent_id).data.tags.get("gpsexp.seeds_aggregated")
@@ -148,19 +140,19 @@ def _aggregate_parent(client, uri: str, parent_id: str, seeds: list[int], childr
     return curves
 
 
-def _final_stats(results: list[SeedResult], metric: str) -> tuple[float, float, int]:
+def final_stats(results: list[SeedResult], metric: str) -> tuple[float, float, int]:
     finals = [r.rows[-1][metric] for r in results if r.status == "FINISHED" and r.rows and metric in r.rows[-1]]
     if not finals:
         return math.nan, math.nan, 0
     return (*mean_std(np.array(finals, dtype=float)), len(finals))
 
 
-def _write_job_result(resolved: dict, results: list[SeedResult], metric: str, parent_id: str, status: str) -> None:
+def write_job_result(resolved: dict, results: list[SeedResult], metric: str, parent_id: str, status: str) -> None:
     """Inside a Hydra job: one-line JSON result in the job directory (read by MultirunSummary)."""
-    hc = _hydra_cfg()
+    hc = hydra_cfg()
     if hc is None:
         return
-    mean, std, n = _final_stats(results, metric)
+    mean, std, n = final_stats(results, metric)
     _write_result(hc, {"task": resolved["task"]["name"], "algo": resolved["algo"]["name"],
                        "prior": resolved["prior"]["name"], "samples": resolved["samples"], "seeds": len(results),
                        "finished": n, "metric": metric, "final_mean": mean, "final_std": std,
@@ -170,14 +162,14 @@ def _write_job_result(resolved: dict, results: list[SeedResult], metric: str, pa
 def write_job_error(message: str) -> None:
     """Inside a Hydra multirun job that was refused before any run existed (a bad config for this
     combination, e.g. PILCO on the octopus): the error as the job's result, for MultirunSummary."""
-    hc = _hydra_cfg()
+    hc = hydra_cfg()
     if hc is not None:
         _write_result(hc, {"status": "REFUSED", "error": message})
 
 
 def _write_result(hc, res: dict) -> None:
     """The job's one-line JSON result (RESULT_FILE in its directory), labelled with its overrides."""
-    res = {"label": _job_label() or " ".join(hc.overrides.task), **res}
+    res = {"label": job_label() or " ".join(hc.overrides.task), **res}
     try:
         (Path(hc.runtime.output_dir) / RESULT_FILE).write_text(json.dumps(res) + "\n")
     except OSError as exc:
@@ -216,7 +208,7 @@ def summary_lines(results: list[SeedResult], metric: str, goal: str, stall: dict
     return lines + notes
 
 
-def _print_summary(results: list[SeedResult], metric: str, goal: str, uri: str, parent_id: str,
+def print_summary(results: list[SeedResult], metric: str, goal: str, uri: str, parent_id: str,
                    experiment_id: str | None = None, stall: dict | None = None) -> None:
     """Per-seed table (errors were printed once, when they happened, and are in the runs)."""
     lines = ["", *summary_lines(results, metric, goal, stall)]
@@ -261,8 +253,8 @@ class MultirunSummary(_Callback):
 
             self.sweep_dir = Path(str(config.hydra.sweep.dir)).absolute()
             parsed = OverridesParser.create().parse_overrides(list(config.hydra.overrides.task))
-            swept = [_override_key(o.input_line) for o in parsed if o.is_sweep_override()]
-            swept += [_override_key(str(k)) for k in (config.hydra.sweeper.get("params") or {})]
+            swept = [override_key(o.input_line) for o in parsed if o.is_sweep_override()]
+            swept += [override_key(str(k)) for k in (config.hydra.sweeper.get("params") or {})]
             self.sweep_dir.mkdir(parents=True, exist_ok=True)
             (self.sweep_dir / SWEEP_FILE).write_text(json.dumps({"swept": sorted(set(swept))}) + "\n")
         except Exception as exc:  # labels fall back to the non-run-control overrides
@@ -284,11 +276,12 @@ class MultirunSummary(_Callback):
                 labels.append(d.name)
         if not jobs:
             return
-        global MULTIRUN_FAILED
-        MULTIRUN_FAILED = any(r is None or r.get("status") != "FINISHED" for r in results)
+        failed = any(r is None or r.get("status") != "FINISHED" for r in results)
         table = summary_table(results, labels)
         print(f"\nmultirun summary ({len(jobs)} jobs, {sweep_dir}):\n{table}", flush=True)
         try:
             (sweep_dir / "summary.txt").write_text(table + "\n")
         except OSError:
             pass
+        if failed:  # the multirun's outcome is the command's exit code, not state left in this process
+            raise SystemExit(1)
