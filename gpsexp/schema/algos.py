@@ -98,10 +98,10 @@ class PolicySearchConfig(LQRConfig):
                                     "gmm when prior=gmm", c.one_of(*POLICY_PRIORS))
     policy_prior_iterations: int = opt(20, "EM iterations (warm-started) of the policy prior per refit",
                                        c.positive_int)
-    clip_targets: bool = opt(False, "the S-step's targets K_t x + k_t clipped to the actuator range (what the "
-                                    "plant applies)", c.boolean)
-    keep_best: bool = opt(False, "keep the policy of the iteration with the best noise-free metric on the "
-                                 "training conditions (never the test ones) as the run's policy", c.boolean)
+    clip_targets: bool = opt(True, "the S-step's targets K_t x + k_t clipped to the actuator range (what the "
+                                   "plant applies)", c.boolean)
+    keep_best: bool = opt(True, "keep the policy of the iteration with the best noise-free metric on the "
+                                "training conditions (never the test ones) as the run's policy", c.boolean)
     shared_step: bool = opt(False, "one step multiplier for all conditions, from their summed predicted and "
                                    "actual improvements (the reference's MDGPS)", c.boolean)
     ent_reg_schedule: Optional[List[float]] = opt(None, "the policy's entropy penalty per iteration, log-linear "

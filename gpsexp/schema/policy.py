@@ -39,7 +39,8 @@ class PolicyConfig:
     ent_reg: float = opt(0.0, "entropy penalty weight (Section 4): sigma^2 = (1 - ent_reg) / mean precision",
                          c.number_in(0.0, 1.0, hi_open=True))
     init_iterations: int = opt(100, "lbfgs: iterations of the first policy update", c.positive_int)
-    iterations: int = opt(25, "lbfgs: iterations of each later update (warm-started)", c.positive_int)
+    iterations: int = opt(200, "lbfgs: iterations of each later update (warm-started; 25 leaves the peg at the "
+                               "slot's mouth: docs/experiments/one_hole.md)", c.positive_int)
     tolerance: float = opt(1.0e-7, "lbfgs: tolerance_grad and tolerance_change", c.nonnegative)
     batch_size: Optional[int] = opt(None, "null: full batch (lbfgs; adam: 25), else minibatches of this many "
                                           "points", c.optional(c.positive_int))
