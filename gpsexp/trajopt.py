@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from gpsexp import lqg
-from gpsexp._lqg_numba import neg_log_policy_kernel
+from gpsexp._lqg_numba import feedback_kernel, neg_log_policy_kernel, original_kernel
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
 
 __all__ = ["StepResult", "augmented_cost", "kl_step", "adapt_step", "laplace_cost"]
@@ -106,28 +106,14 @@ class _Problem:
         Kp = prev.K
         T, dU, dX = Kp.shape
         n = dX + dU
-        # z = S z' with S = [[I, 0], [K_prev, I]], applied by blocks (dU << dX: no (n, n) products)
-        Tm = dyn.Fm.shape[0]
-        Fm = dyn.Fm.copy()
-        Fm[:, :, :dX] += dyn.Fm[:, :, dX:] @ Kp[:Tm]                  # F_x + F_u K_prev
+        # z = S z' with S = [[I, 0], [K_prev, I]]: dynamics, cost and -log prev in one kernel pass
+        c = np.ascontiguousarray
+        Fm = np.empty(dyn.Fm.shape)
+        self.Cm, self.cv = np.empty((T, n, n)), np.empty((T, n))
+        self.M, self.v = np.empty((T, n, n)), np.empty((T, n))
+        feedback_kernel(c(dyn.Fm), c(cost.Cm), c(cost.cv), c(Kp), c(prev.k), c(prev.chol), Fm, self.Cm, self.cv,
+                        self.M, self.v)
         self.dyn = _Dyn(dyn.T, dX, dU, Fm, dyn.fv, dyn.cov, dyn.x0mu, dyn.x0cov)
-        C = cost.Cm
-        Kt = np.swapaxes(Kp, 1, 2)
-        Cxu = C[:, :dX, dX:] + Kt @ C[:, dX:, dX:]                      # C_xu + K^T C_uu
-        Cm = np.empty_like(C)
-        Cm[:, :dX, :dX] = C[:, :dX, :dX] + Cxu @ Kp + Kt @ C[:, dX:, :dX]  # S^T C S, x-block
-        Cm[:, :dX, dX:] = Cxu
-        Cm[:, dX:, :dX] = np.swapaxes(Cxu, 1, 2)
-        Cm[:, dX:, dX:] = C[:, dX:, dX:]
-        self.Cm = 0.5 * (Cm + np.swapaxes(Cm, 1, 2))
-        cv = cost.cv.copy()
-        cv[:, :dX] += np.einsum("tux,tu->tx", Kp, cost.cv[:, dX:])      # S^T cv
-        self.cv = cv
-        M, v, _ = _neg_log_policy(prev)  # keep only the v-blocks: P and -P k
-        self.M = np.zeros(M.shape)  # calloc: no write pass over the (T, n, n) array
-        self.M[:, dX:, dX:] = M[:, dX:, dX:]
-        self.v = np.zeros(v.shape)
-        self.v[:, dX:] = v[:, dX:]
         self.Kzero = np.zeros(Kp.shape)
         active = policy is not None and policy.active
         self.policy = None
@@ -183,22 +169,13 @@ class _Problem:
         return (K, k, cov, chol, mu, sigma, float(kl))
 
     def original(self, sol):
-        """A solution of ``solve`` in the original coordinates: K = K' + K_prev, z = S z' (by
-        blocks: u = K_prev x + v, so Sigma_xu = Sigma_xx K_prev^T + Sigma_xv and Sigma_uu =
-        K_prev Sigma_xu + Sigma_vx K_prev^T + Sigma_vv)."""
+        """A solution of ``solve`` in the original coordinates: K = K' + K_prev, z = S z'
+        (``original_kernel``: u = K_prev x + v, by blocks)."""
         K, k, cov, chol, mu, sigma, kl = sol
         Kp = self.prev.K
-        dX = Kp.shape[2]
-        Kt = np.swapaxes(Kp, 1, 2)
-        mu = mu.copy()
-        mu[:, dX:] += np.einsum("tux,tx->tu", Kp, mu[:, :dX])
-        out = sigma.copy()
-        Sxu = sigma[:, :dX, :dX] @ Kt + sigma[:, :dX, dX:]
-        out[:, :dX, dX:] = Sxu
-        Suu = Kp @ Sxu + sigma[:, dX:, :dX] @ Kt + sigma[:, dX:, dX:]
-        out[:, dX:, dX:] = 0.5 * (Suu + np.swapaxes(Suu, 1, 2))
-        out[:, dX:, :dX] = np.swapaxes(Sxu, 1, 2)
-        return K + Kp, k, cov, chol, mu, out, kl
+        mo, so = np.empty_like(mu), np.empty_like(sigma)
+        original_kernel(np.ascontiguousarray(Kp), mu, sigma, mo, so)
+        return K + Kp, k, cov, chol, mo, so, kl
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,9 @@
+# @package _global_
+# algo=gps with DAgger: 5 rollouts of the network per condition and iteration, their states kept
+# for 3 iterations and labelled by the controllers' law at the clock; GMM prior, 5 samples per condition.
+defaults:
+  - override /algo: gps
+  - override /prior: gmm
+samples: 5
+algo:
+  dagger: {samples: 5}
