@@ -4,7 +4,7 @@ Conventions (design.md section 2): z = [x; u] (n = dX + dU), dynamics
 x_{t+1} ~ N(Fm_t z_t + fv_t, cov_t) for t = 0..T-2 (no dynamics after the last step, so
 V_T = 0), cost l_t(z) = 1/2 z^T Cm_t z + z^T cv_t + cc_t in absolute coordinates.
 
-The recursions and the per-step KL run in numba kernels (:mod:`gpsexp._lqg_numba`, loops
+The recursions and the per-step KL run in numba kernels (:mod:`gpsexp._lqg_numba` and :mod:`gpsexp._kl_numba`, loops
 over t in compiled code); the expected cost is vectorized over t in numpy. Only numpy, scipy and numba are imported.
 """
 from __future__ import annotations
@@ -14,7 +14,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from gpsexp._lqg_numba import backward_kernel, forward_kernel, kl_kernel
+from gpsexp._kl_numba import kl_kernel
+from gpsexp._lqg_numba import backward_kernel, forward_kernel
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
 
 __all__ = [

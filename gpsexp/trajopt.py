@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from gpsexp import lqg
-from gpsexp._lqg_numba import feedback_kernel, neg_log_policy_kernel, original_kernel
+from gpsexp._kl_numba import feedback_kernel, neg_log_policy_kernel, original_kernel
 from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, QuadraticCost
 
 __all__ = ["StepResult", "augmented_cost", "kl_step", "adapt_step", "laplace_cost"]

@@ -1,7 +1,7 @@
 """Compile (first run) or load (later runs) every numba kernel once, in the launching process.
 
-The kernels (``gpsexp._lqg_numba``, ``gpsexp.dynamics.gmm``) use ``cache=True``: compiled code is
-kept on disk (``__pycache__`` next to the sources, or ``$NUMBA_CACHE_DIR``). Without a warm-up,
+The kernels (``gpsexp._lqg_numba``, ``gpsexp._kl_numba``, ``gpsexp.dynamics.gmm``) use
+``cache=True``: compiled code is kept on disk (``__pycache__`` next to the sources, or ``$NUMBA_CACHE_DIR``). Without a warm-up,
 every seed worker of a fresh checkout compiles the same kernels at the same time (about 15 s of
 CPU each, racing to write the same cache files). :func:`warm_up` runs each kernel once on tiny
 arrays, through the public functions the algorithms call (``lqg.backward``, ``lqg.forward``,
@@ -39,7 +39,7 @@ def _exercise() -> None:
     ctrl = lqg.backward(dyn, cost)                      # backward_kernel
     mu, sigma = lqg.forward(dyn, ctrl)                  # forward_kernel
     lqg.kl_divergence(ctrl, prev, mu, sigma)            # kl_kernel
-    trajopt.kl_step(prev, dyn, cost, epsilon=0.5)       # neg_log_policy_kernel + the above
+    trajopt.kl_step(prev, dyn, cost, epsilon=0.5)       # neg_log_policy_kernel, feedback_kernel, original_kernel + the above
     points = np.random.default_rng(0).standard_normal((40, 3))
     GMM(rng=0, max_iterations=2).fit(points, K=2)      # _outer_upper_nb
 

@@ -24,10 +24,24 @@ SPREAD = {"peg2d_holes_s012": 0.012, "peg2d_holes_s05": 0.05, "peg2d_holes_s10":
 
 
 def method_of(params: dict) -> str:
+    """The method of a run from its logged parameters: GPS or MDGPS, and the mechanism it uses (the
+    presets mdgps_onpolicy, mdgps_blind_peg, gps_badmm, gps_dart, gps_dagger)."""
     algo = params.get("algo.name", "?")
-    if algo == "mdgps" and params.get("algo.sample_on_policy") == "True":
-        return "on-policy MDGPS"
-    return {"gps": "GPS", "mdgps": "MDGPS"}.get(algo, algo) + (f" ({params['tags.variant']})" if params.get("tags.variant") else "")
+    name = {"gps": "GPS", "mdgps": "MDGPS"}.get(algo, algo)
+    marks = []
+    if params.get("algo.sample_on_policy") == "True":
+        name = "on-policy MDGPS"
+    if params.get("algo.shared_step") == "True":
+        marks.append("reference blind peg")
+    if params.get("algo.dual_update") == "reference":
+        marks.append("BADMM-like dual")
+    if int(params.get("algo.dart.samples", 0) or 0) > 0 or float(params.get("algo.dart.scale", 0) or 0) > 0:
+        marks.append("DART")
+    if int(params.get("algo.dagger.samples", 0) or 0) > 0:
+        marks.append("DAgger")
+    if params.get("tags.variant"):
+        marks.append(params["tags.variant"])
+    return name + (f" ({', '.join(marks)})" if marks else "")
 
 
 def per_hole(client, run_id: str, metric: str, which: str) -> tuple[list, list, int]:

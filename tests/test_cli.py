@@ -151,3 +151,37 @@ def test_every_command_has_help_with_its_keys_and_defaults(command):
             "gpsexp-demo": ["  horizon ", "  tune ", "gpsexp-demo task=walker"]}[command]
     for k in keys:
         assert k in p.stdout, (k, p.stdout[:500])
+
+
+GROUP_CASES = {  # group: (wrong type, unknown key, out of range), each under its option
+    "top": ["samples=abc", "+sampels=5", "samples=0"],
+    "algo": ["algo.kl_step=abc", "+algo.kl_stpe=1", "algo.kl_step=-1"],
+    "prior": ["prior.max_trajectories=abc", "+prior.bogus=1", "prior.max_trajectories=0"],
+    "policy": ["algo.policy.lr=abc", "+algo.policy.bogus=1", "algo.policy.lr=0"],
+    "mechanism": ["algo.dart.scale=abc", "+algo.dart.bogus=1", "algo.dart.scale=-1"],
+    "task": ["task.T=abc", "+task.bogus=1", "task.T=0"],
+}
+GROUP_BASE = {"top": [], "algo": [], "prior": ["prior=gmm"], "policy": ["algo=gps"], "mechanism": ["algo=gps"],
+              "task": []}
+
+
+@pytest.mark.parametrize("group, kind", [(g, k) for g in GROUP_CASES for k in range(3)])
+def test_each_group_refuses_a_wrong_type_an_unknown_key_and_a_bad_range(group, kind, capsys, tmp_path, monkeypatch):
+    """One line naming the full key, rc 2, before any task is built."""
+    from gpsexp import runner
+
+    override = GROUP_CASES[group][kind]
+    key = override.lstrip("+").split("=")[0]
+
+    def no_build(*a, **k):
+        raise AssertionError("a task was built before the config was checked")
+
+    monkeypatch.setattr(runner.launch, "make_task", no_build)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["task=reach2d", *GROUP_BASE[group], override, f"output_root={tmp_path}"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("gpsexp: error: "), err
+    assert key in err, err
+    assert "Traceback" not in err and "_target_" not in err
+    assert not (tmp_path / "mlflow.db").exists()

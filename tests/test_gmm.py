@@ -64,7 +64,7 @@ def test_logpdf_and_responsibilities_match_direct():
 def test_chunked_stacked_estep_matches_direct(monkeypatch):
     """The E-step's one GEMM over all clusters, split into several point chunks, equals the
     per-cluster density of scipy at D = 40 with clusters far from the mixture's mean."""
-    import gpsexp.dynamics.gmm as gmm_mod
+    import gpsexp.dynamics.gmm_stats as gmm_mod
 
     rng = np.random.default_rng(11)
     K, D = 4, 40
@@ -76,7 +76,7 @@ def test_chunked_stacked_estep_matches_direct(monkeypatch):
     Q = mu[rng.integers(0, K, 103)] + rng.normal(size=(103, D)) * 0.3
     logc = np.stack([np.log(pi[k]) + multivariate_normal(mu[k], sigma[k]).logpdf(Q) for k in range(K)], 1)
     lse = np.logaddexp.reduce(logc, axis=1)
-    monkeypatch.setattr(gmm_mod, "_CHUNK", 7 * K * D)  # 15 chunks of 7 points
+    monkeypatch.setattr(gmm_mod, "CHUNK", 7 * K * D)  # 15 chunks of 7 points
     np.testing.assert_allclose(g.logpdf(Q), lse, rtol=1e-10, atol=1e-9)
     R = np.exp(logc - lse[:, None])
     R[R < 1e-12] = 0.0
@@ -87,7 +87,7 @@ def test_moment_m_step_matches_centred_statistics(monkeypatch):
     """The small-D M-step (raw second moments of all clusters in one GEMM, in chunks of points)
     equals the centred per-cluster statistics, also for a tight cluster far from the origin,
     where S_k - W_k m_k m_k^T would cancel (it is recomputed centred)."""
-    import gpsexp.dynamics.gmm as gmm_mod
+    import gpsexp.dynamics.gmm_stats as gmm_mod
 
     rng = np.random.default_rng(23)
     P, D, K = 500, 6, 4
@@ -105,11 +105,11 @@ def test_moment_m_step_matches_centred_statistics(monkeypatch):
         ref_m[k] = r @ Y / r.sum()
         Dk = Y - ref_m[k]
         ref_s[k] = np.einsum("n,ni,nj->ij", r, Dk, Dk)
-    monkeypatch.setattr(gmm_mod, "_CHUNK", 7 * D * D)  # 72 chunks of 7 points
+    monkeypatch.setattr(gmm_mod, "CHUNK", 7 * D * D)  # 72 chunks of 7 points
     # the cost model's choices on the measured buffers (docstring), then the moments path forced
-    assert gmm_mod._moments_cheaper(9, 20, 0.64) and not gmm_mod._moments_cheaper(15, 20, 0.05)
-    monkeypatch.setattr(gmm_mod, "_moments_cheaper", lambda D, K, density: True)
-    Wk, m, sc = GMM._cluster_stats(Y, rw)
+    assert gmm_mod.moments_cheaper(9, 20, 0.64) and not gmm_mod.moments_cheaper(15, 20, 0.05)
+    monkeypatch.setattr(gmm_mod, "moments_cheaper", lambda D, K, density: True)
+    Wk, m, sc = gmm_mod.cluster_stats(Y, rw)
     np.testing.assert_allclose(Wk, rw.sum(0), rtol=1e-14)
     np.testing.assert_allclose(m, ref_m, rtol=1e-13, atol=1e-13)
     for k in (0, 1, 3):
@@ -134,11 +134,11 @@ def test_feature_estep_matches_scipy_and_refuses_when_it_would_cancel():
     """The quadratic-feature E-step (one GEMM (K, F) x (F, P)) equals scipy's log densities;
     with a cluster of precision 1e14 its rounding bound exceeds the tolerance and it returns
     None (the factor path takes that E-step); a dead cluster (pi = 0) gives -inf, not NaN."""
-    import gpsexp.dynamics.gmm as gmm_mod
+    import gpsexp.dynamics.gmm_stats as gmm_mod
 
     rng = np.random.default_rng(31)
     g, Yc = _feature_gmm(rng)
-    Phi = gmm_mod._quadratic_features(Yc)
+    Phi = gmm_mod.quadratic_features(Yc)
     assert Phi.shape == (7 * 8 // 2 + 7 + 1, len(Yc))
     ymax = np.abs(Yc).max(axis=0)
     L = g._log_joint_features(Phi, ymax)
@@ -150,14 +150,14 @@ def test_feature_estep_matches_scipy_and_refuses_when_it_would_cancel():
     L0 = g._log_joint_features(Phi, ymax)
     assert np.all(L0[0] == -np.inf) and np.isfinite(L0[1:]).all()
     gt, Yt = _feature_gmm(np.random.default_rng(31), tight=2)
-    assert gt._log_joint_features(gmm_mod._quadratic_features(Yt), np.abs(Yt).max(axis=0)) is None
+    assert gt._log_joint_features(gmm_mod.quadratic_features(Yt), np.abs(Yt).max(axis=0)) is None
 
 
 def test_feature_m_step_matches_centred_statistics():
     """The features' M-step (W_k, first and raw second moments of all clusters in one GEMM)
     equals the centred statistics, also for a tight cluster far from the origin (recomputed
     centred); ``_feature_moments_cheaper`` makes the measured choices (its docstring)."""
-    import gpsexp.dynamics.gmm as gmm_mod
+    import gpsexp.dynamics.gmm_stats as gmm_mod
 
     rng = np.random.default_rng(23)
     P, D, K = 500, 6, 4
@@ -167,7 +167,7 @@ def test_feature_m_step_matches_centred_statistics():
     rw[:100] = [1.0, 0.0, 0.0, 0.0]
     rw[100:, 0] = 0.0
     rw[:, 2] = 0.0
-    Wk, m, sc = GMM._cluster_stats_features(Y, gmm_mod._quadratic_features(Y), np.ascontiguousarray(rw.T))
+    Wk, m, sc = gmm_mod.cluster_stats_features(Y, gmm_mod.quadratic_features(Y), np.ascontiguousarray(rw.T))
     for k in (0, 1, 3):
         r = rw[:, k]
         mk = r @ Y / r.sum()
@@ -176,7 +176,7 @@ def test_feature_m_step_matches_centred_statistics():
         ref = np.einsum("n,ni,nj->ij", r, Y - mk, Y - mk)
         np.testing.assert_allclose(sc[k], ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
     assert Wk[2] == 0 and not sc[2].any()
-    cheaper = gmm_mod._feature_moments_cheaper
+    cheaper = gmm_mod.feature_moments_cheaper
     assert cheaper(9, 20, 0.62) and cheaper(15, 20, 0.05) and cheaper(22, 20, 0.25)
     assert not cheaper(42, 20, 0.06)
 
@@ -185,14 +185,14 @@ def test_feature_m_step_matches_centred_statistics():
 def test_fit_on_features_equals_fit_on_factors(monkeypatch, weighted):
     """EM with the feature E/M-steps reaches the factor path's fit (same iterations, parameters
     to rounding), with and without data weights, and reuses its feature buffer between fits."""
-    import gpsexp.dynamics.gmm as gmm_mod
+    import gpsexp.dynamics.gmm_stats as gmm_mod
 
     rng = np.random.default_rng(8)
     Y, _, _ = _clusters(rng, n=(200, 150, 100, 80), D=5, sep=2.0)
     w = rng.uniform(0.5, 2.0, len(Y)) if weighted else None
     fits = {}
-    for path, max_d in (("features", gmm_mod._FEATURE_MAX_D), ("factors", 0)):
-        monkeypatch.setattr(gmm_mod, "_FEATURE_MAX_D", max_d)
+    for path, max_d in (("features", gmm_mod.FEATURE_MAX_D), ("factors", 0)):
+        monkeypatch.setattr(gmm_mod, "FEATURE_MAX_D", max_d)
         fits[path] = GMM(np.random.default_rng(1), tol=1e-10).fit(Y, 4, weights=w)
     monkeypatch.undo()
     a, b = fits["factors"], fits["features"]

@@ -165,7 +165,7 @@ class Episodic(Configured):
     (``noise_sigma`` steps), refit by ``weighted_controller_fit``; the noise-free rollout of each
     controller's mean is the evaluation (eval_<metric>, not counted).
     policy="nn" (Figure 2): the ``GaussianMLP`` of algo=gps (architecture from ``network``, the
-    conf/policy group), one network for all training conditions. Iteration 1 samples the initial
+    algo.policy keys), one network for all training conditions. Iteration 1 samples the initial
     controllers (the paper: "initialized with samples from this controller") and fits the net to
     them by weighted ML; later iterations sample the net with its own noise (std exp(log_std)
     times smoothed unit noise). The net is evaluated noise-free on the train (policy_<metric>)

@@ -8,7 +8,7 @@ controller's mean parameters (K_t, k_t) of the expected saturating cost, whose v
 come from analytic moment matching of the state distribution through the GP over the horizon
 (torch autograd through the whole propagation).
 
-Choices (see conf/algo/pilco.yaml):
+Choices (the keys of schema.algos.PILCOConfig):
 * Controller: time-varying linear u_t = K_t x_t + k_t + N(0, C_t) by default, the class every
   method of Figure 1 optimizes (and that of the task's initial controller); ``controller:
   time_invariant`` (one K, k: the original PILCO linear policy) is an option. C_t stays the

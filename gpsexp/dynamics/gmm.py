@@ -28,7 +28,7 @@ once per fit into a buffer kept between fits: an E-step is then one GEMM (K, F) 
 gives every cluster's log joint (the expansion of (y - mu)^T P (y - mu), used only while its
 rounding bound is below 1e-4, else that E-step takes the factors), normalized in the (K, P)
 layout, and an M-step one GEMM (K, P) x (P, F) for all clusters' weights and moments, unless
-the centred pass is cheaper (``_feature_moments_cheaper``: sparse responsibilities at D >= 30).
+the centred pass is cheaper (``gmm_stats.feature_moments_cheaper``: sparse responsibilities at D >= 30).
 EM per iteration on captured buffers: 1.5-3x faster at D = 9-30, parameters equal to ~1e-9.
 
 Stopping: |F_i - F_{i-1}| <= tol * max(1, |F_i|) on the per-weight objective (works for either
@@ -46,97 +46,18 @@ from the old means; if K shrinks, the heaviest clusters are kept.
 """
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from scipy.linalg.lapack import dpotrf as _potrf
 from scipy.linalg.lapack import dpotri as _potri
 from scipy.linalg.lapack import dtrtri as _trtri
 
+from gpsexp.dynamics import gmm_stats as st
 from gpsexp.dynamics.regression import NIW
 from gpsexp.lingauss import as_finite_array
 
 __all__ = ["GMM"]
 
 _LOG2PI = np.log(2.0 * np.pi)
-# Responsibilities below 1e-12 are set to 0: the M-step then skips those (point, cluster)
-# pairs (at D = 119 about 90% of them), and no subnormals arise.  A flushed pair changes a
-# cluster's statistics by at most 1e-12 of that point's contribution.
-_FLUSH_LOG = float(np.log(1e-12))
-# E-step chunk: at most this many floats (2 MiB) of (points x K D) products at once, so that the
-# GEMM's output is still in cache when the einsum squares and sums it.  The GEMM's inner dimension
-# is only D + 1, so with larger chunks the pass is bound by writing and re-reading the product:
-# 2^18 against 2^23 floats is 1.7x faster at D = 30 (peg3d, K = 20, 16k points) and 1.4x at
-# D = 119 (octopus), the best of 2^15 .. 2^23 at D = 26-119 (benchmarks/bench_tasks.py).
-_CHUNK = 1 << 18
-# GEMM throughput relative to numpy's elementwise passes, in the M-step cost model below
-_GEMM_SPEEDUP = 15.0
-
-
-# E- and M-steps on quadratic features (``_quadratic_features``) when the (F, P) feature matrix
-# is at most this many bytes and D at most _FEATURE_MAX_D (above, the per-cluster factors are
-# cheaper and the features' memory grows as D^2 / 2 per point: the octopus, D = 119, keeps the
-# factor path).
-_FEATURE_BYTES = 1 << 27
-_FEATURE_MAX_D = 64
-# The feature E-step expands (y - mu)^T P (y - mu); it is used only while the rounding bound
-# sqrt(F) eps v_k^T |P_k| v_k, v_k = max_n |y_n| (per dimension) + |mu_k|, of every cluster is at
-# most this, else that E-step takes the factor path.  On real buffers (peg3d, swimmer, walker:
-# D = 30, 22, 42) the bound is 1e-7 .. 2e-6 and the measured error 1e-9 .. 3e-8.
-_FEATURE_MAHA_TOL = 1e-4
-# the feature GEMM rw Phi^T (inner dimension P) relative to an elementwise pass over P floats
-_FEATURE_GEMM_SPEEDUP = 40.0
-
-
-def _quadratic_features(Yc: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Phi (F, P) of points Yc (P, D), F = D (D + 1) / 2 + D + 1: the rows are y_i y_j for
-    i <= j (upper triangle, row by row), then y_i, then 1.  With them a log joint of every
-    cluster is one GEMM (K, F) x (F, P), and an M-step's W_k, first and second moments one GEMM
-    (K, P) x (P, F).  ``out``: an (F, P) array (or view) to write into."""
-    P, D = Yc.shape
-    F2 = D * (D + 1) // 2
-    YT = np.ascontiguousarray(Yc.T)
-    Phi = np.empty((F2 + D + 1, P)) if out is None else out
-    o = 0
-    for i in range(D):
-        np.multiply(YT[i], YT[i:], out=Phi[o:o + D - i])
-        o += D - i
-    Phi[F2:F2 + D] = YT
-    Phi[-1] = 1.0
-    return Phi
-
-
-@functools.lru_cache(maxsize=16)
-def _triu(D: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Row and column indices of the upper triangle (i <= j) of a D x D matrix, row by row: the
-    order of ``_quadratic_features``' product rows, and each product's coefficient in
-    -1/2 y^T P y (-1/2 on the diagonal, -1 off it: P is symmetric). Computed once per D,
-    read-only."""
-    iu, ju = np.triu_indices(D)
-    coef = np.where(iu == ju, -0.5, -1.0)
-    for a in (iu, ju, coef):
-        a.flags.writeable = False
-    return iu, ju, coef
-
-
-def _feature_moments_cheaper(D: int, K: int, density: float) -> bool:
-    """The M-step choice with the features at hand (``GMM._cluster_stats_features``): one GEMM
-    of K x F per point (F = D (D + 1) / 2 + D + 1, at _FEATURE_GEMM_SPEEDUP times an elementwise
-    pass) against the centred per-cluster pass (cost as in ``_moments_cheaper``).  Measured per
-    M-step (feature GEMM / centred, ms): D = 9, density 0.62: 5.2 / 16.3; D = 15, 0.05: 5.8 / 10;
-    D = 22, 0.25: 7.5 / 15.8; D = 30, 0.085: 22.8 / 21.4; D = 42, 0.06: 24.6 / 11.4."""
-    F = D * (D + 1) // 2 + D + 1
-    return K * F / _FEATURE_GEMM_SPEEDUP < K + density * K * D * (3.0 + D / _GEMM_SPEEDUP)
-
-
-def _moments_cheaper(D: int, K: int, density: float) -> bool:
-    """The M-step cost model of ``GMM._cluster_stats``, in units of one pass over P floats:
-    centred per cluster, K (flatnonzero) + density K D (3 + D / g) (index, centre, weight; the
-    GEMM at g times the speed); raw moments, D^2 (outer products) + K D^2 / g.  Measured
-    crossover on real buffers: moments 1.6x faster at D = 9, density 0.64; centred 1.2x faster
-    at D = 15, density 0.05 (K = 20)."""
-    g = _GEMM_SPEEDUP
-    return D * D + K * D * D / g < K + density * K * D * (3.0 + D / g)
 
 
 def _standardize(Y: np.ndarray, w: np.ndarray):
@@ -204,7 +125,7 @@ class GMM:
         self._chol = None  # K inverse Cholesky factors c_k^-1 (Sigma_k = c_k^T c_k, c_k upper)
         self._logdet = None
         self._shift = None
-        self._phi_buffer = None  # features of the last fit (``_quadratic_features``), reused
+        self._phi_buffer = None  # features of the last fit (``gmm_stats.quadratic_features``), reused
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -269,7 +190,7 @@ class GMM:
         With the inverse Cholesky factors (Sigma_k = c_k^T c_k, c_k upper):
         maha_nk = |y_n^T c_k^-1 - mu_k^T c_k^-1|^2.  All K clusters in one GEMM of the points
         with the factors side by side, (P, D) x (D, K D), in chunks of points of at most
-        ``_CHUNK`` floats of output: 2.5-3x faster than K separate (P, D) x (D, D) GEMMs in
+        ``gmm_stats.CHUNK`` floats of output: 2.5-3x faster than K separate (P, D) x (D, D) GEMMs in
         OpenBLAS at D = 59-119 (and 5-10x faster than triangular solves); O(P K D^2), no
         (P, D^2) arrays.  The coordinates are shifted to the mixture's mean, so the
         subtraction after the product loses little to cancellation.
@@ -287,7 +208,7 @@ class GMM:
         Ca[:D] = C
         Ca[D] = -np.einsum("kd,dke->ke", muc, C.reshape(D, K, D)).reshape(-1)
         logj = np.empty((P, K))
-        step = max(1, _CHUNK // (K * D))
+        step = max(1, st.CHUNK // (K * D))
         Ya = np.ones((min(step, P), D + 1))
         for s in range(0, P, step):
             n = min(step, P - s)
@@ -300,10 +221,10 @@ class GMM:
 
     def _log_joint_features(self, Phi: np.ndarray, ymax: np.ndarray) -> np.ndarray | None:
         """log pi_k + log N(y_n; mu_k, Sigma_k) (K, P) from the features Phi (F, P) of the
-        shifted points (``_quadratic_features``), one GEMM: with P_k = Sigma_k^-1,
+        shifted points (``gmm_stats.quadratic_features``), one GEMM: with P_k = Sigma_k^-1,
         log N = const_k - y^T P_k y / 2 + y^T P_k mu_k - mu_k^T P_k mu_k / 2.  None when the
-        expansion could lose more than ``_FEATURE_MAHA_TOL`` to rounding (``ymax`` (D,) =
-        max_n |y_n,i|, the bound ``_FEATURE_MAHA_TOL`` describes).
+        expansion could lose more than ``gmm_stats.FEATURE_MAHA_TOL`` to rounding (``ymax`` (D,) =
+        max_n |y_n,i|, the bound ``gmm_stats.FEATURE_MAHA_TOL`` describes).
         """
         K, D = self.mu.shape
         F = Phi.shape[0]
@@ -311,9 +232,9 @@ class GMM:
         prec = self._prec
         v = ymax + np.abs(muc)
         bound = np.sqrt(F) * np.finfo(float).eps * np.einsum("ki,kij,kj->k", v, np.abs(prec), v)
-        if not np.all(bound <= _FEATURE_MAHA_TOL):
+        if not np.all(bound <= st.FEATURE_MAHA_TOL):
             return None
-        iu, ju, coef = _triu(D)
+        iu, ju, coef = st.triu(D)
         dead = self.pi <= 0  # log pi = -inf stays out of the GEMM (its kernels may multiply by 0)
         Pm = np.einsum("kij,kj->ki", prec, muc)
         Wt = np.empty((K, F))
@@ -325,22 +246,6 @@ class GMM:
         L[dead] = -np.inf
         return L
 
-    @staticmethod
-    def _cluster_stats_features(Yc: np.ndarray, Phi: np.ndarray, rw: np.ndarray):
-        """``_cluster_stats`` for weighted responsibilities rw (K, P) from the features Phi (F, P)
-        of the shifted points Yc: W_k, the first and the raw second moments of all clusters in
-        one GEMM rw Phi^T (K, F), then scatter_k = S_k - W_k m_k m_k^T; a cluster whose centred
-        diagonal would keep fewer than 8 digits is recomputed centred (as ``_cluster_stats``)."""
-        P, D = Yc.shape
-        K = rw.shape[0]
-        F2 = D * (D + 1) // 2
-        M = rw @ Phi.T
-        S2 = np.empty((K, D, D))
-        iu, ju, _ = _triu(D)
-        S2[:, iu, ju] = M[:, :F2]
-        S2[:, ju, iu] = M[:, :F2]
-        return GMM._stats_from_moments(Yc, rw.T, M[:, -1].copy(), M[:, F2:F2 + D], S2)
-
     def _pass_features(self, Yc: np.ndarray, Phi: np.ndarray, ymax: np.ndarray, w=None):
         """``_pass`` (E-step, then M-step statistics) on the features of the shifted points:
         (log p(y) (P,), None, (W_k, means, scatters)); the E-step falls back to the factors
@@ -348,82 +253,12 @@ class GMM:
         L = self._log_joint_features(Phi, ymax)
         if L is None:
             L = np.ascontiguousarray(self._log_joint(Yc).T)
-        logp, R = self._normalize(L, axis=0)
+        logp, R = st.normalize(L, axis=0)
         rw = R if w is None else R * w
         K, D = self.mu.shape
-        if _feature_moments_cheaper(D, K, np.count_nonzero(rw) / max(rw.size, 1)):
-            return logp, None, self._cluster_stats_features(Yc, Phi, rw)
-        return logp, None, self._centred_stats(Yc, rw.T)
-
-    @staticmethod
-    def _centred(Yc: np.ndarray, r: np.ndarray, W: float):
-        """(mean, scatter) of one cluster's weights r (P,) over its points with r > 0, centred."""
-        idx = np.flatnonzero(r)
-        if idx.size > 0.8 * len(r):
-            Yk, rk = Yc, r
-        else:
-            Yk, rk = Yc[idx], r[idx]
-        m = (rk @ Yk) / W
-        Dk = Yk - m
-        return m, (Dk.T * rk) @ Dk
-
-    @staticmethod
-    def _cluster_stats(Yc: np.ndarray, rw: np.ndarray):
-        """M-step statistics of weighted responsibilities rw (P, K) at shifted points Yc:
-        W_k = sum_n rw_nk, means m_k (K, D) and scatters sum_n rw_nk (y_n - m_k)(y_n - m_k)^T
-        (K, D, D), each over the points with rw_nk > 0 only, centred at the cluster mean.
-
-        Two ways, whichever the cost model ``_moments_cheaper`` picks from D, K and the
-        fraction of responsibilities that are not flushed: per cluster, centred, over its
-        points only (cheap when the clusters are well separated: peg2d's dynamics points,
-        D = 15, 5% of the pairs); or all clusters' raw second moments in one GEMM of rw^T with
-        the points' outer products (P, D^2) (in chunks of points), then
-        scatter_k = S_k - W_k m_k m_k^T (cheap when the clusters overlap: the policy prior's
-        points, D = 9, 64% of the pairs, 1.6x faster EM there).  In the latter, a cluster whose
-        mean is so far from the shifted origin (relative to its spread) that the subtraction
-        would keep fewer than 8 digits is recomputed centred.
-        """
-        P, D = Yc.shape
-        K = rw.shape[1]
-        if not _moments_cheaper(D, K, np.count_nonzero(rw) / max(rw.size, 1)):
-            return GMM._centred_stats(Yc, rw)
-        S1 = rw.T @ Yc
-        S2 = np.zeros((K, D * D))
-        step = max(1, _CHUNK // (D * D))
-        for s in range(0, P, step):
-            Y = Yc[s:s + step]
-            S2 += rw[s:s + step].T @ (Y[:, :, None] * Y[:, None, :]).reshape(len(Y), D * D)
-        return GMM._stats_from_moments(Yc, rw, rw.sum(axis=0), S1, S2.reshape(K, D, D))
-
-    @staticmethod
-    def _centred_stats(Yc: np.ndarray, rw: np.ndarray):
-        """(W_k, means, scatters) of every cluster centred, over its points with rw_nk > 0 only;
-        rw (P, K), or the transposed view of a (K, P) array (its columns are then contiguous)."""
-        K, D = rw.shape[1], Yc.shape[1]
-        Wk = rw.sum(axis=0)
-        means = np.zeros((K, D))
-        scatter = np.zeros((K, D, D))
-        for k in np.flatnonzero(Wk > 0):
-            means[k], scatter[k] = GMM._centred(Yc, rw[:, k], Wk[k])
-        return Wk, means, scatter
-
-    @staticmethod
-    def _stats_from_moments(Yc: np.ndarray, rw: np.ndarray, Wk: np.ndarray, S1: np.ndarray, S2: np.ndarray):
-        """(W_k, means, scatters) from the weights W_k, first moments S1 (K, D) and raw second
-        moments S2 (K, D, D) about the shifted origin: scatter_k = S2_k - W_k m_k m_k^T.  The
-        rounding of S2 (~ eps S2_ii) against the centred diagonal must leave 8 digits, else that
-        cluster is recomputed centred from rw (P, K) (``_centred_stats``' layouts)."""
-        K, D = S1.shape
-        means = np.zeros((K, D))
-        scatter = np.zeros((K, D, D))
-        for k in np.flatnonzero(Wk > 0):
-            m = S1[k] / Wk[k]
-            sc = S2[k] - Wk[k] * np.outer(m, m)
-            if np.all(np.diagonal(sc) > 1e-8 * np.diagonal(S2[k])):
-                means[k], scatter[k] = m, sc
-            else:
-                means[k], scatter[k] = GMM._centred(Yc, rw[:, k], Wk[k])
-        return Wk, means, scatter
+        if st.feature_moments_cheaper(D, K, np.count_nonzero(rw) / max(rw.size, 1)):
+            return logp, None, st.cluster_stats_features(Yc, Phi, rw)
+        return logp, None, st.centred_stats(Yc, rw.T)
 
     def _pass(self, Yc: np.ndarray, w=None, rw=None, stats=True, resp=False):
         """E-step and/or M-step statistics at shifted points Yc (P, D) (coordinates minus
@@ -431,36 +266,20 @@ class GMM:
 
         E-step (unless ``rw`` (P, K) is given): log p(y) and responsibilities for the current
         parameters (``_log_joint``).  M-step statistics (``stats``) of the responsibilities times
-        the data weights w (or of ``rw``): ``_cluster_stats``.  Returns (log p(y) (P,) or None,
+        the data weights w (or of ``rw``): ``gmm_stats.cluster_stats``.  Returns (log p(y) (P,) or None,
         resp (P, K) or None, (W_k, means, scatters) or None).
         """
         logp = R = None
         if rw is None:
-            logp, R = self._normalize(self._log_joint(Yc))
+            logp, R = st.normalize(self._log_joint(Yc))
             rw = R if w is None else R * w[:, None]
-        st = self._cluster_stats(Yc, rw) if stats else None
-        return logp, (R if resp else None), st
+        moments = st.cluster_stats(Yc, rw) if stats else None
+        return logp, (R if resp else None), moments
 
     def _query(self, points):
         Y = self._check_query(points)
         self._shift = self.pi @ self.mu
         return self._pass(Y - self._shift, stats=False, resp=True)
-
-    @staticmethod
-    def _normalize(logj: np.ndarray, axis: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        """(log p(y_n) (P,), responsibilities) from log joints (P, K) (``axis`` 1), or (K, P) with
-        ``axis`` 0 (the feature E-step's layout, where the reductions over K run across contiguous
-        rows); the responsibilities have the layout of logj."""
-        mx = logj.max(axis=axis, keepdims=True)
-        mx = np.where(np.isfinite(mx), mx, 0.0)
-        logr = logj - mx
-        r = np.exp(logr)
-        s = r.sum(axis=axis, keepdims=True)
-        logs = np.log(s)
-        r /= s
-        logr -= logs
-        r[logr < _FLUSH_LOG] = 0.0
-        return (logs + mx).reshape(-1), r
 
     def _check_query(self, points) -> np.ndarray:
         self._require_fitted()
@@ -686,13 +505,13 @@ class GMM:
         wv = None if weights is None else w
         Phi = None
         F = D * (D + 1) // 2 + D + 1
-        if D <= _FEATURE_MAX_D and 8 * F * P <= _FEATURE_BYTES:
+        if D <= st.FEATURE_MAX_D and 8 * F * P <= st.FEATURE_BYTES:
             # kept between fits (as long as F and P allow): a fresh 10-60 MB array costs more in
             # page faults than filling it
             buf = self._phi_buffer
             if buf is None or buf.shape[0] != F or buf.shape[1] < P:
                 buf = self._phi_buffer = np.empty((F, P))
-            Phi = _quadratic_features(Yc, out=buf[:, :P])
+            Phi = st.quadratic_features(Yc, out=buf[:, :P])
             ymax = np.abs(Yc).max(axis=0)
         while True:
             # one fused sweep: log-likelihood of the current parameters + M-step statistics

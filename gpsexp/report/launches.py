@@ -103,7 +103,7 @@ def _keys_to_load(run, metric: str) -> list[str]:
 def method_of(algo: str, params: dict) -> str:
     """The method a seed run ran: its algo tag, except algo=reps|rwr|cem with ``algo.policy=nn``
     (the network of Figure 2 under the Figure 1 config name), which is ``<algo>_nn`` as
-    conf/algo/rwr_nn.yaml and cem_nn.yaml name it."""
+    the presets rwr_nn20 and cem_nn20 name it."""
     if algo in ("reps", "rwr", "cem") and params.get("algo.policy") == "nn":
         return f"{algo}_nn"
     return algo

@@ -45,10 +45,10 @@ class MujocoTask(MujocoObjective, MujocoSimulation):
         render: {"width", "height", "camera", "path_width"} for ``render``.
         demo: settings of ``gpsexp-demo`` for this task (read by :mod:`gpsexp.demo`, unused here).
         algo_defaults: {algo name: {key: value}}: this task's defaults for an algorithm's keys,
-            read by that algorithm's config through an interpolation (e.g. ``conf/algo/ilqg.yaml``
+            read by that algorithm's config through an interpolation (e.g. ``schema.algos.ILQGConfig``
             ``init_noise: ${oc.select:task.algo_defaults.ilqg.init_noise,0.0}``); unused here.
         prior_defaults: {prior name: {key: value}}: the same for a prior's keys (e.g.
-            ``conf/prior/gmm.yaml`` ``stride: ${oc.select:task.prior_defaults.gmm.stride,1}``);
+            ``schema.priors.GMMPriorConfig`` ``stride: ${oc.select:task.prior_defaults.gmm.stride,1}``);
             unused here.
         samples_defaults: {prior name: samples per iteration}: the paper's sample count of this
             task for presets that take it (``conf/preset/gps_none.yaml`` ``samples:
