@@ -150,6 +150,28 @@ def explain(exc: BaseException, overrides: list[str] | None = None) -> str:
     return " ".join(line.strip() for line in msg.strip().splitlines()[:2]) or type(exc).__name__
 
 
+def _check_group_choices(overrides: list[str]) -> None:
+    """ConfigError (one line) for a config group (task, algo, prior, preset) set to anything but
+    an option's name (a number, null, a nested list): Hydra would stop on it with a message that
+    names neither the group nor its options."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except Exception:
+        return  # malformed syntax: reported with the rest below
+    for o in parsed:
+        group = o.key_or_group.split("@", 1)[0]
+        options = group_options(group) if group in (*GROUPS, "preset") else []
+        if not options or o.is_delete():
+            continue
+        values = list(o.sweep_iterator()) if o.is_sweep_override() else [o.value()]
+        if group == "preset" and len(values) == 1 and isinstance(values[0], list):
+            values = values[0]  # +preset=[a,b]: several presets at once
+        if not values or not all(isinstance(v, str) and v for v in values):
+            raise ConfigError(f"{o.input_line} is not allowed: {group} is one of {', '.join(options)}")
+
+
 def _expand(overrides: list[str]) -> list[list[str]]:
     """All combinations of sweep overrides (a=1,2 b=x,y) as plain override lists."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
@@ -206,6 +228,7 @@ def check_overrides(overrides: list[str], multirun: bool = False) -> list[DictCo
     """The composed config of every combination of the overrides (sweeps expanded); ConfigError
     (one line) if any of them is not a valid config."""
     plain = [o for o in overrides if not o.startswith("hydra.") and not o.startswith("hydra/")]
+    _check_group_choices(plain)
     try:
         combos = _expand(plain) if multirun else [plain]
     except Exception as exc:

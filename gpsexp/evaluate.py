@@ -115,8 +115,9 @@ def _run_config(rlog) -> dict:
     return cfg
 
 
-def _last_checkpoint(client, rlog) -> tuple[int, dict]:
-    """(iteration, contents) of the run's last checkpoints/iter_XXXX.ckpt."""
+def _checkpoint(client, rlog, iteration: int | None = None) -> tuple[int, dict]:
+    """(iteration, contents) of the run's checkpoints/iter_XXXX.ckpt of ``iteration`` (None: the
+    last one)."""
     from gpsexp import checkpoint
 
     try:
@@ -126,7 +127,12 @@ def _last_checkpoint(client, rlog) -> tuple[int, dict]:
     its = sorted(int(m.group(1)) for p in names if (m := re.search(r"iter_(\d+)\.ckpt$", p)))
     if not its:
         raise EvalError(f"run {rlog.run_id} has no checkpoints/iter_*.ckpt: nothing to evaluate")
-    return its[-1], checkpoint.loads(rlog.download(f"checkpoints/iter_{its[-1]:04d}.ckpt"))
+    if iteration is not None and iteration not in its:
+        shown = ", ".join(map(str, its)) if len(its) <= 12 else ", ".join(map(str, its[:5] + ["..."] + its[-5:]))
+        raise EvalError(f"iteration={iteration} is not allowed: run {rlog.run_id} keeps the checkpoints of "
+                        f"iterations {shown}")
+    it = its[-1] if iteration is None else iteration
+    return it, checkpoint.loads(rlog.download(f"checkpoints/iter_{it:04d}.ckpt"))
 
 
 class _ModelPolicy:
@@ -219,14 +225,16 @@ def _task_config(cfg: dict, task_over: list[str], targets) -> dict:
     return task_cfg
 
 
-def evaluate(task, policy, controllers, rollouts: int, seed: int, sigma: float) -> dict:
+def evaluate(task, policy, controllers, rollouts: int, seed: int, sigma: float, progress=None) -> dict:
     """{label: {"X": noise-free rollout (T, dX), "metric": its metric, "noisy": metrics (K,),
-    "falls": int or None}} for every training and test condition."""
+    "falls": int or None}} for every training and test condition; ``progress(label, seconds,
+    metric)`` after each condition."""
     from gpsexp.sampling import sample_controller, sample_policy, smooth_noise
 
     rng = np.random.default_rng(seed)
     out = {}
     for i, (label, cond) in enumerate(task.conditions_by_label().items()):
+        t0 = time.perf_counter()
         xi = np.concatenate([np.zeros((1, task.T, task.dU)),
                              smooth_noise(rng, rollouts, task.T, task.dU, sigma) if rollouts else
                              np.zeros((0, task.T, task.dU))])
@@ -238,6 +246,8 @@ def evaluate(task, policy, controllers, rollouts: int, seed: int, sigma: float) 
         falls = int(round(extras["fall_fraction"] * rollouts)) if "fall_fraction" in extras else None  # a fall rule
         out[label] = {"X": b.X[0], "metric": float(b.metric[0]), "noisy": np.asarray(b.metric[1:], dtype=np.float64),
                       "falls": falls}
+        if progress is not None:
+            progress(label, time.perf_counter() - t0, out[label]["metric"])
     return out
 
 
@@ -288,7 +298,7 @@ def _main(argv: list[str]) -> int:
         task = make_task(task_cfg)
     except (ValueError, TypeError, KeyError) as exc:
         raise EvalError(f"task config: {' '.join(str(exc).split())[:300]}") from None
-    it, ckpt = _last_checkpoint(client, rlog)
+    it, ckpt = _checkpoint(client, rlog, opts.get("iteration"))
     policy = load_policy(ckpt, model_uri, uri)
     controllers = None
     if policy is None:
@@ -307,13 +317,23 @@ def _main(argv: list[str]) -> int:
     note = "" if status == "FINISHED" and it == total else f" (the run is {status}: its last checkpoint)"
     if "best_iteration" in ckpt:
         note += f"; its kept policy, of iteration {int(ckpt['best_iteration'])}"
+    n_cond = len(task.conditions_by_label())
     print(f"gpsexp-eval: run {run_id} ({cfg['task']['name']} / {cfg['algo'].get('name')}), iteration {it} of {total}"
           f"{note}; {opts['rollouts']} noisy rollouts per condition", flush=True)
+    print(f"gpsexp-eval: {n_cond} condition(s) x (1 noise-free + {opts['rollouts']} noisy) = "
+          f"{n_cond * (1 + int(opts['rollouts']))} rollouts of {task.T} steps"
+          f"{', then an animation per condition' if opts['video'] else ''}", flush=True)
     t0 = time.perf_counter()
     from gpsexp.schema import LQRConfig
 
     sigma = float(cfg["algo"].get("noise_sigma", LQRConfig.noise_sigma) or 0.0)
-    res = evaluate(task, policy, controllers, int(opts["rollouts"]), int(opts["seed"]), sigma)
+    done = iter(range(1, n_cond + 1))
+
+    def progress(label, seconds, value):
+        print(f"  rollouts {next(done)}/{n_cond} {label}: {task.metric_name} {value:.4f} (noise-free), "
+              f"{seconds:.1f} s", flush=True)
+
+    res = evaluate(task, policy, controllers, int(opts["rollouts"]), int(opts["seed"]), sigma, progress)
     return _log_and_print(client, uri, run, cfg, task, task_cfg, it, opts, res, time.perf_counter() - t0)
 
 
@@ -350,12 +370,15 @@ def _log_and_print(client, uri, run, cfg, task, task_cfg, it, opts, res, seconds
         rows.append(row)
         if opts["video"] and not skipped:
             k = int(opts["video_stride"] or default_stride(task.T))
+            t0 = time.perf_counter()
             gif = rollout_gif(task, conds[label], r["X"], k)
             if gif is None:
                 print("gpsexp-eval: animations skipped: offscreen rendering is unavailable", file=sys.stderr)
                 skipped = True
             else:
                 elog.bytes(gif, f"animations/{label}.gif")
+                print(f"  animation {len(rows)}/{len(res)} {label}: {len(gif) / 1e6:.1f} MB, "
+                      f"{time.perf_counter() - t0:.1f} s", flush=True)
     elog.metrics(metrics, step=it)
     elog.status("FINISHED")
     heads = ["condition", "noise-free", "mean", "std", "success", "falls"]

@@ -14,6 +14,7 @@ backoff by :class:`RunLog` (also through a tracking server whose own store is SQ
 """
 from __future__ import annotations
 
+from gpsexp import faults
 from gpsexp.checks import one_line
 
 import contextlib
@@ -414,6 +415,7 @@ class RunLog:
         ts = int(time.time() * 1000)  # fixed before any retry: a repeated write is a duplicate, dropped
         ms = [Metric(k, float(v), ts, int(step)) for k, v in values.items() if v is not None]
         for i in range(0, len(ms), 1000):
+            faults.point("metrics_write")
             self._call(self.client.log_batch, self.run_id, metrics=ms[i : i + 1000])
 
     def params(self, values: dict) -> None:
@@ -440,13 +442,53 @@ class RunLog:
     def image(self, image, artifact_file: str) -> None:
         self._call(self.client.log_image, self.run_id, image, artifact_file=artifact_file)
 
+    def _local_dir(self) -> Path | None:
+        """The run's artifact folder when the artifact store is a local folder (a SQLite or file
+        store's default), else None (a tracking server's)."""
+        if not hasattr(self, "_local"):
+            from urllib.parse import unquote, urlparse
+
+            uri = self._call(self.client.get_run, self.run_id).info.artifact_uri
+            p = urlparse(uri)
+            self._local = Path(unquote(p.path)) if p.scheme in ("", "file") else None
+        return self._local
+
     def bytes(self, data: bytes, artifact_file: str) -> None:
-        """Log raw bytes as an artifact at artifact_file (dir/name)."""
+        """Log raw bytes as an artifact at artifact_file (dir/name). In a local artifact folder the
+        file is written whole or not at all (a hidden partial file, then an atomic rename), so a
+        kill during the write never leaves a torn artifact; through a server, the upload."""
         sub, _, name = artifact_file.rpartition("/")
+        local = self._local_dir()
+        if local is not None:
+            d = local / sub if sub else local
+            d.mkdir(parents=True, exist_ok=True)
+            part = d / f".{name}.partial-{os.getpid()}"
+            with open(part, "wb") as f:
+                faults.point("artifact_write", f, data)
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(part, d / name)
+            for stale in d.glob(f".{name}.partial-*"):  # left by a writer killed mid-write
+                with contextlib.suppress(OSError):
+                    stale.unlink()
+            return
         with tempfile.TemporaryDirectory() as tmp:
             p = Path(tmp) / name
             p.write_bytes(data)
             self._call(self.client.log_artifact, self.run_id, str(p), sub or None)
+
+    def delete(self, artifact_file: str) -> None:
+        """Remove the artifact at artifact_file (local folder, or the server's artifact store)."""
+        local = self._local_dir()
+        if local is not None:
+            with contextlib.suppress(FileNotFoundError):
+                (local / artifact_file).unlink()
+            return
+        from mlflow.store.artifact.artifact_repository_registry import get_artifact_repository
+
+        uri = self._call(self.client.get_run, self.run_id).info.artifact_uri
+        self._call(get_artifact_repository(uri).delete_artifacts, artifact_file)
 
     def exists(self, artifact_file: str) -> bool:
         """True if the run has a file artifact at artifact_file; TrackingError if the store

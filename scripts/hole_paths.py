@@ -41,7 +41,7 @@ def main() -> None:
     rlog = tracking.RunLog(uri, a.run, client)
     cfg = OmegaConf.to_container(OmegaConf.create(rlog.download("config.yaml").decode()), resolve=True)
     task = make_task(cfg["task"])
-    it, ckpt = evaluate._last_checkpoint(client, rlog)
+    it, ckpt = evaluate._checkpoint(client, rlog)
     npol = evaluate.load_policy(ckpt)
     zeros = np.zeros((1, task.T, task.dU))
 

@@ -201,7 +201,8 @@ def test_augmented_training_set_thins_earlier_iterations_and_keeps_their_weight(
         x, t, w, m = rows[i]
         c = alg.trajs[m].ctrl
         np.testing.assert_allclose(got["obs"][i], task.observe(x[None])[0])
-        np.testing.assert_allclose(got["mu"][i], c.K[t] @ x + c.k[t], rtol=1e-12, atol=1e-12)
+        # clip_targets (the default): the law clipped to the actuators
+        np.testing.assert_allclose(got["mu"][i], task.applied_actions(c.K[t] @ x + c.k[t]), rtol=1e-12, atol=1e-12)
         np.testing.assert_array_equal(got["prec"][i], c.prec[t])
         assert got["wt"][i] == pytest.approx(w * alg.lam[m, t])
     # each earlier iteration keeps its total weight (condition 1: lambda uniform, stride x T / stride steps)
@@ -375,7 +376,7 @@ def test_the_s_step_fits_the_controllers_the_algorithm_names_through_the_observa
     np.testing.assert_array_equal(got["obs"], X[:, [3, 0]])
     T, N = task.T, got["batches"][0].X.shape[0]
     for m, (b, c) in enumerate(zip(got["batches"], expect)):
-        mu = np.einsum("tux,ntx->ntu", c.K, b.X) + c.k
+        mu = task.applied_actions(np.einsum("tux,ntx->ntu", c.K, b.X) + c.k)  # clip_targets
         np.testing.assert_allclose(got["mu"][m * N * T:(m + 1) * N * T], mu.reshape(-1, task.dU), rtol=1e-12, atol=1e-12)
         np.testing.assert_array_equal(alg.targets[m].K, c.K)
 
@@ -436,3 +437,29 @@ def test_the_paper_forms_fixed_point_settings_are_used():
         ks[inner] = alg.trajs[0].ctrl.k
         assert np.all(np.isfinite(ks[inner]))
     assert not np.allclose(ks[30], ks[1], rtol=1e-8, atol=1e-12)
+
+
+@pytest.mark.parametrize("clip", [True, False])
+def test_clip_targets_clips_the_s_step_targets_to_the_actuator_range_and_only_then(monkeypatch, clip):
+    """With ``clip_targets`` every S-step target lies in [action_low, action_high] and equals the
+    clipped law; without it the raw law K_t x + k_t is the target (some outside the range here)."""
+    import gpsexp.policy as policy_mod
+
+    task, algo, prior, N = _setup(f"algo.clip_targets={str(clip).lower()}", "algo.augment_iterations=0", samples=3)
+    alg = GPS(task, algo, prior, N, np.random.default_rng(0))
+    for _ in range(3):  # by the third iteration some of the law's actions exceed 5
+        alg.iterate()
+    batches = [lt.sample(N) for lt in alg.trajs]
+    got = {}
+    monkeypatch.setattr(policy_mod, "train_policy",
+                        lambda pol, obs, mu, prec, wt, **kw: got.update(mu=mu) or {"loss_after": 0.0, "iterations": 0})
+    alg.train_policy(batches, [lt.ctrl for lt in alg.trajs], first=False)
+    raw = np.concatenate([(np.einsum("tux,ntx->ntu", lt.ctrl.K, b.X) + lt.ctrl.k).reshape(-1, task.dU)
+                          for lt, b in zip(alg.trajs, batches)])
+    outside = (raw < task.action_low) | (raw > task.action_high)
+    assert outside.any()  # the case is not vacuous
+    if clip:
+        np.testing.assert_array_equal(got["mu"], np.clip(raw, task.action_low, task.action_high))
+        assert (got["mu"] >= task.action_low).all() and (got["mu"] <= task.action_high).all()
+    else:
+        np.testing.assert_allclose(got["mu"], raw, rtol=1e-12, atol=1e-12)

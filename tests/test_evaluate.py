@@ -63,7 +63,7 @@ def test_by_run_id_and_model_uri_the_training_condition_is_the_logged_policy(gps
     logged = c.get_metric_history(run.info.run_id, "policy_target_distance")
     final = max(logged, key=lambda m: m.step).value
     assert evaluate.main([f"run={run.info.run_id}", "rollouts=3", f"output_root={tmp}"]) == 0
-    out = capsys.readouterr().out
+    out, err = capsys.readouterr()
     assert "iteration 3 of 3;" in out and "(the run is" not in out
     ev = _eval_run(c, run.info.run_id)
     assert ev.data.metrics["eval_target_distance/train0"] == pytest.approx(final, rel=1e-12)
@@ -71,6 +71,15 @@ def test_by_run_id_and_model_uri_the_training_condition_is_the_logged_policy(gps
             "eval_target_distance_success/train0"} <= set(ev.data.metrics)
     assert ev.data.tags["gpsexp.role"] == "eval" and ev.data.tags["gpsexp.evaluated_iteration"] == "3"
     assert "train0" in out and "noise-free" in out  # the console table
+    # progress: the count announced first, then a line per condition (and per animation) as it goes
+    lines = out.splitlines()
+    (plan,) = [i for i, ln in enumerate(lines) if "x (1 noise-free + 3 noisy) = " in ln]
+    n_cond = int(lines[plan].split("gpsexp-eval: ")[1].split(" condition")[0])
+    assert f"= {n_cond * 4} rollouts" in lines[plan]
+    done = [i for i, ln in enumerate(lines) if ln.strip().startswith("rollouts ") and ln.rstrip().endswith(" s")]
+    assert len(done) == n_cond and min(done) > plan and lines[done[-1]].strip().startswith(f"rollouts {n_cond}/{n_cond}")
+    anim = [ln for ln in lines if ln.strip().startswith("animation ")]
+    assert len(anim) == n_cond or "animations skipped" in err
     assert evaluate.main([f"run=runs:/{run.info.run_id}/policy", f"output_root={tmp}"]) == 0
     ev2 = _eval_run(c, run.info.run_id)
     assert ev2.info.run_id != ev.info.run_id

@@ -157,7 +157,7 @@ def test_keep_best_keeps_the_best_training_iterate_and_never_selects_by_the_test
     module, _ = alg.models()["policy"]
     np.testing.assert_array_equal(module.to_arrays()["log_std"], weights[1]["log_std"])
     # without keep_best the run's policy is the last one
-    task, algo, prior = _setup()
+    task, algo, prior = _setup("algo.keep_best=false")
     other = GPS(task, algo, prior, 3, np.random.default_rng(0))
     other.iterate()
     assert other.run_policy() is other.policy and "best_policy" not in other.snapshot()

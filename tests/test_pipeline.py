@@ -102,8 +102,11 @@ def test_parallel_seeds_logged_to_sqlite(tmp_path, monkeypatch):
         assert not c.get_metric_history(rid, "time_iteration_s")
         arts = _artifacts(c, rid)
         for a in ("config.yaml", "curves.csv", "checkpoints/state_a.ckpt", "checkpoints/state_b.ckpt",
-                  "checkpoints/iter_0001.ckpt", "checkpoints/iter_0003.ckpt"):
+                  "checkpoints/iter_0003.ckpt"):
             assert a in arts, a
+        # checkpoint_keep_every=10: the latest checkpoint stays, iterations 1 and 2 were removed
+        assert "checkpoints/iter_0001.ckpt" not in arts and "checkpoints/iter_0002.ckpt" not in arts, arts
+        assert not any(".partial" in a for a in arts), arts
         assert not any(a.endswith(".pkl") or "iter_0000" in a for a in arts), arts
         assert any(a.startswith("renders/train0/iter_0003") for a in arts) or "rendering unavailable" in p.stderr
         csv = c.download_artifacts(rid, "curves.csv", str(tmp_path / rid))

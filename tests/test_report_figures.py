@@ -286,6 +286,14 @@ def test_tables_files_and_report_run(paper, tmp_path, capsys):
     n_launches = len(report.open_launches(uri, "paper")[2])
     report.main(["tracking_uri=" + str(uri), "experiment=paper", "out=" + str(out)])
     printed = capsys.readouterr().out
+    # progress: each figure announced before its files, with its seconds when it took over 1 s
+    lines = printed.splitlines()
+    for n in ("1", "2"):
+        start = lines.index(f"Figure {n}: drawing ...")
+        assert lines[start + 1:].index(f"wrote {out / f'figure{n}.png'}") >= 0
+        timed = [ln for ln in lines if ln.startswith(f"Figure {n}: drawing: ")]
+        assert len(timed) <= 1 and all(ln.endswith(" s") for ln in timed)
+    assert "Figure 1: reading its runs ..." in lines and f"reading the curves of {n_launches} launch(es) ..." in lines
     for f in ("figure1.png", "figure1.pdf", "figure1_table.csv", "figure1_table.md", "figure2.png", "figure2.pdf",
               "figure2_table.csv", "figure2_table.md", "peg2d.png", "summary.csv"):
         assert (out / f).stat().st_size > 100, f

@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gpsexp import faults
+
 from gpsexp.algos import dual
 from gpsexp.algos.base import (Configured, IterationLog, extras_summary, policy_metrics,
                                sample_metrics)
@@ -191,6 +193,7 @@ class PolicySearch(Configured):
         the controllers the policy was last fitted to)."""
         from gpsexp.policy import train_kwargs, train_policy
 
+        faults.point("policy_step")
         task = self.task
         weights = self.step_weights()
         obs, mu, prec, wt = [], [], [], []

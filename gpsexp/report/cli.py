@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import sys
+import time
 import urllib.parse
 import urllib.request
+from contextlib import contextmanager
 from pathlib import Path
 
 from gpsexp import tracking, tuning
@@ -100,6 +102,16 @@ def _from_flags(argv: list[str]) -> list[str]:
     return out
 
 
+@contextmanager
+def progress(what: str, quiet_below_s: float = 1.0):
+    """Announce a step (``what ...``) and, when it took longer than ``quiet_below_s``, its seconds."""
+    t0 = time.perf_counter()
+    print(f"{what} ...", flush=True)
+    yield
+    if (dt := time.perf_counter() - t0) > quiet_below_s:
+        print(f"{what}: {dt:.1f} s", flush=True)
+
+
 def main(argv: list[str] | None = None) -> None:
     from types import SimpleNamespace
 
@@ -138,7 +150,10 @@ def main(argv: list[str] | None = None) -> None:
     try:
         client, exp, launches = open_launches(uri, a.experiment, a.task)
         forced = forced_launches(launches, a.run, f" in experiment {a.experiment!r} at {uri}", a.task)
-        data = curves_of(client, launches, forced) if "tasks" in what else {}
+        data = {}
+        if "tasks" in what:
+            with progress(f"reading the curves of {len(launches)} launch(es)"):
+                data = curves_of(client, launches, forced)
         figs = {}
         paper = {n: FIGURES[n].only(a.task) for n in FIGURES}  # --task: just those panels
         for n in (f for f in what if f in FIGURES):
@@ -146,7 +161,8 @@ def main(argv: list[str] | None = None) -> None:
             if not fig.panels:
                 skip(f"Figure {n} has no panel for task {', '.join(a.task)} (its tasks: {', '.join(FIGURES[n].tasks)})")
                 continue
-            figs[n] = figure_curves(client, launches, forced, n)
+            with progress(f"Figure {n}: reading its runs"):
+                figs[n] = figure_curves(client, launches, forced, n)
             if not figs[n]:
                 skip(f"no finished runs for Figure {n} in experiment {a.experiment!r} at {uri}: it draws tasks "
                      f"{', '.join(fig.tasks)} with algo {', '.join(sorted(fig.methods))} (or runs tagged "
@@ -170,7 +186,7 @@ def main(argv: list[str] | None = None) -> None:
         written.append(path)
         print(f"wrote {path}")
 
-    for n, fdata in figs.items():
+    def draw(n: str, fdata: dict) -> None:
         fig = paper[n]
         strips = None
         if not fig.policy:  # Figure 1: the renders of our method under each panel
@@ -198,11 +214,16 @@ def main(argv: list[str] | None = None) -> None:
         (out / f"figure{n}_table.md").write_text(md)
         wrote(out / f"figure{n}_table.md")
         print(md)
+
+    for n, fdata in figs.items():
+        with progress(f"Figure {n}: drawing"):
+            draw(n, fdata)
     if "tasks" in what and data:
-        for task, curves in sorted(data.items()):
-            fig = figure(task, curves, a.yscale)
-            fig.savefig(out / f"{task}.png", dpi=120)
-            wrote(out / f"{task}.png")
+        with progress(f"drawing {len(data)} task figure(s)"):
+            for task, curves in sorted(data.items()):
+                fig = figure(task, curves, a.yscale)
+                fig.savefig(out / f"{task}.png", dpi=120)
+                wrote(out / f"{task}.png")
         rows = summary_rows(data, thresholds)
         (out / "summary.csv").write_text(tracking.csv_text(rows))
         keys = list(rows[0]) if rows else []

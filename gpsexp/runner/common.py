@@ -27,6 +27,7 @@ RESULT_FILE = "gpsexp_result.json"  # one-line JSON result in a Hydra job direct
 SWEEP_FILE = "gpsexp_sweep.json"    # the swept keys of a multirun, in its sweep directory
 STATE_FORMAT = "gpsexp-run-state"
 HASH_EXCLUDE = ("resume", "n_jobs", "iterations", "max_samples", "tags", "render_every", "checkpoint_every",
+                "checkpoint_keep_every",
                  "objective", "stall_iterations", "video_every", "video_stride")
 RUN_CONTROL = HASH_EXCLUDE + ("output_root", "tracking_uri", "experiment")
 TERMINAL = ("FINISHED", "FAILED", "KILLED")

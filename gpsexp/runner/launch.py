@@ -14,11 +14,12 @@ from gpsexp.console import announce_later, slow_step
 from gpsexp.config import ConfigError, validate
 from gpsexp.algos import make_algorithm
 from gpsexp.tasks import make_task
+from gpsexp.runner import holder
 from gpsexp.runner.common import SeedResult, log
 from gpsexp.runner.context import in_parallel_multirun, job_label
 from gpsexp.runner.resume import child_runs, find_resumable, config_hash, config_hashes
 from gpsexp.runner.seed import warm_up_kernels, run_seed
-from gpsexp.runner.signals import Terminated, ignore_interrupts, interrupted, on_sigterm
+from gpsexp.runner.signals import Terminated, exit_with_parent, ignore_interrupts, interrupted, on_sigterm
 from gpsexp.runner.summary import (
     ToLogger, aggregate_parent, seed_curve, ensure_console, final_stats, print_summary,
     write_job_result,
@@ -71,14 +72,15 @@ def _launch(args: list[tuple], n_jobs: int, label: str = "") -> list[SeedResult]
     from joblib import Parallel, delayed
 
     manager = SyncManager(ctx=multiprocessing.get_context("fork"))
-    manager.start(ignore_interrupts)  # Ctrl-C and SIGTERM are the launcher's business
+    manager.start(ignore_interrupts, (os.getpid(),))  # Ctrl-C and SIGTERM are the launcher's business
     try:
         queue = manager.Queue()
         starting = announce_later(log, f"starting {n_jobs} seed workers")  # until a worker speaks
         listener = logging.handlers.QueueListener(queue, ToLogger(starting.cancel))
         listener.start()
         try:
-            return list(Parallel(n_jobs=n_jobs, backend="loky")(delayed(run_seed)(*a, queue, label)
+            launcher = os.getpid()  # the workers end with it, whatever kills it
+            return list(Parallel(n_jobs=n_jobs, backend="loky")(delayed(run_seed)(*a, queue, label, launcher)
                                                                 for a in args))
         finally:
             starting.cancel()
@@ -111,6 +113,7 @@ class Launch:
     existed: set = field(default_factory=set)     # seeds whose child run existed before (resume)
     skipped: bool = False                         # resume found this config FINISHED: nothing runs
     experiment_id: str | None = None
+    hold: object = None                           # holder.Hold of the parent run while this launch runs
 
 
 def _open(cfg: DictConfig, launch: Launch) -> None:
@@ -131,6 +134,8 @@ def _open(cfg: DictConfig, launch: Launch) -> None:
     parent = find_resumable(client, exp_id, resolved["resume"], config_hashes(resolved)) if resume else None
     if resume and parent is None:
         log.info("resume: no earlier run of this config found; starting a new one")
+    if parent is not None and parent.info.status != "FINISHED":
+        holder.check_free(parent)  # one launch at a time writes into a run's seeds
     if parent is not None and parent.info.status == "FINISHED":
         launch.parent_id = parent.info.run_id
         launch.children.update(child_runs(client, exp_id, parent.info.run_id))
@@ -139,6 +144,7 @@ def _open(cfg: DictConfig, launch: Launch) -> None:
                  f"(without resume=true a new launch starts)")
         return
     _open_runs(client, launch.uri, exp_id, resolved, launch.seeds, parent, launch)
+    launch.hold = holder.Hold(client, launch.parent_id)
 
 
 def objective_metric(task, which: str = "task") -> str:
@@ -228,6 +234,8 @@ def run(cfg: DictConfig) -> list[SeedResult]:
             return finished_earlier(launch)
         todo = [s for s in launch.seeds if client.get_run(launch.children[s]).info.status != "FINISHED"]
         parallel_multirun = in_parallel_multirun()
+        if parallel_multirun:  # a job in a worker of Hydra's joblib launcher: it ends with that launcher
+            exit_with_parent()
         n_jobs = seed_workers(len(todo), resolved.get("n_jobs"), os.cpu_count() or 1, parallel_multirun)
         log.info(f"gpsexp: {resolved['task']['name']} / {resolved['algo']['name']} / prior={resolved['prior']['name']}"
                  f"  samples={resolved['samples']}  seeds={launch.seeds}  iterations={resolved['iterations']}"
@@ -239,3 +247,6 @@ def run(cfg: DictConfig) -> list[SeedResult]:
     except KeyboardInterrupt as exc:
         interrupted(launch, "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted")
         raise SystemExit(143 if isinstance(exc, Terminated) else 130) from None
+    finally:
+        if launch.hold is not None:
+            launch.hold.release()

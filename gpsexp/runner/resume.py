@@ -20,7 +20,10 @@ HASH_NEUTRAL = {("prior", "stride"): 1, ("algo", "augment_stride"): 1, ("algo", 
                  ("algo", "lg_step_schedule"): [1e-4, 1e-3, 1e-2, 1e-2],
                  ("algo", "policy", "optimizer"): "lbfgs", ("algo", "policy", "normalization"): "frozen",
                  ("algo", "policy", "lr"): 1e-3, ("algo", "policy", "weight_decay"): 0.0,
-                 ("algo", "policy", "steps"): 2000, ("algo", "policy", "init_steps"): 4000}
+                 ("algo", "policy", "steps"): 2000, ("algo", "policy", "init_steps"): 4000,
+                 ("algo", "clip_targets"): False, ("algo", "keep_best"): False, ("algo", "shared_step"): False,
+                 ("algo", "ent_reg_schedule"): None, ("algo", "dart"): {"scale": 0.0, "samples": 0, "iterations": 3},
+                 ("algo", "dagger"): {"samples": 0, "iterations": 3, "label": "clock"}}
 # Keys whose whole effect is already in other resolved keys (a task's defaults for the prior's
 # keys and for a preset's samples: the prior group and the preset interpolate them; a schedule's
 # length: the iterations), or that only change what the console says (a metric's success and

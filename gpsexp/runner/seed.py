@@ -13,6 +13,7 @@ from gpsexp.algos import make_algorithm
 from gpsexp.tasks import make_task
 from gpsexp.runner.common import ResumeError, STATE_SLOTS, SeedResult, limit_threads, one_line, log
 from gpsexp.runner.resume import restore, state_bytes, sync_history
+from gpsexp.runner.signals import exit_with_parent
 from gpsexp.runner.summary import worker_logging, progress_line
 
 
@@ -73,6 +74,7 @@ def run_iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list
     render_every = int(resolved.get("render_every", 0))
     video_every = int(resolved.get("video_every") or 0)
     ckpt_every = int(resolved.get("checkpoint_every", 1))
+    keep_every = int(resolved.get("checkpoint_keep_every", 0) or 0)
     iterations = int(resolved["iterations"])
     max_samples = resolved.get("max_samples")
     spent = (lambda n: False) if max_samples is None else (lambda n: n >= int(max_samples))  # the sample budget
@@ -95,6 +97,7 @@ def run_iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list
         if ckpt_every and (it % ckpt_every == 0 or last):
             ckpt = {"iteration": it, **(algo.snapshot() if hasattr(algo, "snapshot") else {"algo": state})}
             rlog.bytes(checkpoint.dumps(ckpt), f"checkpoints/iter_{it:04d}.ckpt")
+            drop_checkpoints(rlog, it, ckpt_every, keep_every)
         rlog.text(tracking.csv_text([{"iteration": i, **r} for i, r in enumerate(rows, 1)]), "curves.csv")
         if render_every and (it % render_every == 0 or last):
             render_iteration(task, rlog, ilog, it)
@@ -108,6 +111,25 @@ def run_iterations(resolved: dict, task, algo, rlog: tracking.RunLog, rows: list
                 warned = True
 
 
+def kept_checkpoint(it: int, keep_every: int) -> bool:
+    """Whether iteration ``it``'s checkpoint stays once a later one exists (every keep_every-th;
+    keep_every 0: all)."""
+    return keep_every <= 0 or it % keep_every == 0
+
+
+def drop_checkpoints(rlog: tracking.RunLog, it: int, ckpt_every: int, keep_every: int) -> None:
+    """After iteration ``it``'s checkpoint is written: remove the one before it unless it is kept
+    (``kept_checkpoint``), so a run keeps its latest checkpoint and every keep_every-th. A
+    failed delete costs disk, never the run: one warning."""
+    prev = (it - 1) // ckpt_every * ckpt_every if ckpt_every > 0 else 0
+    if prev < 1 or kept_checkpoint(prev, keep_every):
+        return
+    try:
+        rlog.delete(f"checkpoints/iter_{prev:04d}.ckpt")
+    except Exception as exc:
+        log.warning(f"could not remove the old checkpoint iter_{prev:04d}.ckpt: {one_line(exc)}")
+
+
 def _log_models(rlog: tracking.RunLog, algo) -> None:
     """The algorithm's final torch modules (e.g. the GPS policy) as MLflow PyTorch models
     (``models/<name>``, loadable with ``mlflow.pytorch.load_model``)."""
@@ -118,15 +140,18 @@ def _log_models(rlog: tracking.RunLog, algo) -> None:
 
 
 def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log_queue=None,
-             label: str = "") -> SeedResult:
+             label: str = "", launcher: int | None = None) -> SeedResult:
     """One seed: build task and algorithm, (resume,) iterate, checkpoint and log every iteration.
 
     In a worker process (``log_queue`` given) Ctrl-C is left to the launcher, which stops the
-    workers and marks the runs. BLAS is single-threaded (small matrices: threads only add
-    contention between workers)."""
+    workers and marks the runs; the worker ends with the launcher (pid ``launcher``) if that dies
+    without stopping it (``exit_with_parent``). BLAS is single-threaded (small matrices: threads
+    only add contention between workers)."""
     if log_queue is not None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         worker_logging(log_queue)
+    if launcher is not None:
+        exit_with_parent(launcher)
     limit_threads()
     tag = f"{label} seed {seed}".strip()
     rlog = tracking.RunLog(uri, run_id)

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
+import time
 from typing import TYPE_CHECKING
 
 from gpsexp.runner.common import TERMINAL, log
@@ -12,11 +14,34 @@ if TYPE_CHECKING:  # pragma: no cover
     from gpsexp.runner.launch import Launch
 
 
-def ignore_interrupts() -> None:
+def exit_with_parent(parent_pid: int | None = None, poll_s: float = 0.5) -> threading.Thread | None:
+    """End this process within ``poll_s`` of its parent's death, by any signal (SIGKILL included):
+    a daemon thread watches the parent pid (a dead parent's children are re-parented, so
+    ``os.getppid()`` changes) and then kills this process with SIGKILL, as the parent's own
+    death would have. Used by the seed workers and the log manager, which otherwise outlive a
+    launcher killed by the OOM killer or a scheduler's hard limit. ``parent_pid``: the process to
+    outlive no longer (default: the current parent). None when it is gone already."""
+    parent = os.getppid() if parent_pid is None else int(parent_pid)
+    if os.getppid() != parent:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    t = threading.Thread(target=watch, name="gpsexp-exit-with-parent", daemon=True)
+    t.start()
+    return t
+
+
+def ignore_interrupts(parent_pid: int | None = None) -> None:
     """In the log-queue manager process: SIGINT and SIGTERM (sent to the whole process group) are
-    left to the launching process, which stops the workers and then the manager."""
+    left to the launching process, which stops the workers and then the manager; the manager ends
+    with the launcher (``exit_with_parent``) when the launcher dies without stopping it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    exit_with_parent(parent_pid)
 
 
 def interrupted(launch: Launch, what: str = "interrupted") -> None:

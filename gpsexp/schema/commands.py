@@ -43,6 +43,8 @@ class EvalConfig:
 
     run: str = opt(MISSING, "the run: a seed run id, runs:/<id>/policy or models:/<name>/<version>",
                    _text("a run id or a model URI"))
+    iteration: Optional[int] = opt(None, "the checkpoint of this iteration (null: the last; a run keeps its "
+                                         "latest and every checkpoint_keep_every-th)", c.optional(c.positive_int))
     rollouts: int = opt(0, "noisy rollouts per condition (besides the noise-free one)", c.nonnegative_int)
     seed: int = opt(0, "seed of the rollouts' noise", c.nonnegative_int)
     target: Any = opt(None, "[x,y,z] or [[x,y,z],...]: test conditions with the target moved (on the hole "

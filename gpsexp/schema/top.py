@@ -69,6 +69,8 @@ class Config:
                                 c.nonnegative_int)
     checkpoint_every: int = opt(1, "controller checkpoint artifact every k iterations (resume state: every "
                                    "iteration)", c.nonnegative_int)
+    checkpoint_keep_every: int = opt(10, "of the older checkpoints keep those of every k-th iteration (the latest "
+                                         "is always kept); 0: keep all", c.nonnegative_int)
     tags: Dict[str, Any] = opt({}, "extra MLflow tags")
     objective: str = opt("task", "what a tuning sweep minimizes: task (the samples' metric) or policy (the "
                                  "noise-free policy, held-out conditions first)", c.one_of(*OBJECTIVES))
