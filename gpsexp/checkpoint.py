@@ -8,6 +8,11 @@ members ``a0``, ``a1``, ... and the structure with every scalar as one JSON memb
 nan payloads, inf), and so are dtypes, shapes, 0-d and empty arrays, tuples vs lists and dict key
 types and order. The zip's CRC-32 per member catches corrupted bytes; anything that is not a
 well-formed checkpoint (tampered, truncated, foreign) raises ``CheckpointError`` with one line.
+
+Smaller, still bit-exact (version 2): the members are deflated, and a stack of square matrices
+(..., n, n) that is symmetric bit for bit (covariances, cost Hessians) keeps its upper triangle
+only, one that is lower triangular (Cholesky factors, +0.0 above the diagonal) its lower
+triangle; both are rebuilt exactly. Version 1 files (uncompressed, whole matrices) still load.
 """
 from __future__ import annotations
 
@@ -16,6 +21,7 @@ from gpsexp.checks import one_line
 import io
 import json
 import struct
+import zipfile
 
 import numpy as np
 
@@ -23,7 +29,8 @@ __all__ = ["dumps", "loads", "CheckpointError"]
 
 _TREE = "__gpsexp__"
 _FORMAT = "gpsexp-checkpoint"
-_VERSION = 1
+_VERSION = 2
+_READS = (1, 2)
 
 
 class CheckpointError(ValueError):
@@ -41,6 +48,37 @@ def _bits_float(s: str) -> float:
     return struct.unpack("<d", b)[0]
 
 
+def _triangle(arr: np.ndarray) -> str | None:
+    """"u" for a stack of bitwise-symmetric square float matrices, "l" for bitwise lower-triangular
+    ones (+0.0 above the diagonal), else None."""
+    if arr.ndim < 2 or arr.shape[-1] != arr.shape[-2] or arr.shape[-1] < 2 or arr.dtype.kind != "f" \
+            or arr.size == 0:
+        return None
+    bits = arr.view(np.dtype(f"u{arr.dtype.itemsize}"))
+    if np.array_equal(bits, np.swapaxes(bits, -1, -2)):
+        return "u"
+    if not np.triu(bits, 1).any():
+        return "l"
+    return None
+
+
+def _packed(arr: np.ndarray, tri: str) -> np.ndarray:
+    n = arr.shape[-1]
+    i, j = np.triu_indices(n) if tri == "u" else np.tril_indices(n)
+    return np.ascontiguousarray(arr[..., i, j])
+
+
+def _unpacked(packed: np.ndarray, tri: str, n: int) -> np.ndarray:
+    out = np.zeros(packed.shape[:-1] + (n, n), dtype=packed.dtype)
+    i, j = np.triu_indices(n) if tri == "u" else np.tril_indices(n)
+    if packed.shape[-1] != len(i):
+        raise ValueError("bad triangle")
+    out[..., i, j] = packed
+    if tri == "u":
+        out[..., j, i] = packed
+    return out
+
+
 def _encode(obj, arrays: dict):
     """obj -> JSON node; arrays collected into ``arrays`` (name -> ndarray)."""
     if isinstance(obj, (np.ndarray, np.generic)):  # first: np.float64 is also a Python float
@@ -48,6 +86,10 @@ def _encode(obj, arrays: dict):
         if arr.dtype.hasobject or arr.dtype.fields is not None or arr.dtype.kind == "V":
             raise TypeError(f"checkpoint: cannot store an array of dtype {arr.dtype} without pickle")
         name = f"a{len(arrays)}"
+        tri = None if isinstance(obj, np.generic) else _triangle(arr)
+        if tri is not None:
+            arrays[name] = _packed(arr, tri)
+            return {"a": name, tri: arr.shape[-1]}
         arrays[name] = arr
         return {"s" if isinstance(obj, np.generic) else "a": name}
     if obj is None or isinstance(obj, (bool, str)):
@@ -72,13 +114,22 @@ def dumps(obj) -> bytes:
     tree = {"format": _FORMAT, "version": _VERSION, "root": _encode(obj, arrays)}
     text = json.dumps(tree, separators=(",", ":"), allow_nan=False).encode()
     buf = io.BytesIO()
-    np.savez(buf, **{_TREE: np.frombuffer(text, dtype=np.uint8)}, **arrays)
+    # deflate at level 1: most of level 6's gain on float data, at two thirds of its time
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+        for name, arr in {_TREE: np.frombuffer(text, dtype=np.uint8), **arrays}.items():
+            with z.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(arr), allow_pickle=False)
     return buf.getvalue()
 
 
 def _decode(node, arrays):
     if node is None or isinstance(node, (bool, str)):
         return node
+    if isinstance(node, dict) and len(node) == 2 and "a" in node:  # a packed triangle
+        (tri, n), = [(k, v) for k, v in node.items() if k != "a"]
+        if tri not in ("u", "l") or not isinstance(n, int):
+            raise ValueError(f"bad node {str(node)[:40]!r}")
+        return _unpacked(arrays[node["a"]], tri, n)
     if not isinstance(node, dict) or len(node) != 1:
         raise ValueError(f"bad node {str(node)[:40]!r}")
     (tag, val), = node.items()
@@ -118,7 +169,7 @@ def loads(data: bytes):
             tree = json.loads(z[_TREE].tobytes().decode())
             if not isinstance(tree, dict) or tree.get("format") != _FORMAT:
                 raise CheckpointError("not a gpsexp checkpoint (unknown format marker)")
-            if tree.get("version") != _VERSION:
+            if tree.get("version") not in _READS:
                 raise CheckpointError(f"gpsexp checkpoint version {tree.get('version')!r} is not "
                                       f"supported (this gpsexp reads version {_VERSION})")
             arrays = {n: z[n] for n in names if n != _TREE}

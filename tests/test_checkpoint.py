@@ -76,7 +76,7 @@ def test_file_is_a_plain_npz_without_pickles():
     with np.load(io.BytesIO(data), allow_pickle=False) as z:
         assert sorted(z.files) == ["__gpsexp__", "a0"]
         tree = json.loads(z["__gpsexp__"].tobytes())
-        assert tree["format"] == "gpsexp-checkpoint" and tree["version"] == 1
+        assert tree["format"] == "gpsexp-checkpoint" and tree["version"] == 2
 
 
 @pytest.mark.parametrize("bad", [object(), {1, 2}, np.array([object()], dtype=object), b"bytes",
@@ -195,3 +195,51 @@ def test_lqr_state_round_trip_continues_identically():
             assert np.float64(v).tobytes() == np.float64(lb.metrics[k]).tobytes(), k
     assert _same(loads(dumps(a.state_dict())), loads(dumps(b.state_dict())))
     assert checkpoint.loads(checkpoint.dumps(a.state_dict())) is not None
+
+
+def test_symmetric_and_triangular_stacks_keep_a_triangle_and_come_back_bit_for_bit():
+    """Covariances (bitwise symmetric, with -0.0, nan and inf entries mirrored) keep their upper
+    triangle, Cholesky factors (+0.0 above the diagonal) their lower one; a matrix that is almost
+    symmetric (one bit off) or has -0.0 above the diagonal is stored whole; all round-trip exactly."""
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((7, 5, 5))
+    S = A @ np.swapaxes(A, -1, -2)
+    S[0, 1, 2] = S[0, 2, 1] = -0.0
+    S[1, 0, 4] = S[1, 4, 0] = np.nan
+    S[2, 3, 1] = S[2, 1, 3] = np.inf
+    L = np.linalg.cholesky(A @ np.swapaxes(A, -1, -2) + 5 * np.eye(5))
+    near = S.copy()
+    near[3, 0, 1] = np.nextafter(near[3, 0, 1], np.inf)
+    negzero = L.copy()
+    negzero[0, 0, 3] = -0.0
+    tree = {"S": S, "L": L, "near": near, "negzero": negzero, "rect": rng.standard_normal((3, 4, 5)),
+            "one": np.ones((4, 1, 1)), "f32": S.astype(np.float32)}
+    data = dumps(tree)
+    back = loads(data)
+    for k, v in tree.items():
+        assert back[k].dtype == v.dtype and back[k].shape == v.shape and back[k].tobytes() == v.tobytes(), k
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        nodes = json.loads(z["__gpsexp__"].tobytes())["root"]["d"]
+        kinds = {k: set(node) - {"a"} for k, node in nodes}
+        sizes = {k: z[node["a"]].shape for k, node in nodes}
+    assert kinds["S"] == {"u"} and sizes["S"] == (7, 15) and kinds["f32"] == {"u"}
+    assert kinds["L"] == {"l"} and sizes["L"] == (7, 15)
+    assert kinds["near"] == kinds["negzero"] == kinds["rect"] == kinds["one"] == set()
+
+
+def test_a_version_1_file_still_loads():
+    """The first format: whole matrices in an uncompressed npz."""
+    S = np.eye(3) * 2.0
+    v1 = _npz(__gpsexp__=_tree_entry({"format": "gpsexp-checkpoint", "version": 1,
+                                      "root": {"d": [["cov", {"a": "a0"}], ["n", {"i": "3"}]]}}), a0=S)
+    back = loads(v1)
+    assert back["n"] == 3 and back["cov"].tobytes() == S.tobytes()
+
+
+def test_checkpoints_are_compressed():
+    """A controller-like tree of smooth data takes well under its raw size."""
+    t = np.linspace(0, 1, 100)
+    K = np.repeat(np.outer(t, np.ones(30))[:, None, :], 7, axis=1)
+    cov = np.repeat(np.eye(7)[None], 100, axis=0) * 0.5
+    data = dumps({"K": K, "cov": cov})
+    assert len(data) < 0.5 * (K.nbytes + cov.nbytes)

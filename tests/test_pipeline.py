@@ -101,9 +101,10 @@ def test_parallel_seeds_logged_to_sqlite(tmp_path, monkeypatch):
             assert sorted(m.step for m in c.get_metric_history(rid, key)) == [1, 2, 3], key
         assert not c.get_metric_history(rid, "time_iteration_s")
         arts = _artifacts(c, rid)
-        for a in ("config.yaml", "curves.csv", "checkpoints/state_a.ckpt", "checkpoints/state_b.ckpt",
-                  "checkpoints/iter_0003.ckpt"):
+        for a in ("config.yaml", "curves.csv", "checkpoints/iter_0003.ckpt"):
             assert a in arts, a
+        # a FINISHED run has nothing to resume: its resume state (the largest files) is gone
+        assert "checkpoints/state_a.ckpt" not in arts and "checkpoints/state_b.ckpt" not in arts, arts
         # checkpoint_keep_every=10: the latest checkpoint stays, iterations 1 and 2 were removed
         assert "checkpoints/iter_0001.ckpt" not in arts and "checkpoints/iter_0002.ckpt" not in arts, arts
         assert not any(".partial" in a for a in arts), arts
@@ -113,12 +114,12 @@ def test_parallel_seeds_logged_to_sqlite(tmp_path, monkeypatch):
         lines = open(csv).read().strip().splitlines()
         assert lines[0].startswith("iteration,samples,target_distance") and len(lines) == 4
         assert [ln.split(",")[0] for ln in lines[1:]] == ["1", "2", "3"]
-        # the state checkpoint is data: it loads without pickle and holds the curve
+        # the checkpoint is data: it loads without pickle and holds the controllers
         from gpsexp import checkpoint
 
-        st = checkpoint.loads(open(c.download_artifacts(rid, "checkpoints/state_a.ckpt",
+        st = checkpoint.loads(open(c.download_artifacts(rid, "checkpoints/iter_0003.ckpt",
                                                         str(tmp_path / rid)), "rb").read())
-        assert st["iteration"] == 3 and [row["samples"] for row in st["rows"]] == [3, 6, 9]
+        assert st["iteration"] == 3 and len(st["ctrl"]) >= 1 and st["ctrl"][0]["K"].ndim == 3
     agg = c.get_metric_history(parent.info.run_id, "target_distance_mean")
     assert sorted(m.step for m in agg) == [1, 2, 3]
     assert parent.data.tags["gpsexp.seeds_aggregated"] == "0,1" and parent.data.tags["gpsexp.seeds_missing"] == ""
@@ -314,7 +315,9 @@ def test_real_tracking_server(tmp_path, mlflow_server):
         vals = [m.value for m in sorted(c.get_metric_history(r.info.run_id, "samples"), key=lambda m: m.step)]
         assert vals == [3.0, 6.0]
         assert sorted(m.step for m in c.get_metric_history(r.info.run_id, "samples")) == [1, 2]
-        assert {"checkpoints/state_a.ckpt", "checkpoints/state_b.ckpt"} <= set(_artifacts(c, r.info.run_id))
+        arts = set(_artifacts(c, r.info.run_id))
+        assert "checkpoints/iter_0002.ckpt" in arts  # the resume state of the FINISHED run is removed
+        assert not {"checkpoints/state_a.ckpt", "checkpoints/state_b.ckpt"} & arts, arts
 
 
 def test_gps_end_to_end_logs_policy_metrics_and_a_loadable_model(tmp_path):

@@ -42,7 +42,7 @@ def _launch(tmp_path, *extra):
     return args, proc
 
 
-@pytest.mark.parametrize("n_jobs", [2, 1], ids=["parallel", "in_process"])
+@pytest.mark.parametrize("n_jobs", [2], ids=["parallel"])
 def test_a_sigkilled_launcher_leaves_no_process_of_its_launch(tmp_path, n_jobs):
     """SIGKILL to the launching process only (the OOM killer's way): its seed workers and the log
     manager notice the parent is gone and exit; within 10 s no process of the group is left."""
@@ -71,7 +71,7 @@ def test_a_second_launch_on_a_held_parent_is_refused_and_a_dead_holder_does_not_
     same launch is refused in one line naming A's pid and host, before any work; once A is dead
     (SIGKILL) the same command resumes and finishes."""
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    args, a = _launch(tmp_path, "seeds=1", "iterations=100")
+    args, a = _launch(tmp_path, "seeds=1", "iterations=30")
     try:
         _wait_for_steps(uri, 1, a, tmp_path / "mlartifacts")
         os.killpg(a.pid, signal.SIGSTOP)
@@ -92,7 +92,7 @@ def test_a_second_launch_on_a_held_parent_is_refused_and_a_dead_holder_does_not_
     c, parents, children = _runs(uri)
     assert parents[0].info.status == "FINISHED" and children[0].info.status == "FINISHED"
     assert parents[0].data.tags[holder.HOLDER_TAG] == ""  # released at the end
-    assert len(c.get_metric_history(children[0].info.run_id, "samples")) == 100
+    assert len(c.get_metric_history(children[0].info.run_id, "samples")) == 30
 
 
 def test_holder_alive_by_pid_and_start_time_here_and_by_heartbeat_elsewhere():

@@ -130,6 +130,18 @@ def drop_checkpoints(rlog: tracking.RunLog, it: int, ckpt_every: int, keep_every
         log.warning(f"could not remove the old checkpoint iter_{prev:04d}.ckpt: {one_line(exc)}")
 
 
+def drop_resume_state(rlog: tracking.RunLog) -> None:
+    """Remove a FINISHED run's resume state (STATE_SLOTS: the full algorithm state, the largest
+    files of a run; resume skips a finished run). Its checkpoints stay. Called after the status is
+    FINISHED, so a kill in between leaves a run that can still resume; a failed delete costs disk
+    only: one warning."""
+    for slot in STATE_SLOTS:
+        try:
+            rlog.delete(slot)
+        except Exception as exc:
+            log.warning(f"could not remove the resume state {slot}: {one_line(exc)}")
+
+
 def _log_models(rlog: tracking.RunLog, algo) -> None:
     """The algorithm's final torch modules (e.g. the GPS policy) as MLflow PyTorch models
     (``models/<name>``, loadable with ``mlflow.pytorch.load_model``)."""
@@ -177,6 +189,7 @@ def run_seed(resolved: dict, seed: int, run_id: str, uri: str, resume: bool, log
         run_iterations(resolved, task, algo, rlog, rows, tag)
         _log_models(rlog, algo)
         rlog.status("FINISHED")
+        drop_resume_state(rlog)
         return SeedResult(seed, run_id, "FINISHED", rows)
     except Exception as exc:
         if isinstance(exc, ResumeError):
