@@ -72,7 +72,7 @@ EXAMPLES = ["gpsexp-report", "gpsexp-report figure=1 task=peg2d", "gpsexp-report
             "gpsexp-report figure=tasks threshold=octopus:target_distance=0.05"]
 
 
-def _from_flags(argv: list[str]) -> list[str]:
+def _from_flags(argv: list[str]) -> tuple[list[str], list[str]]:
     """The earlier ``--figure 1`` style as key=value arguments (kept for one release, with a line
     on stderr); key=value arguments pass unchanged."""
     out, flags, i = [], [], 0
@@ -94,12 +94,16 @@ def _from_flags(argv: list[str]) -> list[str]:
         else:
             out.append(a)
         i += 1
+    return out, flags
+
+
+def _deprecation(flags: list[str]) -> None:
+    """One line for the old --flags, once the arguments are known to be good."""
     if flags:
         named = sorted(set(flags))
         print(f"gpsexp-report: {', '.join(named)} {'is' if len(named) == 1 else 'are'} deprecated and go"
               f"{'es' if len(named) == 1 else ''} in the next release; use key=value (figure=1, task=peg2d, "
               "log=false), as gpsexp does", file=sys.stderr)
-    return out
 
 
 @contextmanager
@@ -121,7 +125,8 @@ def main(argv: list[str] | None = None) -> None:
 
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        cfg, _ = parse(ReportConfig, _from_flags(argv), "gpsexp-report")
+        args, flags = _from_flags(argv)
+        cfg, _ = parse(ReportConfig, args, "gpsexp-report")
     except HelpRequested:
         print(help_text("gpsexp-report", ReportConfig, EXAMPLES, "which runs go into which figure: "
                         "docs/sweeps.md (the report)"))
@@ -129,6 +134,7 @@ def main(argv: list[str] | None = None) -> None:
     except _ConfigError as exc:
         print(f"gpsexp-report: error: {exc}", file=sys.stderr)
         sys.exit(2)
+    _deprecation(flags)
     a = SimpleNamespace(experiment=cfg.experiment, figure=list(cfg.figure), task=list(cfg.task) or None,
                         run=list(cfg.run) or None, out=cfg.out, output_root=cfg.output_root,
                         tracking_uri=cfg.tracking_uri, yscale=cfg.yscale, no_log=not cfg.log,
