@@ -1,7 +1,7 @@
 """The chaos check shared by tests/test_reliability.py (3 kill points) and benchmarks/chaos.py (10):
 a GPS run on reach2d killed with SIGKILL at a kill point (``gpsexp.faults``), then resumed, against
 the same run uninterrupted: every metric of every step (timings aside) and the final checkpoint's
-policy and controllers, bit for bit."""
+policy and controllers, bit for bit. And ``group_alive``: the processes a launch left behind."""
 from __future__ import annotations
 
 import os
@@ -71,3 +71,20 @@ def same(a: tuple, b: tuple) -> list[str]:
             if x[name].tobytes() != y[name].tobytes():
                 bad.append(f"checkpoint ctrl[{i}].{name}")
     return bad
+
+
+def group_alive(pgid: int) -> list[str]:
+    """The live (not zombie) processes of process group pgid: 'pid cmd' strings."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        rest = stat.rsplit(")", 1)[1].split()
+        state, pgrp = rest[0], int(rest[2])
+        if pgrp == pgid and state != "Z":
+            out.append(f"{d.name} {stat.split('(', 1)[1].split(')', 1)[0]}")
+    return out

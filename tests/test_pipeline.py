@@ -229,6 +229,13 @@ def test_ctrl_c_marks_runs_killed_and_prints_the_resume_command(tmp_path, sig, r
             proc.wait()
     out, err = out.decode(), err.decode()
     assert proc.returncode == rc, err[-3000:]
+    from tests.chaos import group_alive
+
+    t0, left = time.time(), group_alive(proc.pid)  # every process of the launch ends within 10 s
+    while left and time.time() - t0 < 10.0:
+        time.sleep(0.25)
+        left = group_alive(proc.pid)
+    assert not left, left
     assert "Traceback" not in out + err and "KeyboardInterrupt" not in out + err, (out + err)[-3000:]
     lines = [ln for ln in (out + err).splitlines() if word in ln]
     assert len(lines) == 1, lines

@@ -16,24 +16,8 @@ import pytest
 
 from gpsexp.runner import holder
 from tests import chaos
+from tests.chaos import group_alive as _group_alive
 from tests.test_pipeline import SMOKE, _env, _runs, _wait_for_steps
-
-
-def _group_alive(pgid: int) -> list[str]:
-    """The live (not zombie) processes of process group pgid: 'pid cmd' strings."""
-    out = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            stat = (d / "stat").read_text()
-        except OSError:
-            continue
-        rest = stat.rsplit(")", 1)[1].split()
-        state, pgrp = rest[0], int(rest[2])
-        if pgrp == pgid and state != "Z":
-            out.append(f"{d.name} {stat.split('(', 1)[1].split(')', 1)[0]}")
-    return out
 
 
 def _launch(tmp_path, *extra):
