@@ -27,6 +27,7 @@ import sqlite3
 import tempfile
 import time
 import urllib.error
+import urllib.parse
 import urllib.request
 from pathlib import Path
 
@@ -108,7 +109,12 @@ def check_reachable(uri: str, timeout: float = 5.0) -> None:
         if not os.access(path.parent, os.W_OK):
             raise TrackingError(f"tracking URI {uri}: {path.parent} is not writable")
     elif uri.startswith(("file:", "/")) or "://" not in uri:
-        pass
+        path = Path(urllib.parse.urlparse(uri).path if uri.startswith("file:") else uri).expanduser()
+        if path.exists() and not path.is_dir():
+            raise TrackingError(f"tracking URI {uri}: {path} is a file, not a folder for a file store")
+        existing = next((p for p in (path, *path.parents) if p.exists()), None)
+        if existing is not None and not os.access(existing, os.W_OK):
+            raise TrackingError(f"tracking URI {uri}: {existing} is not writable")
     elif not uri.startswith(("databricks", "postgresql", "mysql", "mssql")):
         raise TrackingError(f"tracking URI {uri!r}: unknown scheme; use sqlite:///path, http(s)://host:port "
                             f"or a path")

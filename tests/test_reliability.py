@@ -153,21 +153,22 @@ def test_an_unwritable_store_directory_is_named_in_one_line_at_once():
     ro.mkdir()
     ro.chmod(0o555)
     try:
-        _check_unwritable(ro)
+        for uri in (f"sqlite:///{ro}/mlflow.db", str(ro / "store"), f"file://{ro}/store"):
+            _check_unwritable(ro, uri)
     finally:
         shutil.rmtree(top, ignore_errors=True)
 
 
-def _check_unwritable(ro: Path) -> None:
+def _check_unwritable(ro: Path, uri: str) -> None:
     code = ("import os\n"
             "from gpsexp import tracking\n"
             "if os.geteuid() == 0:\n"
             "    os.setgid(65534); os.setuid(65534)\n"
             "try:\n"
-            f"    tracking.check_reachable('sqlite:///{ro}/mlflow.db')\n"
+            f"    tracking.check_reachable({uri!r})\n"
             "except tracking.TrackingError as exc:\n"
             "    print(exc)\n")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=120)
     (msg,) = p.stdout.strip().splitlines()
-    assert msg == f"tracking URI sqlite:///{ro}/mlflow.db: {ro} is not writable", p.stdout + p.stderr
+    assert msg == f"tracking URI {uri}: {ro} is not writable", p.stdout + p.stderr
     assert "WAL" not in msg

@@ -401,7 +401,7 @@ def test_the_earlier_flags_still_work_with_a_deprecation_line(runner_store, tmp_
     for bad in (["--figure", "7"], ["figure=abc"]):
         with pytest.raises(SystemExit) as e:
             report.main(bad)
-        lines = [ln for ln in capsys.readouterr().err.splitlines() if "error" in ln]
+        lines = capsys.readouterr().err.splitlines()  # the one error line, no deprecation note before it
         assert e.value.code == 2 and len(lines) == 1 and "is not allowed: use a non-empty list of one of 1, 2" in lines[0]
 
 
