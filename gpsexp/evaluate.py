@@ -314,7 +314,10 @@ def _main(argv: list[str]) -> int:
                             f"no policy: it can only be evaluated on its own {len(controllers)} training condition(s)")
     total = int(cfg.get("iterations", it))
     status = run.info.status
-    note = "" if status == "FINISHED" and it == total else f" (the run is {status}: its last checkpoint)"
+    if opts.get("iteration") is not None:
+        note = f" (the kept checkpoint asked for; the run is {status})"
+    else:
+        note = "" if status == "FINISHED" and it == total else f" (the run is {status}: its last checkpoint)"
     if "best_iteration" in ckpt:
         note += f"; its kept policy, of iteration {int(ckpt['best_iteration'])}"
     n_cond = len(task.conditions_by_label())
@@ -371,14 +374,15 @@ def _log_and_print(client, uri, run, cfg, task, task_cfg, it, opts, res, seconds
         if opts["video"] and not skipped:
             k = int(opts["video_stride"] or default_stride(task.T))
             t0 = time.perf_counter()
+            print(f"  animation {len(rows)}/{len(res)} {label} ...", end="", flush=True)
             gif = rollout_gif(task, conds[label], r["X"], k)
             if gif is None:
+                print(" skipped")
                 print("gpsexp-eval: animations skipped: offscreen rendering is unavailable", file=sys.stderr)
                 skipped = True
             else:
                 elog.bytes(gif, f"animations/{label}.gif")
-                print(f"  animation {len(rows)}/{len(res)} {label}: {len(gif) / 1e6:.1f} MB, "
-                      f"{time.perf_counter() - t0:.1f} s", flush=True)
+                print(f" {len(gif) / 1e6:.1f} MB, {time.perf_counter() - t0:.1f} s", flush=True)
     elog.metrics(metrics, step=it)
     elog.status("FINISHED")
     heads = ["condition", "noise-free", "mean", "std", "success", "falls"]

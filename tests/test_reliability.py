@@ -119,6 +119,9 @@ def test_checkpoints_are_thinned_resume_and_eval_work_from_the_kept_ones(tmp_pat
     for it in ("iteration=5", "iteration=null"):
         e = subprocess.run(ev + [it], capture_output=True, text=True, env=_env(), timeout=600)
         assert e.returncode == 0, (it, e.stderr[-3000:])
+        first = e.stdout.splitlines()[0]
+        assert (f"iteration {it[10:] if it != 'iteration=null' else 12} of 12" in first
+                and ("the kept checkpoint asked for" in first) == (it == "iteration=5")), first
     e = subprocess.run(ev + ["iteration=7"], capture_output=True, text=True, env=_env(), timeout=600)
     assert e.returncode == 2 and "Traceback" not in e.stderr, e.stderr[-2000:]
     (line,) = [ln for ln in e.stderr.splitlines() if "iteration=7" in ln]
