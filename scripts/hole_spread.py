@@ -8,7 +8,7 @@ below ``--found`` (0.1: a third of the way into the 0.15-deep slot). Prints one 
 (task, method) and draws the holes found (mean over the seeds) against the spread, a line per
 method, training solid and test dashed.
 
-    python scripts/hole_spread.py [--tag hole_spread] [--output-root outputs | --tracking-uri URI]
+    python scripts/hole_spread.py [--tag hole_spread] [--output-root outputs | --tracking-uri URI ...]
                                   [--out docs/figures/hole_spread.png] [--found 0.1] [--which kept|last]
 """
 from __future__ import annotations
@@ -68,8 +68,9 @@ def per_hole(client, run_id: str, metric: str, which: str) -> tuple[list, list, 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tag", default="hole_spread")
-    ap.add_argument("--output-root", default="outputs")
-    ap.add_argument("--tracking-uri", default=None)
+    ap.add_argument("--output-root", action="append", default=None,
+                    help="a store's folder (repeat it to read several stores; default outputs)")
+    ap.add_argument("--tracking-uri", action="append", default=None, help="a store's URI (repeatable)")
     ap.add_argument("--out", default="hole_spread.png")
     ap.add_argument("--found", type=float, default=0.1)
     ap.add_argument("--which", choices=("kept", "last"), default="kept")
@@ -79,14 +80,18 @@ def main() -> None:
 
     from gpsexp import tracking
 
-    uri = tracking.resolve_uri(a.tracking_uri, a.output_root)
-    client = MlflowClient(uri)
+    uris = list(a.tracking_uri or []) + [tracking.resolve_uri(None, root) for root in a.output_root or []]
+    uris = uris or [tracking.resolve_uri(None, "outputs")]
+    uri = ", ".join(uris)
     runs = []
-    for exp in client.search_experiments():
-        runs += client.search_runs([exp.experiment_id], f"tags.study = '{a.tag}' and tags.`gpsexp.role` = 'seed' "
-                                   "and attributes.status = 'FINISHED'", max_results=5000)
+    for one in uris:
+        client = MlflowClient(one)
+        for exp in client.search_experiments():
+            runs += [(client, r) for r in client.search_runs(
+                [exp.experiment_id], f"tags.study = '{a.tag}' and tags.`gpsexp.role` = 'seed' "
+                "and attributes.status = 'FINISHED'", max_results=5000)]
     table = defaultdict(list)
-    for r in runs:
+    for client, r in runs:
         task = r.data.tags.get("task")
         if task not in SPREAD:
             continue
@@ -118,6 +123,7 @@ def main() -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     dims = sorted({d for d, _ in curves})
     fig, axes = plt.subplots(1, len(dims), figsize=(6 * len(dims), 4), squeeze=False)
@@ -130,6 +136,9 @@ def main() -> None:
             ax.plot(s, [pts[x][0] for x in s], "o-", color=color, label=f"{method}, training holes")
             ax.plot(s, [pts[x][1] for x in s], "s--", color=color, label=f"{method}, test holes")
         ax.set_xscale("log")
+        spreads = sorted({x for (d, _), pts in curves.items() if d == dim for x in pts})
+        ax.set_xticks(spreads, [f"{x:g}" for x in spreads])
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("hole spread (+- m around the nominal slot)")
         ax.set_ylabel(f"holes found (of 4; below {a.found:g}), mean over seeds")
         ax.set_ylim(-0.1, 4.1)
