@@ -116,6 +116,9 @@ def _unknown_key(full: str, overrides: list[str]) -> str:
                 keys = sorted(set(keys) | set(GROUPS))
             return _unknown_line(parent, part, keys)
         parent, node = (f"{parent}.{part}" if parent else part), child
+    if isinstance(node, DictConfig) and not hasattr(OmegaConf.get_type(node), "__dataclass_fields__"):
+        return (f"config key {full!r} cannot be set this way: it is a mapping; set one entry per "
+                f"override, +{full}.<name>=<value>")
     return f"config key {full!r} cannot be set this way"
 
 

@@ -20,6 +20,9 @@ from gpsexp import cli
         ("algo.kl_step=-1", r"algo.kl_step=-1.0 is not allowed: use a number > 0"),
         ("algo.kl_step=nan", r"algo.kl_step=nan is not allowed: use a number > 0"),
         ("tags=3", r"^gpsexp: error: tags is not allowed: use a mapping"),
+        ("tags={study: x}", r"config key 'tags' cannot be set this way: it is a mapping; set one entry per "
+                            r"override, \+tags.<name>=<value>"),
+        ("algo=nan", r"algo=nan is not allowed: algo is one of cem, cem_nn, gps, "),
         ("+preset=gmm50", r"unknown preset 'gmm50'; allowed: cem100, .*gmm5, "),
         ("algo.policy.hidden=[0]", r"unknown config key 'algo.policy' \(a key of algo=gps, algo=mdgps, algo=reps and 5 more\) \(keys of algo: eta_max, "),
         ("algo.noise_renormalize=3", r"algo.noise_renormalize=3 is not allowed: use true or false"),
