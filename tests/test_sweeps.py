@@ -15,6 +15,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from mlflow.tracking import MlflowClient
 
+import gpsexp.config  # noqa: F401  (registers the schema's groups, algo/ and prior/, with Hydra)
 from gpsexp.paths import conf_dir
 from tests.mlflow_server import clean_env as _env
 
