@@ -132,7 +132,7 @@ def main() -> None:
             if d != dim:
                 continue
             s = sorted(pts)
-            color = f"C{i}"
+            color = f"C{sorted({m for _, m in curves}).index(method)}"  # one colour per method in every panel
             ax.plot(s, [pts[x][0] for x in s], "o-", color=color, label=f"{method}, training holes")
             ax.plot(s, [pts[x][1] for x in s], "s--", color=color, label=f"{method}, test holes")
         ax.set_xscale("log")
