@@ -9,7 +9,8 @@ nan payloads, inf), and so are dtypes, shapes, 0-d and empty arrays, tuples vs l
 types and order. The zip's CRC-32 per member catches corrupted bytes; anything that is not a
 well-formed checkpoint (tampered, truncated, foreign) raises ``CheckpointError`` with one line.
 
-Smaller, still bit-exact (version 2): the members are deflated, and a stack of square matrices
+Smaller, still bit-exact (version 2): the members are deflated (``dumps(deflate=False)``: stored,
+for the resume state rewritten every iteration), and a stack of square matrices
 (..., n, n) that is symmetric bit for bit (covariances, cost Hessians) keeps its upper triangle
 only, one that is lower triangular (Cholesky factors, +0.0 above the diagonal) its lower
 triangle; both are rebuilt exactly. Version 1 files (uncompressed, whole matrices) still load.
@@ -108,14 +109,17 @@ def _encode(obj, arrays: dict):
                     f"numpy array or scalar, int, float, bool, str, None)")
 
 
-def dumps(obj) -> bytes:
-    """The checkpoint bytes of ``obj`` (TypeError for anything but the allowed plain data)."""
+def dumps(obj, deflate: bool = True) -> bytes:
+    """The checkpoint bytes of ``obj`` (TypeError for anything but the allowed plain data).
+    ``deflate=False`` stores the members uncompressed (the per-iteration resume state: written every
+    iteration, removed at the end, where deflating 8 MB would cost about 0.3 s per iteration)."""
     arrays: dict = {}
     tree = {"format": _FORMAT, "version": _VERSION, "root": _encode(obj, arrays)}
     text = json.dumps(tree, separators=(",", ":"), allow_nan=False).encode()
     buf = io.BytesIO()
     # deflate at level 1: most of level 6's gain on float data, at two thirds of its time
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+    mode = zipfile.ZIP_DEFLATED if deflate else zipfile.ZIP_STORED
+    with zipfile.ZipFile(buf, "w", compression=mode, compresslevel=1 if deflate else None) as z:
         for name, arr in {_TREE: np.frombuffer(text, dtype=np.uint8), **arrays}.items():
             with z.open(f"{name}.npy", "w", force_zip64=True) as f:
                 np.lib.format.write_array(f, np.asanyarray(arr), allow_pickle=False)

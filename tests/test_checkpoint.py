@@ -243,3 +243,16 @@ def test_checkpoints_are_compressed():
     cov = np.repeat(np.eye(7)[None], 100, axis=0) * 0.5
     data = dumps({"K": K, "cov": cov})
     assert len(data) < 0.5 * (K.nbytes + cov.nbytes)
+
+
+def test_an_undeflated_checkpoint_is_stored_and_reads_back_the_same():
+    """``deflate=False`` (the per-iteration resume state): zip members stored, contents identical."""
+    import zipfile
+
+    tree = {"S": np.eye(4)[None].repeat(3, 0), "n": 7, "K": np.arange(24.0).reshape(2, 3, 4)}
+    data = dumps(tree, deflate=False)
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_STORED}
+    back = loads(data)
+    assert back["n"] == 7 and all(back[k].tobytes() == tree[k].tobytes() for k in ("S", "K"))
+    assert len(dumps(tree)) < len(data)

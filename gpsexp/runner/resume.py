@@ -96,7 +96,7 @@ def resume_hint(parent_id: str) -> str:
 
 def state_bytes(algo_state: dict, rows: list[dict]) -> bytes:
     return checkpoint.dumps({"format": STATE_FORMAT, "iteration": len(rows), "algo": algo_state,
-                             "rows": rows})
+                             "rows": rows}, deflate=False)  # rewritten every iteration: no deflate
 
 
 def _read_state(blob: bytes) -> dict:

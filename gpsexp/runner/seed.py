@@ -119,27 +119,26 @@ def kept_checkpoint(it: int, keep_every: int) -> bool:
 
 def drop_checkpoints(rlog: tracking.RunLog, it: int, ckpt_every: int, keep_every: int) -> None:
     """After iteration ``it``'s checkpoint is written: remove the one before it unless it is kept
-    (``kept_checkpoint``), so a run keeps its latest checkpoint and every keep_every-th. A
-    failed delete costs disk, never the run: one warning."""
+    (``kept_checkpoint``), so a run keeps its latest checkpoint and every keep_every-th."""
     prev = (it - 1) // ckpt_every * ckpt_every if ckpt_every > 0 else 0
-    if prev < 1 or kept_checkpoint(prev, keep_every):
-        return
-    try:
-        rlog.delete(f"checkpoints/iter_{prev:04d}.ckpt")
-    except Exception as exc:
-        log.warning(f"could not remove the old checkpoint iter_{prev:04d}.ckpt: {one_line(exc)}")
+    if prev >= 1 and not kept_checkpoint(prev, keep_every):
+        _remove(rlog, f"checkpoints/iter_{prev:04d}.ckpt")
 
 
 def drop_resume_state(rlog: tracking.RunLog) -> None:
     """Remove a FINISHED run's resume state (STATE_SLOTS: the full algorithm state, the largest
     files of a run; resume skips a finished run). Its checkpoints stay. Called after the status is
-    FINISHED, so a kill in between leaves a run that can still resume; a failed delete costs disk
-    only: one warning."""
+    FINISHED, so a kill in between leaves a run that can still resume."""
     for slot in STATE_SLOTS:
-        try:
-            rlog.delete(slot)
-        except Exception as exc:
-            log.warning(f"could not remove the resume state {slot}: {one_line(exc)}")
+        _remove(rlog, slot)
+
+
+def _remove(rlog: tracking.RunLog, artifact_file: str) -> None:
+    """Delete an artifact; a failed delete costs disk, never the run: one warning."""
+    try:
+        rlog.delete(artifact_file)
+    except Exception as exc:
+        log.warning(f"could not remove {artifact_file}: {one_line(exc)}")
 
 
 def _log_models(rlog: tracking.RunLog, algo) -> None:
