@@ -5,7 +5,7 @@
 # the kept one). On one hole by default; at a hole spread with
 # hydra.sweeper.params.task=peg2d_holes_s05 (or peg2d_holes, the paper's).
 #   gpsexp -m --config-dir sweeps --config-name mechanisms
-#   python scripts/mechanisms.py        # the table from the runs
+#   python scripts/one_hole.py --tag mechanisms   # the table from the runs (--at 40)
 defaults:
   - config
   - _self_
