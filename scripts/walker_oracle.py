@@ -98,6 +98,10 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=500)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--clock", action="store_true", help="the clock as an extra input (not stationary)")
+    ap.add_argument("--perturb", type=float, default=0.0,
+                    help="also label copies of the teacher's states perturbed by this many state std's "
+                         "(the teacher's gains at synthetic states, no rollouts)")
+    ap.add_argument("--copies", type=int, default=1, help="perturbed copies per teacher state")
     a = ap.parse_args()
     torch.set_num_threads(1)
     task = make_task(OmegaConf.to_container(compose(["task=walker"]), resolve=True)["task"])
@@ -117,6 +121,13 @@ def main() -> None:
         up = ~task.fallen(Xt)
         S, st = flat(Xt)  # the fallen rollouts' states are labelled too: the teacher's law holds there
         data = [(S, labels(task, ctrl, S, st), Xt)]
+        if a.perturb > 0:  # synthetic states around the teacher's, labelled by its law at their step
+            prng = np.random.default_rng(a.seed + 1)
+            sd = Xt.std(axis=0)  # (T, dX): the teacher's own spread per step and state
+            for _ in range(a.copies):
+                Xc = Xt + a.perturb * sd * prng.standard_normal(Xt.shape)
+                Sc, sc = flat(Xc)
+                data.append((Sc, labels(task, ctrl, Sc, sc), Xc))
         pol = GaussianMLP(observe(task, Xh, a.clock).shape[-1], dU, hidden=tuple(a.hidden), activation=a.activation, init_std=1.0, seed=a.seed)
         for r in range(a.rounds + 1):
             S_all = np.concatenate([d[0] for d in data])

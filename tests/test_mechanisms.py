@@ -124,6 +124,49 @@ def test_dagger_states_join_the_s_step_with_their_labels(monkeypatch):
     np.testing.assert_allclose(got["mu"][3 * T + 5], c.K[5] @ Xg[0, 5] + c.k[5], rtol=1e-12)
 
 
+# -- perturbed states (the controllers' gains at synthetic states) ------------------------------
+def test_perturbed_states_spread_is_the_samples_std_times_scale():
+    """Each copy is X + scale * s_t * xi, s_t the per-step, per-dimension std of the N samples: on
+    many copies the empirical std of (copy - X) / s_t is scale, its mean 0; a dimension the samples
+    do not spread in is never perturbed."""
+    from gpsexp.algos.policy_search import perturbed_states
+
+    rng = np.random.default_rng(0)
+    X = rng.standard_normal((6, 4, 3)) * np.array([1.0, 0.1, 0.0])
+    copies = perturbed_states(X, 400, 0.5, np.random.default_rng(1))
+    sd = X.std(axis=0)
+    D = np.stack(copies) - X
+    np.testing.assert_allclose((D[..., :2] / sd[..., :2]).std(axis=(0, 1, 2)), 0.5, rtol=0.02)
+    assert abs((D[..., :2] / sd[..., :2]).mean()) < 0.01
+    assert np.all(D[..., 2] == 0.0)
+
+
+def test_perturbed_states_join_the_s_step_labelled_by_the_controllers_law(monkeypatch):
+    """perturb.copies=2: the S-step gets 2 more copies of the samples' states, labelled by K_t x' +
+    k_t at the perturbed states x' (no rollouts: the sample count is unchanged); the streams depend
+    on the seed, the iteration and the condition only (the same draw after a resume)."""
+    import gpsexp.policy as policy_mod
+    from gpsexp.algos.local import PERTURB_NOISE, spawn
+    from gpsexp.algos.policy_search import perturbed_states
+
+    task, algo, prior = _setup("algo.perturb.copies=2", "algo.perturb.scale=0.7", "algo.augment_iterations=0",
+                               "algo.clip_targets=false")
+    alg = GPS(task, algo, prior, 3, np.random.default_rng(0))
+    logs = [alg.iterate() for _ in range(2)]
+    assert all(log.samples == 2 * 3 for log in logs)
+    got = {}
+    monkeypatch.setattr(policy_mod, "train_policy",
+                        lambda pol, obs, mu, prec, wt, **kw: got.update(obs=obs, mu=mu) or {"loss_after": 0.0, "iterations": 0})
+    batches = [lt.sample(3) for lt in alg.trajs]
+    alg.train_policy(batches, [lt.ctrl for lt in alg.trajs], first=False)
+    T = task.T
+    assert len(got["obs"]) == 2 * 3 * T * 3
+    Xc = perturbed_states(batches[0].X, 2, 0.7, spawn(np.random.default_rng(0), PERTURB_NOISE, alg.iteration, 0))
+    c = alg.trajs[0].ctrl
+    np.testing.assert_allclose(got["obs"][3 * T + 7], task.observe(Xc[0][0, 7]), rtol=1e-12)
+    np.testing.assert_allclose(got["mu"][2 * 3 * T + T + 9], c.K[9] @ Xc[1][1, 9] + c.k[9], rtol=1e-12)
+
+
 # -- the kept best policy -----------------------------------------------------------------------
 def test_keep_best_keeps_the_best_training_iterate_and_never_selects_by_the_test_metric():
     """A fake evaluation whose training metric falls then rises (best at iteration 2) while the test

@@ -28,6 +28,7 @@ __all__ = ["LocalTrajectory", "build_prior", "spawn", "trajectory_objective", "s
 # Keys of the random streams spawned from the seed (see ``spawn``).
 NOISE, DYNAMICS_PRIOR, POLICY_INIT, POLICY_PRIOR = 0, 1, 2, 3
 DART_NOISE, DAGGER_NOISE = 4, 5  # the S-step's extra rollouts (algos.policy_search)
+PERTURB_NOISE = 6  # the S-step's synthetic states (algos.policy_search, per iteration and condition)
 
 
 def spawn(rng: np.random.Generator, *key: int) -> np.random.Generator:

@@ -16,7 +16,8 @@ controller p_i per training condition (``LocalTrajectory``). The pieces of an it
 The S-step's data beyond Algorithm 1, each an option measured in docs/experiments/: DART rollouts
 (``dart``: the controllers' noise widened by the network's measured error), DAgger states
 (``dagger``: the network's own rollouts, labelled by the controllers by the clock or the nearest
-phase), targets clipped to the actuators (``clip_targets``), an entropy schedule
+phase), synthetic states around the samples labelled by the controllers' gains (``perturb``),
+targets clipped to the actuators (``clip_targets``), an entropy schedule
 (``ent_reg_schedule``). ``keep_best``: the run's policy is that of the iteration with the best
 noise-free metric on the training conditions. ``shared_step``: one step multiplier for all
 conditions (``local.shared_adapt``). ``Timer`` sums the seconds of each phase into the ``time/``
@@ -35,8 +36,8 @@ from gpsexp import faults
 from gpsexp.algos import dual
 from gpsexp.algos.base import (Configured, IterationLog, extras_summary, policy_metrics,
                                sample_metrics)
-from gpsexp.algos.local import (DAGGER_NOISE, DART_NOISE, POLICY_INIT, POLICY_PRIOR, LocalTrajectory, shared_adapt,
-                                spawn, step_metrics)
+from gpsexp.algos.local import (DAGGER_NOISE, DART_NOISE, PERTURB_NOISE, POLICY_INIT, POLICY_PRIOR, LocalTrajectory,
+                                shared_adapt, spawn, step_metrics)
 from gpsexp.policy.diagnostics import condition_spread, controller_targets, fit_quality, fit_quality_by_phase
 from gpsexp.policy.labels import phase_targets
 
@@ -84,6 +85,14 @@ class IterationResult:
     extra: dict = field(default_factory=dict)
 
 
+def perturbed_states(X: np.ndarray, copies: int, scale: float, rng: np.random.Generator) -> list[np.ndarray]:
+    """``copies`` arrays like X (N, T, dX), each X + scale * s_t * xi with s_t (T, dX) the std of
+    the N states at step t (per dimension) and xi standard normal: synthetic states around the
+    samples, at which the controllers' law gives the S-step its feedback gains."""
+    sd = X.std(axis=0)
+    return [X + scale * sd * rng.standard_normal(X.shape) for _ in range(int(copies))]
+
+
 class PolicySearch(Configured):
     """The policy, the per-condition trajectories and the shared steps of GPS and MDGPS.
 
@@ -126,6 +135,7 @@ class PolicySearch(Configured):
         self.policy = make_network(self.pcfg, task.dO, task.dU, seed)
         self.history: list[list[np.ndarray]] = [[] for _ in range(M)]  # states of previous iterations
         self.targets = [lt.ctrl for lt in self.trajs]
+        self.seed_rng = rng  # its seed only: perturb's streams are spawned per iteration (resume-safe)
         self.dart_rngs = [spawn(rng, DART_NOISE, m) for m in range(M)]
         self.dagger_rngs = [spawn(rng, DAGGER_NOISE, m) for m in range(M)]
         self.dart_cov = np.zeros((M, task.dU, task.dU))  # the network's error covariance per condition
@@ -184,6 +194,10 @@ class PolicySearch(Configured):
         parts += [(Xd, slice(None), 1.0, False) for Xd in self.dart_states[m]]
         phase = self.cfg.dagger.label == "phase"
         parts += [(Xg, slice(None), 1.0, phase) for Xg in self.dagger_states[m]]
+        pt = self.cfg.perturb
+        if pt.copies:
+            rng = spawn(self.seed_rng, PERTURB_NOISE, self.iteration, m)
+            parts += [(X, slice(None), 1.0, False) for X in perturbed_states(batch.X, pt.copies, pt.scale, rng)]
         return parts
 
     def train_policy(self, batches: list, targets: list, first: bool) -> dict:

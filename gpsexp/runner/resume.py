@@ -23,7 +23,8 @@ HASH_NEUTRAL = {("prior", "stride"): 1, ("algo", "augment_stride"): 1, ("algo", 
                  ("algo", "policy", "steps"): 2000, ("algo", "policy", "init_steps"): 4000,
                  ("algo", "clip_targets"): False, ("algo", "keep_best"): False, ("algo", "shared_step"): False,
                  ("algo", "ent_reg_schedule"): None, ("algo", "dart"): {"scale": 0.0, "samples": 0, "iterations": 3},
-                 ("algo", "dagger"): {"samples": 0, "iterations": 3, "label": "clock"}}
+                 ("algo", "dagger"): {"samples": 0, "iterations": 3, "label": "clock"},
+                 ("algo", "perturb"): {"copies": 0, "scale": 1.0}}
 # Keys whose whole effect is already in other resolved keys (a task's defaults for the prior's
 # keys and for a preset's samples: the prior group and the preset interpolate them; a schedule's
 # length: the iterations), or that only change what the console says (a metric's success and

@@ -85,6 +85,17 @@ class DAggerConfig:
 
 
 @dataclass
+class PerturbConfig:
+    """The controllers' feedback gains taught at synthetic states (Mordatch et al. 2015): copies of
+    the iteration's sample states, each state perturbed by ``scale`` times the samples' spread at
+    its step, labelled by the controllers' law K_t x + k_t; no rollouts (no samples)."""
+
+    copies: int = opt(0, "perturbed copies of each sample state per iteration; 0: off", c.nonnegative_int)
+    scale: float = opt(1.0, "the perturbation's std in units of the samples' state std at each step and "
+                            "state dimension", c.positive)
+
+
+@dataclass
 class PolicySearchConfig(LQRConfig):
     """What GPS and MDGPS share: the network, its data and the policy linearization's prior."""
 
@@ -111,6 +122,7 @@ class PolicySearchConfig(LQRConfig):
                                                                   "the run's)", c.positive_int)
     dart: DARTConfig = opt(DARTConfig(), "DART rollouts for the S-step")
     dagger: DAggerConfig = opt(DAggerConfig(), "DAgger states for the S-step")
+    perturb: PerturbConfig = opt(PerturbConfig(), "synthetic states around the samples for the S-step")
     policy: PolicyConfig = opt(PolicyConfig(), "the network and its training")
 
 
