@@ -144,7 +144,8 @@ def test_perturbed_states_spread_is_the_samples_std_times_scale():
 def test_perturbed_states_join_the_s_step_labelled_by_the_controllers_law(monkeypatch):
     """perturb.copies=2: the S-step gets 2 more copies of the samples' states, labelled by K_t x' +
     k_t at the perturbed states x' (no rollouts: the sample count is unchanged); the streams depend
-    on the seed, the iteration and the condition only (the same draw after a resume)."""
+    on the seed, the iteration, the condition and the part only (the same draw after a resume);
+    the earlier iterations' states are copied too, at their steps and weights."""
     import gpsexp.policy as policy_mod
     from gpsexp.algos.local import PERTURB_NOISE, spawn
     from gpsexp.algos.policy_search import perturbed_states
@@ -161,10 +162,18 @@ def test_perturbed_states_join_the_s_step_labelled_by_the_controllers_law(monkey
     alg.train_policy(batches, [lt.ctrl for lt in alg.trajs], first=False)
     T = task.T
     assert len(got["obs"]) == 2 * 3 * T * 3
-    Xc = perturbed_states(batches[0].X, 2, 0.7, spawn(np.random.default_rng(0), PERTURB_NOISE, alg.iteration, 0))
+    Xc = perturbed_states(batches[0].X, 2, 0.7, spawn(np.random.default_rng(0), PERTURB_NOISE, alg.iteration, 0, 0))
     c = alg.trajs[0].ctrl
     np.testing.assert_allclose(got["obs"][3 * T + 7], task.observe(Xc[0][0, 7]), rtol=1e-12)
     np.testing.assert_allclose(got["mu"][2 * 3 * T + T + 9], c.K[9] @ Xc[1][1, 9] + c.k[9], rtol=1e-12)
+
+    task, algo, prior = _setup("algo.perturb.copies=1", "algo.augment_iterations=1", "algo.augment_stride=2")
+    alg = GPS(task, algo, prior, 3, np.random.default_rng(0))
+    alg.iterate()
+    parts = alg.training_parts(0, alg.trajs[0].sample(3))
+    assert [(X.shape[0], ts, w) for X, ts, w, _ in parts] == [(3, slice(None), 1.0), (3, slice(0, None, 2), 2.0),
+                                                              (3, slice(None), 1.0), (3, slice(0, None, 2), 2.0)]
+    np.testing.assert_allclose(parts[3][0].std(axis=0) > 0, parts[1][0].std(axis=0) > 0)
 
 
 # -- the kept best policy -----------------------------------------------------------------------

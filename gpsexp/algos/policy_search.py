@@ -186,18 +186,20 @@ class PolicySearch(Configured):
     def training_parts(self, m: int, batch) -> list:
         """(X (n, T', dX), steps, weight, phase labels?) of condition m's S-step states: this
         iteration's samples at every step; the o-th earlier iteration's states at steps o % s,
-        o % s + s, ... weighted s (augment_stride s: its total weight unchanged); the DART
-        rollouts and the DAgger states at every step."""
+        o % s + s, ... weighted s (augment_stride s: its total weight unchanged); ``perturb.copies``
+        perturbed copies of each of those (``perturbed_states``, at the same steps and weights);
+        the DART rollouts and the DAgger states at every step."""
         s = self.augment_stride
         parts = [(batch.X, slice(None), 1.0, False)]
         parts += [(Xh, slice(o % s, None, s), float(s), False) for o, Xh in enumerate(self.history[m])]
+        pt = self.cfg.perturb
+        if pt.copies:  # around this iteration's and the earlier iterations' sample states alike
+            parts += [(Xc, ts, w, False) for i, (X, ts, w, _) in enumerate(list(parts))
+                      for Xc in perturbed_states(X, pt.copies, pt.scale,
+                                                 spawn(self.seed_rng, PERTURB_NOISE, self.iteration, m, i))]
         parts += [(Xd, slice(None), 1.0, False) for Xd in self.dart_states[m]]
         phase = self.cfg.dagger.label == "phase"
         parts += [(Xg, slice(None), 1.0, phase) for Xg in self.dagger_states[m]]
-        pt = self.cfg.perturb
-        if pt.copies:
-            rng = spawn(self.seed_rng, PERTURB_NOISE, self.iteration, m)
-            parts += [(X, slice(None), 1.0, False) for X in perturbed_states(batch.X, pt.copies, pt.scale, rng)]
         return parts
 
     def train_policy(self, batches: list, targets: list, first: bool) -> dict:

@@ -87,8 +87,9 @@ class DAggerConfig:
 @dataclass
 class PerturbConfig:
     """The controllers' feedback gains taught at synthetic states (Mordatch et al. 2015): copies of
-    the iteration's sample states, each state perturbed by ``scale`` times the samples' spread at
-    its step, labelled by the controllers' law K_t x + k_t; no rollouts (no samples)."""
+    the S-step's sample states (this iteration's and the relabelled earlier ones), each state
+    perturbed by ``scale`` times its samples' spread at its step, labelled by the controllers' law
+    K_t x + k_t; no rollouts (no samples)."""
 
     copies: int = opt(0, "perturbed copies of each sample state per iteration; 0: off", c.nonnegative_int)
     scale: float = opt(1.0, "the perturbation's std in units of the samples' state std at each step and "
