@@ -142,13 +142,17 @@ class _ModelPolicy:
         import torch
 
         self.module, self.std, self.torch = module, np.asarray(std, dtype=np.float64), torch
+        self.dU, self.cov = len(self.std), np.diag(self.std ** 2)
 
     def mean(self, obs: np.ndarray) -> np.ndarray:
-        o = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+        """Mean actions for obs (dO,) -> (1, dU), or (..., dO) -> (..., dU)."""
+        obs = np.asarray(obs, dtype=np.float64)
+        o = obs.reshape(-1, obs.shape[-1])
         x = np.repeat(o, 2, axis=0) if o.shape[0] == 1 else o  # the exported graph's batch size is fixed at 2
         with self.torch.no_grad():
             out = self.module(self.torch.as_tensor(x))
-        return np.asarray(out.detach().numpy() if hasattr(out, "detach") else out, dtype=np.float64)[: o.shape[0]]
+        u = np.asarray(out.detach().numpy() if hasattr(out, "detach") else out, dtype=np.float64)[: o.shape[0]]
+        return u if obs.ndim < 2 else u.reshape(obs.shape[:-1] + (self.dU,))
 
     def act(self, obs: np.ndarray, xi: np.ndarray | None = None) -> np.ndarray:
         u = self.mean(obs)[0]
@@ -178,7 +182,14 @@ def load_policy(ckpt: dict, model_uri: str | None = None, tracking_uri: str | No
             module = mlflow.pytorch.load_model(model_uri)
     except Exception as exc:
         raise EvalError(f"run={model_uri}: cannot load the model ({str(exc).splitlines()[0][:200]})") from None
-    return _ModelPolicy(module, np.exp(np.asarray(arrays["log_std"], dtype=np.float64)))
+    model = _ModelPolicy(module, np.exp(np.asarray(arrays["log_std"], dtype=np.float64)))
+    cfg = ckpt["policy_config"]
+    if cfg.get("clock"):  # a clocked network's model takes the observation and the clock features
+        from gpsexp.policy.clock import ClockedPolicy
+
+        model.dO = int(cfg["dO"])
+        return ClockedPolicy(model, int(cfg["horizon"]), int(cfg["clock"]))
+    return model
 
 
 def target_conditions(task_cfg: dict, targets) -> list[dict]:

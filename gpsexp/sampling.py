@@ -126,12 +126,16 @@ def sample_controller(task, cond, ctrl: LinearGaussianController, noise: np.ndar
 
 def sample_policy(task, cond, policy: Policy, noise: np.ndarray, kinematics: bool = False) -> SampleBatch:
     """Rollouts of a stationary policy: u_t = policy.act(task.observe(x_t), xi_t), one per noise
-    sequence in noise (N, T, dU) (zeros: noise-free evaluation rollouts); ``kinematics`` as in
-    ``sample_controller``."""
+    sequence in noise (N, T, dU) (zeros: noise-free evaluation rollouts); of a policy with
+    ``timed`` (a clocked network): u_t = policy.act_at(t, task.observe(x_t), xi_t); ``kinematics``
+    as in ``sample_controller``."""
     noise = _check_noise(task, noise)
     Xs, Us = [], []
     for xi in noise:
-        X, U = task.rollout(cond, lambda t, x: np.asarray(policy.act(task.observe(x), xi[t]), dtype=np.float64))
+        if getattr(policy, "timed", False):  # a clocked policy (gpsexp.policy.clock) acts on the step too
+            X, U = task.rollout(cond, lambda t, x: np.asarray(policy.act_at(t, task.observe(x), xi[t]), dtype=np.float64))
+        else:
+            X, U = task.rollout(cond, lambda t, x: np.asarray(policy.act(task.observe(x), xi[t]), dtype=np.float64))
         Xs.append(X)
         Us.append(U)
     return _batch(task, cond, np.stack(Xs), np.stack(Us), noise, kinematics)

@@ -204,6 +204,9 @@ class Episodic(Configured):
         from gpsexp.policy import make_network
 
         self.net = self.cfg.network
+        if self.net.clock:
+            raise ValueError(f"algo.network.clock={self.net.clock}: a clocked network is for algo=gps and algo=mdgps "
+                             f"(algo.policy.clock); algo={self.cfg.name}'s network is stationary (clock=0)")
         seed = int(spawn(rng, POLICY_INIT).integers(2**62))
         self.policy = make_network(self.net, self.task.dO, self.task.dU, seed)
 

@@ -132,7 +132,7 @@ class PolicySearch(Configured):
         self.policy_prior = (PolicyPrior(rng=spawn(rng, POLICY_PRIOR), max_iterations=self.cfg.policy_prior_iterations,
                                          **gmm_cfg) if pp == "gmm" else None)
         seed = int(spawn(rng, POLICY_INIT).integers(2**62))
-        self.policy = make_network(self.pcfg, task.dO, task.dU, seed)
+        self.policy = make_network(self.pcfg, task.dO, task.dU, seed, horizon=task.T)
         self.history: list[list[np.ndarray]] = [[] for _ in range(M)]  # states of previous iterations
         self.targets = [lt.ctrl for lt in self.trajs]
         self.seed_rng = rng  # its seed only: perturb's streams are spawned per iteration (resume-safe)
@@ -202,6 +202,14 @@ class PolicySearch(Configured):
         parts += [(Xg, slice(None), 1.0, phase) for Xg in self.dagger_states[m]]
         return parts
 
+    def inputs(self, X: np.ndarray, ts) -> np.ndarray:
+        """The network's inputs (n T', dO [+ 2 clock]) at states X (n, T', dX) of steps ts (a slice of
+        the horizon): the observations, and with ``policy.clock`` the clock features of their steps."""
+        from gpsexp.policy.clock import policy_inputs
+
+        steps = np.arange(self.task.T)[ts]
+        return policy_inputs(self.task.observe(X), steps, self.task.T, int(self.pcfg.clock)).reshape(len(X) * len(steps), -1)
+
     def train_policy(self, batches: list, targets: list, first: bool) -> dict:
         """The S-step: the Appendix A objective on the samples (and relabelled earlier states), with
         targets[m] (a controller per condition) as condition m's trajectory distribution;
@@ -217,7 +225,7 @@ class PolicySearch(Configured):
             for X, ts, w, phase in self.training_parts(m, batch):
                 X = X[:, ts]
                 m_, p_ = self._labels(c, X, ts, m, phase)
-                obs.append(task.observe(X).reshape(-1, task.dO))
+                obs.append(self.inputs(X, ts))
                 mu.append(m_.reshape(-1, task.dU))
                 prec.append(p_.reshape(-1, task.dU, task.dU))
                 wt.append(np.broadcast_to(w * weights[m][ts], X.shape[:2]).reshape(-1))
@@ -384,7 +392,7 @@ class PolicySearch(Configured):
     # -- artifacts and checkpoints -------------------------------------------------------
     def models(self) -> dict:
         """Torch modules to log as MLflow models at the end of a run: {name: (module, input_example)}."""
-        return {"policy": (self.run_policy(), np.zeros((1, self.task.dO)))}
+        return {"policy": (self.run_policy(), np.zeros((1, self.policy.dO)))}
 
     def snapshot(self) -> dict:
         """What the per-iteration checkpoint artifact keeps: controllers, policy weights and config."""

@@ -83,10 +83,18 @@ class GaussianMLP(nn.Module):
     """
 
     def __init__(self, dO: int, dU: int, hidden=tuple(_DEFAULT.hidden), activation: str = _DEFAULT.activation,
-                 init_std: float = _DEFAULT.init_std, seed: int | None = None):
+                 init_std: float = _DEFAULT.init_std, seed: int | None = None, clock: int = 0,
+                 horizon: int | None = None):
         super().__init__()
         dO = _check_int("dO", dO, 1)
         dU = _check_int("dU", dU, 1)
+        self.clock = _check_int("clock", clock, 0)
+        if self.clock and (horizon is None or int(horizon) < 1):
+            raise ValueError(f"horizon: a clocked network (clock={clock}) needs its horizon T >= 1, got {horizon!r}")
+        self.horizon = int(horizon) if self.clock else None
+        if self.clock and dO <= 2 * self.clock:
+            raise ValueError(f"dO: the inputs of a clocked network (clock={clock}) are the observation and "
+                             f"{2 * self.clock} clock features, so dO > {2 * self.clock}; got {dO}")
         hidden = _check_hidden(hidden)
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation: must be one of {ACTIVATIONS}, got {activation!r}")
@@ -113,9 +121,12 @@ class GaussianMLP(nn.Module):
 
     # ------------------------------------------------------------------ config
     def config(self) -> dict:
-        """Constructor arguments that rebuild this architecture: dO, dU, hidden (list), activation."""
-        return {"dO": self.dO, "dU": self.dU, "hidden": list(self.hidden),
-                "activation": self.activation}
+        """Constructor arguments that rebuild this architecture: dO (the inputs), dU, hidden (list),
+        activation, and for a clocked network clock and horizon (``gpsexp.policy.clock``)."""
+        out = {"dO": self.dO, "dU": self.dU, "hidden": list(self.hidden), "activation": self.activation}
+        if self.clock:
+            out.update(clock=self.clock, horizon=self.horizon)
+        return out
 
     def _act(self, z: torch.Tensor) -> torch.Tensor:
         if self.activation == "softplus":
@@ -176,7 +187,16 @@ class GaussianMLP(nn.Module):
         return torch.diag(torch.exp(2.0 * self.log_std))
 
     def numpy_policy(self) -> "NumpyPolicy":
-        """Snapshot of the current weights as numpy arrays (later training does not change it)."""
+        """Snapshot of the current weights as numpy arrays (later training does not change it); a
+        clocked network's is wrapped in a ``ClockedPolicy`` (the callers pass observations)."""
+        npol = self._numpy()
+        if self.clock:
+            from gpsexp.policy.clock import ClockedPolicy
+
+            return ClockedPolicy(npol, self.horizon, self.clock)
+        return npol
+
+    def _numpy(self) -> "NumpyPolicy":
         return NumpyPolicy(
             [l.weight.detach().numpy().copy() for l in self.layers],
             [l.bias.detach().numpy().copy() for l in self.layers],

@@ -10,12 +10,15 @@ from gpsexp.schema.policy import ACTIVATIONS, NORMALIZATIONS, OPTIMIZERS, TRAIN_
 __all__ = ["ACTIVATIONS", "OPTIMIZERS", "TRAIN_DTYPES", "NORMALIZATIONS", "make_network", "train_kwargs"]
 
 
-def make_network(p: PolicyConfig, dO: int, dU: int, seed: int):
+def make_network(p: PolicyConfig, dO: int, dU: int, seed: int, horizon: int | None = None):
     """The ``GaussianMLP`` of options ``p`` for dO observations and dU actions, its weights drawn
-    from ``seed``."""
+    from ``seed``; with ``p.clock`` its inputs are the observations and 2 p.clock clock features of
+    a horizon of ``horizon`` steps (``gpsexp.policy.clock``)."""
     from gpsexp.policy.mlp import GaussianMLP
 
-    return GaussianMLP(dO, dU, hidden=tuple(p.hidden), activation=p.activation, init_std=p.init_std, seed=seed)
+    n = int(getattr(p, "clock", 0) or 0)
+    return GaussianMLP(dO + 2 * n, dU, hidden=tuple(p.hidden), activation=p.activation, init_std=p.init_std,
+                       seed=seed, clock=n, horizon=horizon)
 
 
 def train_kwargs(p: PolicyConfig, first: bool) -> dict:
