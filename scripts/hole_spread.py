@@ -25,7 +25,8 @@ SPREAD = {"peg2d_holes_s012": 0.012, "peg2d_holes_s05": 0.05, "peg2d_holes_s10":
 
 def method_of(params: dict) -> str:
     """The method of a run from its logged parameters: GPS or MDGPS, and the mechanism it uses (the
-    presets mdgps_onpolicy, mdgps_blind_peg, gps_badmm, gps_dart, gps_dagger)."""
+    presets mdgps_onpolicy, mdgps_blind_peg, gps_badmm, gps_dart, gps_dagger, gps_gains; the
+    options perturb and policy.clock; no prior)."""
     algo = params.get("algo.name", "?")
     name = {"gps": "GPS", "mdgps": "MDGPS"}.get(algo, algo)
     marks = []
@@ -39,6 +40,12 @@ def method_of(params: dict) -> str:
         marks.append("DART")
     if int(params.get("algo.dagger.samples", 0) or 0) > 0:
         marks.append("DAgger")
+    if int(params.get("algo.perturb.copies", 0) or 0) > 0:
+        marks.append("perturbed states")
+    if int(params.get("algo.policy.clock", 0) or 0) > 0:
+        marks.append("clock")
+    if params.get("prior.name", params.get("prior")) == "none" or params.get("tags.prior") == "none":
+        marks.append(f"no prior, {params.get('samples', params.get('tags.samples', '?'))} samples")
     if params.get("tags.variant"):
         marks.append(params["tags.variant"])
     return name + (f" ({', '.join(marks)})" if marks else "")
