@@ -7,7 +7,11 @@ sampling, dynamics fit (prior update + fit), policy training (LBFGS), policy lin
 (policy GMM prior + per-step fit), trajectory update (KL step with the policy term), policy
 evaluation (8 noise-free rollouts).
 
-    OMP_NUM_THREADS=1 python benchmarks/bench_gps.py [--iterations 6] [--warmup 2] [override ...]
+    OMP_NUM_THREADS=1 python benchmarks/bench_gps.py [--iterations 6] [--warmup 2] [--mechanisms] [override ...]
+
+``--mechanisms`` adds GPS with DART (``+preset=gps_dart``'s settings: 5 extra rollouts per condition),
+with DAgger (``gps_dagger``: 5 network rollouts per condition) and with perturbed states
+(``algo.perturb.copies=4``), each also as a ratio to the MDGPS iteration.
 
 Overrides (e.g. ``prior.stride=4``) are applied to all three algorithms; ``--policy-override``
 (e.g. ``algo.augment_stride=4``, repeatable) to GPS and MDGPS only.
@@ -66,18 +70,26 @@ def main() -> None:
     ap.add_argument("--policy-override", action="append", default=[],
                     help="Hydra override for GPS and MDGPS only, e.g. algo.augment_stride=4 (repeatable)")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides for all algorithms, e.g. prior.stride=4")
+    ap.add_argument("--mechanisms", action="store_true", help="also GPS with DART, DAgger and perturbed states")
     args = ap.parse_args()
-    algos = ("lqr", "gps", "mdgps")
-    res = measure({a: build(a, args.overrides + ([] if a == "lqr" else args.policy_override)) for a in algos},
-                  args.iterations, args.warmup)
+    variants = {"lqr": ("lqr", []), "gps": ("gps", []), "mdgps": ("mdgps", [])}
+    if args.mechanisms:
+        variants.update({"gps+dart": ("gps", ["algo.dart.scale=1.0", "algo.dart.samples=5"]),
+                         "gps+dagger": ("gps", ["algo.dagger.samples=5"]),
+                         "gps+perturb": ("gps", ["algo.perturb.copies=4"])})
+    algos = tuple(variants)
+    res = measure({a: build(algo, args.overrides + ([] if a == "lqr" else args.policy_override) + extra)
+                   for a, (algo, extra) in variants.items()}, args.iterations, args.warmup)
     print(f"peg2d_holes, 4 conditions x 5 samples, T = 800, GMM prior {' '.join(args.overrides + args.policy_override)}; median of "
           f"{args.iterations} iterations after {args.warmup} warm-up (s)")
-    print(f"{'phase':<22}" + "".join(f"{a:>10}" for a in algos))
+    print(f"{'phase':<22}" + "".join(f"{a:>12}" for a in algos))
     for k in PHASES + ["wall", "total"]:
-        print(f"{k:<22}" + "".join(f"{res[a][k]:>10.3f}" for a in algos))
+        print(f"{k:<22}" + "".join(f"{res[a][k]:>12.3f}" for a in algos))
     for a in algos[1:]:
         print(f"{a} / lqr iteration: {res[a]['total'] / res['lqr']['total']:.2f}x (CPU time; wall "
               f"{res[a]['wall'] / res['lqr']['wall']:.2f}x)")
+    for a in algos[3:]:
+        print(f"{a} / mdgps iteration: {res[a]['total'] / res['mdgps']['total']:.2f}x (CPU time)")
 
 if __name__ == "__main__":
     main()

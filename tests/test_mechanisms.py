@@ -105,7 +105,8 @@ def test_dagger_labels_by_the_clock_and_by_the_nearest_phase_against_a_hand_comp
 
 def test_dagger_states_join_the_s_step_with_their_labels(monkeypatch):
     """The policy's own rollouts (dagger.samples per condition, from their own stream) are kept
-    for dagger.iterations iterations, count as samples and enter the S-step at every step."""
+    for dagger.iterations iterations, count as samples and enter the S-step: the newest at every
+    step, the earlier ones at every augment_stride-th step (as the earlier samples)."""
     import gpsexp.policy as policy_mod
 
     task, algo, prior = _setup("algo.dagger.samples=2", "algo.dagger.iterations=2", "algo.augment_iterations=0")
@@ -119,9 +120,14 @@ def test_dagger_states_join_the_s_step_with_their_labels(monkeypatch):
     batches = [lt.sample(3) for lt in alg.trajs]
     alg.train_policy(batches, [lt.ctrl for lt in alg.trajs], first=False)
     T = task.T
-    assert len(got["obs"]) == 2 * (3 * T + 2 * 2 * T)
+    s = alg.augment_stride  # the newest DAgger states at every step, the earlier ones at every s-th (offset 1)
+    older = len(range(1, T, s))
+    assert len(got["obs"]) == 2 * (3 * T + 2 * T + 2 * older)
     c, Xg = alg.trajs[0].ctrl, alg.dagger_states[0][0]
     np.testing.assert_allclose(got["mu"][3 * T + 5], c.K[5] @ Xg[0, 5] + c.k[5], rtol=1e-12)
+    Xo = alg.dagger_states[0][1]  # one iteration older: steps 1, 1 + s, ...
+    law = c.K[1 + 2 * s] @ Xo[0, 1 + 2 * s] + c.k[1 + 2 * s]
+    np.testing.assert_allclose(got["mu"][5 * T + 2], task.applied_actions(law), rtol=1e-12)  # clip_targets
 
 
 # -- perturbed states (the controllers' gains at synthetic states) ------------------------------

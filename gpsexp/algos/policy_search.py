@@ -188,7 +188,8 @@ class PolicySearch(Configured):
         iteration's samples at every step; the o-th earlier iteration's states at steps o % s,
         o % s + s, ... weighted s (augment_stride s: its total weight unchanged); ``perturb.copies``
         perturbed copies of each of those (``perturbed_states``, at the same steps and weights);
-        the DART rollouts and the DAgger states at every step."""
+        the newest DART rollouts and DAgger states at every step, their earlier ones (o = 1, 2, ...
+        iterations old) as the earlier samples, at steps o % s, o % s + s, ... weighted s."""
         s = self.augment_stride
         parts = [(batch.X, slice(None), 1.0, False)]
         parts += [(Xh, slice(o % s, None, s), float(s), False) for o, Xh in enumerate(self.history[m])]
@@ -197,9 +198,10 @@ class PolicySearch(Configured):
             parts += [(Xc, ts, w, False) for i, (X, ts, w, _) in enumerate(list(parts))
                       for Xc in perturbed_states(X, pt.copies, pt.scale,
                                                  spawn(self.seed_rng, PERTURB_NOISE, self.iteration, m, i))]
-        parts += [(Xd, slice(None), 1.0, False) for Xd in self.dart_states[m]]
         phase = self.cfg.dagger.label == "phase"
-        parts += [(Xg, slice(None), 1.0, phase) for Xg in self.dagger_states[m]]
+        for kept, ph in ((self.dart_states[m], False), (self.dagger_states[m], phase)):
+            parts += [(X, slice(None) if o == 0 else slice(o % s, None, s), 1.0 if o == 0 else float(s), ph)
+                      for o, X in enumerate(kept)]
         return parts
 
     def inputs(self, X: np.ndarray, ts) -> np.ndarray:
