@@ -45,7 +45,10 @@ def test_clocked_policy_is_the_inner_network_on_the_concatenated_inputs():
     want = inner.mean(np.concatenate([O, np.broadcast_to(F, (4, 6, 4))], axis=-1))
     np.testing.assert_allclose(pol.mean(O), want, rtol=1e-13)
     xi = np.array([0.3, -1.0])
-    np.testing.assert_allclose(pol.act_at(5, O[1, 5], xi), inner.act(np.concatenate([O[1, 5], F[5]]), xi), rtol=1e-13)
+    for t in (0, 2, 5):  # each step with its own features
+        np.testing.assert_allclose(pol.act_at(t, O[1, t], xi), inner.act(np.concatenate([O[1, t], F[t]]), xi),
+                                   rtol=1e-13)
+    np.testing.assert_allclose(pol.act_at(2, O[1, 2], None), pol.mean(O)[1, 2], rtol=1e-12)  # act = mean, in a rollout
     with pytest.raises(ValueError, match="time axis of its horizon 6"):
         pol.mean(O[:, :4])
     with pytest.raises(TypeError, match="act_at"):
