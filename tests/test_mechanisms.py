@@ -23,6 +23,19 @@ def _setup(*extra, algo="gps"):
     return make_task(cfg["task"]), cfg["algo"], cfg["prior"]
 
 
+def _s_step_inputs(alg, monkeypatch):
+    """The S-step's inputs on 3 fresh samples per condition ({"obs", "mu"} as train_policy gets
+    them, without training) and those samples."""
+    import gpsexp.policy as policy_mod
+
+    got = {}
+    monkeypatch.setattr(policy_mod, "train_policy",
+                        lambda pol, obs, mu, prec, wt, **kw: got.update(obs=obs, mu=mu) or {"loss_after": 0.0, "iterations": 0})
+    batches = [lt.sample(3) for lt in alg.trajs]
+    alg.train_policy(batches, [lt.ctrl for lt in alg.trajs], first=False)
+    return got, batches
+
+
 # -- DART ------------------------------------------------------------------------------------
 def test_dart_noise_is_the_networks_measured_error_covariance():
     """A network whose error against its targets is known (a constant bias b plus a gain error D on
@@ -107,18 +120,12 @@ def test_dagger_states_join_the_s_step_with_their_labels(monkeypatch):
     """The policy's own rollouts (dagger.samples per condition, from their own stream) are kept
     for dagger.iterations iterations, count as samples and enter the S-step: the newest at every
     step, the earlier ones at every augment_stride-th step (as the earlier samples)."""
-    import gpsexp.policy as policy_mod
-
     task, algo, prior = _setup("algo.dagger.samples=2", "algo.dagger.iterations=2", "algo.augment_iterations=0")
     alg = GPS(task, algo, prior, 3, np.random.default_rng(0))
     logs = [alg.iterate() for _ in range(3)]
     assert all(log.samples == 2 * 3 + 2 * 2 for log in logs)
     assert [len(s) for s in alg.dagger_states] == [2, 2]
-    got = {}
-    monkeypatch.setattr(policy_mod, "train_policy",
-                        lambda pol, obs, mu, prec, wt, **kw: got.update(obs=obs, mu=mu) or {"loss_after": 0.0, "iterations": 0})
-    batches = [lt.sample(3) for lt in alg.trajs]
-    alg.train_policy(batches, [lt.ctrl for lt in alg.trajs], first=False)
+    got, batches = _s_step_inputs(alg, monkeypatch)
     T = task.T
     s = alg.augment_stride  # the newest DAgger states at every step, the earlier ones at every s-th (offset 1)
     older = len(range(1, T, s))
@@ -152,7 +159,6 @@ def test_perturbed_states_join_the_s_step_labelled_by_the_controllers_law(monkey
     k_t at the perturbed states x' (no rollouts: the sample count is unchanged); the streams depend
     on the seed, the iteration, the condition and the part only (the same draw after a resume);
     the earlier iterations' states are copied too, at their steps and weights."""
-    import gpsexp.policy as policy_mod
     from gpsexp.algos.local import PERTURB_NOISE, spawn
     from gpsexp.algos.policy_search import perturbed_states
 
@@ -161,11 +167,7 @@ def test_perturbed_states_join_the_s_step_labelled_by_the_controllers_law(monkey
     alg = GPS(task, algo, prior, 3, np.random.default_rng(0))
     logs = [alg.iterate() for _ in range(2)]
     assert all(log.samples == 2 * 3 for log in logs)
-    got = {}
-    monkeypatch.setattr(policy_mod, "train_policy",
-                        lambda pol, obs, mu, prec, wt, **kw: got.update(obs=obs, mu=mu) or {"loss_after": 0.0, "iterations": 0})
-    batches = [lt.sample(3) for lt in alg.trajs]
-    alg.train_policy(batches, [lt.ctrl for lt in alg.trajs], first=False)
+    got, batches = _s_step_inputs(alg, monkeypatch)
     T = task.T
     assert len(got["obs"]) == 2 * 3 * T * 3
     Xc = perturbed_states(batches[0].X, 2, 0.7, spawn(np.random.default_rng(0), PERTURB_NOISE, alg.iteration, 0, 0))
