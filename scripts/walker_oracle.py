@@ -23,10 +23,12 @@ import torch  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
 from gpsexp.config import compose  # noqa: E402
+from gpsexp.algos.policy_search import perturbed_states  # noqa: E402
+from gpsexp.policy.clock import policy_inputs  # noqa: E402
 from gpsexp.policy.labels import phase_steps  # noqa: E402
 from gpsexp.policy.mlp import GaussianMLP  # noqa: E402
 from gpsexp.policy.train import train_policy  # noqa: E402
-from gpsexp.sampling import _batch, sample_controller, sample_policy, smooth_noise  # noqa: E402
+from gpsexp.sampling import sample_controller, sample_policy, smooth_noise  # noqa: E402
 from gpsexp.tasks import make_task  # noqa: E402
 
 
@@ -52,36 +54,11 @@ def phase_label_states(task, X, X_nom):
     return X, tau
 
 
-def observe(task, X, clock: bool):
-    """The network's input at states X (..., T, dX): the task's observation, with ``clock`` also
-    sin and cos of 2 pi k t / T for k = 1, 2, 4, 8 (a time-indexed network: the diagnosis of
-    whether stationarity is what fails)."""
-    O = task.observe(X)
-    if not clock:
-        return O
-    t = np.broadcast_to(np.arange(X.shape[-2])[:, None] / task.T, X.shape[:-1] + (1,))
-    return np.concatenate([O] + [f(2 * np.pi * k * t) for k in (1, 2, 4, 8) for f in (np.sin, np.cos)], -1)
-
-
-def rollouts(task, cond, npol, noise, clock: bool):
-    """Rollouts of the network, one per noise sequence (N, T, dU); with ``clock`` its input has
-    the step's clock features (``observe``)."""
-    if not clock:
-        return sample_policy(task, cond, npol, noise)
-    feats = observe(task, np.zeros((task.T, task.dX)), True)[:, task.dO:]
-    Xs, Us = [], []
-    for xi in noise:
-        X, U = task.rollout(cond, lambda t, x: npol.act(np.concatenate([task.observe(x), feats[t]]), xi[t]))
-        Xs.append(X)
-        Us.append(U)
-    return _batch(task, cond, np.stack(Xs), np.stack(Us), noise)
-
-
-def evaluate(task, cond, npol, n_noisy: int, seed: int, clock: bool):
+def evaluate(task, cond, npol, n_noisy: int, seed: int):
     """(distance of the noise-free rollout, step of its fall or None, falls of n_noisy rollouts, X)."""
-    ev = rollouts(task, cond, npol, np.zeros((1, task.T, task.dU)), clock)
+    ev = sample_policy(task, cond, npol, np.zeros((1, task.T, task.dU)))
     fallen = [t for t in range(1, task.T + 1) if task.fallen(ev.X[:, :t])[0]]
-    noisy = rollouts(task, cond, npol, smooth_noise(np.random.default_rng(seed), n_noisy, task.T, task.dU), clock)
+    noisy = sample_policy(task, cond, npol, smooth_noise(np.random.default_rng(seed), n_noisy, task.T, task.dU))
     return float(ev.metric[0]), (fallen[0] - 1 if fallen else None), int(task.fallen(noisy.X).sum()), ev.X, noisy.X
 
 
@@ -108,6 +85,7 @@ def main() -> None:
     cond = task.conditions[0]
     ctrl = task.init_controller(cond)
     T, dU = task.T, task.dU
+    n_clock = 4 if a.clock else 0  # sin, cos of 2 pi k t / T, k = 1, 2, 4, 8 (gpsexp.policy.clock)
     X_nom = sample_controller(task, cond, ctrl, np.zeros((1, T, dU))).X[0]
     Xh = sample_controller(task, cond, ctrl, smooth_noise(np.random.default_rng(10_000 + a.seed), 10, T, dU)).X
     Oh, sh = flat(Xh)
@@ -122,24 +100,23 @@ def main() -> None:
         S, st = flat(Xt)  # the fallen rollouts' states are labelled too: the teacher's law holds there
         data = [(S, labels(task, ctrl, S, st), Xt)]
         if a.perturb > 0:  # synthetic states around the teacher's, labelled by its law at their step
-            prng = np.random.default_rng(a.seed + 1)
-            sd = Xt.std(axis=0)  # (T, dX): the teacher's own spread per step and state
-            for _ in range(a.copies):
-                Xc = Xt + a.perturb * sd * prng.standard_normal(Xt.shape)
+            for Xc in perturbed_states(Xt, a.copies, a.perturb, np.random.default_rng(a.seed + 1)):
                 Sc, sc = flat(Xc)
                 data.append((Sc, labels(task, ctrl, Sc, sc), Xc))
-        pol = GaussianMLP(observe(task, Xh, a.clock).shape[-1], dU, hidden=tuple(a.hidden), activation=a.activation, init_std=1.0, seed=a.seed)
+        pol = GaussianMLP(task.dO + 2 * n_clock, dU, hidden=tuple(a.hidden), activation=a.activation, init_std=1.0,
+                          seed=a.seed, clock=n_clock, horizon=T)  # its numpy_policy takes observations
         for r in range(a.rounds + 1):
             S_all = np.concatenate([d[0] for d in data])
-            O_all = np.concatenate([observe(task, d[2], a.clock).reshape(len(d[0]), -1) for d in data])
+            O_all = np.concatenate([policy_inputs(task.observe(d[2]), np.arange(T), T, n_clock).reshape(len(d[0]), -1)
+                                    for d in data])
             mu_all = np.concatenate([d[1] for d in data])
             n = len(S_all)
             train_policy(pol, O_all, mu_all, np.broadcast_to(prec, (n, dU, dU)), np.ones(n),
                          iterations=a.iterations, optimizer=a.optimizer, seed=r,
                          batch_size=256 if a.optimizer == "adam" else None)
             npol = pol.numpy_policy()
-            err = np.sqrt(np.mean((npol.mean(observe(task, Xh, a.clock).reshape(len(Oh), -1)) - muh) ** 2))
-            dist, fall, falls, Xe, Xn = evaluate(task, cond, npol, 20, 7 + r, a.clock)
+            err = np.sqrt(np.mean((npol.mean(task.observe(Xh)).reshape(len(Oh), -1) - muh) ** 2))
+            dist, fall, falls, Xe, Xn = evaluate(task, cond, npol, 20, 7 + r)
             print(f"noise x{scale:g} ({up.sum()}/{a.rollouts} teacher upright) round {r}: {n} states, held-out rms "
                   f"{err:.3f}; noise-free {dist:.2f} m{'' if fall is None else f' (falls at step {fall})'}; "
                   f"{falls}/20 noisy fall", flush=True)
