@@ -122,8 +122,8 @@ MUTANTS = [
       "return self.inner.act(np.concatenate([obs, self.F[min(t + 1, self.horizon - 1)]]), xi)",
       ("tests/test_clock.py",), "a clocked rollout acts on the next step's features"),
     M("dagger-older-every-step", "gpsexp/algos/policy_search.py",
-      "parts += [(X, slice(None) if o == 0 else slice(o % s, None, s), 1.0 if o == 0 else float(s), ph)",
-      "parts += [(X, slice(None), 1.0, ph)", ("tests/test_mechanisms.py",),
+      "parts += [(X, *((slice(None), 1.0) if o == 0 else strided(o)), ph) for o, X in enumerate(kept)]",
+      "parts += [(X, slice(None), 1.0, ph) for o, X in enumerate(kept)]", ("tests/test_mechanisms.py",),
       "the earlier DART / DAgger states enter at every step"),
     # -- the runner and the report -----------------------------------------------------------------
     M("aggregate-union", "gpsexp/runner/summary.py",

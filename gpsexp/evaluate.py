@@ -138,11 +138,11 @@ def _checkpoint(client, rlog, iteration: int | None = None) -> tuple[int, dict]:
 class _ModelPolicy:
     """The logged MLflow model's mean action plus the checkpoint's noise: act(obs, xi)."""
 
-    def __init__(self, module, std: np.ndarray):
+    def __init__(self, module, std: np.ndarray, dO: int):
         import torch
 
         self.module, self.std, self.torch = module, np.asarray(std, dtype=np.float64), torch
-        self.dU, self.cov = len(self.std), np.diag(self.std ** 2)
+        self.dO, self.dU, self.cov = int(dO), len(self.std), np.diag(self.std ** 2)
 
     def mean(self, obs: np.ndarray) -> np.ndarray:
         """Mean actions for obs (dO,) -> (1, dU), or (..., dO) -> (..., dU)."""
@@ -182,13 +182,12 @@ def load_policy(ckpt: dict, model_uri: str | None = None, tracking_uri: str | No
             module = mlflow.pytorch.load_model(model_uri)
     except Exception as exc:
         raise EvalError(f"run={model_uri}: cannot load the model ({str(exc).splitlines()[0][:200]})") from None
-    model = _ModelPolicy(module, np.exp(np.asarray(arrays["log_std"], dtype=np.float64)))
     cfg = ckpt["policy_config"]
-    if cfg.get("clock"):  # a clocked network's model takes the observation and the clock features
+    model = _ModelPolicy(module, np.exp(np.asarray(arrays["log_std"], dtype=np.float64)), net.dO)
+    if net.clock:  # a clocked network's model takes the observation and the clock features
         from gpsexp.policy.clock import ClockedPolicy
 
-        model.dO = int(cfg["dO"])
-        return ClockedPolicy(model, int(cfg["horizon"]), int(cfg["clock"]))
+        return ClockedPolicy(model, int(cfg["horizon"]), net.clock)
     return model
 
 

@@ -191,8 +191,12 @@ class PolicySearch(Configured):
         the newest DART rollouts and DAgger states at every step, their earlier ones (o = 1, 2, ...
         iterations old) as the earlier samples, at steps o % s, o % s + s, ... weighted s."""
         s = self.augment_stride
+
+        def strided(o):  # the o-th older iteration's steps and weight (its total weight unchanged)
+            return slice(o % s, None, s), float(s)
+
         parts = [(batch.X, slice(None), 1.0, False)]
-        parts += [(Xh, slice(o % s, None, s), float(s), False) for o, Xh in enumerate(self.history[m])]
+        parts += [(Xh, *strided(o), False) for o, Xh in enumerate(self.history[m])]
         pt = self.cfg.perturb
         if pt.copies:  # around this iteration's and the earlier iterations' sample states alike
             parts += [(Xc, ts, w, False) for i, (X, ts, w, _) in enumerate(list(parts))
@@ -200,8 +204,7 @@ class PolicySearch(Configured):
                                                  spawn(self.seed_rng, PERTURB_NOISE, self.iteration, m, i))]
         phase = self.cfg.dagger.label == "phase"
         for kept, ph in ((self.dart_states[m], False), (self.dagger_states[m], phase)):
-            parts += [(X, slice(None) if o == 0 else slice(o % s, None, s), 1.0 if o == 0 else float(s), ph)
-                      for o, X in enumerate(kept)]
+            parts += [(X, *((slice(None), 1.0) if o == 0 else strided(o)), ph) for o, X in enumerate(kept)]
         return parts
 
     def inputs(self, X: np.ndarray, ts) -> np.ndarray:

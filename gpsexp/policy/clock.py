@@ -37,7 +37,7 @@ def policy_inputs(O: np.ndarray, steps, horizon: int, n: int) -> np.ndarray:
 
 class ClockedPolicy:
     """A policy of observations and the step, around ``inner`` (a NumpyPolicy or anything with
-    ``mean(inputs)``, ``act(inputs, xi)``, ``std``, ``cov``, ``dU``) whose inputs are
+    ``mean(inputs)``, ``act(inputs, xi)``, ``dO`` (the inputs), ``dU``, ``std``, ``cov``) whose inputs are
     ``policy_inputs``: ``mean(O)`` for O (..., T, dO) over the whole horizon, ``mean_at(O, steps)``
     at given steps, ``act_at(t, obs, xi)`` for one observation (dO,) at step t."""
 
@@ -46,7 +46,7 @@ class ClockedPolicy:
     def __init__(self, inner, horizon: int, n: int):
         self.inner, self.horizon, self.n = inner, int(horizon), int(n)
         self.F = clock_features(np.arange(self.horizon), self.horizon, self.n)
-        self.dO = int(inner.dO) - 2 * self.n if hasattr(inner, "dO") else None
+        self.dO = int(inner.dO) - 2 * self.n  # the observation's size (the inner network's inputs less the clock)
         self.dU, self.std, self.cov = inner.dU, inner.std, inner.cov
 
     def mean(self, obs) -> np.ndarray:

@@ -16,7 +16,7 @@ def make_network(p: PolicyConfig, dO: int, dU: int, seed: int, horizon: int | No
     a horizon of ``horizon`` steps (``gpsexp.policy.clock``)."""
     from gpsexp.policy.mlp import GaussianMLP
 
-    n = int(getattr(p, "clock", 0) or 0)
+    n = int(p.clock)
     return GaussianMLP(dO + 2 * n, dU, hidden=tuple(p.hidden), activation=p.activation, init_std=p.init_std,
                        seed=seed, clock=n, horizon=horizon)
 
