@@ -6,6 +6,9 @@ x0, init_var 1), the dynamics a stable, noisy, slightly time-varying discretized
 system, the cost a quadratic target-reaching cost; epsilon = 0.2 T, eta0 = 1.
 
     python benchmarks/bench_lqg.py            # table of medians (ms) after warm-up
+    python benchmarks/bench_lqg.py --reference DIR   # (or $GPS_REFERENCE) the public reference's own
+        # update on the same (100, 26, 7) problems in this process, single-threaded: one cold step
+        # (eta0 = 1) and a sequence of steps that carry their eta as a run does; ratios and passes
     python benchmarks/bench_lqg.py --vs 15cdd1f [--rounds 3]
         # kl_step on (T, dX, dU) = (100, 26, 7), this worktree's gpsexp against revision 15cdd1f's
         # (the last before the policy term and the feedback coordinates), alternating child
@@ -196,6 +199,71 @@ def kl_step_median_ms(reps: int = 101, shape=(100, 26, 7), clock=time.thread_tim
     return float(np.median(_times_ms(lambda: trajopt.kl_step(prev, dyn, cost, eps, eta=1.0), reps, clock)))
 
 
+def sequence(steps: int = 20, shape=(100, 26, 7), seed: int = 1):
+    """A run-like sequence of KL steps on one system: step i's problem is the previous step's
+    controller, the dynamics refitted (Fm and fv perturbed by 1% noise) and epsilon = 0.2 T times
+    a step multiplier in [0.5, 2]; yields (prev, dyn, cost, epsilon) with prev from our own chain
+    (both sides solve the same problems; each carries its own eta, and ours its slope)."""
+    T, dX, dU = shape
+    prev, dyn0, cost = make_problem(T, dX, dU)
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(steps):
+        dyn = LinearGaussianDynamics(dyn0.Fm * (1 + 0.01 * rng.standard_normal(dyn0.Fm.shape)),
+                                     dyn0.fv + 0.01 * rng.standard_normal(dyn0.fv.shape) * np.abs(dyn0.fv),
+                                     dyn0.cov, dyn0.x0mu, dyn0.x0cov)
+        eps = 0.2 * T * float(np.exp(rng.uniform(np.log(0.5), np.log(2.0))))
+        out.append((prev, dyn, cost, eps))
+        prev = trajopt.kl_step(prev, dyn, cost, eps).ctrl
+    return out
+
+
+def against_reference(path: str, reps: int = 15) -> None:
+    """Our kl_step and the public reference's update (benchmarks/reference.py) on the same
+    problems in this process, in thread CPU time: one cold step (T, dX, dU) = (100, 26, 7),
+    epsilon 0.2 T, eta0 = 1 (medians over ``reps`` alternating calls), and the ``sequence`` with
+    each side carrying its eta from step to step (total time over the sequence, median of 3)."""
+    import reference
+
+    ref = reference.reference_update(path)
+    prev, dyn, cost = make_problem(100, 26, 7)
+    eps = 0.2 * 100
+    res = trajopt.kl_step(prev, dyn, cost, eps, eta=1.0)
+    K, k, cov, r_eta, r_passes = ref(prev, dyn, cost, eps, 1.0)
+    ours_t, ref_t = [], []
+    for _ in range(reps):
+        t0 = time.thread_time()
+        trajopt.kl_step(prev, dyn, cost, eps, eta=1.0)
+        ours_t.append(time.thread_time() - t0)
+        t0 = time.thread_time()
+        ref(prev, dyn, cost, eps, 1.0)
+        ref_t.append(time.thread_time() - t0)
+    o, r = 1e3 * np.median(ours_t), 1e3 * np.median(ref_t)
+    print(f"cold kl_step (100, 26, 7), eps 0.2 T, eta0 1: ours {o:.2f} ms ({res.iterations} passes, eta "
+          f"{res.eta:.4g}, KL/eps {res.kl / eps:.3f}) | reference {r:.1f} ms ({r_passes} passes, eta {r_eta:.4g})"
+          f" | ratio {r / o:.1f}x")
+    seq = sequence()
+    tot = {"ours": [], "reference": []}
+    passes = {"ours": 0, "reference": 0}
+    for rnd in range(3):
+        for side in ("ours", "reference"):
+            eta, slope, n, t = 1.0, None, 0, 0.0
+            for p, d, c, e in seq:
+                t0 = time.thread_time()
+                if side == "ours":
+                    out = trajopt.kl_step(p, d, c, e, eta, slope=slope)
+                    eta, slope, n = out.eta, out.slope, n + out.iterations
+                else:
+                    *_, eta, m = ref(p, d, c, e, eta)
+                    n += m
+                t += time.thread_time() - t0
+            tot[side].append(t)
+            passes[side] = n
+    o, r = (1e3 * np.median(tot[s]) / len(seq) for s in ("ours", "reference"))
+    print(f"sequence of {len(seq)} steps carrying eta: ours {o:.2f} ms per step ({passes['ours'] / len(seq):.2f} "
+          f"passes) | reference {r:.1f} ms per step ({passes['reference'] / len(seq):.2f} passes) | ratio {r / o:.1f}x")
+
+
 def compare(rev: str, rounds: int = 3) -> None:
     """kl_step on (100, 26, 7): this worktree's gpsexp against revision ``rev``'s, in alternating
     child processes (the same problem, built by this script)."""
@@ -228,6 +296,15 @@ def main() -> None:
         if want and not os.path.abspath(gpsexp.__file__).startswith(os.path.abspath(want)):
             raise SystemExit(f"imported gpsexp from {gpsexp.__file__}, not {want}")
         print(f"{kl_step_median_ms():.4f}")
+        return
+    if "--reference" in sys.argv or os.environ.get("GPS_REFERENCE"):
+        import reference
+
+        path = reference.reference_path()
+        if path is None:
+            raise SystemExit("--reference DIR / $GPS_REFERENCE: not a checkout's python folder (needs gps/algorithm); "
+                             "fetch github:cbfinn/gps and point at its python/")
+        against_reference(path)
         return
     if "--vs" in sys.argv:
         i = sys.argv.index("--vs")

@@ -232,8 +232,7 @@ def run_task(name: str, iters: int, heldout: int, ref_iters: int, prior_over: di
         c2 = _cpu()
         prior.update(batch.X, batch.U)
         c3 = _cpu()
-        dyn = dynmod.fit(batch.X, batch.U, prior=prior, regularization=lt.cfg["regularization"],
-                         window=lt.fit_window)
+        dyn = prior.fit_dynamics(batch.X, batch.U, lt.cfg.regularization)
         c4 = _cpu()
         lt.adapt(dyn, cost)
         lt.update(dyn, cost)

@@ -8,7 +8,8 @@ monotonically in eta, so :func:`kl_step` finds eta by a safeguarded root search 
 nu = log(eta): a bracket [nu_lo, nu_hi] with KL(nu_lo) > epsilon (or Quu not PD at nu_lo) and
 KL(nu_hi) < epsilon, and interpolation of y = log KL as a function of nu (nearly linear:
 KL ~ 1/eta^2 for large eta) -- inverse quadratic through three points, secant through two,
-an assumed slope of -1 from one -- with bisection whenever the interpolant leaves the bracket;
+an assumed slope from one (the caller's ``slope``, the slope a previous step measured, else -1) --
+with bisection whenever the interpolant leaves the bracket;
 before the root is bracketed, extrapolation along the latest secant. Every pass is solved in the
 previous controller's feedback coordinates v = u - K_prev x (``_Problem``): the same solution,
 without the cancellation that an unstable closed loop amplifies over a long horizon.
@@ -74,7 +75,9 @@ class StepResult:
     converged: True if |kl - epsilon| <= rtol*epsilon, or kl < epsilon at eta_min, or kl < epsilon
     at (within nu_tol above) the smallest eta with every Quu_t PD; epsilon: the constraint;
     mu, sigma: ctrl's state-action marginals under dyn (T, n), (T, n, n);
-    trace: ((eta, kl), ...) per backward pass, kl = inf where Quu was not PD.
+    trace: ((eta, kl), ...) per backward pass, kl = inf where Quu was not PD;
+    slope: d log KL / d log eta measured by the search (the secant of the two passes nearest the
+    accepted one), else the slope the call was given: carry it with eta to the next call.
     """
 
     ctrl: LinearGaussianController
@@ -86,6 +89,7 @@ class StepResult:
     mu: np.ndarray
     sigma: np.ndarray
     trace: tuple
+    slope: float = -1.0
 
 
 class _Problem:
@@ -193,11 +197,11 @@ class _Dyn:
     x0cov: np.ndarray
 
 
-def _interpolate(points, target: float):
+def _interpolate(points, target: float, slope: float = -1.0):
     """nu where y = log KL reaches target, from the (up to 3) (nu, y) points nearest to it.
 
     Three points: inverse quadratic interpolation nu(y); two: secant; one (or degenerate
-    points): an assumed slope d log KL / d log eta = -1. The caller safeguards the result.
+    points): the assumed slope d log KL / d log eta. The caller safeguards the result.
     """
     pts = sorted(points, key=lambda p: abs(p[1] - target))[:3]
     if len(pts) == 3:
@@ -209,26 +213,42 @@ def _interpolate(points, target: float):
             if np.isfinite(nu):
                 return nu
         pts = pts[:2]
-    return _line(pts[0], pts[-1], target)
+    return _line(pts[0], pts[-1], target, slope)
 
 
-def _line(a, b, target: float) -> float:
+# the assumed slope d log KL / d log eta is kept in this range (KL ~ 1/eta^2 for large eta, and
+# flattens towards the unconstrained optimum)
+_SLOPE_RANGE = (-2.5, -0.25)
+
+
+def _line(a, b, target: float, slope: float = -1.0) -> float:
     """nu where y = log KL reaches target along the secant through (nu, y) points a and b,
     anchored at a; with a flat or increasing secant (KL must decrease in eta), or a = b, the
-    assumed slope d log KL / d log eta = -1 from a."""
+    assumed ``slope`` d log KL / d log eta from a."""
     (x0, y0), (x1, y1) = a, b
     if x0 != x1:
-        slope = (y1 - y0) / (x1 - x0)
-        if slope < -1e-3:
-            return x0 + (target - y0) / slope
-    return x0 + (y0 - target)
+        secant = (y1 - y0) / (x1 - x0)
+        if secant < -1e-3:
+            return x0 + (target - y0) / secant
+    return x0 + (target - y0) / slope
+
+
+def _measured_slope(points, nu: float, given: float) -> float:
+    """The secant slope of log KL in nu between the two (nu, y) points nearest ``nu`` (the accepted
+    pass), clipped to _SLOPE_RANGE; ``given`` if fewer than two points or a flat secant."""
+    pts = sorted(points, key=lambda p: abs(p[0] - nu))[:2]
+    if len(pts) == 2 and pts[0][0] != pts[1][0]:
+        secant = (pts[1][1] - pts[0][1]) / (pts[1][0] - pts[0][0])
+        if secant < -1e-3:
+            return float(np.clip(secant, *_SLOPE_RANGE))
+    return given
 
 
 def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: QuadraticCost,
             epsilon: float, eta: float | None = None, *, eta_min: float = 1e-8,
             eta_max: float = 1e16, rtol: float = 0.1, max_iterations: int = 50,
             max_log_step: float = 5.0, nu_tol: float = 0.1,
-            policy: lqg.PolicyTerm | None = None) -> StepResult:
+            policy: lqg.PolicyTerm | None = None, slope: float | None = None) -> StepResult:
     """Solve min E[l] s.t. KL(p || prev) <= epsilon (Section 3.1) by a dual search on nu = log eta.
 
     With a ``policy`` term (Appendix A) the objective is E[l] + sum_t lambda_t
@@ -238,7 +258,8 @@ def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: Q
 
     prev: the previous controller p_prev(u|x); dyn, cost: the shared linear-Gaussian dynamics and
     quadratic cost; epsilon: the KL bound, total over all T steps; eta: starting dual variable
-    (carried over between iterations), default 1. Accepts |KL - epsilon| <= rtol*epsilon; or
+    (carried over between iterations), default 1; slope: d log KL / d log eta assumed for the first
+    extrapolation (carry the previous result's ``slope``), default -1, kept in [-2.5, -0.25]. Accepts |KL - epsilon| <= rtol*epsilon; or
     KL < epsilon at eta_min (the constraint is inactive); or KL < epsilon within nu_tol (in log eta)
     of an eta where some Quu_t is not PD (eta raised just enough to make every Quu_t PD).
     Steps in nu are capped at max_log_step while the root is not yet bracketed. If the search does
@@ -255,6 +276,11 @@ def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: Q
         raise ValueError(f"rtol: must be in (0, 1), got {rtol!r}")
     if int(max_iterations) < 1:
         raise ValueError(f"max_iterations: must be >= 1, got {max_iterations!r}")
+    if slope is None:
+        slope = -1.0
+    elif not (np.isfinite(slope) and slope < 0):
+        raise ValueError(f"slope: must be a finite negative number (d log KL / d log eta), got {slope!r}")
+    slope = float(np.clip(slope, *_SLOPE_RANGE))
     lqg._check_compatible(dyn, cost, prev)
     lqg._check_policy(dyn, policy)
 
@@ -302,14 +328,17 @@ def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: Q
         points.append((nu, np.log(max(kl, 1e-300))))
         if lo is not None and hi is not None and hi - lo < 1e-9:
             break  # bracket collapsed (KL jumps across epsilon)
-        nu = _next_nu(points, target, lo, hi, nu, nu_min, nu_max, max_log_step)
+        nu = _next_nu(points, target, lo, hi, nu, nu_min, nu_max, max_log_step, slope)
     converged = accepted is not None
     nu, sol = accepted if converged else best
+    if sol[-1] > 0:
+        points.append((nu, np.log(sol[-1])))
+    slope = _measured_slope(list(dict(points).items()), nu, slope)
     K, k, cov, chol, mu, sigma, kl = problem.original(sol)
     ctrl = LinearGaussianController(K, k, cov, _chol=chol)
     return StepResult(ctrl=ctrl, eta=float(np.exp(nu)), kl=kl, iterations=len(trace),
                       converged=converged, epsilon=epsilon, mu=mu, sigma=sigma,
-                      trace=tuple(trace))
+                      trace=tuple(trace), slope=slope)
 
 
 def _better(kl: float, kl_best: float, epsilon: float) -> bool:
@@ -319,19 +348,19 @@ def _better(kl: float, kl_best: float, epsilon: float) -> bool:
     return kl_best > epsilon and kl < kl_best
 
 
-def _next_nu(points, target, lo, hi, nu, nu_min, nu_max, max_log_step) -> float:
+def _next_nu(points, target, lo, hi, nu, nu_min, nu_max, max_log_step, slope=-1.0) -> float:
     """Interpolated next nu, safeguarded by the bracket (bisection if it falls outside).
 
     Not yet bracketed: extrapolated along the secant of the two latest points (``_line``), not
     interpolated: a three-point fit extrapolated beyond its points often turned back, and the
     0.1 floor then crept towards the root in steps of 0.1 (30-50 backward passes)."""
     if lo is not None and hi is not None:
-        cand = _interpolate(points, target)
+        cand = _interpolate(points, target, slope)
         gap = hi - lo
         if not (lo + 0.01 * gap < cand < hi - 0.01 * gap):
             cand = 0.5 * (lo + hi)
         return cand
-    cand = _line(points[-1], points[-2 if len(points) > 1 else -1], target)
+    cand = _line(points[-1], points[-2 if len(points) > 1 else -1], target, slope)
     if hi is None:  # need larger eta than lo
         cand = min(max(cand, lo + 0.1), lo + max_log_step)
         return min(cand, nu_max)

@@ -66,6 +66,19 @@ def test_state_dict_round_trip_continues_identically(reach):
     np.testing.assert_array_equal(a.trajs[0].ctrl.K, b.trajs[0].ctrl.K)
     np.testing.assert_array_equal(a.trajs[0].ctrl.cov, b.trajs[0].ctrl.cov)
     assert a.trajs[0].step_mult == b.trajs[0].step_mult and a.iteration == b.iteration
+    assert a.trajs[0].slope == b.trajs[0].slope != -1.0  # the dual search's carried slope, measured
+
+
+def test_a_checkpoint_without_the_carried_slope_loads_with_the_default(reach):
+    a = LQR(reach, ALGO, {"name": "none"}, samples=3, rng=np.random.default_rng(5))
+    a.iterate()
+    state = pickle.loads(pickle.dumps(a.state_dict()))
+    for traj in state["trajs"]:
+        del traj["slope"]
+    b = LQR(reach, ALGO, {"name": "none"}, samples=3, rng=np.random.default_rng(5))
+    b.load_state_dict(state)
+    assert [t.slope for t in b.trajs] == [-1.0] * len(b.trajs)
+    assert np.isfinite(b.iterate().metrics["cost"])
 
 
 # ----------------------------------------------------------------------------- step adaptation

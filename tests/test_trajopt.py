@@ -342,6 +342,38 @@ def test_kl_step_validates_arguments():
         trajopt.kl_step(prev, dyn, cost, 1.0, max_iterations=0)
     with pytest.raises(ValueError, match=r"rtol: must be in \(0, 1\)"):
         trajopt.kl_step(prev, dyn, cost, 1.0, rtol=1.5)
+    with pytest.raises(ValueError, match=r"slope: must be a finite negative number .*, got 0.5"):
+        trajopt.kl_step(prev, dyn, cost, 1.0, slope=0.5)
+
+
+class _PowerLaw(trajopt._Problem):
+    """A problem whose KL is exactly exp(a) eta^b (the solve's controller is the real one at eta):
+    the search's measured slope must be b."""
+    a, b = 3.0, -1.6
+
+    def solve(self, nu):
+        sol = super().solve(nu)
+        return (*sol[:-1], float(np.exp(self.a + self.b * nu)))
+
+
+def test_kl_step_measures_the_slope_and_a_carried_slope_saves_a_pass(monkeypatch):
+    """The returned slope is d log KL / d log eta of the passes nearest the root (exactly b on a power
+    law); carried to the next call, the first extrapolation lands on the root: 2 passes where the
+    default slope -1 needs 3."""
+    monkeypatch.setattr(trajopt, "_Problem", _PowerLaw)
+    prev, dyn, cost = problem(seed=5, T=6)
+    eps = float(np.exp(_PowerLaw.a + _PowerLaw.b * np.log(2.0)))  # the root at eta = 2
+    first = trajopt.kl_step(prev, dyn, cost, eps, eta=0.2)
+    assert first.converged and first.slope == pytest.approx(_PowerLaw.b, rel=1e-9)
+    cold = trajopt.kl_step(prev, dyn, cost, eps, eta=20.0)
+    warm = trajopt.kl_step(prev, dyn, cost, eps, eta=20.0, slope=first.slope)
+    assert cold.iterations == 3 and warm.iterations == 2
+    assert warm.eta == pytest.approx(2.0, rel=1e-9)
+    one = trajopt.kl_step(prev, dyn, cost, eps, eta=2.0, slope=-0.7)  # accepted at once: nothing measured
+    assert one.iterations == 1 and one.slope == -0.7
+    steep = trajopt.kl_step(prev, dyn, cost, eps, eta=2.0 * np.e, slope=-40.0)  # clipped to -2.5
+    # KL(2e) = eps e^-1.6 below eps: the second pass at nu - 1.6 / 2.5, by the clipped slope
+    assert steep.trace[1][0] == pytest.approx(2.0 * np.e * np.exp(-1.6 / 2.5), rel=1e-9)
 
 
 # ----------------------------------------------------------------------------- laplace cost, adapt_step

@@ -114,6 +114,7 @@ class LocalTrajectory:
         self.prior = build_prior(prior_cfg, spawn(rng, DYNAMICS_PRIOR, m))
         self.ctrl = task.init_controller(self.cond)
         self.eta = float(cfg.init_eta)
+        self.slope = -1.0  # d log KL / d log eta of the last step: the dual search's first extrapolation
         self.step_mult = 1.0
         self.prev: _Model | None = None
 
@@ -205,7 +206,7 @@ class LocalTrajectory:
         cfg = self.cfg
         anchor = self.ctrl if anchor is None else anchor
         return trajopt.kl_step(anchor, dyn, cost, self.epsilon, self.eta, eta_min=cfg.eta_min,
-                               eta_max=cfg.eta_max, policy=policy)
+                               eta_max=cfg.eta_max, policy=policy, slope=self.slope)
 
     def commit(self, res: trajopt.StepResult, dyn: LinearGaussianDynamics, cost: QuadraticCost,
                policy: lqg.PolicyTerm | None = None, anchor: LinearGaussianController | None = None) -> None:
@@ -217,11 +218,11 @@ class LocalTrajectory:
         with np.errstate(over="ignore", invalid="ignore"):  # non-finite: adapt() handles it
             J_pred = trajectory_objective(res.ctrl, dyn, cost, policy, marginals=(res.mu, res.sigma))
         self.prev = _Model(anchor, dyn, cost, J_pred, policy)
-        self.ctrl, self.eta = res.ctrl, res.eta
+        self.ctrl, self.eta, self.slope = res.ctrl, res.eta, res.slope
 
     # -- checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return {"ctrl": self.ctrl.state_dict(), "eta": self.eta, "step_mult": self.step_mult,
+        return {"ctrl": self.ctrl.state_dict(), "eta": self.eta, "slope": self.slope, "step_mult": self.step_mult,
                 "prev": None if self.prev is None else self.prev.state_dict(),
                 "prior": self.prior.state_dict(),
                 "noise_rng": self.noise_rng.bit_generator.state}
@@ -229,6 +230,7 @@ class LocalTrajectory:
     def load_state_dict(self, d: dict) -> None:
         self.ctrl = LinearGaussianController.from_state_dict(d["ctrl"])
         self.eta = float(d["eta"])
+        self.slope = float(d.get("slope", -1.0))  # checkpoints written before the slope was carried: -1
         self.step_mult = float(d["step_mult"])
         self.prev = None if d["prev"] is None else _Model.from_state_dict(d["prev"])
         if d["prior"]:

@@ -16,8 +16,10 @@ log-likelihood sum_n w_n log p(y_n) / W after each M-step (index 0: the initiali
 
 Speed: an EM iteration is one E-step and one M-step, both with BLAS-3 calls and O(P D^2)
 work per cluster (P points): the E-step multiplies the shifted points by the K inverse
-Cholesky factors side by side (one (P, D) x (D, K D) GEMM per chunk of points; K separate
-GEMMs are 2.5-9x slower in OpenBLAS at D = 26-119, triangular solves slower still), the
+Cholesky factors side by side (per chunk of points one GEMM per column block of the factors, each
+with only the rows above the block's end, where the upper-triangular factors are not zero: at
+D = 119 60% of a full (P, D) x (D, K D) GEMM; K separate GEMMs are 2.5-9x slower in OpenBLAS at
+D = 26-119, triangular solves slower still), the
 M-step forms each cluster's centred scatter from only the points whose
 responsibility is not flushed (< 1e-12 -> 0; at D = 119 about 90% of the pairs), so its cost
 falls with the overlap of the clusters.
@@ -66,6 +68,18 @@ def _standardize(Y: np.ndarray, w: np.ndarray):
     scale = np.sqrt((w @ (Y - mean) ** 2) / w.sum())
     scale = np.where(scale > 0, scale, 1.0)
     return (Y - mean) / scale, mean, scale
+
+
+# column blocks of the inverse Cholesky factors in the E-step: about this wide (the zeros below
+# each block's last row are left out of its GEMM: at D = 119, 5 blocks do 60% of the flops)
+_BLOCK_WIDTH = 24
+
+
+def _column_blocks(D: int) -> list[tuple[int, int]]:
+    """[(a, b), ...]: D columns in about D / _BLOCK_WIDTH contiguous blocks of near-equal width."""
+    B = max(1, round(D / _BLOCK_WIDTH))
+    edges = np.linspace(0, D, B + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
 
 def _as_rng(rng) -> np.random.Generator:
@@ -121,8 +135,9 @@ class GMM:
         self.converged = False
         self.warm_started = False
         self.max_reseeds_per_cluster = 1
-        self._prec = None  # (K, D, D) Sigma_k^-1
-        self._chol = None  # K inverse Cholesky factors c_k^-1 (Sigma_k = c_k^T c_k, c_k upper)
+        self._prec = None  # (K, D, D) Sigma_k^-1, computed when needed (_precisions)
+        self._cinv = None  # (K, D, D) inverse Cholesky factors c_k^-1 (Sigma_k = c_k^T c_k, c_k upper)
+        self._blocks = None  # their column blocks for the E-step (_factor)
         self._logdet = None
         self._shift = None
         self._phi_buffer = None  # features of the last fit (``gmm_stats.quadratic_features``), reused
@@ -155,29 +170,45 @@ class GMM:
         return self
 
     def _factor(self) -> None:
-        """Cholesky factor, precision and log-determinant of every cluster (LAPACK per cluster)."""
+        """Cholesky factor and log-determinant of every cluster (LAPACK per cluster), and the
+        inverse factors by column blocks for the E-step (``_log_joint``); the precisions
+        Sigma_k^-1 = c_k^-1 c_k^-T only when asked for (``_precisions``)."""
         K, D = self.mu.shape
-        prec = np.empty((K, D, D))
         logdet = np.empty(K)
-        chol = np.empty((D, K * D))  # [c_1^-1 ... c_K^-1] side by side, for one GEMM
+        cinv = np.empty((K, D, D))
         for k in range(K):
             c, info = _potrf(self.sigma[k], lower=0, clean=1)  # Sigma_k = c^T c, c upper (Fortran)
             if info != 0:
                 raise ValueError(f"sigma: covariance of cluster {k} is not positive definite")
             logdet[k] = 2.0 * np.log(np.diagonal(c)).sum()
-            inv, info = _potri(c, lower=0)
+            u, info = _trtri(c, lower=0)
             if info != 0:  # pragma: no cover
                 raise ValueError(f"sigma: covariance of cluster {k} is singular")
-            # potrf(clean=1) zeroed the strict lower triangle and potri leaves it alone
-            prec[k] = inv + inv.T
-            prec[k].flat[:: D + 1] *= 0.5
-            cinv, info = _trtri(c, lower=0)
-            if info != 0:  # pragma: no cover
-                raise ValueError(f"sigma: covariance of cluster {k} is singular")
-            chol[:, k * D:(k + 1) * D] = np.triu(cinv)
-        self._prec = prec
+            cinv[k] = np.triu(u)
+        self._cinv = cinv
+        self._prec = None
         self._logdet = logdet
-        self._chol = chol  # (D, K D): c_k^-1 (upper) in columns k D .. (k+1) D - 1
+        # column block b of every c_k^-1 is zero below row e_b: its rows 0 .. e_b - 1 only, the K
+        # clusters side by side, (e_b, K w_b)
+        self._blocks = [(a, b, np.ascontiguousarray(cinv[:, :b, a:b].transpose(1, 0, 2)).reshape(b, -1))
+                        for a, b in _column_blocks(D)]
+
+    def _precisions(self) -> np.ndarray:
+        """Sigma_k^-1 (K, D, D) from the inverse factors (computed once per ``_factor``)."""
+        if self._prec is None:
+            prec = self._cinv @ np.swapaxes(self._cinv, 1, 2)
+            self._prec = 0.5 * (prec + np.swapaxes(prec, 1, 2))
+        return self._prec
+
+    def _penalty_trace(self, Psi: np.ndarray) -> float:
+        """sum_k tr(Psi Sigma_k^-1) = sum_k <c_k^-1, Psi c_k^-1> (Frobenius): one GEMM of Psi with
+        the K inverse factors side by side, no precisions; Psi = c I (nu = 0): c sum_k |c_k^-1|_F^2."""
+        U = self._cinv
+        if self.shrinkage == 0:
+            return float(Psi[0, 0] * np.einsum("kij,kij->", U, U))
+        K, D, _ = U.shape
+        Ut = np.ascontiguousarray(U.transpose(1, 0, 2)).reshape(D, K * D)
+        return float(np.einsum("ij,ij->", Ut, Psi @ Ut))
 
     def _require_fitted(self) -> None:
         if self.mu is None:
@@ -201,20 +232,23 @@ class GMM:
         with np.errstate(divide="ignore"):
             logpi = np.log(self.pi)
         const = logpi - 0.5 * (D * _LOG2PI + self._logdet)
-        C = self._chol
-        # [c_1^-1 ... c_K^-1; -mu_1^T c_1^-1 ... -mu_K^T c_K^-1] (D + 1, K D): the product with
-        # the points augmented by a 1 gives y^T c_k^-1 - mu_k^T c_k^-1 in one GEMM.
-        Ca = np.empty((D + 1, K * D))
-        Ca[:D] = C
-        Ca[D] = -np.einsum("kd,dke->ke", muc, C.reshape(D, K, D)).reshape(-1)
-        logj = np.empty((P, K))
+        # per column block: [-mu_k^T c_k^-1; c_k^-1 rows 0 .. b-1] side by side (b + 1, K w): the
+        # product with the points led by a 1 gives that block of y^T c_k^-1 - mu_k^T c_k^-1
+        blocks = []
+        for a, b, C in self._blocks:
+            Ca = np.empty((b + 1, C.shape[1]))
+            Ca[1:] = C
+            Ca[0] = -np.einsum("kd,dkw->kw", muc[:, :b], C.reshape(b, K, b - a)).reshape(-1)
+            blocks.append((a, b, Ca))
+        logj = np.zeros((P, K))
         step = max(1, st.CHUNK // (K * D))
         Ya = np.ones((min(step, P), D + 1))
         for s in range(0, P, step):
             n = min(step, P - s)
-            Ya[:n, :D] = Yc[s:s + n]
-            Z = (Ya[:n] @ Ca).reshape(n, K, D)
-            logj[s:s + n] = np.einsum("pkd,pkd->pk", Z, Z)
+            Ya[:n, 1:] = Yc[s:s + n]
+            for a, b, Ca in blocks:
+                Z = (Ya[:n, :b + 1] @ Ca).reshape(n, K, b - a)
+                logj[s:s + n] += np.einsum("pkd,pkd->pk", Z, Z)
         logj *= -0.5
         logj += const
         return logj
@@ -229,7 +263,7 @@ class GMM:
         K, D = self.mu.shape
         F = Phi.shape[0]
         muc = self.mu - self._shift
-        prec = self._prec
+        prec = self._precisions()
         v = ymax + np.abs(muc)
         bound = np.sqrt(F) * np.finfo(float).eps * np.einsum("ki,kij,kj->k", v, np.abs(prec), v)
         if not np.all(bound <= st.FEATURE_MAHA_TOL):
@@ -246,19 +280,23 @@ class GMM:
         L[dead] = -np.inf
         return L
 
-    def _pass_features(self, Yc: np.ndarray, Phi: np.ndarray, ymax: np.ndarray, w=None):
-        """``_pass`` (E-step, then M-step statistics) on the features of the shifted points:
-        (log p(y) (P,), None, (W_k, means, scatters)); the E-step falls back to the factors
-        when the expansion's rounding bound is exceeded (``_log_joint_features``)."""
+    def _e_step_features(self, Yc: np.ndarray, Phi: np.ndarray, ymax: np.ndarray):
+        """E-step on the features of the shifted points: (log p(y) (P,), responsibilities (K, P));
+        it falls back to the factors when the expansion's rounding bound is exceeded
+        (``_log_joint_features``)."""
         L = self._log_joint_features(Phi, ymax)
         if L is None:
             L = np.ascontiguousarray(self._log_joint(Yc).T)
-        logp, R = st.normalize(L, axis=0)
+        return st.normalize(L, axis=0)
+
+    def _stats_features(self, Yc: np.ndarray, Phi: np.ndarray, R: np.ndarray, w=None):
+        """M-step statistics (W_k, means, scatters) from the responsibilities R (K, P) of
+        ``_e_step_features``: on the features or centred, whichever is cheaper."""
         rw = R if w is None else R * w
         K, D = self.mu.shape
         if st.feature_moments_cheaper(D, K, np.count_nonzero(rw) / max(rw.size, 1)):
-            return logp, None, st.cluster_stats_features(Yc, Phi, rw)
-        return logp, None, st.centred_stats(Yc, rw.T)
+            return st.cluster_stats_features(Yc, Phi, rw)
+        return st.centred_stats(Yc, rw.T)
 
     def _pass(self, Yc: np.ndarray, w=None, rw=None, stats=True, resp=False):
         """E-step and/or M-step statistics at shifted points Yc (P, D) (coordinates minus
@@ -311,7 +349,8 @@ class GMM:
         second = (self.sigma + muc[:, :, None] * muc[:, None, :]).reshape(K, D * D)
         m0c = w @ muc
         S = (w @ second).reshape(-1, D, D)
-        S -= m0c[:, :, None] * m0c[:, None, :]
+        for b in range(S.shape[0]):  # in cache, step by step (a broadcast (B, D, D) outer costs 4x)
+            S[b] -= np.outer(m0c[b], m0c[b])
         return m0c + c, S
 
     def inference(self, points, strength: float = 1.0) -> NIW:
@@ -514,14 +553,14 @@ class GMM:
             Phi = st.quadratic_features(Yc, out=buf[:, :P])
             ymax = np.abs(Yc).max(axis=0)
         while True:
-            # one fused sweep: log-likelihood of the current parameters + M-step statistics
+            # the E-step and the objective; the M-step's statistics only if EM goes on
             self._factor()
             if Phi is None:
-                logp, _, stats = self._pass(Yc, w=wv)
+                logp, R = st.normalize(self._log_joint(Yc))
             else:
-                logp, _, stats = self._pass_features(Yc, Phi, ymax, w=wv)
+                logp, R = self._e_step_features(Yc, Phi, ymax)
             ll = float(w @ logp) / Wtot
-            trace = float(np.einsum("ij,kij->", Psi, self._prec))
+            trace = self._penalty_trace(Psi)
             pen = 0.5 * (trace + nu * float(self._logdet.sum())) / Wtot
             F = ll - pen
             self.ll_history.append(ll)
@@ -531,6 +570,10 @@ class GMM:
                 break
             if it >= max_it:
                 break
+            if Phi is None:
+                stats = st.cluster_stats(Yc, R if wv is None else R * wv[:, None])
+            else:
+                stats = self._stats_features(Yc, Phi, R, w=wv)
             self._m_step(stats, Psi)
             Wk = stats[0]
             bad = np.flatnonzero(

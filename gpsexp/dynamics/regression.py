@@ -187,14 +187,23 @@ def niw_covariance(mu_bar: np.ndarray, S_emp: np.ndarray, N, prior: NIW) -> np.n
     m = np.asarray(prior.m, dtype=np.float64).reshape(-1)
     n0 = np.asarray(prior.n0, dtype=np.float64).reshape(-1)
     N = np.asarray(N, dtype=np.float64)
+    T = S_emp.shape[0]
     d = mu_bar - prior.mu0
-    coef = np.sqrt(N * m / (N + m))  # (T,)
-    d *= coef[:, None]
-    Sigma = (N[:, None, None] if N.ndim else N) * S_emp
-    Sigma += prior.Phi
-    Sigma += d[:, :, None] * d[:, None, :]
-    Sigma /= (N + n0)[:, None, None]
-    return symmetrize(Sigma)
+    d *= np.sqrt(N * m / (N + m))[:, None]
+    Nt = np.broadcast_to(N, (T,))
+    half = np.broadcast_to(0.5 / (N + n0), (T,))
+    Phi = np.broadcast_to(prior.Phi, S_emp.shape)
+    # step by step: each step's (D, D) terms stay in cache (broadcast (T, D, D) temporaries of the
+    # outer products cost 2-3x more at the octopus's D = 119)
+    Sigma = np.empty(S_emp.shape)
+    for t in range(T):
+        o = Sigma[t]
+        np.multiply(S_emp[t], Nt[t], out=o)
+        o += Phi[t]
+        o += np.outer(d[t], d[t])
+        o += o.T.copy()  # symmetrized
+        o *= half[t]
+    return Sigma
 
 
 def condition_gaussian(
@@ -225,12 +234,10 @@ def condition_gaussian(
                     f"(smallest eigenvalue {eig:.3g}); increase regularization"
                 ) from None
         raise  # pragma: no cover
-    Linv = np.linalg.solve(L, np.broadcast_to(np.eye(a), L.shape))  # triangular: exact
-    W = Linv @ Spq  # L^-1 Sigma_pq, (T, a, b)
-    FmT = np.swapaxes(Linv, 1, 2) @ W  # Sigma_pp^-1 Sigma_pq
+    FmT = np.linalg.solve(Spp, Spq)  # Sigma_pp^-1 Sigma_pq, (T, a, b) (Sigma_pp PD: checked above)
     Fm = np.swapaxes(FmT, 1, 2)
     fv = mu[:, a:] - np.einsum("tba,ta->tb", Fm, mu[:, :a])
-    cov = _clip_psd(symmetrize(Sqq - np.matmul(np.swapaxes(W, 1, 2), W)))
+    cov = _clip_psd(symmetrize(Sqq - np.matmul(np.swapaxes(Spq, 1, 2), FmT)))
     return Fm, fv, cov
 
 
