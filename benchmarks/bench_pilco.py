@@ -74,11 +74,11 @@ def measure(task_name: str, gp_points: int, evals: int) -> dict:
         K = torch.tensor(c.ctrl.K, dtype=gplib.DTYPE, requires_grad=True)
         k = torch.tensor(c.ctrl.k, dtype=gplib.DTYPE, requires_grad=True)
         e0 = time.process_time()
-        J = trajectory_cost(model, x0, K, k, cov, tgt, W, acfg["process_noise"], acfg["checkpoint_steps"])[0]
+        J = trajectory_cost(model, x0, K, k, cov, tgt, W, acfg.process_noise, acfg.checkpoint_steps)[0]
         J.backward()
         times.append(time.process_time() - e0)
     ev = float(np.median(times))
-    n_eval = acfg["policy_maxiter"] + 1
+    n_eval = acfg.policy_maxiter + 1
     return {"task": task_name, "T": task.T, "dX": task.dX, "dU": task.dU, "n": model.X.shape[0],
             "sample_s": c1 - c0, "fit_s": c2 - c1, "eval_s": ev, "step_ms": ev / (task.T - 1) * 1e3,
             "n_eval": n_eval, "iter_s": (c1 - c0) + (c2 - c1) + n_eval * ev}

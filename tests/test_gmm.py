@@ -61,13 +61,17 @@ def test_logpdf_and_responsibilities_match_direct():
     np.testing.assert_allclose(g.responsibilities(Q), comp / comp.sum(1, keepdims=True), atol=1e-10)
 
 
-def test_chunked_stacked_estep_matches_direct(monkeypatch):
-    """The E-step's one GEMM over all clusters, split into several point chunks, equals the
-    per-cluster density of scipy at D = 40 with clusters far from the mixture's mean."""
+@pytest.mark.parametrize("D", [40, 119])
+def test_chunked_stacked_estep_matches_direct(monkeypatch, D):
+    """The E-step's GEMMs over all clusters (by column blocks of the triangular factors: 2 at D =
+    40, 5 at the octopus's D = 119), split into several point chunks, equal the per-cluster
+    density of scipy with clusters far from the mixture's mean."""
     import gpsexp.dynamics.gmm_stats as gmm_mod
+    from gpsexp.dynamics.gmm import _column_blocks
 
+    assert len(_column_blocks(D)) == {40: 2, 119: 5}[D]
     rng = np.random.default_rng(11)
-    K, D = 4, 40
+    K = 4
     mu = rng.normal(size=(K, D)) * 5.0
     A = rng.normal(size=(K, D, D)) / np.sqrt(D)
     sigma = A @ np.swapaxes(A, 1, 2) + 0.05 * np.eye(D)
@@ -453,6 +457,22 @@ def test_em_equals_dense_reference(nu):
     np.testing.assert_allclose(g.pi, pi, rtol=1e-9)
     np.testing.assert_allclose(g.ll_history, lls, rtol=1e-11)
     _assert_monotone(g.objective_history)
+
+
+@pytest.mark.parametrize("nu", [0.0, 3.0])
+def test_objective_equals_its_definition_at_the_final_parameters(nu):
+    """objective_history[-1] = sum_n log p(y_n) / W - [sum_k tr(Psi Sigma_k^-1) + nu log|Sigma_k|] / 2W
+    at the fitted parameters, the trace from explicit inverses (the fit takes it from the inverse
+    factors without forming a precision)."""
+    rng = np.random.default_rng(23)
+    Y, _, _ = _clusters(rng, n=(150, 120, 100), D=50, sep=1.5)
+    g = GMM(np.random.default_rng(0), shrinkage=nu, max_iterations=6).fit(Y, 4)
+    P, D = Y.shape
+    Psi = nu * np.cov(Y.T, bias=True) + g.regularization * P / g.K * np.eye(D)
+    trace = sum(np.trace(Psi @ np.linalg.inv(g.sigma[k])) for k in range(g.K))
+    logdet = sum(np.linalg.slogdet(g.sigma[k])[1] for k in range(g.K))
+    F = g.logpdf(Y).mean() - 0.5 * (trace + nu * logdet) / P
+    assert g.objective_history[-1] == pytest.approx(F, rel=1e-10)
 
 
 def test_high_dimensional_em_monotone_and_sparse_responsibilities():

@@ -360,6 +360,21 @@ def test_config_hash_of_a_task_prior_default_is_that_of_the_prior_key(tmp_path):
     assert runner.config_hash(gps) == runner.config_hash(old)
 
 
+def test_the_octopus_em_tolerance_is_a_task_prior_default():
+    """The octopus's task.prior_defaults.gmm.tol (1e-3) is its prior.tol; elsewhere 1e-4; an
+    override of prior.tol wins; and the GMM prior built from it stops EM at that tolerance."""
+    from gpsexp.algos.local import build_prior
+
+    tol = {t: OmegaConf.to_container(compose([f"task={t}", "prior=gmm"]), resolve=True)["prior"]["tol"]
+           for t in ("octopus", "swimmer", "peg3d")}
+    assert tol == {"octopus": 1e-3, "swimmer": 1e-4, "peg3d": 1e-4}
+    over = OmegaConf.to_container(compose(["task=octopus", "prior=gmm", "prior.tol=1e-4"]), resolve=True)
+    assert over["prior"]["tol"] == 1e-4
+    prior = build_prior(OmegaConf.to_container(compose(["task=octopus", "prior=gmm"]), resolve=True)["prior"],
+                        np.random.default_rng(0))
+    assert prior.gmm.tol == 1e-3
+
+
 def test_a_tasks_samples_default_acts_through_samples_only():
     """The walker's task.samples_defaults.none (40, the paper's count without a prior) gives the
     presets gps_none and mdgps_none 40 samples there and 20 elsewhere; the key itself is left out

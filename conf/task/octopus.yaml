@@ -19,6 +19,12 @@ dt: 0.05
 cost:
   - {type: action, wu: 1.0e-3}
   - {type: point_l12, wp: 1.0, alpha: 1.0e-5}
+# The GMM prior's EM stops at a relative change of 1e-3 of its per-point objective (prior.tol=1e-4:
+# the default of the other tasks). Measured (docs/speed.md, the GMM prior): the same held-out
+# one-step error (0.2012 against 0.2019, 3 seeds x 8 iterations) and learning curve (GMM + 5, 3
+# seeds, 40 iterations: mean 0.0500 / 0.0282 at iterations 25 / 40 against 0.0498 / 0.0258) with
+# 2-4 EM iterations instead of 5-14 per update, 2.4x less EM time.
+prior_defaults: {gmm: {tol: 1.0e-3}}
 metric: {type: final_distance, name: target_distance, success: 0.1, stall_margin: 0.2}  # the paper's alpha = 10 creeps 0.12 per 10 iterations
 point: {sites: [p6a, p6b]}
 target_site: target

@@ -201,14 +201,13 @@ class GMM:
         return self._prec
 
     def _penalty_trace(self, Psi: np.ndarray) -> float:
-        """sum_k tr(Psi Sigma_k^-1) = sum_k <c_k^-1, Psi c_k^-1> (Frobenius): one GEMM of Psi with
-        the K inverse factors side by side, no precisions; Psi = c I (nu = 0): c sum_k |c_k^-1|_F^2."""
+        """sum_k tr(Psi Sigma_k^-1) = sum_k <c_k^-1, Psi c_k^-1> (Frobenius), no precisions: by the
+        column blocks of the upper-triangular c_k^-1 (``_factor``), whose rows below a block's end
+        are zero, so only Psi's leading (b, b) block meets it; Psi = c I (nu = 0): c sum |c_k^-1|_F^2."""
         U = self._cinv
         if self.shrinkage == 0:
             return float(Psi[0, 0] * np.einsum("kij,kij->", U, U))
-        K, D, _ = U.shape
-        Ut = np.ascontiguousarray(U.transpose(1, 0, 2)).reshape(D, K * D)
-        return float(np.einsum("ij,ij->", Ut, Psi @ Ut))
+        return float(sum(np.einsum("ij,ij->", C, Psi[:b, :b] @ C) for _, b, C in self._blocks))
 
     def _require_fitted(self) -> None:
         if self.mu is None:

@@ -182,7 +182,8 @@ class GMMPrior(TrajectoryBuffer):
     (Sigma_k = (scatter_k + nu S_data + c I) / (W_k + nu), GMM docstring): None = D, the
     point dimension (our earlier default); 0 = none (the paper and the reference); or a
     number >= 0.  ``check_shrinkage`` validates it.
-    tol: relative EM tolerance on the per-point objective (GMM docstring).
+    tol: relative EM tolerance on the per-point objective (GMM docstring); the config's default
+    is the task's ``prior_defaults.gmm.tol`` if it sets one (the octopus: 1e-3), else 1e-4.
     stride: EM is run on every stride-th point of each buffered trajectory (steps 0, stride,
     2 stride, ...), each weighted by stride, so the fit's total weight, K, the regularization and
     the shrinkage's relative strength are those of the full buffer; 1 (default) = all points,
@@ -202,7 +203,7 @@ class GMMPrior(TrajectoryBuffer):
         initial_state_var: float = 1e-6,
         regularization: float = 1e-6,
         max_iterations: int = 100,
-        tol: float = _GMM.tol,
+        tol: float = 1.0e-4,
         shrinkage: float | None = _GMM.shrinkage,
         init: str = "kmeans++",
         stride: int = 1,

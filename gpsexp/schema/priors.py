@@ -46,8 +46,9 @@ class GMMPriorConfig(PriorConfig):
     shrinkage: Optional[float] = opt(None, "pseudo-points pulling each cluster covariance to the data's "
                                            "(null: the point dimension; 0: none, the paper)",
                                      c.optional(c.nonnegative))
-    tol: float = opt(1.0e-4, "EM stops when the per-point objective changes by <= tol * max(1, |F|)",
-                     c.nonnegative)
+    tol: float = opt("${oc.select:task.prior_defaults.gmm.tol,1e-4}",
+                     "EM stops when the per-point objective changes by <= tol * max(1, |F|) (a task may "
+                     "set its own: task.prior_defaults.gmm.tol)", c.nonnegative)
     stride: int = opt("${oc.select:task.prior_defaults.gmm.stride,1}",
                       "EM on every stride-th step of each trajectory, weighted stride (1: all, the paper; "
                       "a task may set its own: task.prior_defaults.gmm.stride)", c.positive_int)
