@@ -8,7 +8,7 @@
 # whichever comes first. PILCO on the octopus is refused (listed as REFUSED in the summary).
 # Started again with resume=true, the sweep skips the jobs that finished and resumes the others.
 # Expect about half a day on 2 cores: PILCO alone is 8 iterations x 12 (peg2d, swimmer) or 32
-# (peg3d) CPU min per seed, about 23 CPU hours (benchmarks/bench_pilco.py); the rest about 80 min.
+# (peg3d) CPU min per seed, about 23 CPU hours (benchmarks/bench_pilco.py); the rest about 20 min (n_jobs=3).
 defaults:
   - config
   - _self_
