@@ -69,6 +69,26 @@ def test_state_dict_round_trip_continues_identically(reach):
     assert a.trajs[0].slope == b.trajs[0].slope != -1.0  # the dual search's carried slope, measured
 
 
+def test_each_condition_hands_its_last_eta_and_slope_to_the_next_kl_step(reach, monkeypatch):
+    """The dual search starts where the condition's previous step ended: its eta and the slope it
+    measured (StepResult.eta, .slope) are the next call's eta and slope."""
+    a = LQR(reach, ALGO, {"name": "none"}, samples=3, rng=np.random.default_rng(5))
+    seen, real = [], trajopt.kl_step
+
+    def spy(*args, **kw):
+        res = real(*args, **kw)
+        seen.append((args[4], kw["slope"], res.eta, res.slope))
+        return res
+
+    monkeypatch.setattr(trajopt, "kl_step", spy)
+    for _ in range(3):
+        a.iterate()
+    per = len(a.trajs)
+    assert len(seen) == 3 * per and seen[0][1] == -1.0
+    for prev, nxt in zip(seen[:-per], seen[per:]):  # the same condition one iteration later
+        assert (nxt[0], nxt[1]) == (prev[2], prev[3])
+
+
 def test_a_checkpoint_without_the_carried_slope_loads_with_the_default(reach):
     a = LQR(reach, ALGO, {"name": "none"}, samples=3, rng=np.random.default_rng(5))
     a.iterate()
