@@ -312,6 +312,49 @@ def test_mdgps_bad_input_is_one_line(override, match):
     assert "\n" not in str(exc.value)
 
 
+def test_gps_falls_back_to_the_reference_kl_form_when_the_paper_form_has_no_pd_step(monkeypatch, caplog):
+    """A condition whose paper-form step has no PD solution at any eta (its marginals diverged)
+    takes the reference's KL(p || pi) for that step: retried once with form "reference", committed
+    with it, counted in diag/policy_kl_fallbacks and named in a warning; the other condition keeps
+    the paper form. A reference-form failure is not retried."""
+    from gpsexp.algos import local
+
+    task, algo, prior, N = _setup()
+    assert algo["policy_kl"] == "paper"
+    alg = GPS(task, algo, prior, N, np.random.default_rng(4))
+    alg.iterate()
+    step0 = local.trajopt.kl_step
+    forms = []
+
+    def kl_step(prev, dyn, cost, eps, eta, *a, policy=None, **k):  # condition 0's first step fails
+        forms.append(policy.form)
+        if len(forms) == 1:
+            raise lqg.NotPositiveDefinite(799, "even at eta_max = 1e+16; the state marginals diverge")
+        return step0(prev, dyn, cost, eps, eta, *a, policy=policy, **k)
+
+    monkeypatch.setattr(local.trajopt, "kl_step", kl_step)
+    committed = []
+    commit0 = local.LocalTrajectory.commit
+    monkeypatch.setattr(local.LocalTrajectory, "commit",
+                        lambda self, res, dyn, cost, policy=None, anchor=None: (committed.append(policy.form),
+                                                                                commit0(self, res, dyn, cost, policy, anchor)))
+    with caplog.at_level("WARNING", logger="gpsexp"):
+        m = alg.iterate().metrics
+    assert forms == ["paper", "reference", "paper"]
+    assert committed == ["reference", "paper"]
+    assert m["diag/policy_kl_fallbacks"] == 1.0
+    assert "train0" in caplog.text and "algo.policy_kl=reference" in caplog.text
+    task, algo, prior, N = _setup("algo.policy_kl=reference")
+    ref = GPS(task, algo, prior, N, np.random.default_rng(4))
+    monkeypatch.setattr(local.trajopt, "kl_step", step0)
+    ref.iterate()
+    forms.clear()
+    monkeypatch.setattr(local.trajopt, "kl_step", kl_step)  # the same failure of the first step
+    with pytest.raises(lqg.NotPositiveDefinite):
+        ref.iterate()
+    assert forms == ["reference"]
+
+
 def test_mdgps_falls_back_to_the_controller_anchor_when_no_pd_step_exists(monkeypatch, caplog):
     from gpsexp.algos import local
 

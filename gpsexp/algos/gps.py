@@ -14,8 +14,14 @@ controller p_i per training condition. Per iteration k:
   6. lambda_{i,t} += alpha KL_t(pi || p_i) (the penalty method of Sec. 4; the paper's alpha = 10,
      our default 0.01, gpsexp.algos.dual for the other rules);
   then the policy is evaluated noise-free on every train and test condition (not samples).
+Where the paper form's step has no PD solution at any eta (its M_t uses the state marginals under
+the fitted dynamics, which can diverge), that condition's step takes the reference's KL form
+instead, with a warning (``diag/policy_kl_fallbacks``), as MDGPS falls back to its controller.
 """
 from __future__ import annotations
+
+import logging
+from dataclasses import replace
 
 import numpy as np
 
@@ -24,6 +30,8 @@ from gpsexp.algos import dual
 from gpsexp.algos.base import IterationLog
 from gpsexp.algos.policy_search import IterationResult, PolicySearch, Timer, action_roughness
 from gpsexp.schema import GPSConfig
+
+log = logging.getLogger("gpsexp")
 
 __all__ = ["GPS", "action_roughness"]
 
@@ -73,7 +81,7 @@ class GPS(PolicySearch):
             with timer("opt"):
                 if inner == 0:
                     diags = self.adapt(models)
-                results, policy_kl = [], []
+                results, policy_kl, fallbacks = [], [], 0
                 for m, (lt, (dyn, cost), lin) in enumerate(zip(self.trajs, models, lins)):
                     if before and last:  # the violation left after step 4: the new policy against its targets
                         c = targets[m]
@@ -82,7 +90,19 @@ class GPS(PolicySearch):
                     term = lqg.PolicyTerm(lin, self.lam[m].copy(), form=cfg.policy_kl,
                                           inner_iterations=cfg.kl_inner_iterations, passes=cfg.kl_passes,
                                           relative=bool(cfg.relative_lambda))
-                    res = lt.step(dyn, cost, term)  # from the controller that sampled, in every inner iteration
+                    try:
+                        res = lt.step(dyn, cost, term)  # from the controller that sampled, in every inner iteration
+                    except lqg.NotPositiveDefinite as exc:
+                        if term.form != "paper":
+                            raise
+                        # the paper form needs the state marginals under the fitted dynamics; where they
+                        # diverge no eta gives a PD step: this step takes the reference's KL(p || pi)
+                        log.warning("gps: condition %s: %s; this step uses the reference's policy KL "
+                                    "(algo.policy_kl=reference) instead (diag/policy_kl_fallbacks)",
+                                    lt.cond.label, exc)
+                        term = replace(term, form="reference")
+                        res = lt.step(dyn, cost, term)
+                        fallbacks += 1
                     kl_t = term.kl(res.ctrl, res.mu, res.sigma)
                     if not before and last:  # step 6 as ordered in Algorithm 1: KL(pi || p_i) per step, new controller
                         self._dual_step(m, kl_t, res.epsilon / self.task.T)
@@ -91,7 +111,8 @@ class GPS(PolicySearch):
             targets = [r.ctrl for r, _ in results]  # a later inner S-step fits the new controllers
         for lt, (dyn, cost), (res, term) in zip(self.trajs, models, results):
             lt.commit(res, dyn, cost, term)
-        extra = {"diag/lambda": float(self.lam.mean()), "diag/lambda_max": float(self.lam.max())}
+        extra = {"diag/lambda": float(self.lam.mean()), "diag/lambda_max": float(self.lam.max()),
+                 "diag/policy_kl_fallbacks": float(fallbacks)}
         return self.finish(IterationResult(npol, batches, evals, [r for r, _ in results], diags, policy_kl, info,
                                            timer, extra))
 
