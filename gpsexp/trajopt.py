@@ -234,10 +234,10 @@ def _line(a, b, target: float, slope: float = -1.0) -> float:
 
 
 def _measured_slope(points, nu: float, given: float) -> float:
-    """The secant slope of log KL in nu between the two (nu, y) points nearest ``nu`` (the accepted
-    pass), clipped to _SLOPE_RANGE; ``given`` if fewer than two points or a flat secant."""
-    pts = sorted(points, key=lambda p: abs(p[0] - nu))[:2]
-    if len(pts) == 2 and pts[0][0] != pts[1][0]:
+    """The secant slope of log KL in nu between the two distinct (nu, y) points nearest ``nu`` (the
+    accepted pass), clipped to _SLOPE_RANGE; ``given`` if fewer than two points or a flat secant."""
+    pts = sorted(dict(points).items(), key=lambda p: abs(p[0] - nu))[:2]
+    if len(pts) == 2:
         secant = (pts[1][1] - pts[0][1]) / (pts[1][0] - pts[0][0])
         if secant < -1e-3:
             return float(np.clip(secant, *_SLOPE_RANGE))
@@ -331,9 +331,7 @@ def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: Q
         nu = _next_nu(points, target, lo, hi, nu, nu_min, nu_max, max_log_step, slope)
     converged = accepted is not None
     nu, sol = accepted if converged else best
-    if sol[-1] > 0:
-        points.append((nu, np.log(sol[-1])))
-    slope = _measured_slope(list(dict(points).items()), nu, slope)
+    slope = _measured_slope(points + [(nu, np.log(sol[-1]))] if sol[-1] > 0 else points, nu, slope)
     K, k, cov, chol, mu, sigma, kl = problem.original(sol)
     ctrl = LinearGaussianController(K, k, cov, _chol=chol)
     return StepResult(ctrl=ctrl, eta=float(np.exp(nu)), kl=kl, iterations=len(trace),

@@ -555,7 +555,7 @@ class GMM:
             # the E-step and the objective; the M-step's statistics only if EM goes on
             self._factor()
             if Phi is None:
-                logp, R = st.normalize(self._log_joint(Yc))
+                logp, R, _ = self._pass(Yc, stats=False, resp=True)
             else:
                 logp, R = self._e_step_features(Yc, Phi, ymax)
             ll = float(w @ logp) / Wtot
@@ -570,7 +570,7 @@ class GMM:
             if it >= max_it:
                 break
             if Phi is None:
-                stats = st.cluster_stats(Yc, R if wv is None else R * wv[:, None])
+                stats = self._pass(Yc, rw=R if wv is None else R * wv[:, None])[2]
             else:
                 stats = self._stats_features(Yc, Phi, R, w=wv)
             self._m_step(stats, Psi)
