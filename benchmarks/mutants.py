@@ -139,6 +139,13 @@ MUTANTS = [
     M("penalty-no-shrinkage", "gpsexp/dynamics/gmm.py", "        if self.shrinkage == 0:\n            return float(Psi[0, 0]",
       "        if True:\n            return float(Psi[0, 0]", ("tests/test_gmm.py",),
       "the objective's trace term ignores the shrinkage's data covariance"),
+    M("held-not-committed", "gpsexp/algos/local.py",
+      "        res = trajopt.StepResult(self.ctrl, self.eta, 0.0, 0, False, self.epsilon, mu, sigma, (), self.slope)\n"
+      "        self.commit(res, dyn, cost)\n",
+      "        res = trajopt.StepResult(self.ctrl, self.eta, 0.0, 0, False, self.epsilon, mu, sigma, (), self.slope)\n",
+      ("tests/test_algo_gps.py",), "a held MDGPS step does not become the next step adaptation's model"),
+    M("mdgps-stationary", "gpsexp/schema/algos.py", "opt(PolicyConfig(clock=4),", "opt(PolicyConfig(clock=0),",
+      ("tests/test_clock.py",), "algo=mdgps's network loses its clock default"),
     # -- the runner and the report -----------------------------------------------------------------
     M("aggregate-union", "gpsexp/runner/summary.py",
       "steps = sorted(set.intersection(*(set(c) for c in curves.values())))",

@@ -10,6 +10,7 @@ method, training solid and test dashed.
 
     python scripts/hole_spread.py [--tag hole_spread] [--output-root outputs | --tracking-uri URI ...]
                                   [--out docs/figures/hole_spread.png] [--found 0.1] [--which kept|last]
+                                  [--draw METHOD ...]
 """
 from __future__ import annotations
 
@@ -81,6 +82,9 @@ def main() -> None:
     ap.add_argument("--out", default="hole_spread.png")
     ap.add_argument("--found", type=float, default=0.1)
     ap.add_argument("--which", choices=("kept", "last"), default="kept")
+    ap.add_argument("--draw", action="append", default=None, metavar="METHOD",
+                    help="draw only this method, as the table names it (repeatable; default: every method "
+                         "measured at two spreads or more in a panel; the table lists all)")
     a = ap.parse_args()
 
     from mlflow.tracking import MlflowClient
@@ -131,28 +135,48 @@ def main() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import matplotlib.ticker
+    from matplotlib.lines import Line2D
 
+    if a.draw:
+        unknown = sorted(set(a.draw) - {m for _, m in curves})
+        if unknown:
+            raise SystemExit(f"--draw {unknown[0]!r}: no such method in the runs; measured: "
+                             + ", ".join(sorted({m for _, m in curves})))
+        curves = {k: v for k, v in curves.items() if k[1] in a.draw}
+    else:  # per panel: the methods with a line, or every method where none has one
+        drawn = {}
+        for dim in {d for d, _ in curves}:
+            panel = {k: v for k, v in curves.items() if k[0] == dim}
+            drawn.update({k: v for k, v in panel.items() if len(v) >= 2} or panel)
+        curves = drawn
     dims = sorted({d for d, _ in curves})
-    fig, axes = plt.subplots(1, len(dims), figsize=(6 * len(dims), 4), squeeze=False)
+    spreads = {dim: sorted({x for (d, _), pts in curves.items() if d == dim for x in pts}) for dim in dims}
+    widths = [max(2, len(spreads[dim])) for dim in dims]
+    methods = sorted({m for _, m in curves})
+    rows = -(-(len(methods) + 2) // 4)  # the shared legend below: 4 columns, the methods and 2 line styles
+    fig, axes = plt.subplots(1, len(dims), figsize=(1.9 * sum(widths) + 1.2 * len(dims), 3.6 + 0.22 * rows),
+                             squeeze=False, gridspec_kw={"width_ratios": widths})
     for ax, dim in zip(axes[0], dims):
-        for i, ((d, method), pts) in enumerate(sorted(curves.items())):
+        for (d, method), pts in sorted(curves.items()):
             if d != dim:
                 continue
             s = sorted(pts)
-            color = f"C{sorted({m for _, m in curves}).index(method)}"  # one colour per method in every panel
-            ax.plot(s, [pts[x][0] for x in s], "o-", color=color, label=f"{method}, training holes")
-            ax.plot(s, [pts[x][1] for x in s], "s--", color=color, label=f"{method}, test holes")
+            color = f"C{methods.index(method)}"  # one colour per method in every panel
+            ax.plot(s, [pts[x][0] for x in s], "o-", color=color)
+            ax.plot(s, [pts[x][1] for x in s], "s--", color=color)
         ax.set_xscale("log")
-        spreads = sorted({x for (d, _), pts in curves.items() if d == dim for x in pts})
-        ax.set_xticks(spreads, [f"{x:g}" for x in spreads])
+        ax.set_xticks(spreads[dim], [f"{x:g}" for x in spreads[dim]])
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("hole spread (+- m around the nominal slot)")
-        ax.set_ylabel(f"holes found (of 4; below {a.found:g}), mean over seeds")
+        ax.set_ylabel(f"holes found of 4 (below {a.found:g})")
         ax.set_ylim(-0.1, 4.1)
-        ax.set_title(f"{dim} insertion, the {a.which} policy")
+        ax.set_title(f"{dim} insertion: the {a.which} policy, mean over seeds")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.tight_layout()
+    handles = [Line2D([], [], color=f"C{i}", lw=2, label=m) for i, m in enumerate(methods)]
+    handles += [Line2D([], [], color="k", marker="o", ls="-", label="training holes"),
+                Line2D([], [], color="k", marker="s", ls="--", label="test holes")]
+    fig.tight_layout(rect=(0, 0.045 * rows + 0.01, 1, 1))
+    fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=7, frameon=False)
     fig.savefig(a.out, dpi=110)
     print(f"wrote {a.out}")
 

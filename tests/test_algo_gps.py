@@ -382,6 +382,38 @@ def test_mdgps_falls_back_to_the_controller_anchor_when_no_pd_step_exists(monkey
     assert "train0" in caplog.text and "current controller" in caplog.text
 
 
+def test_mdgps_keeps_the_controller_when_no_anchor_gives_a_pd_step(monkeypatch, caplog):
+    """Neither the policy anchor nor the controller's own has a PD step (a fitted model that
+    diverges under any controller): that condition keeps its controller for the iteration, the
+    run goes on, ``diag/held_steps`` counts it; the other condition steps as usual."""
+    from gpsexp.algos import local
+
+    task, algo, prior, N = _setup_md()
+    alg = MDGPS(task, algo, prior, N, np.random.default_rng(4))
+    alg.iterate()
+    step0 = local.trajopt.kl_step
+    calls = []
+
+    def kl_step(prev, *a, **k):  # condition 0's two attempts fail
+        calls.append(prev)
+        if len(calls) <= 2:
+            raise lqg.NotPositiveDefinite(7, "even at eta_max = 1e+16")
+        return step0(prev, *a, **k)
+
+    monkeypatch.setattr(local.trajopt, "kl_step", kl_step)
+    old = [lt.ctrl for lt in alg.trajs]
+    eta0 = alg.trajs[0].eta
+    with caplog.at_level("WARNING", logger="gpsexp"):
+        m = alg.iterate().metrics
+    assert len(calls) == 3
+    assert m["diag/anchor_fallbacks"] == 1.0 and m["diag/held_steps"] == 1.0
+    assert alg.trajs[0].ctrl is old[0] and alg.trajs[0].eta == eta0  # kept, eta as it was
+    assert alg.trajs[1].ctrl is not old[1]  # condition 1 stepped
+    assert alg.trajs[0].prev.ctrl is old[0]  # the next step adaptation compares from the kept controller
+    assert "train0" in caplog.text and "controller is kept" in caplog.text
+    alg.iterate()  # and the run goes on
+
+
 @pytest.mark.parametrize("algo_name", ["gps", "mdgps"])
 def test_the_s_step_fits_the_controllers_the_algorithm_names_through_the_observation_map(algo_name, monkeypatch):
     """After iterate, the policy was last fitted (and ``targets`` records) to: for GPS the
@@ -394,7 +426,8 @@ def test_the_s_step_fits_the_controllers_the_algorithm_names_through_the_observa
     import gpsexp.policy as policy_mod
 
     cfg = OmegaConf.to_container(compose(["task=reach2d", f"algo={algo_name}", "prior=gmm", *CONDS.split(),
-                                          "+task.obs_indices=[3,0]", "algo.augment_iterations=0"]), resolve=True)
+                                          "+task.obs_indices=[3,0]", "algo.augment_iterations=0",
+                                          "algo.policy.clock=0"]), resolve=True)  # the map alone
     task = make_task(cfg["task"])
     assert task.dO == 2 and task.dX == 4
     cls = GPS if algo_name == "gps" else MDGPS

@@ -138,3 +138,16 @@ def test_a_baselines_network_refuses_the_clock():
                                  resolve=True)
     with pytest.raises(ValueError, match=r"algo.network.clock=1: a clocked network is for algo=gps and algo=mdgps"):
         RWR(make_task(cfg["task"]), cfg["algo"], cfg["prior"], 5, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("overrides, clock", [
+    (["algo=mdgps"], 4),                                   # MDGPS's default: the clock as input
+    (["+preset=mdgps_onpolicy"], 4),
+    (["+preset=mdgps_blind_peg"], 0),                      # the reference's blind peg: stationary
+    (["algo=gps"], 0),                                     # the paper's GPS: stationary
+    (["+preset=gps_paper"], 0),
+    (["algo=mdgps", "algo.policy.clock=0"], 0),
+])
+def test_the_clock_defaults_per_algorithm(overrides, clock):
+    cfg = compose(["task=peg2d", *overrides])
+    assert cfg.algo.policy.clock == clock

@@ -32,7 +32,7 @@ def _set_linear_policy(policy, W, b, std):
 
 
 def test_on_policy_samples_come_from_the_policy_and_are_the_counted_samples():
-    task, algo, prior = _setup("algo.sample_on_policy=true", "algo.policy.hidden=[]")
+    task, algo, prior = _setup("algo.sample_on_policy=true", "algo.policy.hidden=[]", "algo.policy.clock=0")
     N = 3
     alg = MDGPS(task, algo, prior, N, np.random.default_rng(0))
     first = alg.iterate()  # iteration 0 samples the initial controllers (the policy is untrained)

@@ -208,6 +208,17 @@ class LocalTrajectory:
         return trajopt.kl_step(anchor, dyn, cost, self.epsilon, self.eta, eta_min=cfg.eta_min,
                                eta_max=cfg.eta_max, policy=policy, slope=self.slope)
 
+    def hold(self, dyn: LinearGaussianDynamics, cost: QuadraticCost) -> trajopt.StepResult:
+        """No step: the current controller kept, as the StepResult of a step of KL 0 (its
+        marginals under ``dyn``, non-finite where that model diverges), committed as ``update``
+        commits a step. For a condition whose KL step has no positive-definite solution at any
+        eta (MDGPS's last resort)."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            mu, sigma = lqg.forward(dyn, self.ctrl)
+        res = trajopt.StepResult(self.ctrl, self.eta, 0.0, 0, False, self.epsilon, mu, sigma, (), self.slope)
+        self.commit(res, dyn, cost)
+        return res
+
     def commit(self, res: trajopt.StepResult, dyn: LinearGaussianDynamics, cost: QuadraticCost,
                policy: lqg.PolicyTerm | None = None, anchor: LinearGaussianController | None = None) -> None:
         """Keep a ``step``'s result: the new controller and eta, and the model for the next

@@ -17,7 +17,9 @@ controllers before it is linearized. ``policy_kl`` is KL(pi || p_i) after the C-
 averaged. If the anchored step has no positive-definite solution even at eta_max (the fitted
 anchor can be ill-conditioned where the previous controller, which a KL step produced, never is),
 that condition's step is anchored at its current controller for this iteration, with a warning and
-``diag/anchor_fallbacks`` counting it. ``sample_on_policy``: from the second iteration the policy,
+``diag/anchor_fallbacks`` counting it; if that step has none either (the fitted model diverges under
+any controller), the controller is kept for this iteration (``LocalTrajectory.hold``, a warning,
+``diag/held_steps``). ``sample_on_policy``: from the second iteration the policy,
 with its own (smoothed) noise, collects each condition's rollouts (on-policy MDGPS).
 """
 from __future__ import annotations
@@ -55,19 +57,35 @@ class MDGPS(PolicySearch):
             lins = self.linearize(batches, npol)
         with timer("opt"):
             diags = self.adapt(models, lins)  # the policy linearizations are the anchors
-            results, policy_kl, fallbacks = [], [], 0
+            results, policy_kl, fallbacks, held = [], [], 0, 0
             for lt, (dyn, cost), lin in zip(self.trajs, models, lins):
-                try:
-                    res = lt.update(dyn, cost, anchor=lin)
-                except lqg.NotPositiveDefinite as exc:  # no PD step around the fitted anchor even at eta_max:
-                    log.warning("mdgps: condition %s: %s; this iteration's step is anchored at the current "
-                                "controller instead (diag/anchor_fallbacks)", lt.cond.label, exc)
-                    res = lt.update(dyn, cost)
-                    fallbacks += 1
+                res, depth = _c_step(lt, dyn, cost, lin)
+                fallbacks += depth >= 1
+                held += depth == 2
                 results.append(res)
-                policy_kl.append(lqg.PolicyTerm(lin, np.ones(self.task.T)).kl(res.ctrl, res.mu, res.sigma))
+                with np.errstate(over="ignore", invalid="ignore"):  # a held step's marginals may diverge
+                    policy_kl.append(lqg.PolicyTerm(lin, np.ones(self.task.T)).kl(res.ctrl, res.mu, res.sigma))
         with timer("policy"):
             info = self.train_policy(batches, [r.ctrl for r in results], first=False)  # S-step: the new p_i
             npol = self.policy.numpy_policy()
         return self.finish(IterationResult(npol, batches, evals, results, diags, policy_kl, info, timer,
-                                           {"diag/anchor_fallbacks": float(fallbacks)}))
+                                           {"diag/anchor_fallbacks": float(fallbacks),
+                                            "diag/held_steps": float(held)}))
+
+
+def _c_step(lt, dyn, cost, lin):
+    """One condition's C-step: (StepResult, depth) with depth 0 for the step anchored at the policy
+    linearization ``lin``, 1 where that has no PD solution at any eta and the step is anchored at the
+    condition's own controller instead, 2 where neither has one and the controller is kept
+    (``LocalTrajectory.hold``); each fallback with a warning."""
+    try:
+        return lt.update(dyn, cost, anchor=lin), 0
+    except lqg.NotPositiveDefinite as exc:  # the fitted anchor can be ill-conditioned
+        log.warning("mdgps: condition %s: %s; this iteration's step is anchored at the current "
+                    "controller instead (diag/anchor_fallbacks)", lt.cond.label, exc)
+    try:
+        return lt.update(dyn, cost), 1
+    except lqg.NotPositiveDefinite as exc:  # the fitted model diverges under any controller
+        log.warning("mdgps: condition %s: %s; no step this iteration: the controller is kept "
+                    "(diag/held_steps)", lt.cond.label, exc)
+    return lt.hold(dyn, cost), 2

@@ -168,6 +168,8 @@ class MDGPSConfig(PolicySearchConfig):
                                c.positive)
     sample_on_policy: bool = opt(False, "on-policy MDGPS: from the second iteration the policy, with its "
                                         "own noise, collects each condition's rollouts", c.boolean)
+    policy: PolicyConfig = opt(PolicyConfig(clock=4), "the network and its training (MDGPS: the clock as "
+                                                      "input, clock=4: docs/experiments/hole_spread.md)")
 
 
 @dataclass
