@@ -75,8 +75,14 @@ def kl_kernel(Kn, kn, Ln, Ko, ko, Lo, mu, sigma, out):
         _solve_lower(L, B)
         _solve_lower(L, d)
         _solve_lower(L, D)
-        S = np.ascontiguousarray(sigma[t, :dX, :dX])
-        np.dot(B, S, BS)
+        S = sigma[t]  # its x-block, read in place: BS = B S_xx
+        for i in range(dU):
+            for j in range(dX):
+                BS[i, j] = 0.0
+            for p in range(dX):
+                a = B[i, p]
+                for j in range(dX):
+                    BS[i, j] += a * S[p, j]
         acc = -dU
         for i in range(dU):
             acc += 2.0 * (np.log(L[i, i]) - np.log(Ln[t, i, i])) + d[i, 0] * d[i, 0]
@@ -94,55 +100,62 @@ def feedback_kernel(Fm, Cm, cv, Kp, kp, chol, Fo, Co, co, Mo, vo):
 
     Fo = Fm S = [F_x + F_u Kp, F_u] (T-1, dX, n); Co = S^T Cm S, symmetrized (T, n, n): x-block
     C_xx + C'_xu Kp + Kp^T C_ux with C'_xu = C_xu + Kp^T C_uu, xu-block C'_xu, uu-block C_uu;
-    co = S^T cv (T, n); -log prev(u|x) = 1/2 (v - kp)^T P (v - kp) + const has only a v-block:
-    Mo_t = [[0, 0], [0, P_t]], vo_t = [0; -P_t kp_t] with P_t = (L_t L_t^T)^-1 from the lower
-    factors ``chol`` (T, dU, dU).
+    co = S^T cv (T, n); -log prev(u|x) = 1/2 (v - kp)^T P (v - kp) + const has only a v-block,
+    given as that block: Mo_t = P_t (T, dU, dU), vo_t = -P_t kp_t (T, dU) with P_t = (L_t L_t^T)^-1
+    from the lower factors ``chol`` (T, dU, dU).
     """
     T, dU, dX = Kp.shape
     n = dX + dU
     Cxu = np.empty((dX, dU))
     A = np.empty((dX, dX))
-    B = np.empty((dX, dX))
-    Kc = np.empty((dU, dX))
-    Cuu = np.empty((dU, dU))
-    Cux = np.empty((dU, dX))
+    r = np.empty(dX)
     Linv = np.empty((dU, dU))
+    # loops with the inner index contiguous, no BLAS calls or copies: the products are dX x dU x dX
     for t in range(T):
         K = Kp[t]
         if t < Fm.shape[0]:
             F = Fm[t]
-            Kc[:, :] = K
-            np.dot(np.ascontiguousarray(F[:, dX:]), Kc, A)
+            Ft = Fo[t]
             for i in range(dX):
                 for j in range(dX):
-                    Fo[t, i, j] = F[i, j] + A[i, j]
-                for j in range(dU):
-                    Fo[t, i, dX + j] = F[i, dX + j]
+                    r[j] = 0.0
+                for p in range(dU):
+                    a = F[i, dX + p]
+                    Ft[i, dX + p] = a
+                    for j in range(dX):
+                        r[j] += a * K[p, j]
+                for j in range(dX):
+                    Ft[i, j] = F[i, j] + r[j]
         C = Cm[t]
-        for i in range(dU):
-            for j in range(dU):
-                Cuu[i, j] = C[dX + i, dX + j]
-            for j in range(dX):
-                Cux[i, j] = C[dX + i, j]
-        np.dot(K.T, Cuu, Cxu)
+        # C'_xu = C_xu + Kp^T C_uu; A = C_xx + C'_xu Kp + Kp^T C_ux (then symmetrized)
         for i in range(dX):
             for j in range(dU):
-                Cxu[i, j] += C[i, dX + j]
-        np.dot(Cxu, K, A)
-        np.dot(K.T, Cux, B)
+                Cxu[i, j] = C[i, dX + j]
+            for p in range(dU):
+                a = K[p, i]
+                for j in range(dU):
+                    Cxu[i, j] += a * C[dX + p, dX + j]
+            for j in range(dX):
+                A[i, j] = C[i, j]
+            for p in range(dU):
+                a = Cxu[i, p]
+                b = K[p, i]
+                for j in range(dX):
+                    A[i, j] += a * K[p, j] + b * C[dX + p, j]
+        Ct = Co[t]
         for i in range(dX):
             for j in range(i, dX):
-                s = 0.5 * (C[i, j] + A[i, j] + B[i, j] + C[j, i] + A[j, i] + B[j, i])
-                Co[t, i, j] = s
-                Co[t, j, i] = s
+                s = 0.5 * (A[i, j] + A[j, i])
+                Ct[i, j] = s
+                Ct[j, i] = s
             for j in range(dU):
-                Co[t, i, dX + j] = Cxu[i, j]
-                Co[t, dX + j, i] = Cxu[i, j]
+                Ct[i, dX + j] = Cxu[i, j]
+                Ct[dX + j, i] = Cxu[i, j]
         for i in range(dU):
             for j in range(i, dU):
-                s = 0.5 * (Cuu[i, j] + Cuu[j, i])
-                Co[t, dX + i, dX + j] = s
-                Co[t, dX + j, dX + i] = s
+                s = 0.5 * (C[dX + i, dX + j] + C[dX + j, dX + i])
+                Ct[dX + i, dX + j] = s
+                Ct[dX + j, dX + i] = s
         for i in range(dX):
             s = cv[t, i]
             for p in range(dU):
@@ -150,30 +163,25 @@ def feedback_kernel(Fm, Cm, cv, Kp, kp, chol, Fo, Co, co, Mo, vo):
             co[t, i] = s
         for j in range(dU):
             co[t, dX + j] = cv[t, dX + j]
-        # P = L^-T L^-1 (as the backward kernel forms Quu^-1), vo's v-block -P k
+        # P = L^-T L^-1 (as the backward kernel forms Quu^-1), vo = -P k
         L = chol[t]
         for i in range(dU):
             for j in range(dU):
                 Linv[i, j] = 1.0 if i == j else 0.0
         _solve_lower(L, Linv)
         Mt = Mo[t]
-        for i in range(n):
-            for j in range(n):
-                Mt[i, j] = 0.0
-        for i in range(dX):
-            vo[t, i] = 0.0
         for i in range(dU):
             for j in range(i, dU):
                 s = 0.0
                 for p in range(j, dU):
                     s += Linv[p, i] * Linv[p, j]
-                Mt[dX + i, dX + j] = s
-                Mt[dX + j, dX + i] = s
+                Mt[i, j] = s
+                Mt[j, i] = s
         for i in range(dU):
             s = 0.0
             for j in range(dU):
-                s -= Mt[dX + i, dX + j] * kp[t, j]
-            vo[t, dX + i] = s
+                s -= Mt[i, j] * kp[t, j]
+            vo[t, i] = s
 
 
 @njit(cache=True)

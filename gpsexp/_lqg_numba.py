@@ -342,7 +342,8 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
     """Max-entropy LQG backward pass, eq. (1). Returns -1, or the first (largest) t with Quu_t not PD.
 
     Cost at step t: scale * (Cm_t, cv_t) + (Mp_t, vp_t); pass Mp, vp with a leading dimension
-    of 0 for no additive term (trajopt passes prev's -log p(u|x) terms and scale = 1/eta).
+    of 0 for no additive term, or as the u-block only, (T, dU, dU) and (T, dU) (trajopt passes
+    prev's -log p(u|x) in its feedback coordinates, which has nothing else, and scale = 1/eta).
     Policy term (Appendix A; lam with a leading dimension of 0 for none): at steps with
     w = scale * lam_t > 0 the objective gains w KL between the policy linearization
     N(pK_t x + pk_t, pS_t) and the controller. form 0 (the paper's KL(pi || p)): the covariance
@@ -351,16 +352,19 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
     receiving each step's C and C^-1 (and, if ``warm``, holding where its fixed point starts:
     the previous pass's; leading dimension 0: neither); form 1 (the reference's
     KL(p || pi)): the max-entropy solution of (Q - w log pi) / (1 + w), value times (1 + w).
-    Inputs Fm (T-1, dX, n), fv (T-1, dX), Cm (T, n, n), cv (T, n), Mp (T|0, n, n), vp (T|0, n).
+    Inputs Fm (T-1, dX, n), fv (T-1, dX), Cm (T, n, n), cv (T, n), Mp (T|0, n|dU, n|dU), vp (T|0, n|dU).
     Outputs (filled for t >= the returned step only): K (T, dU, dX), k (T, dU),
-    cov = Quu^-1 (T, dU, dU), chol = its lower factor, Vxx (T, dX, dX), Vx (T, dX).
+    cov = Quu^-1 (T, dU, dU), chol = its lower factor, Vxx (T, dX, dX), Vx (T, dX) (or both with
+    a leading dimension of 0: the value function is not kept).
     With Y = L^-1 Qux and y = L^-1 qu (Quu = L L^T): K = -L^-T Y, k = -L^-T y,
     V = Qxx + Qxu K = Qxx - Y^T Y, v = qx + Qxu k = qx - Y^T y.
     """
     T, n = cv.shape
-    dX = Vxx.shape[1]
+    dX = Fm.shape[1]
+    keep_value = Vxx.shape[0] > 0  # Vxx, Vx with a leading dimension of 0: not stored
     dU = n - dX
     add = Mp.shape[0] > 0
+    off = n - Mp.shape[1] if add else 0  # where the additive term starts: 0 ([x, u]) or dX (u only)
     V = np.zeros((dX, dX))
     v = np.zeros(dX)
     W = np.empty((dX, n))
@@ -404,12 +408,13 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
         # add the step cost and symmetrize, one pass over the upper triangle
         for i in range(n):
             q[i] += scale * cv[t, i]
-            if add:
-                q[i] += vp[t, i]
+            a = add and i >= off
+            if a:
+                q[i] += vp[t, i - off]
             for j in range(i, n):
                 s = 0.5 * (Q[i, j] + Q[j, i] + scale * (Cm[t, i, j] + Cm[t, j, i]))
-                if add:
-                    s += 0.5 * (Mp[t, i, j] + Mp[t, j, i])
+                if a:  # j >= i >= off
+                    s += 0.5 * (Mp[t, i - off, j - off] + Mp[t, j - off, i - off])
                 Q[i, j] = s
                 Q[j, i] = s
         w = scale * lam[t] if pol else 0.0
@@ -480,8 +485,9 @@ def backward_kernel(Fm, fv, Cm, cv, scale, Mp, vp, lam, pK, pk, pS, pmu, psigma,
         if w > 0.0 and form == 1:
             V *= 1.0 + w
             v *= 1.0 + w
-        Vxx[t] = V
-        Vx[t] = v
+        if keep_value:
+            Vxx[t] = V
+            Vx[t] = v
     return -1
 
 

@@ -130,22 +130,39 @@ class PolicyTerm:
         return _kl_steps(lin.K, lin.k, lin.chol, ctrl.K, ctrl.k, ctrl.chol, mu, sigma)
 
 
+class Workspace:
+    """The output arrays of one backward and forward pass for (T, dX, dU), to be written again
+    by the next pass: K (T, dU, dX), k (T, dU), cov, chol (T, dU, dU), Vxx (T, dX, dX), Vx (T, dX),
+    mu (T, n), sigma (T, n, n); with value=False Vxx and Vx are empty and the backward pass does
+    not write them. A dual search runs several passes of one shape, and fresh arrays
+    of this size cost a page fault per 4 KiB on their first write (trajopt.kl_step reuses two)."""
+
+    __slots__ = ("K", "k", "cov", "chol", "Vxx", "Vx", "mu", "sigma")
+
+    def __init__(self, T: int, dX: int, dU: int, value: bool = True):
+        n = dX + dU
+        self.K, self.k = np.empty((T, dU, dX)), np.empty((T, dU))
+        self.cov, self.chol = np.empty((T, dU, dU)), np.empty((T, dU, dU))
+        Tv = T if value else 0  # value=False: the backward pass does not keep Vxx, Vx (empty)
+        self.Vxx, self.Vx = np.empty((Tv, dX, dX)), np.empty((Tv, dX))
+        self.mu, self.sigma = np.empty((T, n)), np.empty((T, n, n))
+
+
 def _backward_arrays(dyn: LinearGaussianDynamics, Cm: np.ndarray, cv: np.ndarray,
                      scale: float = 1.0, Mp: np.ndarray = _EMPTY3, vp: np.ndarray = _EMPTY2,
                      policy: PolicyTerm | None = None, mu: np.ndarray | None = None,
-                     sigma: np.ndarray | None = None, warm: tuple | None = None):
+                     sigma: np.ndarray | None = None, warm: tuple | None = None,
+                     out: Workspace | None = None):
     """Run the kernel on the cost scale*(Cm, cv) + (Mp, vp) (+ the policy term, weighed by
     scale * lam, with state marginals (mu, sigma) for its paper form).  warm: None, or
     (Cw, Pw, start) for the paper form: (T, dU, dU) arrays that receive each step's C and C^-1,
     and with start=True also hold where its fixed point starts (a previous pass's).
+    out: a Workspace to write into (default: new arrays).
     Returns (fail_t, K, k, cov, chol, Vxx, Vx)."""
     T, dX, dU = dyn.T, dyn.dX, dyn.dU
-    K = np.empty((T, dU, dX))  # the kernel fills every entry for t >= the failing step
-    k = np.empty((T, dU))
-    cov = np.empty((T, dU, dU))
-    chol = np.empty((T, dU, dU))
-    Vxx = np.empty((T, dX, dX))
-    Vx = np.empty((T, dX))
+    if out is None:
+        out = Workspace(T, dX, dU)  # the kernel fills every entry for t >= the failing step
+    K, k, cov, chol, Vxx, Vx = out.K, out.k, out.cov, out.chol, out.Vxx, out.Vx
     c = np.ascontiguousarray  # the kernels are compiled for C-contiguous arrays (no-op if so)
     Cw, Pw, start = (_EMPTY3, _EMPTY3, False) if warm is None else warm
     if policy is None or not policy.active:
@@ -168,21 +185,25 @@ def _backward_arrays(dyn: LinearGaussianDynamics, Cm: np.ndarray, cv: np.ndarray
 
 
 def _solve(dyn, Cm, cv, scale=1.0, Mp=_EMPTY3, vp=_EMPTY2, policy: PolicyTerm | None = None,
-           mu=None, sigma=None):
+           mu=None, sigma=None, out: Workspace | None = None):
     """Backward then forward pass; with the paper form of a policy term ``policy.passes`` times,
     each backward pass using the state marginals of the previous pass (the first: mu, sigma) in
     M_t, and starting each step's C fixed point from the previous pass's C (the first: Quu^-1).
+    out: a Workspace to write into (default: new arrays; mu, sigma are only read).
     Returns (fail_t, K, k, cov, chol, Vxx, Vx, mu_new, sigma_new) (marginals None on failure)."""
-    T, n = dyn.T, dyn.dX + dyn.dU
+    T = dyn.T
+    if out is None:
+        out = Workspace(T, dyn.dX, dyn.dU)
     paper = policy is not None and policy.active and policy.form == "paper"
     passes = policy.passes if paper else 1
     warm = (np.empty((T, dyn.dU, dyn.dU)), np.empty((T, dyn.dU, dyn.dU))) if passes > 1 else None
     for i in range(passes):
+        # pass i > 0 reads out.mu, out.sigma (pass i - 1's) before its forward pass writes them
         fail, K, k, cov, chol, Vxx, Vx = _backward_arrays(dyn, Cm, cv, scale, Mp, vp, policy, mu, sigma,
-                                                          None if warm is None else (*warm, i > 0))
+                                                          None if warm is None else (*warm, i > 0), out)
         if fail >= 0:
             return fail, K, k, cov, chol, Vxx, Vx, None, None
-        mu, sigma = np.empty((T, n)), np.empty((T, n, n))
+        mu, sigma = out.mu, out.sigma
         _forward_arrays(dyn, K, k, cov, mu, sigma)
     return fail, K, k, cov, chol, Vxx, Vx, mu, sigma
 

@@ -16,6 +16,7 @@ without the cancellation that an unstable closed loop amplifies over a long hori
 """
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -92,6 +93,40 @@ class StepResult:
     slope: float = -1.0
 
 
+class _Buffers:
+    """The work arrays of one kl_step for (T, dX, dU): the problem in feedback coordinates (Fm,
+    Cm, cv, M, v), prev's marginals (mu0, sigma0) and two pass workspaces, one holding the best
+    solution so far while the other takes the next pass. Reused by the next kl_step of the same
+    shape in the same thread: fresh arrays of this size cost a page fault per 4 KiB at their
+    first write, which was 40% of a step at (100, 26, 7). Nothing a kl_step returns points here."""
+
+    def __init__(self, T: int, dX: int, dU: int):
+        n = dX + dU
+        self.Fm = np.empty((T - 1, dX, n))
+        self.Cm, self.cv = np.empty((T, n, n)), np.empty((T, n))
+        self.M, self.v = np.empty((T, dU, dU)), np.empty((T, dU))  # -log prev's u-block
+        self.mu0, self.sigma0 = np.empty((T, n)), np.empty((T, n, n))
+        self.Kzero = np.zeros((T, dU, dX))
+        self.ws = (lqg.Workspace(T, dX, dU, value=False), lqg.Workspace(T, dX, dU, value=False))
+
+
+_LOCAL = threading.local()
+_KEEP_SHAPES = 4  # the buffers of this many shapes are kept per thread
+
+
+def _buffers(T: int, dX: int, dU: int) -> _Buffers:
+    """This thread's _Buffers for the shape (the last _KEEP_SHAPES shapes kept, most recent last)."""
+    cache = getattr(_LOCAL, "buffers", None)
+    if cache is None:
+        cache = _LOCAL.buffers = {}
+    key = (T, dX, dU)
+    buf = cache.pop(key, None) or _Buffers(T, dX, dU)
+    cache[key] = buf
+    while len(cache) > _KEEP_SHAPES:
+        del cache[next(iter(cache))]
+    return buf
+
+
 class _Problem:
     """The LQG problem at one eta: backward on the augmented cost, forward, KL (raw arrays).
 
@@ -109,16 +144,15 @@ class _Problem:
         self.prev = prev
         Kp = prev.K
         T, dU, dX = Kp.shape
-        n = dX + dU
+        buf = self.buf = _buffers(T, dX, dU)
+        self.cur = 0  # the workspace the next pass writes (the other may hold the best solution)
         # z = S z' with S = [[I, 0], [K_prev, I]]: dynamics, cost and -log prev in one kernel pass
         c = np.ascontiguousarray
-        Fm = np.empty(dyn.Fm.shape)
-        self.Cm, self.cv = np.empty((T, n, n)), np.empty((T, n))
-        self.M, self.v = np.empty((T, n, n)), np.empty((T, n))
-        feedback_kernel(c(dyn.Fm), c(cost.Cm), c(cost.cv), c(Kp), c(prev.k), c(prev.chol), Fm, self.Cm, self.cv,
+        self.Cm, self.cv, self.M, self.v = buf.Cm, buf.cv, buf.M, buf.v
+        feedback_kernel(c(dyn.Fm), c(cost.Cm), c(cost.cv), c(Kp), c(prev.k), c(prev.chol), buf.Fm, self.Cm, self.cv,
                         self.M, self.v)
-        self.dyn = _Dyn(dyn.T, dX, dU, Fm, dyn.fv, dyn.cov, dyn.x0mu, dyn.x0cov)
-        self.Kzero = np.zeros(Kp.shape)
+        self.dyn = _Dyn(dyn.T, dX, dU, buf.Fm, dyn.fv, dyn.cov, dyn.x0mu, dyn.x0cov)
+        self.Kzero = buf.Kzero
         active = policy is not None and policy.active
         self.policy = None
         self.mu0 = self.sigma0 = None
@@ -126,13 +160,14 @@ class _Problem:
             lin = policy.lin
             self.policy = replace(policy, lin=LinearGaussianController(lin.K - Kp, lin.k, lin.cov, _chol=lin.chol))
             if policy.form == "paper":  # the paper form's passes start from prev's marginals
-                self.mu0, self.sigma0 = self._prev_marginals()
+                self.mu0, self.sigma0 = self._prev_marginals(buf.mu0, buf.sigma0)
 
-    def _prev_marginals(self) -> tuple[np.ndarray, np.ndarray]:
-        """prev's state-action marginals (mu (T, n), sigma (T, n, n)) under the dynamics, in
-        feedback coordinates (prev's gains are zero there)."""
+    def _prev_marginals(self, mu=None, sigma=None) -> tuple[np.ndarray, np.ndarray]:
+        """prev's state-action marginals (mu (T, n), sigma (T, n, n), written into the given
+        arrays or new ones) under the dynamics, in feedback coordinates (prev's gains are zero there)."""
         T, n = self.dyn.T, self.dyn.dX + self.dyn.dU
-        mu, sigma = np.empty((T, n)), np.empty((T, n, n))
+        if mu is None:
+            mu, sigma = np.empty((T, n)), np.empty((T, n, n))
         lqg._forward_arrays(self.dyn, self.Kzero, self.prev.k, self.prev.cov, mu, sigma)
         return mu, sigma
 
@@ -164,22 +199,28 @@ class _Problem:
 
     def solve(self, nu: float):
         """(K', k, cov, chol, mu', sigma', kl) at eta = exp(nu) in feedback coordinates (K' =
-        K - K_prev; ``original`` converts), or the int t where Quu_t is not PD."""
+        K - K_prev; ``original`` converts), or the int t where Quu_t is not PD. The arrays are
+        the current workspace's: the next solve overwrites them unless ``keep`` is called."""
         fail, K, k, cov, chol, _, _, mu, sigma = lqg._solve(
-            self.dyn, self.Cm, self.cv, np.exp(-nu), self.M, self.v, self.policy, self.mu0, self.sigma0)
+            self.dyn, self.Cm, self.cv, np.exp(-nu), self.M, self.v, self.policy, self.mu0, self.sigma0,
+            self.buf.ws[self.cur])
         if fail >= 0:
             return fail
         kl = lqg._kl_steps(K, k, chol, self.Kzero, self.prev.k, self.prev.chol, mu, sigma).sum()
         return (K, k, cov, chol, mu, sigma, float(kl))
 
+    def keep(self) -> None:
+        """Keep the last solve's arrays: the next solve writes the other workspace."""
+        self.cur = 1 - self.cur
+
     def original(self, sol):
-        """A solution of ``solve`` in the original coordinates: K = K' + K_prev, z = S z'
-        (``original_kernel``: u = K_prev x + v, by blocks)."""
+        """A solution of ``solve`` in the original coordinates, in new arrays: K = K' + K_prev,
+        z = S z' (``original_kernel``: u = K_prev x + v, by blocks)."""
         K, k, cov, chol, mu, sigma, kl = sol
         Kp = self.prev.K
         mo, so = np.empty_like(mu), np.empty_like(sigma)
         original_kernel(np.ascontiguousarray(Kp), mu, sigma, mo, so)
-        return K + Kp, k, cov, chol, mo, so, kl
+        return K + Kp, k.copy(), cov.copy(), chol.copy(), mo, so, kl
 
 
 @dataclass(frozen=True)
@@ -312,6 +353,7 @@ def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: Q
         trace.append((float(np.exp(nu)), kl))
         if best is None or _better(kl, best[1][-1], epsilon):
             best = (nu, sol)
+            problem.keep()  # the next pass must not overwrite it
         if abs(kl - epsilon) <= rtol * epsilon:
             accepted = (nu, sol)
             break

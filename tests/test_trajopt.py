@@ -419,3 +419,41 @@ def test_adapt_step_validates():
         trajopt.adapt_step(1.0, 0.5, 0.5, 0.0)
     with pytest.raises(ValueError, match=r"min_mult, max_mult"):
         trajopt.adapt_step(1.0, 0.5, 0.5, 1.0, min_mult=2.0, max_mult=1.0)
+
+
+# ----------------------------------------------------------------------------- reused work arrays
+def test_a_step_result_is_not_overwritten_by_the_next_step_of_the_same_shape():
+    """kl_step reuses its work arrays between calls of one shape (per thread); what it returns
+    is its own: a second step (another problem, same shape) leaves the first result as it was,
+    and each equals the step solved alone in a fresh thread (fresh work arrays)."""
+    import threading
+
+    first, second = problem(seed=3), problem(seed=4)
+    r1 = trajopt.kl_step(*first, 0.5)
+    saved = {n: np.array(a, copy=True) for n, a in (("K", r1.ctrl.K), ("k", r1.ctrl.k), ("cov", r1.ctrl.cov),
+                                                     ("chol", r1.ctrl.chol), ("mu", r1.mu), ("sigma", r1.sigma))}
+    r2 = trajopt.kl_step(*second, 0.5)
+    for n, a in (("K", r1.ctrl.K), ("k", r1.ctrl.k), ("cov", r1.ctrl.cov), ("chol", r1.ctrl.chol),
+                 ("mu", r1.mu), ("sigma", r1.sigma)):
+        np.testing.assert_array_equal(a, saved[n], err_msg=n)
+    alone = {}
+    t = threading.Thread(target=lambda: alone.update(r=trajopt.kl_step(*second, 0.5)))
+    t.start()
+    t.join()
+    np.testing.assert_array_equal(alone["r"].ctrl.K, r2.ctrl.K)
+    np.testing.assert_array_equal(alone["r"].sigma, r2.sigma)
+    assert alone["r"].eta == r2.eta and alone["r"].kl == r2.kl
+
+
+def test_the_best_pass_survives_the_passes_after_it():
+    """The dual search keeps its best solution in one workspace while later passes write the
+    other: a search that does not converge (max_iterations=3) returns the best of its passes,
+    exactly the pass at that eta solved on its own."""
+    prev, dyn, cost = problem(seed=5)
+    res = trajopt.kl_step(prev, dyn, cost, 0.3, max_iterations=3, rtol=1e-6)
+    assert not res.converged and len(res.trace) == 3
+    pb = trajopt._Problem(prev, dyn, cost)
+    K, k, cov, _, mu, sigma, kl = pb.original(pb.solve(np.log(res.eta)))
+    np.testing.assert_array_equal(res.ctrl.K, K)
+    np.testing.assert_array_equal(res.sigma, sigma)
+    assert res.kl == kl
