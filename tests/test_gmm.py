@@ -524,3 +524,33 @@ def test_prior_stride_validated_and_checkpointed():
     back = GMMPrior().load_state_dict(prior.state_dict())
     assert back.stride == 4
     np.testing.assert_array_equal(back.gmm.mu, prior.gmm.mu)
+
+
+def test_the_single_precision_e_step_fits_the_double_precision_mixture():
+    """e_step="float32" (above FEATURE_MAX_D, the octopus's factor path): the same EM from the same
+    start ends at the double-precision mixture to about 1e-6, its responsibilities within 1e-4 of
+    the exact ones (scipy); logpdf stays in double precision (scipy to 1e-10); the prior's NIW
+    from a float32 inference matches the float64 one; other values are refused by name."""
+    from gpsexp.dynamics import gmm_stats as st
+
+    rng = np.random.default_rng(21)
+    D = st.FEATURE_MAX_D + 6
+    means = 0.15 * rng.normal(size=(3, D))  # overlapping: responsibilities away from 0 and 1
+    Y = np.concatenate([m + rng.normal(size=(200, D)) @ np.diag(rng.uniform(0.5, 1.5, D)) for m in means])
+    fits = {p: GMM(rng=0, e_step=p, tol=0.0, max_iterations=8).fit(Y, 3) for p in ("float64", "float32")}
+    g64, g32 = fits["float64"], fits["float32"]
+    assert not np.array_equal(g32.mu, g64.mu)  # the single-precision GEMM did run
+    np.testing.assert_allclose(g32.mu, g64.mu, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(g32.sigma, g64.sigma, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(g32.pi, g64.pi, atol=1e-6)
+    exact = np.stack([g64.pi[k] * multivariate_normal(g64.mu[k], g64.sigma[k]).pdf(Y[:50]) for k in range(3)], 1)
+    exact /= exact.sum(1, keepdims=True)
+    g64._shift = g64.pi @ g64.mu
+    r32 = GMM._query(g64, Y[:50], np.float32)[1]
+    np.testing.assert_allclose(r32, exact, atol=1e-4)
+    ref = np.log(sum(g32.pi[k] * multivariate_normal(g32.mu[k], g32.sigma[k]).pdf(Y[:20]) for k in range(3)))
+    np.testing.assert_allclose(g32.logpdf(Y[:20]), ref, rtol=1e-10)
+    a, b = g32.inference(Y[:40]), g64.inference(Y[:40])
+    np.testing.assert_allclose(a.Phi, b.Phi, rtol=1e-5, atol=1e-8)
+    with pytest.raises(ValueError, match=r"e_step: unknown precision 'float16'; allowed: float64, float32"):
+        GMM(e_step="float16")

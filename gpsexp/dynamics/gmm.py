@@ -75,6 +75,9 @@ def _standardize(Y: np.ndarray, w: np.ndarray):
 _BLOCK_WIDTH = 24
 
 
+_E_STEP_DTYPES = {"float64": np.float64, "float32": np.float32}
+
+
 def _column_blocks(D: int) -> list[tuple[int, int]]:
     """[(a, b), ...]: D columns in about D / _BLOCK_WIDTH contiguous blocks of near-equal width."""
     B = max(1, round(D / _BLOCK_WIDTH))
@@ -93,6 +96,10 @@ class GMM:
 
     Parameters after ``fit``: ``mu`` (K, D), ``sigma`` (K, D, D), ``pi`` (K,).
     ``rng``: an np.random.Generator (or a seed) used by the initialization only.
+    ``e_step``: "float64", or "float32": where D > ``gmm_stats.FEATURE_MAX_D`` (the E-step by the
+    factors, not the quadratic features), the GEMM of the points with the inverse factors
+    (``_log_joint``) in single precision inside EM and ``inference`` (the responsibilities to about
+    1e-5); ``logpdf`` and ``responsibilities`` stay in double precision.
     """
 
     def __init__(
@@ -105,7 +112,10 @@ class GMM:
         kmeans_iterations: int = 3,
         shrinkage: float = 0.0,
         init: str = "kmeans++",
+        e_step: str = "float64",
     ):
+        if e_step not in _E_STEP_DTYPES:
+            raise ValueError(f"e_step: unknown precision {e_step!r}; allowed: {', '.join(_E_STEP_DTYPES)}")
         if not (np.isfinite(regularization) and regularization > 0):
             raise ValueError(f"regularization: must be finite and > 0, got {regularization}")
         if int(max_iterations) < 0:
@@ -124,6 +134,8 @@ class GMM:
             raise ValueError(f"init: expected 'kmeans++' or 'random', got {init!r}")
         self.shrinkage = float(shrinkage)
         self.init = init
+        self.e_step = e_step
+        self._e_dtype = _E_STEP_DTYPES[e_step]
         self.mu: np.ndarray | None = None
         self.sigma: np.ndarray | None = None
         self.pi: np.ndarray | None = None
@@ -214,7 +226,7 @@ class GMM:
             raise ValueError("GMM: not fitted yet (call fit first)")
 
     # ------------------------------------------------------------------ densities
-    def _log_joint(self, Yc: np.ndarray) -> np.ndarray:
+    def _log_joint(self, Yc: np.ndarray, dtype=np.float64) -> np.ndarray:
         """log pi_k + log N(y; mu_k, Sigma_k) (P, K) at shifted points Yc (P, D).
 
         With the inverse Cholesky factors (Sigma_k = c_k^T c_k, c_k upper):
@@ -223,7 +235,9 @@ class GMM:
         ``gmm_stats.CHUNK`` floats of output: 2.5-3x faster than K separate (P, D) x (D, D) GEMMs in
         OpenBLAS at D = 59-119 (and 5-10x faster than triangular solves); O(P K D^2), no
         (P, D^2) arrays.  The coordinates are shifted to the mixture's mean, so the
-        subtraction after the product loses little to cancellation.
+        subtraction after the product loses little to cancellation. ``dtype``: of the GEMM and the
+        squared norms (float32: 1.8x faster at D = 119, log-densities to about 1e-3 absolute); the
+        sum over blocks and the constants stay in float64.
         """
         P, D = Yc.shape
         K = self.K
@@ -235,13 +249,13 @@ class GMM:
         # product with the points led by a 1 gives that block of y^T c_k^-1 - mu_k^T c_k^-1
         blocks = []
         for a, b, C in self._blocks:
-            Ca = np.empty((b + 1, C.shape[1]))
+            Ca = np.empty((b + 1, C.shape[1]), dtype=dtype)
             Ca[1:] = C
             Ca[0] = -np.einsum("kd,dkw->kw", muc[:, :b], C.reshape(b, K, b - a)).reshape(-1)
             blocks.append((a, b, Ca))
         logj = np.zeros((P, K))
         step = max(1, st.CHUNK // (K * D))
-        Ya = np.ones((min(step, P), D + 1))
+        Ya = np.ones((min(step, P), D + 1), dtype=dtype)
         for s in range(0, P, step):
             n = min(step, P - s)
             Ya[:n, 1:] = Yc[s:s + n]
@@ -297,26 +311,30 @@ class GMM:
             return st.cluster_stats_features(Yc, Phi, rw)
         return st.centred_stats(Yc, rw.T)
 
-    def _pass(self, Yc: np.ndarray, w=None, rw=None, stats=True, resp=False):
+    def _pass(self, Yc: np.ndarray, w=None, rw=None, stats=True, resp=False, dtype=np.float64):
         """E-step and/or M-step statistics at shifted points Yc (P, D) (coordinates minus
         self._shift).
 
         E-step (unless ``rw`` (P, K) is given): log p(y) and responsibilities for the current
-        parameters (``_log_joint``).  M-step statistics (``stats``) of the responsibilities times
+        parameters (``_log_joint`` in ``dtype``).  M-step statistics (``stats``) of the responsibilities times
         the data weights w (or of ``rw``): ``gmm_stats.cluster_stats``.  Returns (log p(y) (P,) or None,
         resp (P, K) or None, (W_k, means, scatters) or None).
         """
         logp = R = None
         if rw is None:
-            logp, R = st.normalize(self._log_joint(Yc))
+            logp, R = st.normalize(self._log_joint(Yc, dtype))
             rw = R if w is None else R * w[:, None]
         moments = st.cluster_stats(Yc, rw) if stats else None
         return logp, (R if resp else None), moments
 
-    def _query(self, points):
+    def _e_dtype_for(self, D: int):
+        """The E-step's GEMM precision inside EM and ``inference`` at dimension D (``e_step``)."""
+        return self._e_dtype if D > st.FEATURE_MAX_D else np.float64
+
+    def _query(self, points, dtype=np.float64):
         Y = self._check_query(points)
         self._shift = self.pi @ self.mu
-        return self._pass(Y - self._shift, stats=False, resp=True)
+        return self._pass(Y - self._shift, stats=False, resp=True, dtype=dtype)
 
     def _check_query(self, points) -> np.ndarray:
         self._require_fitted()
@@ -359,7 +377,7 @@ class GMM:
         the moment-matched Gaussian (mu0, Sigma_mix) with pseudo-counts m = n0 = strength and
         Phi = strength * Sigma_mix (worth ``strength`` samples).
         """
-        r = self.responsibilities(points)
+        r = self._query(points, self._e_dtype_for(self.D))[1]
         mu0, S = self.moment_match(r.mean(axis=0)[None])
         return NIW(mu0[0], strength * S[0], strength, strength)
 
@@ -369,7 +387,7 @@ class GMM:
         if Y.ndim != 3:
             raise ValueError(f"points: expected shape (B, N, D), got {Y.shape}")
         B, N, D = Y.shape
-        r = self.responsibilities(Y.reshape(B * N, D)).reshape(B, N, -1)
+        r = self._query(Y.reshape(B * N, D), self._e_dtype_for(D))[1].reshape(B, N, -1)
         mu0, S = self.moment_match(r.mean(axis=1))
         s = np.full(B, float(strength))
         return NIW(mu0, strength * S, s, s)
@@ -555,7 +573,7 @@ class GMM:
             # the E-step and the objective; the M-step's statistics only if EM goes on
             self._factor()
             if Phi is None:
-                logp, R, _ = self._pass(Yc, stats=False, resp=True)
+                logp, R, _ = self._pass(Yc, stats=False, resp=True, dtype=self._e_dtype_for(D))
             else:
                 logp, R = self._e_step_features(Yc, Phi, ymax)
             ll = float(w @ logp) / Wtot

@@ -207,6 +207,7 @@ class GMMPrior(TrajectoryBuffer):
         shrinkage: float | None = _GMM.shrinkage,
         init: str = "kmeans++",
         stride: int = 1,
+        e_step: str = _GMM.e_step,
         name: str = _GMM.name,
     ):
         for key, v, lo in (
@@ -232,6 +233,7 @@ class GMMPrior(TrajectoryBuffer):
             tol=tol,
             shrinkage=0.0 if self.shrinkage is None else self.shrinkage,
             init=init,
+            e_step=e_step,
         )
 
     @property

@@ -27,13 +27,14 @@ This trades bias (the dynamics change within the window) for variance; w = 0 is 
 per-step fit, computed exactly as without the option.  With a prior, the pooled points count
 as (2w+1) N samples against the prior's pseudo-counts.
 
-Only numpy; everything is batched over time steps.
+numpy and LAPACK (scipy); batched over time steps, except the solve with the input block's factor.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dpotrs as _potrs
 
 from gpsexp.lingauss import LinearGaussianDynamics, as_finite_array, symmetrize
 
@@ -234,8 +235,15 @@ def condition_gaussian(
                     f"(smallest eigenvalue {eig:.3g}); increase regularization"
                 ) from None
         raise  # pragma: no cover
-    FmT = np.linalg.solve(Spp, Spq)  # Sigma_pp^-1 Sigma_pq, (T, a, b) (Sigma_pp PD: checked above)
-    Fm = np.swapaxes(FmT, 1, 2)
+    # Sigma_pp^-1 Sigma_pq from the factor, step by step (LAPACK potrs: half the flops of a batched
+    # LU solve, which would factor Sigma_pp again)
+    Fm = np.empty((T, D - a, a))
+    for t in range(T):
+        x, info = _potrs(L[t], Spq[t], lower=1)
+        if info != 0:  # pragma: no cover (L is a valid factor)
+            raise ValueError(f"input-block solve failed at time step {t} (LAPACK info {info})")
+        Fm[t] = x.T
+    FmT = np.swapaxes(Fm, 1, 2)
     fv = mu[:, a:] - np.einsum("tba,ta->tb", Fm, mu[:, :a])
     cov = _clip_psd(symmetrize(Sqq - np.matmul(np.swapaxes(Spq, 1, 2), FmT)))
     return Fm, fv, cov
