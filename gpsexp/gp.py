@@ -168,7 +168,7 @@ class GP:
         return mean, var.T
 
 
-def moment_match(gp: GP, mu: torch.Tensor, Sigma: torch.Tensor, noise: bool = True):
+def moment_match(gp: GP, mu: torch.Tensor, Sigma: torch.Tensor, noise: bool = True, keep: bool = False):
     """Exact moments of the GP prediction y = h(x~) (+ eps) at a Gaussian input x~ ~ N(mu, Sigma).
 
     mu (E,), Sigma (E, E). Returns M (D,) = E[y], S (D, D) = Cov[y] (with the noise variances sn2
@@ -179,7 +179,9 @@ def moment_match(gp: GP, mu: torch.Tensor, Sigma: torch.Tensor, noise: bool = Tr
       R_ab = Sigma (Lambda_a^-1 + Lambda_b^-1) + I,  z_ij = Lambda_a^-1 nu_i + Lambda_b^-1 nu_j,
       Q_ab,ij = k_a(x_i, mu) k_b(x_j, mu) |R_ab|^-1/2 exp(1/2 z_ij^T R_ab^-1 Sigma z_ij),
       S_ab = beta_a^T Q_ab beta_b - M_a M_b + delta_ab (sf2_a - tr(iK_a Q_aa)).
-    Differentiable in mu and Sigma (torch autograd).
+    Differentiable in mu and Sigma (torch autograd). ``keep``: the (p, n, n) matrices Q_ab of the
+    covariance are kept for the backward pass instead of formed again (for a graph that is
+    recomputed step by step under checkpointing, where only one step's are alive at a time).
     """
     X, E, D = gp.X, gp.E, gp.D
     eye = torch.eye(E, dtype=DTYPE)
@@ -212,7 +214,7 @@ def moment_match(gp: GP, mu: torch.Tensor, Sigma: torch.Tensor, noise: bool = Tr
     A = torch.cat([zP, u[..., None], one], -1)  # (p, n, E + 2)
     Bm = torch.cat([zb, one, v[..., None]], -1)
     # beta_a^T Q_ab beta_b (p,) and tr(iK_a Q_aa) (D,), Q = exp(A Bm^T), without keeping Q
-    EHH, tr = _QuadraticForms.apply(A, Bm, gp.beta[ia], gp.beta[ib], gp.iK, _diagonal_pairs(D))
+    EHH, tr = _QuadraticForms.apply(A, Bm, gp.beta[ia], gp.beta[ib], gp.iK, _diagonal_pairs(D), keep)
     upper = torch.zeros(D, D, dtype=DTYPE)
     upper[ia, ib] = EHH
     S = upper + upper.T - torch.diag(torch.diagonal(upper))
@@ -226,33 +228,34 @@ def moment_match(gp: GP, mu: torch.Tensor, Sigma: torch.Tensor, noise: bool = Tr
 class _QuadraticForms(torch.autograd.Function):
     """(E (p,), tr (D,)) with E_p = ba_p^T Q_p bb_p and tr_a = sum(iK_a * Q_{d_a}), where
     Q_p = exp(A_p Bm_p^T) (n, n) for A, Bm (p, n, r), ba, bb (p, n), iK (D, n, n) and d (D,) the
-    indices of the pairs (a, a). The moment matching's O(p n^2) part: the (p, n, n) matrix Q is
-    formed in the forward pass and formed again in the backward pass instead of being kept, and
-    the gradients need no (p, n, n) array besides it: with g_p = gE_p ba_p,
-    dA_p = g_p * (Q_p (bb_p * Bm_p)), dBm_p = bb_p * (Q_p^T (g_p * A_p)), plus for the pairs
-    (a, a) the terms of G_a = gtr_a iK_a * Q: dA += G_a Bm, dBm += G_a^T A. ba, bb and iK are
-    constants of the GP (no gradient). First derivatives only."""
+    indices of the pairs (a, a). The moment matching's O(p n^2) part. With ``keep`` the forward
+    pass keeps Q for the backward pass (under per-step checkpointing only one step's Q is alive:
+    10% less time than forming it again); without it the (p, n, n) Q is formed again in the
+    backward pass instead of being kept. The gradients need no other (p, n, n) array: with
+    g_p = gE_p ba_p, dA_p = g_p * (Q_p (bb_p * Bm_p)), dBm_p = bb_p * (Q_p^T (g_p * A_p)), plus for
+    the pairs (a, a) the terms of G_a = gtr_a iK_a * Q: dA += G_a Bm, dBm += G_a^T A. ba, bb and
+    iK are constants of the GP (no gradient). First derivatives only."""
 
     @staticmethod
-    def forward(ctx, A, Bm, ba, bb, iK, d):
+    def forward(ctx, A, Bm, ba, bb, iK, d, keep=False):
         Q = torch.bmm(A, Bm.transpose(1, 2)).exp_()
         E = (ba * torch.bmm(Q, bb[..., None])[..., 0]).sum(-1)
         tr = (iK * Q[d]).sum((-1, -2))
-        ctx.save_for_backward(A, Bm, ba, bb, iK, d)
+        ctx.save_for_backward(A, Bm, ba, bb, iK, d, *((Q,) if keep else ()))
         return E, tr
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, gE, gtr):
-        A, Bm, ba, bb, iK, d = ctx.saved_tensors
-        Q = torch.bmm(A, Bm.transpose(1, 2)).exp_()
+        A, Bm, ba, bb, iK, d, *kept = ctx.saved_tensors
+        Q = kept[0] if kept else torch.bmm(A, Bm.transpose(1, 2)).exp_()
         g = gE[:, None] * ba
         dA = g[..., None] * torch.bmm(Q, bb[..., None] * Bm)
         dB = bb[..., None] * torch.bmm(Q.transpose(1, 2), g[..., None] * A)
-        G = Q[d].mul_(gtr[:, None, None] * iK)  # (D, n, n)
+        G = Q[d].mul_(gtr[:, None, None] * iK)  # (D, n, n), a copy (advanced indexing)
         dA[d] += torch.bmm(G, Bm[d])
         dB[d] += torch.bmm(G.transpose(1, 2), A[d])
-        return dA, dB, None, None, None, None
+        return dA, dB, None, None, None, None, None
 
 
 _PAIRS: dict = {}

@@ -174,10 +174,11 @@ def test_checkpointed_rollout_gradient_matches_finite_differences(toy_gp):
     np.testing.assert_allclose(th.grad.numpy(), fd, rtol=1e-5, atol=1e-8)
 
 
-def test_quadratic_forms_of_q_match_the_explicit_matrix_and_its_gradient():
-    """The fused O(p n^2) part of the moment matching (Q formed again in the backward pass, never
-    kept): values against the explicit Q = exp(A Bm^T), and torch.autograd.gradcheck (central
-    differences) of both outputs with respect to both factors."""
+@pytest.mark.parametrize("keep", [False, True])
+def test_quadratic_forms_of_q_match_the_explicit_matrix_and_its_gradient(keep):
+    """The fused O(p n^2) part of the moment matching (Q formed again in the backward pass, or
+    kept from the forward pass): values against the explicit Q = exp(A Bm^T), and
+    torch.autograd.gradcheck (central differences) of both outputs with respect to both factors."""
     torch.manual_seed(0)
     D, n, r = 3, 7, 5
     ia, ib = G._pairs(D)
@@ -191,7 +192,7 @@ def test_quadratic_forms_of_q_match_the_explicit_matrix_and_its_gradient():
     assert torch.equal(ia[d], torch.arange(D)) and torch.equal(ib[d], torch.arange(D))
 
     def f(A, Bm):
-        return G._QuadraticForms.apply(A, Bm, beta[ia], beta[ib], iK, d)
+        return G._QuadraticForms.apply(A, Bm, beta[ia], beta[ib], iK, d, keep)
 
     Q = torch.exp(A @ Bm.transpose(1, 2))
     E, tr = f(A, Bm)

@@ -134,14 +134,15 @@ def select_subset(n: int, size: int, rng: np.random.Generator) -> np.ndarray:
 
 
 # -- moment-matching rollout and the controller optimization ----------------------------------
-def _step(gp, noise, dX, m, S, K, k, cov):
-    """One time step: p(x_t) = N(m, S), u_t = K x_t + k + N(0, cov) -> p(x_{t+1}) = N(m', S')."""
+def _step(gp, noise, dX, m, S, K, k, cov, keep=False):
+    """One time step: p(x_t) = N(m, S), u_t = K x_t + k + N(0, cov) -> p(x_{t+1}) = N(m', S')
+    (``keep``: see gp.moment_match)."""
     um = K @ m + k
     SK = S @ K.T
     Su = K @ SK + cov
     mu = torch.cat([m, um])
     Sig = torch.cat([torch.cat([S, SK], 1), torch.cat([SK.T, Su], 1)], 0)
-    M, Sd, C = gplib.moment_match(gp, mu, Sig, noise)
+    M, Sd, C = gplib.moment_match(gp, mu, Sig, noise, keep)
     Cx = C[:dX]
     Sn = S + Sd + Cx + Cx.T
     return m + M, 0.5 * (Sn + Sn.T)
@@ -160,7 +161,8 @@ def trajectory_cost(gp: gplib.GP, x0, K, k, cov, target, W, noise: bool = True, 
     ms, Ss, costs = [m], [S], []
     for t in range(K.shape[0] - 1):
         if checkpoint_steps and torch.is_grad_enabled():
-            m, S = checkpoint(_step, gp, noise, dX, m, S, K[t], k[t], cov[t], use_reentrant=False)
+            # recomputed in the backward pass one step at a time: that step keeps its Q matrices
+            m, S = checkpoint(_step, gp, noise, dX, m, S, K[t], k[t], cov[t], True, use_reentrant=False)
         else:
             m, S = _step(gp, noise, dX, m, S, K[t], k[t], cov[t])
         ms.append(m)
