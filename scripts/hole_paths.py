@@ -1,8 +1,8 @@
 """Where do the controllers and the policy take the peg? Tip paths of a GPS / MDGPS run (diagnosis).
 
 For a seed run of a hole task (peg2d_holes), from its last checkpoint: the noise-free tip path
-(x against height) of each training condition's controller, and of the network policy on every
-training and test hole, one panel each, with a dot every second and a cross at the end. Shows
+(x against height) of each training condition's controller, and of the network policy (the kept
+one of a ``keep_best`` run, as ``gpsexp-eval`` rolls out) on every training and test hole, one panel each, with a dot every second and a cross at the end. Shows
 whether the controllers share an approach before they split to their holes, and what the policy
 does where the holes differ (the policy does not see the hole).
 
@@ -50,8 +50,10 @@ def main() -> None:
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), sharey=True)
     colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(task.conditions), len(task.test_conditions))))
-    panels = [("controllers, training holes", task.conditions, "ctrl"),
-              ("policy, training holes", task.conditions, "pol"), ("policy, test holes", task.test_conditions, "pol")]
+    kept = ckpt.get("best_iteration")  # keep_best: the policy is the kept one, the controllers the last
+    which = f"policy of iteration {kept}" if kept is not None else "policy"
+    panels = [(f"controllers of iteration {it}, training holes", task.conditions, "ctrl"),
+              (f"{which}, training holes", task.conditions, "pol"), (f"{which}, test holes", task.test_conditions, "pol")]
     for ax, (title, conds, who) in zip(axes, panels):
         for i, cond in enumerate(conds):
             if who == "ctrl":
@@ -69,7 +71,7 @@ def main() -> None:
         ax.set_xlabel("tip x")
         ax.legend(fontsize=7, loc="upper right")
     axes[0].set_ylabel("tip height")
-    fig.suptitle(f"{cfg['task']['name']} / {cfg['algo']['name']}, seed run {a.run[:8]}, iteration {it}: tip paths "
+    fig.suptitle(f"{cfg['task']['name']} / {cfg['algo']['name']}, seed run {a.run[:8]}, checkpoint {it}: tip paths "
                  f"(dots every second, x: end, triangle: slot bottom; legend: hole position, metric)", fontsize=9)
     fig.tight_layout()
     fig.savefig(a.out, dpi=72)
