@@ -13,6 +13,7 @@ update, and the one-step relative prediction error of each fit on the held-out r
 (``bench_tasks.rel_error``).
 
     python benchmarks/bench_prior.py --reference DIR [--tasks peg2d,peg3d,octopus,swimmer] [--repeats 3]
+    python benchmarks/bench_prior.py --reference DIR --override prior.e_step=float32   # a prior option
     python benchmarks/bench_prior.py --reference DIR --rev REV   # another revision's package (child)
 """
 from __future__ import annotations
@@ -23,7 +24,9 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
 import argparse  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -35,8 +38,9 @@ import numpy as np  # noqa: E402
 REF_PRIOR = {"min_samples_per_cluster": 40, "max_clusters": 20, "max_samples": 20, "strength": 1.0}
 
 
-def batches(task: str, seed: int = 0):
-    """(batch 1, batch 2, held-out) as (X, U) pairs, and the composed prior config."""
+def batches(task: str, seed: int = 0, overrides=()):
+    """(batch 1, batch 2, held-out) as (X, U) pairs, and the composed prior config (with Hydra
+    ``overrides`` such as ``prior.e_step=float32``)."""
     from omegaconf import OmegaConf
 
     import bench_tasks
@@ -45,7 +49,7 @@ def batches(task: str, seed: int = 0):
     out = bench_tasks.run_task(task, iters=2, heldout=10, ref_iters=0, prior_over={}, seed=seed, keep_data=True)
     (X1, U1), (X2, U2) = out["batches"]
     held = out["rows"][1]["heldout"]
-    pcfg = OmegaConf.to_container(compose([f"task={task}", "algo=lqr", "prior=gmm"]), resolve=True)["prior"]
+    pcfg = OmegaConf.to_container(compose([f"task={task}", "algo=lqr", "prior=gmm", *overrides]), resolve=True)["prior"]
     return (X1, U1), (X2, U2), held, pcfg
 
 
@@ -91,7 +95,22 @@ def main(argv=None) -> None:
     ap.add_argument("--reference", default=os.environ.get("GPS_REFERENCE"))
     ap.add_argument("--tasks", default="peg2d,peg3d,octopus,swimmer")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--override", action="append", default=[],
+                    help="a Hydra override of our prior, e.g. prior.e_step=float32 (repeatable)")
+    ap.add_argument("--rev", default=None, help="git revision whose gpsexp package to benchmark")
+    ap.add_argument("--_child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    bad = [o for o in args.override if not o.startswith("prior.") or "=" not in o]
+    if bad:
+        raise SystemExit(f"--override {bad[0]!r}: expected prior.<key>=<value>")
+    if args.rev and not args._child:
+        import revs
+
+        with tempfile.TemporaryDirectory(prefix="bench-rev-") as tmp:
+            rest = argv if argv is not None else sys.argv[1:]
+            subprocess.run([sys.executable, os.path.abspath(__file__), *rest, "--_child"],
+                           env=revs.child_env(revs.package_at(args.rev, tmp)), cwd=tmp, check=True)
+        return
     import bench_tasks
     import reference
 
@@ -99,9 +118,13 @@ def main(argv=None) -> None:
     if path is None:
         raise SystemExit("--reference DIR / $GPS_REFERENCE: a cbfinn/gps checkout's python folder (with gps/algorithm)")
     ref = theirs(path)
+    import gpsexp
+
+    print(f"gpsexp from {os.path.dirname(gpsexp.__file__)} (rev {args.rev or 'worktree'}); "
+          f"overrides {args.override or 'none'}")
     print("task | ours ms | reference ms | ratio | EM its (ours) | one-step error ours / reference")
     for task in args.tasks.split(","):
-        b1, b2, (Hx, Hu), pcfg = batches(task)
+        b1, b2, (Hx, Hu), pcfg = batches(task, overrides=args.override)
         t_o, (Fm, fv, em) = timed(lambda: ours(b1, b2, pcfg), args.repeats)
         t_r, (Fr, fr, _) = timed(lambda: ref(b1, b2), args.repeats)
         e_o = bench_tasks.rel_error(Fm, fv, Hx, Hu)

@@ -52,9 +52,10 @@ class GMMPriorConfig(PriorConfig):
     stride: int = opt("${oc.select:task.prior_defaults.gmm.stride,1}",
                       "EM on every stride-th step of each trajectory, weighted stride (1: all, the paper; "
                       "a task may set its own: task.prior_defaults.gmm.stride)", c.positive_int)
-    e_step: str = opt("float32", "precision of the E-step's product of the points with the clusters' inverse "
-                                 "factors where D is too large for the quadratic features (the octopus): float32 "
-                                 "(responsibilities to about 1e-5) or float64", c.one_of("float32", "float64"))
+    e_step: str = opt("float64", "precision of the E-step's product of the points with the clusters' inverse "
+                                 "factors where D is too large for the quadratic features (the octopus): float64, "
+                                 "or float32 (responsibilities to about 1e-5; the octopus's prior 10-15% faster)",
+                      c.one_of("float32", "float64"))
 
 
 @dataclass
