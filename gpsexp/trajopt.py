@@ -8,7 +8,8 @@ monotonically in eta, so :func:`kl_step` finds eta by a safeguarded root search 
 nu = log(eta): a bracket [nu_lo, nu_hi] with KL(nu_lo) > epsilon (or Quu not PD at nu_lo) and
 KL(nu_hi) < epsilon, and interpolation of y = log KL as a function of nu (nearly linear:
 KL ~ 1/eta^2 for large eta) -- inverse quadratic through three points, secant through two,
-an assumed slope from one (the caller's ``slope``, the slope a previous step measured, else -1) --
+an assumed slope from one (the caller's ``slope``, the slope a previous step measured, else
+``FIRST_SLOPE``) --
 with bisection whenever the interpolant leaves the bracket;
 before the root is bracketed, extrapolation along the latest secant. Every pass is solved in the
 previous controller's feedback coordinates v = u - K_prev x (``_Problem``): the same solution,
@@ -28,6 +29,10 @@ from gpsexp.lingauss import LinearGaussianController, LinearGaussianDynamics, Qu
 __all__ = ["StepResult", "augmented_cost", "kl_step", "adapt_step", "laplace_cost"]
 
 _LOG_2PI = np.log(2.0 * np.pi)
+# d log KL / d log eta assumed by a step that is given no slope (a condition's first step): the
+# small-step limit KL ~ 1 / eta^2 is -2; the first steps of algo=lqr on peg2d, peg3d, the octopus
+# and the swimmer measure -1.77 to -1.94 (docs/speed.md, "The KL step").
+FIRST_SLOPE = -1.9
 
 
 def _neg_log_policy(prev: LinearGaussianController):
@@ -90,7 +95,7 @@ class StepResult:
     mu: np.ndarray
     sigma: np.ndarray
     trace: tuple
-    slope: float = -1.0
+    slope: float = FIRST_SLOPE
 
 
 class _Buffers:
@@ -300,7 +305,7 @@ def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: Q
     prev: the previous controller p_prev(u|x); dyn, cost: the shared linear-Gaussian dynamics and
     quadratic cost; epsilon: the KL bound, total over all T steps; eta: starting dual variable
     (carried over between iterations), default 1; slope: d log KL / d log eta assumed for the first
-    extrapolation (carry the previous result's ``slope``), default -1, kept in [-2.5, -0.25]. Accepts |KL - epsilon| <= rtol*epsilon; or
+    extrapolation (carry the previous result's ``slope``), default ``FIRST_SLOPE`` (-1.9), kept in [-2.5, -0.25]. Accepts |KL - epsilon| <= rtol*epsilon; or
     KL < epsilon at eta_min (the constraint is inactive); or KL < epsilon within nu_tol (in log eta)
     of an eta where some Quu_t is not PD (eta raised just enough to make every Quu_t PD).
     Steps in nu are capped at max_log_step while the root is not yet bracketed. If the search does
@@ -318,7 +323,7 @@ def kl_step(prev: LinearGaussianController, dyn: LinearGaussianDynamics, cost: Q
     if int(max_iterations) < 1:
         raise ValueError(f"max_iterations: must be >= 1, got {max_iterations!r}")
     if slope is None:
-        slope = -1.0
+        slope = FIRST_SLOPE
     elif not (np.isfinite(slope) and slope < 0):
         raise ValueError(f"slope: must be a finite negative number (d log KL / d log eta), got {slope!r}")
     slope = float(np.clip(slope, *_SLOPE_RANGE))

@@ -66,7 +66,7 @@ def test_state_dict_round_trip_continues_identically(reach):
     np.testing.assert_array_equal(a.trajs[0].ctrl.K, b.trajs[0].ctrl.K)
     np.testing.assert_array_equal(a.trajs[0].ctrl.cov, b.trajs[0].ctrl.cov)
     assert a.trajs[0].step_mult == b.trajs[0].step_mult and a.iteration == b.iteration
-    assert a.trajs[0].slope == b.trajs[0].slope != -1.0  # the dual search's carried slope, measured
+    assert a.trajs[0].slope == b.trajs[0].slope != trajopt.FIRST_SLOPE  # the dual search's carried slope, measured
 
 
 def test_each_condition_hands_its_last_eta_and_slope_to_the_next_kl_step(reach, monkeypatch):
@@ -84,7 +84,7 @@ def test_each_condition_hands_its_last_eta_and_slope_to_the_next_kl_step(reach, 
     for _ in range(3):
         a.iterate()
     per = len(a.trajs)
-    assert len(seen) == 3 * per and seen[0][1] == -1.0
+    assert len(seen) == 3 * per and seen[0][1] == trajopt.FIRST_SLOPE
     for prev, nxt in zip(seen[:-per], seen[per:]):  # the same condition one iteration later
         assert (nxt[0], nxt[1]) == (prev[2], prev[3])
 

@@ -114,7 +114,7 @@ class LocalTrajectory:
         self.prior = build_prior(prior_cfg, spawn(rng, DYNAMICS_PRIOR, m))
         self.ctrl = task.init_controller(self.cond)
         self.eta = float(cfg.init_eta)
-        self.slope = -1.0  # d log KL / d log eta of the last step: the dual search's first extrapolation
+        self.slope = trajopt.FIRST_SLOPE  # d log KL / d log eta of the last step: the dual search's first extrapolation
         self.step_mult = 1.0
         self.prev: _Model | None = None
 
