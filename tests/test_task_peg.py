@@ -282,3 +282,23 @@ def test_misaimed_insertion_is_blocked_at_surface(task, name):
 
 # -- rendering -------------------------------------------------------------------------------
 # rendering: tests/test_task_render.py (the path must show where it is)
+
+
+def test_the_wider_slot_variant_leaves_10_mm_on_every_condition():
+    """peg2d_holes_w10: peg2d_holes' holes, with the floor boxes 5 mm further apart on each
+    condition, so the slot is 0.054 wide around the 0.04 peg (10 mm clearance against 4 mm)."""
+    from gpsexp.config import compose
+
+    base = make_task(load("peg2d_holes"))
+    wide = make_task(compose(["task=peg2d_holes_w10", "algo=lqr", "prior=none"]).task)
+
+    def gap(task, cond):
+        m = task.physics(cond).model
+        left, right = (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in ("floor_left", "floor_right"))
+        return (m.geom_pos[right, 0] - m.geom_size[right, 0]) - (m.geom_pos[left, 0] + m.geom_size[left, 0])
+
+    conds = list(zip(base.conditions + base.test_conditions, wide.conditions + wide.test_conditions))
+    assert len(conds) == 8
+    for b, w in conds:
+        assert gap(base, b) == pytest.approx(0.044) and gap(wide, w) == pytest.approx(0.054)
+        np.testing.assert_array_equal(b.edits["body_pos"]["hole"], w.edits["body_pos"]["hole"])
