@@ -177,7 +177,8 @@ def test_augmented_training_set_thins_earlier_iterations_and_keeps_their_weight(
     actions of the current controller (u = K_t x + k_t, its precision) at exactly those steps."""
     import gpsexp.policy as policy_mod
 
-    task, algo, prior, N = _setup(f"algo.augment_stride={stride}", "algo.augment_iterations=2", samples=3)
+    task, algo, prior, N = _setup(f"algo.augment_stride={stride}", "algo.augment_iterations=2", "algo.policy.clock=0",
+                                  samples=3)  # the observations as the stationary network sees them
     alg = GPS(task, algo, prior, N, np.random.default_rng(0))
     for _ in range(3):
         alg.iterate()

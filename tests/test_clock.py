@@ -144,8 +144,13 @@ def test_a_baselines_network_refuses_the_clock():
     (["algo=mdgps"], 4),                                   # MDGPS's default: the clock as input
     (["+preset=mdgps_onpolicy"], 4),
     (["+preset=mdgps_blind_peg"], 0),                      # the reference's blind peg: stationary
-    (["algo=gps"], 0),                                     # the paper's GPS: stationary
-    (["+preset=gps_paper"], 0),
+    (["algo=gps"], 4),                                     # GPS's default too
+    (["+preset=gps_gmm5_defaults"], 4),
+    (["+preset=gps_paper"], 0),                            # the paper's GPS: stationary
+    (["+preset=gps_gmm5"], 0),
+    (["+preset=gps_none"], 0),
+    (["+preset=gps_gains"], 0),                            # the mechanisms as measured
+    (["+preset=gps_badmm"], 0),
     (["algo=mdgps", "algo.policy.clock=0"], 0),
 ])
 def test_the_clock_defaults_per_algorithm(overrides, clock):

@@ -163,7 +163,7 @@ def test_perturbed_states_join_the_s_step_labelled_by_the_controllers_law(monkey
     from gpsexp.algos.policy_search import perturbed_states
 
     task, algo, prior = _setup("algo.perturb.copies=2", "algo.perturb.scale=0.7", "algo.augment_iterations=0",
-                               "algo.clip_targets=false")
+                               "algo.clip_targets=false", "algo.policy.clock=0")
     alg = GPS(task, algo, prior, 3, np.random.default_rng(0))
     logs = [alg.iterate() for _ in range(2)]
     assert all(log.samples == 2 * 3 for log in logs)

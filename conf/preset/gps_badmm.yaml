@@ -10,3 +10,4 @@ algo:
   dual_update: reference
   ent_reg_schedule: [1.0e-3, 1.0e-1]
   inner_iterations: 4
+  policy: {clock: 0}   # stationary, as measured (algo.policy.clock=4 adds the clock)

@@ -7,3 +7,4 @@ defaults:
 samples: 5
 algo:
   dart: {scale: 1.0, samples: 5}
+  policy: {clock: 0}   # stationary, as measured (algo.policy.clock=4 adds the clock)

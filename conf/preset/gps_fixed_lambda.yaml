@@ -7,3 +7,4 @@ defaults:
 algo:
   alpha: 0.0
   lambda0: 0.01
+  policy: {clock: 0}   # stationary, as measured (algo.policy.clock=4 adds the clock)

@@ -18,6 +18,7 @@ algo:
   augment_stride: 1
   perturb: {copies: 4, scale: 1.0}
   policy:
+    clock: 0   # stationary, as measured (algo.policy.clock=4 adds the clock)
     hidden: [256, 256]
     activation: relu
     optimizer: adam

@@ -6,3 +6,4 @@ defaults:
 samples: 5
 algo:
   alpha: 10.0   # the paper's dual step (Figure 2 reproduces the paper's GPS); the algo=gps default is 0.01
+  policy: {clock: 0}   # the paper's stationary network

@@ -1,5 +1,5 @@
 # @package _global_
-# algo=gps with its defaults (the dual step alpha = 0.01), the GMM prior and 5 samples per
+# algo=gps with its defaults (the dual step alpha = 0.01, the clock as input), the GMM prior and 5 samples per
 # condition (gps_gmm5 is the paper's alpha = 10).
 defaults:
   - override /algo: gps

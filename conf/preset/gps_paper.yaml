@@ -6,3 +6,4 @@ defaults:
   - override /algo: gps
 algo:
   alpha: 10.0
+  policy: {clock: 0}   # the paper's stationary network

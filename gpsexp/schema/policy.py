@@ -48,8 +48,8 @@ class PolicyConfig:
     train_dtype: str = opt("float32", "the network's precision in training (float32: 2.4-3.3x faster at "
                                       "the same objective)", c.one_of(*TRAIN_DTYPES))
     clock: int = opt(0, "algo=gps / mdgps: the step t as extra network inputs, sin and cos of 2 pi 2^j t / T for "
-                        "j < clock (a time-indexed policy, the simplest memory input; 0: stationary, the paper and "
-                        "algo=gps's default; algo=mdgps: 4)",
+                        "j < clock (a time-indexed policy, the simplest memory input; 0: stationary, the paper's and "
+                        "its presets'; algo=gps and algo=mdgps: 4)",
                      c.nonnegative_int)
     linearization_regularization: float = opt(1.0e-6, "ridge on the state block of the per-step policy "
                                                       "fit", c.nonnegative)
