@@ -152,8 +152,8 @@ class GPSConfig(PolicySearchConfig):
     lg_step_schedule: List[float] = opt([1.0e-4, 1.0e-3, 1.0e-2, 1.0e-2],
                                         "dual_update=reference: its additive step, log-linear over "
                                         "schedule_iterations", c.each(c.positive, min_len=1))
-    policy: PolicyConfig = opt(PolicyConfig(clock=4), "the network and its training (the clock as input, "
-                                                      "clock=4, as MDGPS's; the paper's presets: 0)")
+    policy: PolicyConfig = opt(PolicyConfig(clock=4), "the network and its training (GPS: the clock as "
+                                                      "input, clock=4, as MDGPS's; the paper's presets: 0)")
 
 
 @dataclass
@@ -170,8 +170,8 @@ class MDGPSConfig(PolicySearchConfig):
                                c.positive)
     sample_on_policy: bool = opt(False, "on-policy MDGPS: from the second iteration the policy, with its "
                                         "own noise, collects each condition's rollouts", c.boolean)
-    policy: PolicyConfig = opt(PolicyConfig(clock=4), "the network and its training (the clock as input, "
-                                                      "clock=4: docs/experiments/hole_spread.md)")
+    policy: PolicyConfig = opt(PolicyConfig(clock=4), "the network and its training (MDGPS: the clock as "
+                                                      "input, clock=4: docs/experiments/hole_spread.md)")
 
 
 @dataclass
