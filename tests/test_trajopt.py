@@ -450,8 +450,9 @@ def test_the_best_pass_survives_the_passes_after_it():
     other: a search that does not converge (max_iterations=3) returns the best of its passes,
     exactly the pass at that eta solved on its own."""
     prev, dyn, cost = problem(seed=5)
-    res = trajopt.kl_step(prev, dyn, cost, 0.3, max_iterations=3, rtol=1e-6)
+    res = trajopt.kl_step(prev, dyn, cost, 0.3, max_iterations=3, rtol=1e-6, slope=-1.0)
     assert not res.converged and len(res.trace) == 3
+    assert res.eta != res.trace[-1][0]  # the best is an earlier pass: the last one wrote the other arrays
     pb = trajopt._Problem(prev, dyn, cost)
     K, k, cov, _, mu, sigma, kl = pb.original(pb.solve(np.log(res.eta)))
     np.testing.assert_array_equal(res.ctrl.K, K)
