@@ -347,7 +347,7 @@ def test_gps_end_to_end_logs_policy_metrics_and_a_loadable_model(tmp_path):
     assert model.name == "policy"
     code = ("import sys, mlflow, torch, numpy as np; mlflow.set_tracking_uri(sys.argv[1]); "
             "m = mlflow.pytorch.load_model(sys.argv[2]); "
-            "out = m(torch.zeros((2, 4), dtype=torch.float64)); print(tuple(out.shape))")
+            "out = m(torch.zeros((2, 12), dtype=torch.float64)); print(tuple(out.shape))")  # 4 obs + 8 clock features
     q = subprocess.run([sys.executable, "-c", code, f"sqlite:///{tmp_path}/mlflow.db",
                         f"runs:/{child.info.run_id}/policy"], capture_output=True, text=True, env=_env(),
                        timeout=600, cwd=tmp_path)
