@@ -5,8 +5,9 @@ last) has stalled when it has at least ``window + 1`` values, its best over the 
 iterations is not better than its value ``window`` iterations ago by ``margin``, and its best so
 far has not reached ``success`` (None: no success level). ``lagging(policy, controllers, goal,
 margin, window)``: over the last ``window`` iterations the policy stayed short of its
-controllers' noise-free rollouts: the median of its shortfall is above ``margin`` (a policy that
-touches success once and then sits at the slot's mouth while its controllers insert).
+controllers' noise-free rollouts: the median of its shortfall is above ``margin`` and so is its
+shortfall now (a policy that touches success once and then sits at the slot's mouth while its
+controllers insert; not one that has just caught up).
 ``stall_message`` and ``lag_message`` word them in one line. The runner checks the policy's
 noise-free metric on the training conditions after every iteration (``stall_iterations`` in the
 config, the task's ``metric.stall_margin`` and ``metric.success``) and warns once per seed; the
@@ -40,13 +41,16 @@ def stalled(values, goal: str, margin: float, window: int, success: float | None
 def lagging(policy, controllers, goal: str, margin: float, window: int) -> float | None:
     """The median shortfall of the policy against its controllers over the last ``window``
     iterations (policy - controllers for a minimized metric, controllers - policy for a maximized
-    one) when it is above ``margin``, else None (also with ``window`` pairs or fewer: as
-    ``stalled``, it reads a curve once it has window + 1 values)."""
+    one) when it and the newest shortfall are above ``margin``, else None (also with ``window`` pairs
+    or fewer: as ``stalled``, it reads a curve once it has window + 1 values)."""
     pairs = [(float(p), float(c)) for p, c in zip(policy, controllers)
              if p is not None and c is not None and math.isfinite(float(p)) and math.isfinite(float(c))]
     if window < 1 or len(pairs) <= window:
         return None
-    gaps = sorted((p - c) if goal == "min" else (c - p) for p, c in pairs[-window:])
+    gaps = [(p - c) if goal == "min" else (c - p) for p, c in pairs[-window:]]
+    if gaps[-1] <= margin:  # the policy is where its controllers are now
+        return None
+    gaps.sort()
     mid = len(gaps) // 2
     median = gaps[mid] if len(gaps) % 2 else 0.5 * (gaps[mid - 1] + gaps[mid])
     return median if median > margin else None

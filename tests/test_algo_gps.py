@@ -109,12 +109,15 @@ def test_the_dual_step_against_the_closed_form_kl_whichever_c_step_form():
     assert not np.allclose(ctrls["paper"].k, ctrls["reference"].k, rtol=1e-6)
 
 
-@pytest.mark.parametrize("variant", ["gps", "mdgps"])
+@pytest.mark.parametrize("variant", ["gps", "mdgps", "gps-perturb"])
 def test_checkpoint_round_trip_is_bit_exact(variant):
+    """Two iterations, the state through dumps/loads into an algorithm built from another seed, one
+    more iteration on each: the same metrics to the bit (gps-perturb: the perturbed states' streams,
+    derived from the run's seed, travel in the state too)."""
     from gpsexp.checkpoint import dumps, loads
 
-    cls, setup = (GPS, _setup) if variant == "gps" else (MDGPS, _setup_md)
-    task, algo, prior, N = setup()
+    cls, setup = (MDGPS, _setup_md) if variant == "mdgps" else (GPS, _setup)
+    task, algo, prior, N = setup(*(["algo.perturb.copies=2"] if variant == "gps-perturb" else []))
     a = cls(task, algo, prior, N, np.random.default_rng(2))
     a.iterate()
     a.iterate()
@@ -124,7 +127,7 @@ def test_checkpoint_round_trip_is_bit_exact(variant):
     for k, v in la.metrics.items():
         if not k.startswith("time/"):
             assert lb.metrics[k] == v, k
-    if variant == "gps":
+    if variant != "mdgps":
         np.testing.assert_array_equal(a.lam, b.lam)
     np.testing.assert_array_equal(a.step_weights(), b.step_weights())
     for x, y in zip(a.policy.parameters(), b.policy.parameters()):

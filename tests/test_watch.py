@@ -80,3 +80,22 @@ def test_summary_has_the_policy_columns_and_the_stall_line():
     lines = runner.summary_lines(plain, "target_distance", "min", {"margin": 0.05, "window": 1, "success": 0.1})
     assert "policy" not in lines[0] and len(lines) == 2
     assert np.isclose(float(lines[1].split()[3]), 0.3)
+
+
+def test_lagging_fires_while_the_policy_stays_short_of_its_controllers_and_not_once_it_caught_up():
+    # the jam: the policy sits at the slot's mouth (0.15) while its controllers insert (0.002);
+    # median shortfall 0.148 over the last 3 iterations, above the margin 0.05
+    jam_p, jam_c = [0.9, 0.15, 0.15, 0.15], [0.9, 0.002, 0.002, 0.002]
+    assert np.isclose(watch.lagging(jam_p, jam_c, "min", 0.05, 3), 0.148)
+    assert watch.lagging(jam_p[:3], jam_c[:3], "min", 0.05, 3) is None  # 3 pairs: too short
+    assert np.isclose(watch.lagging([0.9, 0.15, 0.15, 0.07], jam_c, "min", 0.05, 3), 0.148)  # 0.068 short now
+    assert watch.lagging([0.9, 0.15, 0.15, 0.04], jam_c, "min", 0.05, 3) is None  # 0.038 short now: caught up
+    # a walker: the policy fell (0 m) for two of the last three iterations, walks now: silent
+    walk_c = [4.9, 4.9, 4.9, 4.9]
+    assert watch.lagging([4.9, 0.0, 0.0, 5.1], walk_c, "max", 0.2, 3) is None
+    assert np.isclose(watch.lagging([4.9, 0.0, 5.1, 0.0], walk_c, "max", 0.2, 3), 4.9)
+    assert watch.lagging([4.9, 0.0, 0.0, 4.8], walk_c, "max", 0.2, 3) is None  # 0.1 short now: within the margin
+    rows = [{"policy_target_distance": p, "eval_target_distance": c} for p, c in zip(jam_p, jam_c)]
+    msg = watch.check_rows(rows, "target_distance", "min", {"margin": 0.05, "window": 3, "success": 0.1})
+    assert msg.startswith("policy_target_distance has stayed short of its controllers for 3 iterations: "
+                          "median shortfall 0.148 (now policy 0.15, controllers 0.002)")

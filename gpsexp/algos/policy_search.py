@@ -85,6 +85,19 @@ class IterationResult:
     extra: dict = field(default_factory=dict)
 
 
+def _seed_state(rng: np.random.Generator) -> dict:
+    """The SeedSequence behind rng (entropy, spawn_key, pool_size): what ``spawn`` derives from."""
+    ss = rng.bit_generator.seed_seq
+    e = ss.entropy
+    return {"entropy": int(e) if np.isscalar(e) else [int(x) for x in e], "spawn_key": [int(k) for k in ss.spawn_key], "pool_size": int(ss.pool_size)}
+
+
+def _rng_from_seed_state(state: dict) -> np.random.Generator:
+    """The generator of ``_seed_state``'s SeedSequence (its streams spawn as the original's)."""
+    return np.random.default_rng(np.random.SeedSequence(state["entropy"], spawn_key=tuple(state["spawn_key"]),
+                                                        pool_size=int(state["pool_size"])))
+
+
 def perturbed_states(X: np.ndarray, copies: int, scale: float, rng: np.random.Generator) -> list[np.ndarray]:
     """``copies`` arrays like X (N, T, dX), each X + scale * s_t * xi with s_t (T, dX) the std of
     the N states at step t (per dimension) and xi standard normal: synthetic states around the
@@ -416,7 +429,7 @@ class PolicySearch(Configured):
                          "rngs": [r.bit_generator.state for r in self.dart_rngs]},
                 "dagger": {"states": [list(h) for h in self.dagger_states],
                            "rngs": [r.bit_generator.state for r in self.dagger_rngs]},
-                "best": self.best}
+                "best": self.best, "perturb_seed": _seed_state(self.seed_rng)}
 
     def load_state_dict(self, state: dict) -> None:
         self.iteration = int(state["iteration"])
@@ -433,6 +446,8 @@ class PolicySearch(Configured):
             self.dagger_states = as_states(state["dagger"]["states"])
             for r, st in zip(self.dart_rngs + self.dagger_rngs, state["dart"]["rngs"] + state["dagger"]["rngs"]):
                 r.bit_generator.state = st
+        if "perturb_seed" in state:  # perturb's per-iteration streams derive from the run's seed
+            self.seed_rng = _rng_from_seed_state(state["perturb_seed"])
         best = state.get("best")
         self.best = None if best is None else {"value": float(best["value"]), "iteration": int(best["iteration"]),
                                                "policy": best["policy"]}

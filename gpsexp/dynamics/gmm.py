@@ -196,7 +196,7 @@ class GMM:
             u, info = _trtri(c, lower=0)
             if info != 0:  # pragma: no cover
                 raise ValueError(f"sigma: covariance of cluster {k} is singular")
-            cinv[k] = np.triu(u)
+            cinv[k] = u  # upper; its lower triangle is c's, zeroed by potrf's clean
         self._cinv = cinv
         self._prec = None
         self._logdet = logdet
