@@ -18,7 +18,7 @@ ITERATIONS = 4
 
 
 def args(root: Path, iterations: int = ITERATIONS) -> list[str]:
-    return [sys.executable, "-m", "gpsexp.cli", "task=reach2d", "samples=3", "algo=gps", "seeds=1",
+    return [sys.executable, "-m", "gpsexp.cli", "task=reach2d", "samples=3", "algo=gps", "+preset=gps_dual", "seeds=1",
             f"iterations={iterations}", "render_every=0", f"output_root={root}"]
 
 

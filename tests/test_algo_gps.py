@@ -13,11 +13,12 @@ from gpsexp.schema import LQRConfig
 from gpsexp.config import compose
 from gpsexp.tasks import make_task
 
+_DUAL = {"gps": ["+preset=gps_dual"], "mdgps": []}  # GPS with its dual step and the paper's network
 CONDS = "task.conditions=[{qpos:[0.3,0.4]},{qpos:[-0.2,0.9]}] task.test_conditions=[{qpos:[0.05,0.65]}]"
 
 
 def _setup(*extra, samples=5):
-    cfg = OmegaConf.to_container(compose(["task=reach2d", "algo=gps", "prior=gmm", *CONDS.split(), *extra]),
+    cfg = OmegaConf.to_container(compose(["task=reach2d", "algo=gps", "prior=gmm", "+preset=gps_dual", *CONDS.split(), *extra]),
                                  resolve=True)
     task = make_task(cfg["task"])
     return task, cfg["algo"], cfg["prior"], samples
@@ -429,7 +430,7 @@ def test_the_s_step_fits_the_controllers_the_algorithm_names_through_the_observa
 
     import gpsexp.policy as policy_mod
 
-    cfg = OmegaConf.to_container(compose(["task=reach2d", f"algo={algo_name}", "prior=gmm", *CONDS.split(),
+    cfg = OmegaConf.to_container(compose(["task=reach2d", f"algo={algo_name}", "prior=gmm", *_DUAL[algo_name], *CONDS.split(),
                                           "+task.obs_indices=[3,0]", "algo.augment_iterations=0",
                                           "algo.policy.clock=0"]), resolve=True)  # the map alone
     task = make_task(cfg["task"])

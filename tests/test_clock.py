@@ -81,7 +81,7 @@ def test_rollouts_hand_a_timed_policy_its_step():
 
 def _gps(*extra):
     conds = "task.conditions=[{qpos:[0.3,0.4]},{qpos:[-0.2,0.9]}]"
-    cfg = OmegaConf.to_container(compose(["task=reach2d", "algo=gps", "prior=gmm", conds, *extra]), resolve=True)
+    cfg = OmegaConf.to_container(compose(["task=reach2d", "algo=gps", "prior=gmm", "+preset=gps_dual", conds, *extra]), resolve=True)
     return make_task(cfg["task"]), cfg["algo"], cfg["prior"]
 
 
@@ -145,6 +145,7 @@ def test_a_baselines_network_refuses_the_clock():
     (["+preset=mdgps_onpolicy"], 4),
     (["+preset=mdgps_blind_peg"], 0),                      # the reference's blind peg: stationary
     (["algo=gps"], 4),                                     # GPS's default too
+    (["+preset=gps_dual"], 4),
     (["+preset=gps_gmm5_defaults"], 4),
     (["+preset=gps_paper"], 0),                            # the paper's GPS: stationary
     (["+preset=gps_gmm5"], 0),

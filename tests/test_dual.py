@@ -16,7 +16,7 @@ CONDS = "task.conditions=[{qpos:[0.3,0.4]},{qpos:[-0.2,0.9]}] task.test_conditio
 
 
 def _setup(*extra, algo="gps"):
-    cfg = OmegaConf.to_container(compose(["task=reach2d", f"algo={algo}", "prior=gmm", "iterations=3",
+    cfg = OmegaConf.to_container(compose(["task=reach2d", f"algo={algo}", "prior=gmm", "iterations=3", *(["+preset=gps_dual"] if algo == "gps" else []),
                                           *CONDS.split(), *extra]), resolve=True)
     return make_task(cfg["task"]), cfg["algo"], cfg["prior"]
 
@@ -194,10 +194,27 @@ def test_bad_dual_options_are_one_line(bad, msg):
     assert "\n" not in str(exc.value)
 
 
-def test_default_alpha_and_the_papers_presets():
-    """algo=gps defaults to alpha = 0.01; the paper's 10 is one preset away, and Figure 2's GPS lines
-    (gps_gmm5, gps_none, gps_none20) keep it."""
-    assert compose(["algo=gps"]).algo.alpha == 0.01
+def test_the_defaults_and_the_presets_that_keep_the_dual_and_the_papers_network():
+    """algo=gps: the policy term's weight fixed at 0.01 (alpha = 0), Appendix A's KL form, the
+    controllers' gains at 4 perturbed copies of every state, the 10 earlier iterations at every step,
+    a 2x256 relu network with Adam, the clock. +preset=gps_dual keeps the dual step (alpha = 0.01)
+    and the paper's network class; the paper's presets (alpha = 10) and the mechanisms' start from it."""
+    a = compose(["algo=gps"]).algo
+    assert (a.alpha, a.lambda0, a.policy_kl, a.augment_iterations, a.augment_stride, a.perturb.copies) == \
+        (0.0, 0.01, "paper", 10, 1, 4)
+    assert (list(a.policy.hidden), a.policy.activation, a.policy.optimizer, a.policy.batch_size, a.policy.clock) == \
+        ([256, 256], "relu", "adam", 256, 4)
+
+    def paper_net(a):
+        return (list(a.policy.hidden), a.policy.activation, a.policy.optimizer, a.perturb.copies, a.augment_stride,
+                a.policy_kl, a.lambda0)
+
+    d = compose(["+preset=gps_dual"]).algo
+    assert d.name == "gps" and d.alpha == 0.01 and paper_net(d) == ([40], "softplus", "lbfgs", 0, 4, "paper", 0.01)
     for preset in ("gps_paper", "gps_gmm5", "gps_none", "gps_none20"):
         cfg = compose([f"+preset={preset}", "task=octopus"])
         assert cfg.algo.name == "gps" and cfg.algo.alpha == 10.0, preset
+        assert paper_net(cfg.algo) == paper_net(d) and cfg.algo.policy.clock == 0, preset
+    for preset, alpha in (("gps_badmm", 0.01), ("gps_dart", 0.01), ("gps_dagger", 0.01), ("gps_fixed_lambda", 0.0)):
+        m = compose([f"+preset={preset}"]).algo
+        assert m.alpha == alpha and paper_net(m) == paper_net(d) and m.policy.clock == 0, preset

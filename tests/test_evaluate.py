@@ -42,7 +42,7 @@ def _artifacts(c, run_id, path=None):
 def gps_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("gps")
     try:
-        cli.main([*SMOKE, f"output_root={tmp}", "algo=gps", "iterations=3", "video_every=3"])
+        cli.main([*SMOKE, f"output_root={tmp}", "algo=gps", "+preset=gps_dual", "iterations=3", "video_every=3"])
     except SystemExit as exc:
         assert exc.code in (0, None)
     c = MlflowClient(f"sqlite:///{tmp / 'mlflow.db'}")
@@ -128,7 +128,7 @@ def test_a_run_that_stopped_early_is_evaluated_from_its_last_checkpoint(tmp_path
         return real(self)
 
     monkeypatch.setattr(GPS, "iterate", failing)
-    c, run = _launch(tmp_path, "algo=gps", "iterations=4")
+    c, run = _launch(tmp_path, "algo=gps", "+preset=gps_dual", "iterations=4")
     monkeypatch.setattr(GPS, "iterate", real)
     assert run.info.status == "FAILED"
     logged = {m.step: m.value for m in c.get_metric_history(run.info.run_id, "policy_target_distance")}

@@ -18,7 +18,8 @@ CONDS = "task.conditions=[{qpos:[0.3,0.4]},{qpos:[-0.2,0.9]}] task.test_conditio
 
 
 def _setup(*extra, algo="gps"):
-    cfg = OmegaConf.to_container(compose(["task=reach2d", f"algo={algo}", "prior=gmm", *CONDS.split(), *extra]),
+    cfg = OmegaConf.to_container(compose(["task=reach2d", f"algo={algo}", "prior=gmm", *(["+preset=gps_dual"] if algo == "gps" else []),
+                                          *CONDS.split(), *extra]),
                                  resolve=True)
     return make_task(cfg["task"]), cfg["algo"], cfg["prior"]
 
@@ -41,7 +42,7 @@ def test_dart_noise_is_the_networks_measured_error_covariance():
     """A network whose error against its targets is known (a constant bias b plus a gain error D on
     the state): the measured covariance is E[(b + D x)(b + D x)^T] over the controllers' noise-free
     rollout states; the DART rollouts then sample with C_t + scale * that covariance."""
-    cfg = OmegaConf.to_container(compose(["task=reach2d", "algo=gps", "prior=gmm", "algo.dart.scale=2.0",
+    cfg = OmegaConf.to_container(compose(["task=reach2d", "algo=gps", "prior=gmm", "+preset=gps_dual", "algo.dart.scale=2.0",
                                           "algo.dart.samples=3", "task.conditions=[{qpos:[0.3,0.4]}]"]),
                                  resolve=True)
     task = make_task(cfg["task"])

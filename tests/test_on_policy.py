@@ -15,7 +15,8 @@ CONDS = "task.conditions=[{qpos:[0.3,0.4]},{qpos:[-0.2,0.9]}] task.test_conditio
 
 
 def _setup(*extra, algo="mdgps"):
-    cfg = OmegaConf.to_container(compose(["task=reach2d", f"algo={algo}", "prior=gmm", *CONDS.split(), *extra]),
+    cfg = OmegaConf.to_container(compose(["task=reach2d", f"algo={algo}", "prior=gmm", *(["+preset=gps_dual"] if algo == "gps" else []),
+                                          *CONDS.split(), *extra]),
                                  resolve=True)
     return make_task(cfg["task"]), cfg["algo"], cfg["prior"]
 

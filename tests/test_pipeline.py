@@ -333,7 +333,8 @@ def test_gps_end_to_end_logs_policy_metrics_and_a_loadable_model(tmp_path):
     import numpy as np
 
     conds = ["task.conditions=[{qpos:[0.3,0.4]},{qpos:[-0.2,0.9]}]", "task.test_conditions=[{qpos:[0.05,0.65]}]"]
-    p = _gpsexp(["algo=gps", "seeds=1", "iterations=2", "render_every=0", *conds], tmp_path)
+    p = _gpsexp(["algo=gps", "algo.policy.init_steps=200", "algo.policy.steps=100", "seeds=1", "iterations=2",
+                 "render_every=0", *conds], tmp_path)
     assert p.returncode == 0, p.stderr[-2000:]
     assert "policy" in p.stdout and "test" in p.stdout
     c, parents, children = _runs(f"sqlite:///{tmp_path}/mlflow.db")

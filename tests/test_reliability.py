@@ -103,7 +103,7 @@ def test_checkpoints_are_thinned_resume_and_eval_work_from_the_kept_ones(tmp_pat
 
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     args = [sys.executable, "-m", "gpsexp.cli", *SMOKE, f"output_root={tmp_path}", "render_every=0", "seeds=1",
-            "algo=gps", "checkpoint_keep_every=5", "iterations=12"]
+            "algo=gps", "+preset=gps_dual", "checkpoint_keep_every=5", "iterations=12"]
     p = subprocess.run(args, capture_output=True, text=True, env=_env(**{faults.ENV: "policy_step:8"}), timeout=600)
     assert p.returncode in (-signal.SIGKILL, 128 + signal.SIGKILL), p.stderr[-3000:]
     c, _, (child,) = _runs(uri)

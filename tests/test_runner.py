@@ -351,7 +351,7 @@ def test_config_hash_of_a_task_prior_default_is_that_of_the_prior_key(tmp_path):
     before = json.loads(json.dumps(one))
     del before["task"]["prior_defaults"], before["prior"]["stride"]  # as resolved before either existed
     assert runner.config_hash(one) == runner.config_hash(before) != runner.config_hash(resolved)
-    gps = OmegaConf.to_container(compose(["task=reach2d", "algo=gps", "prior=gmm"]), resolve=True)
+    gps = OmegaConf.to_container(compose(["task=reach2d", "algo=gps", "prior=gmm", "+preset=gps_dual"]), resolve=True)
     assert gps["algo"]["augment_stride"] == 4
     old = json.loads(json.dumps(gps))
     del old["algo"]["augment_stride"]
@@ -516,6 +516,8 @@ def test_policy_resume_is_bit_exact(tmp_path, monkeypatch, algo):
 
     cls = GPS if algo == "gps" else MDGPS
     args = (f"algo={algo}", "seeds=1", "iterations=4")
+    if algo == "gps":  # its default S-step (Adam, perturbed states), on a smaller budget
+        args += ("algo.policy.init_steps=200", "algo.policy.steps=100")
     ref_root = tmp_path / "ref"
     ref_root.mkdir()
     ref_res = runner.run(_cfg(ref_root, *args))

@@ -3,6 +3,7 @@
 # with each step's weight doubled or halved by its KL (dual_update=reference), the entropy penalty
 # rising 1e-3 -> 1e-1, 4 inner S-step / C-step passes; GMM prior, 5 samples per condition.
 defaults:
+  - gps_dual
   - override /algo: gps
   - override /prior: gmm
 samples: 5

@@ -3,6 +3,7 @@
 # (task.samples_defaults.none: 20 unless the task sets it; the walker's 40): Figure 2's grid
 # (sweeps/figure2.yaml). gps_none20 is the same with 20 samples on every task.
 defaults:
+  - gps_dual
   - override /algo: gps
   - override /prior: none
 samples: ${oc.select:task.samples_defaults.none,20}

@@ -3,6 +3,7 @@
 # default is 0.01, with which the controllers keep moving (docs/experiments/gps_dual_rules.md).
 # Use: gpsexp task=octopus algo=gps prior=gmm +preset=gps_paper
 defaults:
+  - gps_dual
   - override /algo: gps
 algo:
   alpha: 10.0

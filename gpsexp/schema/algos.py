@@ -133,11 +133,14 @@ class GPSConfig(PolicySearchConfig):
 
     _target_: str = "gpsexp.algos.gps.GPS"
     name: str = opt("gps", "the option's name (MLflow tag algo)")
-    alpha: float = opt(0.01, "dual step: lambda_t += alpha KL_t(pi || p_i) each iteration (the paper's 10 "
-                             "stalls the controllers on our costs: +preset=gps_paper)", c.nonnegative)
-    lambda0: float = opt(0.01, "initial lambda_{i,t} (the reference's init_pol_wt)", c.nonnegative)
+    alpha: float = opt(0.0, "dual step: lambda_t += alpha KL_t(pi || p_i) each iteration (0: the policy term's "
+                            "weight stays lambda0; the paper's 10 stalls the controllers on our costs: "
+                            "+preset=gps_paper; +preset=gps_dual: 0.01)", c.nonnegative)
+    lambda0: float = opt(0.01, "initial lambda_{i,t} (the reference's init_pol_wt; with alpha = 0 the policy "
+                               "term's fixed weight)", c.nonnegative)
     policy_kl: str = opt("paper", "paper: KL(pi || p) as in Appendix A; reference: KL(p || pi), the "
-                                  "reference's C-step", c.one_of(*POLICY_KL_FORMS))
+                                  "reference's C-step (no state marginals under the fitted dynamics)",
+                         c.one_of(*POLICY_KL_FORMS))
     kl_inner_iterations: int = opt(30, "per-step fixed point between C_t and the mean (paper form)",
                                    c.positive_int)
     kl_passes: int = opt(3, "backward/forward passes for the state marginals in the paper form's C-step",
@@ -152,8 +155,18 @@ class GPSConfig(PolicySearchConfig):
     lg_step_schedule: List[float] = opt([1.0e-4, 1.0e-3, 1.0e-2, 1.0e-2],
                                         "dual_update=reference: its additive step, log-linear over "
                                         "schedule_iterations", c.each(c.positive, min_len=1))
-    policy: PolicyConfig = opt(PolicyConfig(clock=4), "the network and its training (GPS: the clock as "
-                                                      "input, clock=4, as MDGPS's; the paper's presets: 0)")
+    augment_iterations: Any = opt(10, "previous iterations whose states, relabelled by the current controllers, "
+                                      "join the policy's training set (Appendix A); auto: 3 with a prior or <= 10 "
+                                      "samples, else 0", _auto_or(c.nonnegative_int))
+    augment_stride: int = opt(1, "the o-th earlier iteration's states enter at every augment_stride-th step, "
+                                 "weighted augment_stride (1: every step)", c.positive_int)
+    perturb: PerturbConfig = opt(PerturbConfig(copies=4), "synthetic states around the samples for the S-step "
+                                                          "(GPS: 4 copies, the controllers' gains)")
+    policy: PolicyConfig = opt(PolicyConfig(clock=4, hidden=[256, 256], activation="relu", optimizer="adam",
+                                            batch_size=256, init_steps=10000, steps=3000),
+                               "the network and its training (GPS: 2x256 relu with Adam on minibatches of "
+                               "256, the clock as input; +preset=gps_dual and the paper's presets: the "
+                               "paper's 40 softplus units with LBFGS)")
 
 
 @dataclass

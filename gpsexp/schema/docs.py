@@ -11,7 +11,7 @@ import dataclasses
 import typing
 from pathlib import Path
 
-from gpsexp.schema.fields import MISSING, field_row, public_fields, rows
+from gpsexp.schema.fields import MISSING, _default, field_row, public_fields, rows
 
 __all__ = ["markdown", "table", "fmt_default", "presets"]
 
@@ -54,7 +54,9 @@ def table(schema, prefix: str = "", groups: dict | None = None) -> list[str]:
             lines.append(f"| `{prefix}{f.name}` | group | | {groups[f.name]} |")
             continue
         nested = isinstance(tp, type) and dataclasses.is_dataclass(tp)
-        for key, kind, default, meaning in (rows(tp, f"{prefix}{f.name}.") if nested else [field_row(f, tp, prefix)]):
+        inner = _default(f) if nested else None
+        for key, kind, default, meaning in (rows(tp, f"{prefix}{f.name}.", inner if dataclasses.is_dataclass(inner)
+                                                 else None) if nested else [field_row(f, tp, prefix)]):
             lines.append(f"| `{key}` | {kind} | `{_cell(fmt_default(default))}` | {_cell(meaning)} |")
     return lines
 

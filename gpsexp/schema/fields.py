@@ -104,13 +104,16 @@ def field_row(f: dataclasses.Field, tp, prefix: str = "") -> tuple[str, str, Any
     return prefix + f.name, _type_name(tp), _default(f), meaning
 
 
-def rows(schema: type, prefix: str = "") -> Iterator[tuple[str, str, Any, str]]:
+def rows(schema: type, prefix: str = "", defaults=None) -> Iterator[tuple[str, str, Any, str]]:
     """(key, type, default, meaning) of every field a user sets, nested groups flattened with
-    their prefix."""
+    their prefix; a nested group's defaults are those of its field's default instance (an
+    algorithm may set its own: GPS's network), ``defaults`` for the top level's."""
     hints = typing.get_type_hints(schema)
     for f in public_fields(schema):
         tp = hints.get(f.name, Any)
         if isinstance(tp, type) and dataclasses.is_dataclass(tp):
-            yield from rows(tp, f"{prefix}{f.name}.")
+            inner = getattr(defaults, f.name) if defaults is not None else _default(f)
+            yield from rows(tp, f"{prefix}{f.name}.", inner if dataclasses.is_dataclass(inner) else None)
         else:
-            yield field_row(f, tp, prefix)
+            key, kind, default, meaning = field_row(f, tp, prefix)
+            yield key, kind, (getattr(defaults, f.name) if defaults is not None else default), meaning
