@@ -6,5 +6,5 @@ defaults:
   - override /prior: gmm
 samples: 5
 algo:
-  alpha: 10.0   # the paper's dual step (Figure 2 reproduces the paper's GPS); the algo=gps default is 0.01
+  alpha: 10.0   # the paper's dual step (Figure 2 reproduces the paper's GPS); gps_dual's is 0.01, the algo=gps default 0
   policy: {clock: 0}   # the paper's stationary network
