@@ -89,7 +89,8 @@ def _seed_state(rng: np.random.Generator) -> dict:
     """The SeedSequence behind rng (entropy, spawn_key, pool_size): what ``spawn`` derives from."""
     ss = rng.bit_generator.seed_seq
     e = ss.entropy
-    return {"entropy": int(e) if np.isscalar(e) else [int(x) for x in e], "spawn_key": [int(k) for k in ss.spawn_key], "pool_size": int(ss.pool_size)}
+    return {"entropy": int(e) if np.isscalar(e) else [int(x) for x in e],
+            "spawn_key": [int(k) for k in ss.spawn_key], "pool_size": int(ss.pool_size)}
 
 
 def _rng_from_seed_state(state: dict) -> np.random.Generator:
