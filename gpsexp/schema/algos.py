@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Any, List, Optional
 
 from gpsexp import checks as c
-from gpsexp.schema.fields import opt
+from gpsexp.schema.fields import inherit, opt
 from gpsexp.schema.policy import PolicyConfig
 
 __all__ = ["LQRConfig", "PolicySearchConfig", "GPSConfig", "MDGPSConfig", "ILQGConfig", "EpisodicConfig",
@@ -155,11 +155,8 @@ class GPSConfig(PolicySearchConfig):
     lg_step_schedule: List[float] = opt([1.0e-4, 1.0e-3, 1.0e-2, 1.0e-2],
                                         "dual_update=reference: its additive step, log-linear over "
                                         "schedule_iterations", c.each(c.positive, min_len=1))
-    augment_iterations: Any = opt(10, "previous iterations whose states, relabelled by the current controllers, "
-                                      "join the policy's training set (Appendix A); auto: 3 with a prior or <= 10 "
-                                      "samples, else 0", _auto_or(c.nonnegative_int))
-    augment_stride: int = opt(1, "the o-th earlier iteration's states enter at every augment_stride-th step, "
-                                 "weighted augment_stride (1: every step)", c.positive_int)
+    augment_iterations: Any = inherit(PolicySearchConfig, "augment_iterations", 10)
+    augment_stride: int = inherit(PolicySearchConfig, "augment_stride", 1)
     perturb: PerturbConfig = opt(PerturbConfig(copies=4), "synthetic states around the samples for the S-step "
                                                           "(GPS: 4 copies, the controllers' gains)")
     policy: PolicyConfig = opt(PolicyConfig(clock=4, hidden=[256, 256], activation="relu", optimizer="adam",

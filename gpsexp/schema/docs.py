@@ -54,9 +54,8 @@ def table(schema, prefix: str = "", groups: dict | None = None) -> list[str]:
             lines.append(f"| `{prefix}{f.name}` | group | | {groups[f.name]} |")
             continue
         nested = isinstance(tp, type) and dataclasses.is_dataclass(tp)
-        inner = _default(f) if nested else None
-        for key, kind, default, meaning in (rows(tp, f"{prefix}{f.name}.", inner if dataclasses.is_dataclass(inner)
-                                                 else None) if nested else [field_row(f, tp, prefix)]):
+        for key, kind, default, meaning in (rows(tp, f"{prefix}{f.name}.", _default(f)) if nested
+                                            else [field_row(f, tp, prefix)]):
             lines.append(f"| `{key}` | {kind} | `{_cell(fmt_default(default))}` | {_cell(meaning)} |")
     return lines
 

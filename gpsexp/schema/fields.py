@@ -32,6 +32,12 @@ def opt(default: Any = MISSING, help: str = "", check: Check | None = None) -> A
     return dataclasses.field(default=default, metadata=meta)
 
 
+def inherit(schema, name: str, default: Any) -> Any:
+    """The field ``name`` of ``schema`` (a base class) with another default, its meaning and check kept."""
+    f = schema.__dataclass_fields__[name]
+    return opt(default, f.metadata.get("help", ""), f.metadata.get("check"))
+
+
 def public_fields(schema) -> list[dataclasses.Field]:
     """The fields a user sets (not ``_target_``)."""
     return [f for f in dataclasses.fields(schema) if f.name not in INTERNAL]
@@ -109,11 +115,11 @@ def rows(schema: type, prefix: str = "", defaults=None) -> Iterator[tuple[str, s
     their prefix; a nested group's defaults are those of its field's default instance (an
     algorithm may set its own: GPS's network), ``defaults`` for the top level's."""
     hints = typing.get_type_hints(schema)
+    defaults = defaults if dataclasses.is_dataclass(defaults) else None
     for f in public_fields(schema):
         tp = hints.get(f.name, Any)
         if isinstance(tp, type) and dataclasses.is_dataclass(tp):
-            inner = getattr(defaults, f.name) if defaults is not None else _default(f)
-            yield from rows(tp, f"{prefix}{f.name}.", inner if dataclasses.is_dataclass(inner) else None)
+            yield from rows(tp, f"{prefix}{f.name}.", getattr(defaults, f.name) if defaults is not None else _default(f))
         else:
             key, kind, default, meaning = field_row(f, tp, prefix)
             yield key, kind, (getattr(defaults, f.name) if defaults is not None else default), meaning
